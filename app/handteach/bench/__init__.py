@@ -1,0 +1,1 @@
+"""Benchmark sections for ``handteach bench`` (see handteach.commands.bench)."""

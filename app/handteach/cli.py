@@ -1,0 +1,50 @@
+"""The ``handteach`` command. Each subcommand lives in ``handteach.commands.<name>``.
+
+Plain ``handteach`` opens the GUI. Subcommand modules are imported only when used, so
+``handteach demos list`` does not load MediaPipe or Qt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from handteach import __version__
+
+# name -> (module, one-line help). Each module defines add_arguments(parser) and run(args) -> int.
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "gui": ("handteach.commands.gui", "open the operator window (the default)"),
+    "robots": ("handteach.commands.robots", "list the arms handteach knows and their limits"),
+    "bench": ("handteach.commands.bench", "run the benchmarks and print their tables"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="handteach", description="Teach a robot arm pick-and-place with your hand.")
+    parser.add_argument("--version", action="version", version=f"handteach {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        sub_parser = sub.add_parser(name, help=help_text, description=help_text)
+        sub_parser.set_defaults(_module=module_name)
+        importlib.import_module(module_name).add_arguments(sub_parser)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help", "--version"):
+        argv = ["gui", *argv]
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        args = parser.parse_args(["gui"])
+    module = importlib.import_module(args._module)
+    try:
+        return int(module.run(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,45 @@
+"""``handteach bench``: benchmarks, each a section measured side by side in one run.
+
+Sections live in ``handteach.bench.<section>`` with ``run(options) -> dict`` and
+``table(result) -> str``. Medians and ratios are reported: these machines are noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+
+# section name -> module; the --gui section runs only when asked for
+SECTIONS: dict[str, str] = {}
+GUI_SECTION = ("gui", "handteach.bench.gui")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object, a key per section")
+    parser.add_argument("--only", action="append", default=[], metavar="SECTION",
+                        help="run only this section (repeatable)")
+    parser.add_argument("--gui", action="store_true", help="also measure GUI-thread stalls")
+    parser.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
+
+
+def run(args: argparse.Namespace) -> int:
+    sections = dict(SECTIONS)
+    if args.gui:
+        sections[GUI_SECTION[0]] = GUI_SECTION[1]
+    if args.only:
+        sections = {k: v for k, v in sections.items() if k in args.only}
+    results: dict[str, dict] = {}
+    for name, module_name in sections.items():
+        module = importlib.import_module(module_name)
+        results[name] = module.run(args)
+        if not args.json:
+            print(f"== {name} ==")
+            print(module.table(results[name]))
+            print()
+    if args.json:
+        print(json.dumps(results, indent=2))
+    if not sections:
+        print("no benchmark sections selected")
+        return 1
+    return 0

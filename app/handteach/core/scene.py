@@ -1,0 +1,111 @@
+"""Pick-and-place scenes: a table top, obstacles, graspable objects and a target area.
+
+Scenes live in ``resources/scenes/<name>.toml``. Positions are in the robot base frame
+[m] with z up and the table top at z = 0; box positions are box centres.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handteach.paths import scenes_dir
+
+FloatArray = NDArray[np.float64]
+Role = Literal["obstacle", "graspable", "target"]
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    name: str
+    role: Role
+    size_m: tuple[float, float, float]        # box edge lengths (target: disc radius in x)
+    position_m: tuple[float, float, float]    # box centre in the base frame
+    yaw_rad: float = 0.0
+    mass_kg: float = 0.0                      # 0: fixed to the table
+    friction: float = 0.6                     # Coulomb coefficient against the fingers
+    color_rgba: tuple[float, float, float, float] = (0.6, 0.6, 0.6, 1.0)
+
+    @property
+    def half_extents_m(self) -> FloatArray:
+        return 0.5 * np.asarray(self.size_m)
+
+    def pose(self) -> FloatArray:
+        """T_object_to_base."""
+        c, s = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
+        T = np.eye(4)
+        T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+        T[:3, 3] = self.position_m
+        return T
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str
+    description: str
+    objects: tuple[SceneObject, ...]
+    target_tolerance_m: float = 0.01          # Seed B: success within ±1 cm of the target
+
+    def get(self, name: str) -> SceneObject:
+        for obj in self.objects:
+            if obj.name == name:
+                return obj
+        raise KeyError(f"scene '{self.name}' has no object '{name}'")
+
+    def by_role(self, role: Role) -> list[SceneObject]:
+        return [o for o in self.objects if o.role == role]
+
+    @property
+    def graspables(self) -> list[SceneObject]:
+        return self.by_role("graspable")
+
+    @property
+    def obstacles(self) -> list[SceneObject]:
+        return self.by_role("obstacle")
+
+    @property
+    def target(self) -> SceneObject | None:
+        targets = self.by_role("target")
+        return targets[0] if targets else None
+
+
+def available_scenes() -> list[str]:
+    return sorted(p.stem for p in scenes_dir().glob("*.toml"))
+
+
+def load_scene(name_or_path: str | Path) -> Scene:
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        path = scenes_dir() / f"{name_or_path}.toml"
+    if not path.is_file():
+        raise FileNotFoundError(f"no scene '{name_or_path}' (known: {', '.join(available_scenes())})")
+    with path.open("rb") as f:
+        raw = tomllib.load(f)
+    objects = []
+    for o in raw.get("objects", []):
+        role = o.get("role", "obstacle")
+        if role not in ("obstacle", "graspable", "target"):
+            raise ValueError(f"{path.name}: object {o.get('name')} has unknown role '{role}'")
+        objects.append(
+            SceneObject(
+                name=o["name"],
+                role=role,
+                size_m=tuple(float(v) for v in o["size_m"]),  # type: ignore[arg-type]
+                position_m=tuple(float(v) for v in o["position_m"]),  # type: ignore[arg-type]
+                yaw_rad=float(o.get("yaw_rad", 0.0)),
+                mass_kg=float(o.get("mass_kg", 0.0)),
+                friction=float(o.get("friction", 0.6)),
+                color_rgba=tuple(float(v) for v in o.get("color_rgba", (0.6, 0.6, 0.6, 1.0))),  # type: ignore[arg-type]
+            )
+        )
+    return Scene(
+        name=raw.get("name", path.stem),
+        description=raw.get("description", ""),
+        objects=tuple(objects),
+        target_tolerance_m=float(raw.get("target_tolerance_m", 0.01)),
+    )

@@ -1,0 +1,85 @@
+"""Time-based joint motion profiles, as the Dynamixel servos of the Interbotix arms run them.
+
+A move is a quintic (minimum-jerk) blend per joint from the current setpoint, with its
+velocity and acceleration, to the target at rest after ``moving_time_s``. The duration is
+stretched when the move would exceed the joint velocity or acceleration limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+# Peak |velocity| and |acceleration| of a rest-to-rest quintic of unit distance and duration.
+_QUINTIC_PEAK_VELOCITY = 1.875
+_QUINTIC_PEAK_ACCELERATION = 10.0 / np.sqrt(3.0)
+
+
+def minimum_duration_s(
+    distance_rad: FloatArray, velocity_limit_rad_s: FloatArray, acceleration_limit_rad_s2: FloatArray
+) -> float:
+    """Shortest rest-to-rest quintic duration that keeps every joint within its limits."""
+    d = np.abs(np.asarray(distance_rad, dtype=float))
+    t_velocity = _QUINTIC_PEAK_VELOCITY * d / velocity_limit_rad_s
+    t_acceleration = np.sqrt(_QUINTIC_PEAK_ACCELERATION * d / acceleration_limit_rad_s2)
+    return float(max(np.max(t_velocity, initial=0.0), np.max(t_acceleration, initial=0.0)))
+
+
+@dataclass
+class QuinticSegment:
+    """Per-joint quintic p(t) = sum c_k t^k, t in [0, duration_s], started at start_time_s."""
+
+    start_time_s: float
+    duration_s: float
+    coefficients: FloatArray  # shape (6, n)
+    target_rad: FloatArray
+
+    @classmethod
+    def plan(
+        cls,
+        start_time_s: float,
+        p0: FloatArray,
+        v0: FloatArray,
+        a0: FloatArray,
+        p1: FloatArray,
+        duration_s: float,
+    ) -> QuinticSegment:
+        T = max(float(duration_s), 1e-6)
+        p0, v0, a0, p1 = (np.asarray(x, dtype=float) for x in (p0, v0, a0, p1))
+        # end conditions p(T) = p1, v(T) = 0, a(T) = 0
+        c3 = (20 * (p1 - p0) - (12 * v0) * T - 3 * a0 * T**2) / (2 * T**3)
+        c4 = (30 * (p0 - p1) + (16 * v0) * T + 3 * a0 * T**2) / (2 * T**4)
+        c5 = (12 * (p1 - p0) - 6 * v0 * T - a0 * T**2) / (2 * T**5)
+        coefficients = np.stack([p0, v0, 0.5 * a0, c3, c4, c5])
+        return cls(start_time_s, T, coefficients, p1.copy())
+
+    @classmethod
+    def hold(cls, start_time_s: float, p: FloatArray) -> QuinticSegment:
+        p = np.asarray(p, dtype=float)
+        coefficients = np.zeros((6, p.size))
+        coefficients[0] = p
+        return cls(start_time_s, 0.0, coefficients, p.copy())
+
+    @property
+    def end_time_s(self) -> float:
+        return self.start_time_s + self.duration_s
+
+    def done(self, t_s: float) -> bool:
+        return t_s >= self.end_time_s
+
+    def sample(self, t_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Position, velocity, acceleration at time t_s (held at the target after the end)."""
+        if t_s >= self.end_time_s:
+            zero = np.zeros_like(self.target_rad)
+            return self.target_rad.copy(), zero, zero.copy()
+        tau = max(t_s - self.start_time_s, 0.0)
+        c = self.coefficients
+        powers = tau ** np.arange(6)
+        p = powers @ c
+        v = np.array([0, 1, 2 * tau, 3 * tau**2, 4 * tau**3, 5 * tau**4]) @ c
+        a = np.array([0, 0, 2, 6 * tau, 12 * tau**2, 20 * tau**3]) @ c
+        return p, v, a

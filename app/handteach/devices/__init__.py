@@ -1,0 +1,26 @@
+"""Arm backends behind one Device interface. Backends are imported only when chosen."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from handteach.core.robot_profile import RobotProfile
+from handteach.devices.base import CommandReport, Device, DeviceError, DeviceState
+
+DEVICE_KINDS = ("sim", "null")
+
+
+def make_device(kind: str, profile: RobotProfile, **options: Any) -> Device:
+    """Build a device by kind name: 'sim' (PyBullet), 'null' (no arm)."""
+    if kind == "sim":
+        from handteach.devices.sim import SimDevice
+
+        return SimDevice(profile, **options)
+    if kind == "null":
+        from handteach.devices.null import NullDevice
+
+        return NullDevice(profile)
+    raise ValueError(f"unknown device '{kind}' (choose from {', '.join(DEVICE_KINDS)})")
+
+
+__all__ = ["CommandReport", "Device", "DeviceError", "DeviceState", "make_device", "DEVICE_KINDS"]

@@ -1,0 +1,391 @@
+"""A simulated arm in PyBullet (DIRECT mode, no window of its own).
+
+Two clocks:
+- ``realtime=True``: a background thread steps the physics at wall-clock pace (the GUI).
+- ``realtime=False``: time advances only when the caller asks (``advance``, a blocking
+  ``move_to``), as fast as the machine allows (validation, tests, benchmarks).
+
+The arm's joints follow the quintic time profile of :mod:`handteach.core.trajectory`
+through stiff position motors; the fingers are position motors with a force limit, so a
+closing gripper stops on an object and squeezes it with that force.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+from handteach.core.robot_profile import RobotProfile
+from handteach.core.scene import Scene, SceneObject, load_scene
+from handteach.core.trajectory import QuinticSegment, minimum_duration_s
+from handteach.devices.base import CommandReport, Device, DeviceError, DeviceState, FloatArray, check_target
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    timestep_s: float = 1.0 / 240.0     # PyBullet's default; contacts stay stable for small cubes
+    solver_iterations: int = 100        # firmer finger contacts than the default 50
+    arm_torque_nm: float = 20.0         # stiff enough to follow the profile under load
+    start_pose: str = "sleep"           # where a real arm is when its driver starts
+    settle_tolerance_rad: float = 1e-3  # "arrived" for blocking moves
+    servo_bandwidth_rad_s: float = 60.0  # stiffness of the joint servo loop (~10 Hz)
+    integral_gain: float = 0.2          # removes the steady offset of a held load
+
+
+class SimDevice(Device):
+    """PyBullet arm with a scene; see the module docstring for its clocks."""
+
+    def __init__(
+        self,
+        profile: RobotProfile,
+        scene: str | Scene | None = None,
+        realtime: bool = False,
+        config: SimConfig | None = None,
+    ) -> None:
+        super().__init__(profile)
+        self.config = config or SimConfig()
+        self.scene: Scene = scene if isinstance(scene, Scene) else load_scene(scene or profile.default_scene)
+        self.realtime = realtime
+        self._lock = threading.RLock()
+        self._client: BulletClient | None = None
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self._sim_time_s = 0.0
+        self.robot_id = -1
+        self.object_ids: dict[str, int] = {}
+        self._arm_joint_ids: list[int] = []
+        self._finger_joint_ids: list[int] = []
+        self.link_ids: dict[str, int] = {}
+        self._segment: QuinticSegment | None = None
+        self._gripper_target_value = profile.gripper.joint_value(profile.gripper.open_width_m)
+        self._error: str | None = None
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def connect(self) -> None:
+        with self._lock:
+            if self._client is not None:
+                return
+            client = BulletClient(connection_mode=pybullet.DIRECT)
+            client.setGravity(0, 0, -9.81)
+            client.setTimeStep(self.config.timestep_s)
+            client.setPhysicsEngineParameter(numSolverIterations=self.config.solver_iterations)
+            self._client = client
+            self._load_ground()
+            self._load_robot()
+            for obj in self.scene.objects:
+                self.object_ids[obj.name] = self._load_object(obj)
+            start = self.profile.sleep_rad if self.config.start_pose == "sleep" else self.profile.home_rad
+            self._reset_arm(start)
+        if self.realtime:
+            self._running.set()
+            self._thread = threading.Thread(target=self._realtime_loop, name="sim-physics", daemon=True)
+            self._thread.start()
+
+    def disconnect(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        with self._lock:
+            if self._client is not None:
+                self._client.disconnect()
+                self._client = None
+
+    @property
+    def connected(self) -> bool:
+        return self._client is not None
+
+    @property
+    def client(self) -> BulletClient:
+        if self._client is None:
+            raise DeviceError("the simulated arm is not connected")
+        return self._client
+
+    @property
+    def sim_time_s(self) -> float:
+        return self._sim_time_s
+
+    # -- loading ---------------------------------------------------------------------------
+    def _load_ground(self) -> None:
+        c = self.client
+        shape = c.createCollisionShape(pybullet.GEOM_PLANE)
+        visual = c.createVisualShape(pybullet.GEOM_PLANE, rgbaColor=[0.8, 0.8, 0.8, 1])
+        ground = c.createMultiBody(0, shape, visual, [0, 0, 0])
+        c.changeDynamics(ground, -1, lateralFriction=0.6)
+        self.object_ids["ground"] = ground
+
+    def _load_robot(self) -> None:
+        c = self.client
+        c.setAdditionalSearchPath(str(self.profile.package_dir))
+        flags = pybullet.URDF_USE_INERTIA_FROM_FILE
+        self.robot_id = c.loadURDF(str(self.profile.urdf_path), [0, 0, 0], useFixedBase=True, flags=flags)
+        names = {}
+        for j in range(c.getNumJoints(self.robot_id)):
+            info = c.getJointInfo(self.robot_id, j)
+            names[info[1].decode()] = j
+            self.link_ids[info[12].decode()] = j
+            # motors are set explicitly below; switch off PyBullet's default velocity motors
+            c.setJointMotorControl2(self.robot_id, j, pybullet.VELOCITY_CONTROL, force=0)
+            # the servo model supplies all damping; Bullet's default would act as a drag
+            c.changeDynamics(self.robot_id, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
+        self.link_ids[c.getBodyInfo(self.robot_id)[0].decode()] = -1
+        missing = [j for j in (*self.profile.arm_joints, *self.profile.gripper.joints) if j not in names]
+        if missing:
+            raise DeviceError(f"{self.profile.name} URDF lacks joints {missing}")
+        self._arm_joint_ids = [names[j] for j in self.profile.arm_joints]
+        self._finger_joint_ids = [names[j] for j in self.profile.gripper.joints]
+        # inverse dynamics works on the movable joints only, in joint-index order
+        movable = [j for j in range(c.getNumJoints(self.robot_id))
+                   if c.getJointInfo(self.robot_id, j)[2] != pybullet.JOINT_FIXED]
+        if len(movable) != len(self._arm_joint_ids) + len(self._finger_joint_ids):
+            raise DeviceError(f"{self.profile.name}: every movable joint must be an arm or finger joint")
+        self._num_dof = len(movable)
+        self._arm_dof = np.array([movable.index(j) for j in self._arm_joint_ids])
+        self._finger_dof = np.array([movable.index(j) for j in self._finger_joint_ids])
+        for link in self._finger_joint_ids:
+            c.changeDynamics(self.robot_id, link, lateralFriction=1.0, spinningFriction=0.03,
+                             frictionAnchor=True)
+
+    def _load_object(self, obj: SceneObject) -> int:
+        c = self.client
+        color = list(obj.color_rgba)
+        if obj.role == "target":
+            # a flat marker that nothing collides with
+            visual = c.createVisualShape(pybullet.GEOM_CYLINDER, radius=obj.size_m[0], length=0.001,
+                                         rgbaColor=color)
+            return int(c.createMultiBody(0, -1, visual, list(obj.position_m)))
+        half = list(obj.half_extents_m)
+        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+        visual = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=color)
+        orientation = c.getQuaternionFromEuler([0, 0, obj.yaw_rad])
+        body = c.createMultiBody(obj.mass_kg, shape, visual, list(obj.position_m), orientation)
+        c.changeDynamics(body, -1, lateralFriction=obj.friction, spinningFriction=0.002,
+                         rollingFriction=0.0001)
+        return int(body)
+
+    def _reset_arm(self, q: FloatArray) -> None:
+        c = self.client
+        for joint_id, value in zip(self._arm_joint_ids, q, strict=True):
+            c.resetJointState(self.robot_id, joint_id, float(value), 0.0)
+        for joint_id in self._finger_joint_ids:
+            c.resetJointState(self.robot_id, joint_id, self._gripper_target_value, 0.0)
+        self._segment = QuinticSegment.hold(self._sim_time_s, np.asarray(q, dtype=float))
+        self._integral_error = np.zeros(len(self._arm_joint_ids))
+
+    # -- stepping --------------------------------------------------------------------------
+    def _step_once(self) -> None:
+        c = self.client
+        segment = self._segment
+        assert segment is not None
+        p, v, a = segment.sample(self._sim_time_s)
+        p = np.clip(p, self.profile.lower_rad, self.profile.upper_rad)
+        # Computed-torque control: PyBullet's position motors sag under gravity, which
+        # would put the arm millimetres off its commanded poses.
+        arm = c.getJointStates(self.robot_id, self._arm_joint_ids)
+        q = np.array([s[0] for s in arm])
+        dq = np.array([s[1] for s in arm])
+        error = p - q
+        self._integral_error = np.clip(self._integral_error + error * self.config.timestep_s, -0.05, 0.05)
+        w = self.config.servo_bandwidth_rad_s
+        a_cmd = a + w * w * error + 2.0 * w * (v - dq) + self.config.integral_gain * w**3 * self._integral_error
+        fingers = c.getJointStates(self.robot_id, self._finger_joint_ids)
+        q_all = np.zeros(self._num_dof)
+        dq_all = np.zeros(self._num_dof)
+        a_all = np.zeros(self._num_dof)
+        q_all[self._arm_dof], dq_all[self._arm_dof], a_all[self._arm_dof] = q, dq, a_cmd
+        q_all[self._finger_dof] = [s[0] for s in fingers]
+        dq_all[self._finger_dof] = [s[1] for s in fingers]
+        tau = np.asarray(c.calculateInverseDynamics(self.robot_id, q_all.tolist(), dq_all.tolist(), a_all.tolist()))
+        tau_arm = np.clip(tau[self._arm_dof], -self.config.arm_torque_nm, self.config.arm_torque_nm)
+        c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.TORQUE_CONTROL,
+                                    forces=tau_arm.tolist())
+        g = self.profile.gripper
+        for joint_id in self._finger_joint_ids:
+            # per-joint call: only setJointMotorControl2 takes a speed limit for one joint
+            c.setJointMotorControl2(
+                self.robot_id, joint_id, pybullet.POSITION_CONTROL,
+                targetPosition=self._gripper_target_value, force=g.force_n,
+                positionGain=0.05, maxVelocity=g.speed_m_s,
+            )
+        c.stepSimulation()
+        self._sim_time_s += self.config.timestep_s
+
+    def advance(self, seconds: float) -> None:
+        """Run the physics for a span of sim time (fast clock only)."""
+        if self.realtime:
+            raise DeviceError("advance() is for the fast clock; the realtime clock runs by itself")
+        steps = int(round(seconds / self.config.timestep_s))
+        with self._lock:
+            for _ in range(steps):
+                self._step_once()
+
+    def _realtime_loop(self) -> None:
+        wall_start = time.perf_counter()
+        sim_start = self._sim_time_s
+        max_catch_up_steps = 20  # after a stall, slow the sim down rather than spiral
+        while self._running.is_set():
+            lag = (time.perf_counter() - wall_start) - (self._sim_time_s - sim_start)
+            steps = min(int(lag / self.config.timestep_s), max_catch_up_steps)
+            if steps > 0:
+                try:
+                    with self._lock:
+                        for _ in range(steps):
+                            self._step_once()
+                except Exception as exc:  # the arm must report, not vanish silently
+                    self._error = f"simulation stopped: {exc}"
+                    self._running.clear()
+                    return
+                if lag > 0.5:
+                    wall_start = time.perf_counter()
+                    sim_start = self._sim_time_s
+            else:
+                time.sleep(self.config.timestep_s / 2)
+
+    # -- state -----------------------------------------------------------------------------
+    def _read_joints(self) -> tuple[FloatArray, FloatArray, float]:
+        c = self.client
+        states = c.getJointStates(self.robot_id, self._arm_joint_ids)
+        q = np.array([s[0] for s in states])
+        dq = np.array([s[1] for s in states])
+        fingers = c.getJointStates(self.robot_id, self._finger_joint_ids)
+        width = self.profile.gripper.width_per_joint * float(np.mean([s[0] for s in fingers]))
+        return q, dq, width
+
+    def state(self) -> DeviceState:
+        with self._lock:
+            if self._client is None:
+                zeros = np.zeros(self.profile.dof)
+                return DeviceState(zeros, zeros.copy(), 0.0, False, False, self._sim_time_s, self._error)
+            q, dq, width = self._read_joints()
+            moving = bool(self._segment is not None and not self._segment.done(self._sim_time_s))
+            return DeviceState(q, dq, width, True, moving, self._sim_time_s, self._error)
+
+    # -- commands --------------------------------------------------------------------------
+    def move_to(self, q_rad: FloatArray, moving_time_s: float = 2.0, blocking: bool = True) -> CommandReport:
+        requested = np.asarray(q_rad, dtype=float).reshape(-1)
+        target, clipped, refused = check_target(self.profile, requested)
+        if target is None:
+            return CommandReport(requested, None, moving_time_s, refused_reason=refused)
+        if not np.isfinite(moving_time_s) or moving_time_s <= 0:
+            return CommandReport(requested, None, moving_time_s, refused_reason="moving_time must be > 0")
+        notes: list[str] = []
+        with self._lock:
+            if self._client is None:
+                raise DeviceError("the simulated arm is not connected")
+            assert self._segment is not None
+            t = self._sim_time_s
+            p0, v0, a0 = self._segment.sample(t)
+            needed = minimum_duration_s(target - p0, self.profile.velocity_rad_s, self.profile.acceleration_rad_s2)
+            duration = float(moving_time_s)
+            if needed > duration:
+                notes.append(f"slowed to {needed:.2f} s to respect velocity/acceleration limits")
+                duration = needed
+            self._segment = QuinticSegment.plan(t, p0, v0, a0, target, duration)
+        report = CommandReport(requested, target, duration, clipped, notes=tuple(notes))
+        if blocking:
+            self.wait_for_motion(duration + 1.0)
+        return report
+
+    def wait_for_motion(self, timeout_s: float = 10.0) -> bool:
+        """Block until the current move has ended and the joints have settled."""
+        with self._lock:
+            if self._segment is None:
+                return True
+            end = self._segment.end_time_s
+        deadline_sim = end + timeout_s
+        if not self.realtime:
+            with self._lock:
+                while self._sim_time_s < end:
+                    self._step_once()
+                while self._sim_time_s < deadline_sim and not self._settled():
+                    self._step_once()
+            return self._settled()
+        deadline_wall = time.monotonic() + (end - self._sim_time_s) + timeout_s
+        while time.monotonic() < deadline_wall:
+            with self._lock:
+                if self._sim_time_s >= end and self._settled():
+                    return True
+            time.sleep(0.002)
+        return False
+
+    def _settled(self) -> bool:
+        assert self._segment is not None
+        q, _, _ = self._read_joints()
+        return bool(np.max(np.abs(q - self._segment.target_rad)) <= self.config.settle_tolerance_rad)
+
+    def set_gripper(self, width_m: float, blocking: bool = False) -> float:
+        g = self.profile.gripper
+        if not np.isfinite(width_m):
+            raise ValueError("gripper width must be finite")
+        width = float(np.clip(width_m, g.closed_width_m, g.open_width_m))
+        with self._lock:
+            self._gripper_target_value = g.joint_value(width)
+        if blocking:
+            travel_s = (g.open_width_m - g.closed_width_m) / g.width_per_joint / g.speed_m_s + 0.2
+            if self.realtime:
+                time.sleep(travel_s)
+            else:
+                self.advance(travel_s)
+        return width
+
+    def stop(self) -> None:
+        with self._lock:
+            if self._client is None:
+                return
+            q, _, _ = self._read_joints()
+            self._segment = QuinticSegment.hold(self._sim_time_s, np.clip(q, self.profile.lower_rad,
+                                                                          self.profile.upper_rad))
+
+    # -- scene access (validation, tests, the 3D view) ------------------------------------
+    def object_pose(self, name: str) -> tuple[FloatArray, FloatArray]:
+        """Position [m] and quaternion (x, y, z, w) of a scene object."""
+        with self._lock:
+            pos, quat = self.client.getBasePositionAndOrientation(self.object_ids[name])
+        return np.array(pos), np.array(quat)
+
+    def reset_object(self, name: str, position_m: FloatArray, yaw_rad: float = 0.0) -> None:
+        with self._lock:
+            c = self.client
+            body = self.object_ids[name]
+            c.resetBasePositionAndOrientation(body, list(map(float, position_m)),
+                                              c.getQuaternionFromEuler([0, 0, yaw_rad]))
+            c.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])
+
+    def link_poses(self) -> dict[str, FloatArray]:
+        """T_link_to_base of every link (URDF link frames) in the current state."""
+        with self._lock:
+            c = self.client
+            poses: dict[str, FloatArray] = {}
+            for link, index in self.link_ids.items():
+                if index < 0:
+                    pos, quat = c.getBasePositionAndOrientation(self.robot_id)
+                else:
+                    state = c.getLinkState(self.robot_id, index, computeForwardKinematics=True)
+                    pos, quat = state[4], state[5]
+                T = np.eye(4)
+                T[:3, :3] = np.array(c.getMatrixFromQuaternion(quat)).reshape(3, 3)
+                T[:3, 3] = pos
+                poses[link] = T
+            return poses
+
+    def set_joint_positions_now(self, q_rad: FloatArray) -> None:
+        """Teleport the arm (within limits) — for tests and scene resets, never for operation."""
+        target, _, refused = check_target(self.profile, q_rad)
+        if target is None:
+            raise ValueError(refused)
+        with self._lock:
+            self._reset_arm(target)
+
+    def finger_contacts(self, object_name: str) -> int:
+        """How many finger links touch a scene object."""
+        with self._lock:
+            body = self.object_ids[object_name]
+            return sum(
+                1 for link in self._finger_joint_ids
+                if self.client.getContactPoints(self.robot_id, body, linkIndexA=link)
+            )

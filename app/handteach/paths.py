@@ -1,0 +1,46 @@
+"""Where handteach finds its robots, resources and the user's files."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from platformdirs import user_config_dir, user_data_dir
+
+_PACKAGE_DIR = Path(__file__).resolve().parent
+# In a source checkout robots/ and resources/ sit at the repository root (app/ is the
+# source root); in a built wheel they are shipped inside the package as _share/.
+_CANDIDATE_ROOTS = (_PACKAGE_DIR.parents[1], _PACKAGE_DIR / "_share")
+
+
+def _share_dir(name: str) -> Path:
+    for root in _CANDIDATE_ROOTS:
+        candidate = root / name
+        if candidate.is_dir():
+            return candidate
+    raise FileNotFoundError(f"handteach data folder '{name}' not found next to the package")
+
+
+def robots_dir() -> Path:
+    return Path(os.environ["HANDTEACH_ROBOTS_DIR"]) if "HANDTEACH_ROBOTS_DIR" in os.environ else _share_dir(
+        "robots"
+    )
+
+
+def resources_dir() -> Path:
+    return _share_dir("resources")
+
+
+def scenes_dir() -> Path:
+    return resources_dir() / "scenes"
+
+
+def user_data_path() -> Path:
+    """Demonstrations, calibrations; HANDTEACH_DATA_DIR overrides (tests, shared lab machines)."""
+    override = os.environ.get("HANDTEACH_DATA_DIR")
+    return Path(override) if override else Path(user_data_dir("handteach", appauthor=False))
+
+
+def user_config_path() -> Path:
+    override = os.environ.get("HANDTEACH_CONFIG_DIR")
+    return Path(override) if override else Path(user_config_dir("handteach", appauthor=False))
