@@ -33,8 +33,10 @@ class SimConfig:
     arm_torque_nm: float = 20.0         # stiff enough to follow the profile under load
     start_pose: str = "sleep"           # where a real arm is when its driver starts
     settle_tolerance_rad: float = 1e-3  # "arrived" for blocking moves
-    servo_bandwidth_rad_s: float = 60.0  # stiffness of the joint servo loop (~10 Hz)
+    servo_bandwidth_rad_s: float = 100.0  # stiffness of the joint servo loop (~16 Hz)
     integral_gain: float = 0.2          # removes the steady offset of a held load
+    stop_time_s: float = 0.025          # braking time of stop(); a servo's emergency deceleration
+    with_ground: bool = True            # False: the arm in free space (limit tests, no table)
 
 
 class SimDevice(Device):
@@ -75,7 +77,8 @@ class SimDevice(Device):
             client.setTimeStep(self.config.timestep_s)
             client.setPhysicsEngineParameter(numSolverIterations=self.config.solver_iterations)
             self._client = client
-            self._load_ground()
+            if self.config.with_ground:
+                self._load_ground()
             self._load_robot()
             for obj in self.scene.objects:
                 self.object_ids[obj.name] = self._load_object(obj)
@@ -150,6 +153,13 @@ class SimDevice(Device):
         for link in self._finger_joint_ids:
             c.changeDynamics(self.robot_id, link, lateralFriction=1.0, spinningFriction=0.03,
                              frictionAnchor=True)
+        if len(self._finger_joint_ids) == 2:
+            # The real grippers move both fingers through one mechanism; without this
+            # coupling a held object drifts sideways between two independent motors.
+            left, right = self._finger_joint_ids
+            gear = c.createConstraint(self.robot_id, left, self.robot_id, right, pybullet.JOINT_GEAR,
+                                      [1, 0, 0], [0, 0, 0], [0, 0, 0])
+            c.changeConstraint(gear, gearRatio=-1, erp=0.2, maxForce=4 * self.profile.gripper.force_n)
 
     def _load_object(self, obj: SceneObject) -> int:
         c = self.client
@@ -334,12 +344,15 @@ class SimDevice(Device):
         return width
 
     def stop(self) -> None:
+        """Brake to rest within stop_time_s from the measured motion and hold there."""
         with self._lock:
-            if self._client is None:
+            if self._client is None or self._segment is None:
                 return
-            q, _, _ = self._read_joints()
-            self._segment = QuinticSegment.hold(self._sim_time_s, np.clip(q, self.profile.lower_rad,
-                                                                          self.profile.upper_rad))
+            q, dq, _ = self._read_joints()
+            T = self.config.stop_time_s
+            rest = np.clip(q + 0.5 * dq * T, self.profile.lower_rad, self.profile.upper_rad)
+            self._segment = QuinticSegment.plan(self._sim_time_s, q, dq, np.zeros_like(q), rest, T)
+            self._integral_error[:] = 0.0
 
     # -- scene access (validation, tests, the 3D view) ------------------------------------
     def object_pose(self, name: str) -> tuple[FloatArray, FloatArray]:
