@@ -1,0 +1,44 @@
+"""Start the operator window: ``handteach gui`` / plain ``handteach``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def run_gui(args: argparse.Namespace) -> int:
+    from PySide6 import QtCore, QtWidgets
+
+    from handteach.gui.main_window import MainWindow
+
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
+    app.setApplicationName("handteach")
+    app.setOrganizationName("handteach")
+    robot = getattr(args, "robot", None) or "px100"
+    try:
+        window = MainWindow(robot=robot)
+    except Exception as exc:  # a bad profile must read as a message, not a traceback
+        QtWidgets.QMessageBox.critical(None, "handteach", f"cannot open the window: {exc}")
+        print(f"handteach: {exc}", file=sys.stderr)
+        return 1
+    window.show()
+    screenshot = getattr(args, "screenshot", None)
+    quit_after = getattr(args, "quit_after", None)
+    status = {"code": 0}
+    if screenshot or quit_after is not None:
+        delay_ms = int(1000 * (quit_after if quit_after is not None else 3.0))
+
+        def finish() -> None:
+            if screenshot:
+                path = Path(screenshot)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                if not window.grab_window().save(str(path)):
+                    print(f"handteach: could not save the screenshot to {path}", file=sys.stderr)
+                    status["code"] = 1
+            window.close()
+
+        QtCore.QTimer.singleShot(delay_ms, finish)
+    app.exec()
+    window.shutdown()
+    return status["code"]

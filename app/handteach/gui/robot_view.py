@@ -1,0 +1,215 @@
+"""3D view of the arm in its scene (pyqtgraph.opengl).
+
+Link meshes are built once from the URDF; each frame only their transforms change
+(``set_link_poses``). Scene objects, a translucent ghost of the commanded target, the
+recommended grasp and the recorded path of a demonstration are optional overlays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+import pyqtgraph.opengl as gl
+from numpy.typing import NDArray
+from pyqtgraph.opengl import shaders
+from PySide6 import QtCore, QtGui
+
+from handteach.core.robot_profile import RobotProfile
+from handteach.core.scene import Scene, SceneObject
+from handteach.gui.urdf_meshes import LinkMesh, TriMesh, box_mesh, disc_mesh, load_link_meshes, sphere_mesh
+
+FloatArray = NDArray[np.float64]
+
+GHOST_RGBA = (0.3, 0.75, 1.0, 0.28)
+GRASP_RGBA = (1.0, 0.85, 0.1, 0.9)
+PATH_RGBA = (1.0, 0.55, 0.1, 1.0)
+BACKGROUND = (206, 211, 218)
+# the PX100 is black: lift dark links off the floor so their shading stays readable
+MIN_LINK_RGB = 0.2
+
+
+# pyqtgraph's "shaded" lights from behind the camera's right shoulder with little ambient
+# light, which leaves the black PX100 a silhouette; this one is a soft headlight.
+_LIT_SHADER = shaders.ShaderProgram("handteach_lit", [
+    shaders.VertexShader("""
+        uniform mat4 u_mvp;
+        uniform mat3 u_normal;
+        attribute vec4 a_position;
+        attribute vec3 a_normal;
+        attribute vec4 a_color;
+        varying vec4 v_color;
+        varying vec3 v_normal;
+        void main() {
+            v_normal = normalize(u_normal * a_normal);
+            v_color = a_color;
+            gl_Position = u_mvp * a_position;
+        }
+    """),
+    shaders.FragmentShader("""
+        #ifdef GL_ES
+        precision mediump float;
+        #endif
+        varying vec4 v_color;
+        varying vec3 v_normal;
+        void main() {
+            float key = max(dot(v_normal, normalize(vec3(0.35, 0.6, 1.0))), 0.0);
+            float fill = max(dot(v_normal, normalize(vec3(-0.6, -0.2, 0.4))), 0.0);
+            vec3 rgb = v_color.rgb * (0.35 + 0.6 * key + 0.2 * fill);
+            gl_FragColor = vec4(min(rgb, vec3(1.0)), v_color.a);
+        }
+    """),
+])
+
+
+def transform3d(T: FloatArray) -> pg.Transform3D:
+    """A 4x4 homogeneous matrix (row-major numpy) as a pyqtgraph transform."""
+    return pg.Transform3D(*np.asarray(T, dtype=float).reshape(-1).tolist())
+
+
+def _mesh_item(mesh: TriMesh, rgba: tuple[float, ...], translucent: bool = False) -> gl.GLMeshItem:
+    item = gl.GLMeshItem(
+        vertexes=np.asarray(mesh.vertices_m, dtype=np.float32),
+        faces=np.asarray(mesh.faces, dtype=np.uint32),
+        color=tuple(rgba),
+        smooth=False,
+        shader=_LIT_SHADER,
+        glOptions="translucent" if translucent else "opaque",
+    )
+    return item
+
+
+class RobotView(gl.GLViewWidget):
+    """The arm's links moved by transforms, plus its scene and overlays."""
+
+    def __init__(self, parent: QtCore.QObject | None = None) -> None:
+        super().__init__(parent)
+        self.setBackgroundColor(BACKGROUND)
+        self.setMinimumSize(320, 240)
+        self._links: dict[str, gl.GLMeshItem] = {}
+        self._ghost: dict[str, gl.GLMeshItem] = {}
+        self._objects: dict[str, gl.GLMeshItem] = {}
+        self._profile: RobotProfile | None = None
+        self._path_item: gl.GLLinePlotItem | None = None
+        self._grasp_item: gl.GLMeshItem | None = None
+        self.frames_drawn = 0
+        grid = gl.GLGridItem()
+        grid.setSize(1.0, 1.0)
+        grid.setSpacing(0.05, 0.05)
+        grid.setColor((90, 95, 110, 140))
+        self.addItem(grid)
+        self._grid = grid
+        self.reset_view()
+
+    # -- content ---------------------------------------------------------------------------
+    def set_robot(self, profile: RobotProfile, meshes: list[LinkMesh] | None = None) -> None:
+        """Build the link meshes (once per arm) and a hidden ghost copy."""
+        for item in (*self._links.values(), *self._ghost.values()):
+            self.removeItem(item)
+        self._links.clear()
+        self._ghost.clear()
+        self._profile = profile
+        meshes = meshes if meshes is not None else load_link_meshes(profile.urdf_path, profile.package_dir)
+        for link_mesh in meshes:
+            # pure white meshes (the Panda) would vanish against the background; tone them down
+            rgba = tuple(min(max(c, MIN_LINK_RGB), 0.8) for c in link_mesh.rgba[:3]) + (1.0,)
+            item = _mesh_item(link_mesh.mesh, rgba)
+            self.addItem(item)
+            self._links[link_mesh.link] = item
+            ghost = _mesh_item(link_mesh.mesh, GHOST_RGBA, translucent=True)
+            ghost.setVisible(False)
+            self.addItem(ghost)
+            self._ghost[link_mesh.link] = ghost
+        self.reset_view()
+
+    def set_scene(self, scene: Scene | None) -> None:
+        for item in self._objects.values():
+            self.removeItem(item)
+        self._objects.clear()
+        if scene is None:
+            return
+        for obj in scene.objects:
+            # opaque: overlapping translucent faces of flat markers draw as streaks
+            item = _mesh_item(self._object_mesh(obj), (*obj.color_rgba[:3], 1.0))
+            item.setTransform(transform3d(obj.pose()))
+            self.addItem(item)
+            self._objects[obj.name] = item
+
+    @staticmethod
+    def _object_mesh(obj: SceneObject) -> TriMesh:
+        if obj.role == "target":
+            # a flat disc just above the table so the grid does not hide it
+            return disc_mesh(obj.size_m[0]).transformed(_translation((0.0, 0.0, 0.001)))
+        return box_mesh(obj.size_m)
+
+    @property
+    def link_names(self) -> list[str]:
+        return list(self._links)
+
+    # -- per-frame updates -----------------------------------------------------------------
+    def set_link_poses(self, poses: dict[str, FloatArray]) -> None:
+        """Move every link by its T_link_to_base."""
+        for name, T in poses.items():
+            item = self._links.get(name)
+            if item is not None:
+                item.setTransform(transform3d(T))
+        self.frames_drawn += 1
+
+    def set_object_poses(self, poses: dict[str, FloatArray]) -> None:
+        """T_object_to_base of movable scene objects (the cube while it is carried)."""
+        for name, T in poses.items():
+            item = self._objects.get(name)
+            if item is not None:
+                item.setTransform(transform3d(T))
+
+    def set_ghost_poses(self, poses: dict[str, FloatArray] | None) -> None:
+        """The commanded target as a translucent arm; None hides it."""
+        for name, item in self._ghost.items():
+            if poses is None or name not in poses:
+                item.setVisible(False)
+            else:
+                item.setTransform(transform3d(poses[name]))
+                item.setVisible(True)
+
+    def set_path(self, points_m: FloatArray | None) -> None:
+        """The end-effector path of the selected demonstration, (n, 3) in the base frame."""
+        if self._path_item is not None:
+            self.removeItem(self._path_item)
+            self._path_item = None
+        if points_m is None or len(points_m) < 2:
+            return
+        self._path_item = gl.GLLinePlotItem(pos=np.asarray(points_m, dtype=np.float32), color=PATH_RGBA,
+                                            width=2.0, antialias=True, mode="line_strip")
+        self.addItem(self._path_item)
+
+    def set_grasp(self, T_grasp_to_base: FloatArray | None, radius_m: float = 0.012) -> None:
+        """Highlight the recommended grasp point; None removes it."""
+        if self._grasp_item is not None:
+            self.removeItem(self._grasp_item)
+            self._grasp_item = None
+        if T_grasp_to_base is None:
+            return
+        self._grasp_item = _mesh_item(sphere_mesh(radius_m), GRASP_RGBA, translucent=True)
+        self._grasp_item.setTransform(transform3d(T_grasp_to_base))
+        self.addItem(self._grasp_item)
+
+    # -- camera ----------------------------------------------------------------------------
+    def reset_view(self) -> None:
+        """Look at the workspace from the front-left, a little above the table."""
+        reach = 0.35
+        centre_height = 0.2
+        if self._profile is not None and self._profile.dof > 5:
+            reach, centre_height = 0.9, 0.45   # a Panda-sized arm stands about 1 m tall
+        self.setCameraPosition(pos=QtGui.QVector3D(reach * 0.4, 0.0, reach * centre_height),
+                               distance=reach * 2.0, elevation=30, azimuth=-40)
+        self._grid.setSize(reach * 3.0, reach * 3.0)
+        self._grid.setSpacing(0.05 if reach < 0.5 else 0.1, 0.05 if reach < 0.5 else 0.1)
+
+    def grab_image(self) -> QtGui.QImage:
+        """The rendered view (QWidget.grab may leave GL areas black)."""
+        return self.grabFramebuffer()
+
+
+def _translation(xyz: tuple[float, float, float]) -> FloatArray:
+    T = np.eye(4)
+    T[:3, 3] = xyz
+    return T

@@ -1,0 +1,55 @@
+"""The main window opens under Xvfb and renders the simulated PX100 in its scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pytestqt")
+
+from handteach.gui.main_window import MainWindow  # noqa: E402
+
+
+def _rgb(image) -> np.ndarray:
+    from PySide6 import QtGui
+
+    image = image.convertToFormat(QtGui.QImage.Format.Format_RGB888)
+    buffer = np.frombuffer(image.constBits(), dtype=np.uint8)
+    # rows may be padded to 4 bytes
+    return buffer.reshape(image.height(), image.bytesPerLine())[:, : image.width() * 3].reshape(
+        image.height(), image.width(), 3).copy()
+
+
+def test_first_window_renders_the_arm_at_home(qtbot) -> None:
+    window = MainWindow(robot="px100")
+    qtbot.addWidget(window)
+    window.resize(900, 600)
+    window.show()
+    qtbot.waitExposed(window)
+    latest = {}
+    window.device_worker.snapshot.connect(lambda s: latest.__setitem__("s", s))
+    home = window.profile.home_rad
+    # the arm starts at its sleep pose and is sent home once connected
+    qtbot.waitUntil(lambda: "s" in latest and np.max(np.abs(latest["s"].state.q_rad - home)) < 2e-2,
+                    timeout=15000)
+    assert set(window.robot_view.link_names) >= {"base_link", "upper_arm_link", "forearm_link", "gripper_link"}
+    qtbot.wait(200)  # let the view draw the last poses
+    with_arm = _rgb(window.grab_window())
+    assert with_arm.std() > 10, "the window is blank"
+
+    # the same view without the arm: the arm's pixels are what differs
+    view = window.robot_view
+    for item in view._links.values():
+        item.setVisible(False)
+    view.update()
+    qtbot.wait(100)
+    without_arm = _rgb(window.grab_window())
+    changed = np.any(np.abs(with_arm.astype(int) - without_arm.astype(int)) > 30, axis=2)
+    assert changed.sum() > 2000, "the arm is not drawn"
+    # and those pixels lie inside the 3D pane
+    top_left = view.mapTo(window, view.rect().topLeft())
+    rows, cols = np.nonzero(changed)
+    assert rows.min() >= top_left.y() and cols.min() >= top_left.x()
+    assert rows.max() < top_left.y() + view.height() and cols.max() < top_left.x() + view.width()
+    window.close()
+    assert not window.device_worker._thread.isRunning()
