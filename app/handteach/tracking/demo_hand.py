@@ -1,0 +1,293 @@
+"""The built-in synthetic hand: a scripted hand motion, as landmarks and as a drawn frame.
+
+The script is a list of keyframes in the Seed-B feature space (hand centre, depth proxy
+prof, pinch, activation pose). The hand is a fixed skeleton in metres, seen by a scaled
+orthographic camera: image pixels = centre + scale * world xy, with the scale chosen so that
+|P9 − P0| equals the keyframe's prof. Its features are therefore exactly the scripted ones,
+and ``demo_script_from_joint_targets`` can act out any Seed-B joint motion through the
+inverse mapping. It lets the app do something useful on a machine with no camera.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handteach.core.features import palm_center_px
+from handteach.core.hand import HAND_CONNECTIONS, NUM_LANDMARKS, HandObservation, Landmark
+from handteach.core.joint_mapping import SeedBConfig, SeedBMapping
+
+FloatArray = NDArray[np.float64]
+BGRImage = NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
+class DemoKeyframe:
+    center_px: tuple[float, float]   # palm centre in the image [px]
+    prof_px: float                   # |P9 − P0| [px]
+    pinch_closed: bool = False
+    active: bool = True              # activation pose (fingers up) or a fist
+    visible: bool = True             # False: the hand leaves the view (tests of hand loss)
+    move_s: float = 1.0              # time to get here from the previous keyframe
+    hold_s: float = 0.5              # time to stay here
+
+
+@dataclass(frozen=True)
+class JointTarget:
+    """One pose of a Seed-B motion to act out: arm joints and the gripper."""
+
+    q_rad: tuple[float, ...] | FloatArray
+    gripper_closed: bool = False
+    move_s: float = 1.0
+    hold_s: float = 0.5
+    active: bool = True
+
+
+# -- the hand skeleton ----------------------------------------------------------------------
+# Axes as MediaPipe's: x right, y down, z away from the camera (negative = nearer). A right
+# hand, palm to the camera, fingers up. Lengths of an adult hand [m].
+_FINGERS: dict[str, tuple[tuple[Landmark, Landmark, Landmark, Landmark], tuple[float, float], tuple[float, ...]]] = {
+    # name: (MCP, PIP, DIP, TIP), MCP position (x, y) relative to the wrist, segment lengths
+    "index": ((Landmark.INDEX_MCP, Landmark.INDEX_PIP, Landmark.INDEX_DIP, Landmark.INDEX_TIP),
+              (-0.025, -0.088), (0.040, 0.024, 0.020)),
+    "middle": ((Landmark.MIDDLE_MCP, Landmark.MIDDLE_PIP, Landmark.MIDDLE_DIP, Landmark.MIDDLE_TIP),
+               (0.0, -0.092), (0.045, 0.027, 0.021)),
+    "ring": ((Landmark.RING_MCP, Landmark.RING_PIP, Landmark.RING_DIP, Landmark.RING_TIP),
+             (0.021, -0.086), (0.042, 0.026, 0.020)),
+    "pinky": ((Landmark.PINKY_MCP, Landmark.PINKY_PIP, Landmark.PINKY_DIP, Landmark.PINKY_TIP),
+              (0.039, -0.075), (0.033, 0.020, 0.018)),
+}
+_FULL_CURL_RAD = (math.radians(85), math.radians(100), math.radians(70))  # per joint, a fist
+_SPREAD_RAD = {"index": -0.10, "middle": 0.0, "ring": 0.08, "pinky": 0.18}
+_OPEN_CURL = 0.08
+_INDEX_PINCH_CURL = 0.45
+
+
+def _finger_points(mcp_xy: tuple[float, float], lengths: Sequence[float], curl: float, spread_rad: float) -> FloatArray:
+    points = [np.array([mcp_xy[0], mcp_xy[1], 0.0])]
+    angle = 0.0
+    for length, full in zip(lengths, _FULL_CURL_RAD, strict=True):
+        angle += curl * full
+        # straight up when angle = 0; curling turns the segment towards the camera, then down
+        direction = np.array([math.sin(spread_rad) * math.cos(angle), -math.cos(spread_rad) * math.cos(angle),
+                              -math.sin(angle)])
+        points.append(points[-1] + length * direction)
+    return np.array(points)
+
+
+def hand_skeleton_m(pinch: float, activation: float) -> FloatArray:
+    """(21, 3) landmarks [m], origin at the palm centre. pinch, activation in [0, 1]."""
+    pinch = float(np.clip(pinch, 0.0, 1.0))
+    activation = float(np.clip(activation, 0.0, 1.0))
+    p = np.zeros((NUM_LANDMARKS, 3))
+    p[Landmark.WRIST] = (0.0, 0.0, 0.0)
+    other_curl = _OPEN_CURL + (1.0 - activation) * (1.0 - _OPEN_CURL)
+    for name, (ids, mcp_xy, lengths) in _FINGERS.items():
+        curl = _OPEN_CURL + pinch * (_INDEX_PINCH_CURL - _OPEN_CURL) if name == "index" else other_curl
+        p[list(ids)] = _finger_points(mcp_xy, lengths, curl, _SPREAD_RAD[name])
+    # thumb: open to the side, or its tip on the index tip
+    p[Landmark.THUMB_CMC] = (-0.022, -0.022, -0.005)
+    p[Landmark.THUMB_MCP] = (-0.045, -0.040, -0.012)
+    open_ip, open_tip = np.array([-0.062, -0.060, -0.016]), np.array([-0.075, -0.078, -0.018])
+    pinch_tip = p[Landmark.INDEX_TIP] + np.array([-0.004, 0.003, 0.002])
+    pinch_ip = 0.5 * (p[Landmark.THUMB_MCP] + pinch_tip) + np.array([-0.012, 0.004, -0.004])
+    p[Landmark.THUMB_IP] = (1.0 - pinch) * open_ip + pinch * pinch_ip
+    p[Landmark.THUMB_TIP] = (1.0 - pinch) * open_tip + pinch * pinch_tip
+    center = palm_center_px(p)   # mean of the palm points (works on any units)
+    p[:, :2] -= center
+    return p
+
+
+def _prof_m(skeleton_m: FloatArray) -> float:
+    return float(np.linalg.norm(skeleton_m[Landmark.MIDDLE_MCP] - skeleton_m[Landmark.WRIST]))
+
+
+def _smoothstep(t: float) -> float:
+    t = float(np.clip(t, 0.0, 1.0))
+    return t * t * (3.0 - 2.0 * t)
+
+
+@dataclass(frozen=True)
+class DemoHandState:
+    center_px: FloatArray
+    prof_px: float
+    pinch: float          # 0 open .. 1 closed
+    activation: float     # 0 fist .. 1 fingers up
+    visible: bool
+
+
+class DemoHand:
+    """Plays a script; gives the hand's landmarks and a drawn frame at any script time."""
+
+    def __init__(self, script: Sequence[DemoKeyframe] | None = None, image_size: tuple[int, int] = (640, 480),
+                 handedness: str = "Right") -> None:
+        self.script = list(script) if script is not None else default_demo_script(image_size=image_size)
+        if not self.script:
+            raise ValueError("a demo script needs at least one keyframe")
+        self.image_size = image_size
+        self.handedness = handedness
+        # start time of each keyframe's move and of its hold
+        self._starts: list[tuple[float, float]] = []
+        t = 0.0
+        for i, key in enumerate(self.script):
+            move = key.move_s if i > 0 else 0.0
+            self._starts.append((t, t + move))
+            t += move + key.hold_s
+        self.duration_s = t
+
+    def state_at(self, t_s: float) -> DemoHandState:
+        keys = self.script
+        index = 0
+        for i, (start, _) in enumerate(self._starts):
+            if t_s >= start:
+                index = i
+        key = keys[index]
+        start, hold_start = self._starts[index]
+        prev = keys[index - 1] if index > 0 else key
+        u = _smoothstep((t_s - start) / (hold_start - start)) if hold_start > start else 1.0
+        a = np.array([*prev.center_px, prev.prof_px, float(prev.pinch_closed), float(prev.active)])
+        b = np.array([*key.center_px, key.prof_px, float(key.pinch_closed), float(key.active)])
+        v = (1.0 - u) * a + u * b
+        visible = key.visible if u >= 0.5 else prev.visible
+        return DemoHandState(v[:2], float(v[2]), float(v[3]), float(v[4]), visible)
+
+    def landmarks_at(self, t_s: float) -> tuple[FloatArray, FloatArray] | None:
+        """(image_px (21, 3), world_m (21, 3)), or None where the hand is out of view."""
+        s = self.state_at(t_s)
+        if not s.visible:
+            return None
+        world_m = hand_skeleton_m(s.pinch, s.activation)
+        scale_px_per_m = s.prof_px / _prof_m(world_m)
+        image_px = world_m * scale_px_per_m
+        image_px[:, :2] += s.center_px
+        return image_px, world_m
+
+    def observation_at(self, t_s: float, capture_time_s: float, frame_index: int = -1) -> HandObservation | None:
+        landmarks = self.landmarks_at(t_s)
+        if landmarks is None:
+            return None
+        image_px, world_m = landmarks
+        return HandObservation(image_px, world_m, self.handedness, 1.0, capture_time_s, self.image_size, frame_index)
+
+    def render(self, observation: HandObservation | None) -> BGRImage:
+        """A preview frame: the hand's skeleton on a plain background."""
+        import cv2
+
+        w, h = self.image_size
+        image = np.full((h, w, 3), (58, 52, 46), dtype=np.uint8)
+        cv2.putText(image, "demo hand", (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (200, 200, 200), 1, cv2.LINE_AA)
+        if observation is None:
+            return image
+        pts = np.round(observation.image_px[:, :2]).astype(int)
+        for a, b in HAND_CONNECTIONS:
+            cv2.line(image, tuple(pts[a]), tuple(pts[b]), (220, 220, 220), 2, cv2.LINE_AA)
+        for i, (x, y) in enumerate(pts):
+            tip = i in (Landmark.THUMB_TIP, Landmark.INDEX_TIP)
+            cv2.circle(image, (int(x), int(y)), 5 if tip else 4, (60, 90, 230) if tip else (80, 200, 120), -1,
+                       cv2.LINE_AA)
+        return image
+
+
+# -- scripts --------------------------------------------------------------------------------
+def demo_script_from_joint_targets(
+    targets: Sequence[JointTarget],
+    config: SeedBConfig | None = None,
+    image_size: tuple[int, int] | None = None,
+    lead_in_s: float = 1.0,
+) -> list[DemoKeyframe]:
+    """A script whose hand, mapped by Seed B, commands the given joint poses.
+
+    The inverse of :class:`SeedBMapping`: each target's waist, shoulder and elbow become the
+    hand centre and prof that map onto them (wrist_angle is fixed by the mapping and not
+    acted out). A lead-in shows the first pose as a fist for ``lead_in_s`` so the arm starts
+    moving only when the fingers come up.
+    """
+    mapping = SeedBMapping(config)
+    size = image_size or mapping.config.image_size
+    keys: list[DemoKeyframe] = []
+    for target in targets:
+        center, prof = mapping.features_for_joints(np.asarray(target.q_rad, dtype=float), size)
+        keys.append(DemoKeyframe((float(center[0]), float(center[1])), prof, target.gripper_closed,
+                                 target.active, True, target.move_s, target.hold_s))
+    if keys and lead_in_s > 0:
+        first = keys[0]
+        keys.insert(0, DemoKeyframe(first.center_px, first.prof_px, False, False, True, 0.0, lead_in_s))
+        keys[1] = DemoKeyframe(first.center_px, first.prof_px, first.pinch_closed, first.active, True,
+                               max(first.move_s, 0.5), first.hold_s)
+    return keys
+
+
+def solve_wrist_fixed(model: object, target_position_m: FloatArray, q_start_rad: FloatArray,
+                      wrist_angle_rad: float = 0.0) -> tuple[FloatArray, float]:
+    """Joint pose with the wrist at a fixed angle that reaches a position (Seed B's wrist is 0).
+
+    Starts from solve_ik's answer, then runs damped least squares on waist, shoulder and
+    elbow alone (three joints for three coordinates) with the wrist held; returns (q, error [m]).
+    """
+    from handteach.core.ik import solve_ik
+    from handteach.core.kinematics import RobotModel
+
+    assert isinstance(model, RobotModel)
+    target = np.asarray(target_position_m, dtype=float)
+    q, _ = solve_ik(model, target, q_start_rad)
+    q = q.copy()
+    q[3] = wrist_angle_rad
+    for _ in range(200):
+        residual = target - model.frame_position(q)
+        if np.linalg.norm(residual) < 1e-7:
+            break
+        J = model.frame_jacobian(q)[:3, :3]
+        dq = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(3), residual)
+        q[:3] = np.clip(q[:3] + dq, model.lower_rad[:3], model.upper_rad[:3])
+    return q, float(np.linalg.norm(model.frame_position(q) - target))
+
+
+def seed_b_pick_and_place_targets() -> list[JointTarget]:
+    """Joint poses of a pick-and-place in the Seed-B scene (cube on the platform → destination)."""
+    from handteach.core.kinematics import RobotModel
+    from handteach.core.robot_profile import load_profile
+    from handteach.core.scene import load_scene
+
+    profile = load_profile("px100")
+    model = RobotModel(profile)
+    scene = load_scene("seed_b")
+    cube = scene.get("cube")
+    target = scene.target
+    assert target is not None
+    cube_m = np.asarray(cube.position_m, dtype=float)
+    half_m = 0.5 * float(cube.size_m[2])
+    place_m = np.array([target.position_m[0], target.position_m[1], half_m + 0.003])
+
+    def toward_base(p: FloatArray, back_m: float, up_m: float) -> FloatArray:
+        radial = np.array([p[0], p[1], 0.0]) / np.hypot(p[0], p[1])
+        return p - back_m * radial + np.array([0.0, 0.0, up_m])
+
+    q = np.array([float(np.arctan2(cube_m[1], cube_m[0])), 0.0, 0.0, 0.0])
+    poses: list[FloatArray] = []
+    for position in (toward_base(cube_m, 0.03, 0.05), cube_m, cube_m + [0, 0, 0.06],
+                     place_m + [0, 0, 0.07], place_m, toward_base(place_m, 0.03, 0.07)):
+        q, error_m = solve_wrist_fixed(model, position, q)
+        if error_m > 1e-3:
+            raise RuntimeError(f"the Seed-B arm cannot reach {position} with its wrist fixed ({error_m:.3f} m off)")
+        poses.append(q)
+    pre, grasp, lift, above, place, retreat = poses
+    return [
+        JointTarget(tuple(pre), False, 1.0, 2.0),       # reach the approach pose from wherever the arm is
+        JointTarget(tuple(grasp), False, 1.5, 1.0),     # slide the open fingers around the cube
+        JointTarget(tuple(grasp), True, 0.4, 1.0),      # pinch: the gripper closes on the cube
+        JointTarget(tuple(lift), True, 1.2, 0.5),
+        JointTarget(tuple(above), True, 2.0, 0.5),
+        JointTarget(tuple(place), True, 1.2, 1.0),
+        JointTarget(tuple(place), False, 0.4, 1.0),     # release
+        JointTarget(tuple(retreat), False, 1.0, 0.5),
+        JointTarget(tuple(retreat), False, 0.5, 1.0, active=False),  # fist: control off
+    ]
+
+
+def default_demo_script(image_size: tuple[int, int] = (640, 480)) -> list[DemoKeyframe]:
+    """The demo hand's default act: Seed B's pick-and-place."""
+    return demo_script_from_joint_targets(seed_b_pick_and_place_targets(), image_size=image_size)

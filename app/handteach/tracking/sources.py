@@ -1,0 +1,321 @@
+"""Frame sources: a webcam, a video file, a still image, or the built-in demo hand.
+
+Every source is opened explicitly (never at import), reads one frame at a time from the
+thread that owns it, and closes cleanly. A camera that is missing or unplugged raises
+:class:`SourceError` with a message for the operator, never a bare OpenCV failure.
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handteach.core.hand import HandObservation
+
+BGRImage = NDArray[np.uint8]
+
+IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff"}
+
+
+class SourceError(RuntimeError):
+    """A source cannot deliver frames (camera missing or unplugged, unreadable file)."""
+
+
+@dataclass(frozen=True)
+class Frame:
+    image: BGRImage                  # (h, w, 3) BGR, as OpenCV delivers
+    capture_time_s: float            # time.monotonic() when the frame was captured
+    index: int                       # 0, 1, 2, ... within its source
+    # Landmarks known without tracking (the demo hand): the tracker passes them on as they are.
+    observation: HandObservation | None = None
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) [px]."""
+        return int(self.image.shape[1]), int(self.image.shape[0])
+
+
+class FrameSource(ABC):
+    """A stream of frames. ``read()`` returns None at the end of a finite stream."""
+
+    name: str = "source"
+    fps: float | None = None        # nominal frame rate, if the source has one
+    # True: frames carry their landmarks (no tracker needed)
+    provides_landmarks: bool = False
+
+    @abstractmethod
+    def open(self) -> None: ...
+
+    @abstractmethod
+    def read(self) -> Frame | None: ...
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    @property
+    @abstractmethod
+    def is_open(self) -> bool: ...
+
+    def __enter__(self) -> FrameSource:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __iter__(self) -> Iterator[Frame]:
+        while True:
+            frame = self.read()
+            if frame is None:
+                return
+            yield frame
+
+
+def _resize(image: BGRImage, size: tuple[int, int] | None) -> BGRImage:
+    if size is None or (image.shape[1], image.shape[0]) == tuple(size):
+        return image
+    import cv2
+
+    return np.asarray(cv2.resize(image, tuple(size), interpolation=cv2.INTER_AREA), dtype=np.uint8)
+
+
+class WebcamSource(FrameSource):
+    """A camera by OpenCV index."""
+
+    def __init__(self, index: int = 0, size: tuple[int, int] | None = None) -> None:
+        self.index = index
+        self.size = size
+        self.name = f"webcam:{index}"
+        self._capture: Any = None
+        self._count = 0
+
+    def open(self) -> None:
+        import cv2
+
+        capture = cv2.VideoCapture(self.index)
+        if not capture.isOpened():
+            capture.release()
+            raise SourceError(f"camera {self.index} could not be opened: is a camera connected, "
+                              "and not in use by another program?")
+        if self.size is not None:
+            capture.set(cv2.CAP_PROP_FRAME_WIDTH, self.size[0])
+            capture.set(cv2.CAP_PROP_FRAME_HEIGHT, self.size[1])
+        fps = float(capture.get(cv2.CAP_PROP_FPS) or 0.0)
+        self.fps = fps if fps > 0 else None
+        self._capture = capture
+        self._count = 0
+
+    def read(self) -> Frame | None:
+        if self._capture is None:
+            raise SourceError(f"{self.name} is not open")
+        ok, image = self._capture.read()
+        t = time.monotonic()
+        if not ok or image is None:
+            raise SourceError(f"camera {self.index} stopped delivering frames (unplugged?)")
+        frame = Frame(_resize(image, self.size), t, self._count)
+        self._count += 1
+        return frame
+
+    def close(self) -> None:
+        if self._capture is not None:
+            self._capture.release()
+            self._capture = None
+
+    @property
+    def is_open(self) -> bool:
+        return self._capture is not None
+
+
+class VideoSource(FrameSource):
+    """A video file, paced at its own frame rate (like a camera) or as fast as it decodes."""
+
+    def __init__(self, path: str | Path, paced: bool = True, size: tuple[int, int] | None = None,
+                 loop: bool = False) -> None:
+        self.path = Path(path)
+        self.paced = paced
+        self.size = size
+        self.loop = loop
+        self.name = str(self.path.name)
+        self._capture: Any = None
+        self._count = 0
+        self._start_s = 0.0
+        self.frame_count = 0
+
+    def open(self) -> None:
+        import cv2
+
+        if not self.path.is_file():
+            raise SourceError(f"video file not found: {self.path}")
+        capture = cv2.VideoCapture(str(self.path))
+        if not capture.isOpened():
+            capture.release()
+            raise SourceError(f"cannot read video {self.path} (not a video, or an unsupported codec)")
+        fps = float(capture.get(cv2.CAP_PROP_FPS) or 0.0)
+        self.fps = fps if fps > 0 else 30.0
+        self.frame_count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        self._capture = capture
+        self._count = 0
+        self._start_s = time.monotonic()
+
+    def read(self) -> Frame | None:
+        if self._capture is None:
+            raise SourceError(f"{self.name} is not open")
+        if self.paced and self.fps:
+            # frame i is "captured" at start + i / fps, like a camera would deliver it
+            due = self._start_s + self._count / self.fps
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        ok, image = self._capture.read()
+        if not ok and self.loop and self._count > 0:
+            import cv2
+
+            self._capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
+            ok, image = self._capture.read()
+        if not ok or image is None:
+            return None
+        frame = Frame(_resize(image, self.size), time.monotonic(), self._count)
+        self._count += 1
+        return frame
+
+    def close(self) -> None:
+        if self._capture is not None:
+            self._capture.release()
+            self._capture = None
+
+    @property
+    def is_open(self) -> bool:
+        return self._capture is not None
+
+
+class ImageSource(FrameSource):
+    """A still image, delivered ``repeat`` times (a fresh capture time each)."""
+
+    def __init__(self, path: str | Path, repeat: int = 1, size: tuple[int, int] | None = None) -> None:
+        self.path = Path(path)
+        self.repeat = repeat
+        self.size = size
+        self.name = str(self.path.name)
+        self._image: BGRImage | None = None
+        self._count = 0
+
+    def open(self) -> None:
+        import cv2
+
+        if not self.path.is_file():
+            raise SourceError(f"image file not found: {self.path}")
+        image = cv2.imread(str(self.path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise SourceError(f"cannot read image {self.path}")
+        self._image = _resize(np.asarray(image, dtype=np.uint8), self.size)
+        self._count = 0
+
+    def read(self) -> Frame | None:
+        if self._image is None:
+            raise SourceError(f"{self.name} is not open")
+        if self._count >= self.repeat:
+            return None
+        frame = Frame(self._image.copy(), time.monotonic(), self._count)
+        self._count += 1
+        return frame
+
+    def close(self) -> None:
+        self._image = None
+
+    @property
+    def is_open(self) -> bool:
+        return self._image is not None
+
+
+class DemoSource(FrameSource):
+    """The built-in synthetic hand (see handteach.tracking.demo_hand).
+
+    Its frames carry the hand's landmarks, so the tracker passes them on without running
+    MediaPipe; the drawn image is the preview. Script time advances by 1/fps a frame whether
+    the source is paced or not, so a fast run acts out the same motion.
+    """
+
+    provides_landmarks = True
+
+    def __init__(self, script: Sequence[Any] | None = None, image_size: tuple[int, int] = (640, 480),
+                 fps: float = 30.0, paced: bool = True, loop: bool = False, render: bool = True) -> None:
+        self.image_size = image_size
+        self.fps: float = fps
+        self.paced = paced
+        self.loop = loop
+        self.render = render          # False: no preview image (benchmarks, tests), a blank frame
+        self.name = "demo"
+        self._script = script
+        self._hand: Any = None
+        self._count = 0
+        self._start_s = 0.0
+
+    @property
+    def hand(self) -> Any:
+        return self._hand
+
+    def open(self) -> None:
+        from handteach.tracking.demo_hand import DemoHand
+
+        self._hand = DemoHand(self._script, image_size=self.image_size)
+        self._count = 0
+        self._start_s = time.monotonic()
+
+    def read(self) -> Frame | None:
+        hand = self._hand
+        if hand is None:
+            raise SourceError("demo source is not open")
+        t_script = self._count / self.fps
+        if t_script > hand.duration_s:
+            if not self.loop:
+                return None
+            t_script %= hand.duration_s
+        if self.paced:
+            delay = self._start_s + self._count / self.fps - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        capture = time.monotonic()
+        observation = hand.observation_at(t_script, capture, self._count)
+        if self.render:
+            image = hand.render(observation)
+        else:
+            w, h = self.image_size
+            image = np.zeros((h, w, 3), dtype=np.uint8)
+        frame = Frame(image, capture, self._count, observation)
+        self._count += 1
+        return frame
+
+    def close(self) -> None:
+        self._hand = None
+
+    @property
+    def is_open(self) -> bool:
+        return self._hand is not None
+
+
+def open_source(spec: str, paced: bool = True, size: tuple[int, int] | None = None, **options: Any) -> FrameSource:
+    """Build (and open) a source: ``webcam:N``, ``demo``, or a video or image path."""
+    if spec == "demo":
+        source: FrameSource = DemoSource(paced=paced, image_size=size or (640, 480), **options)
+    elif spec.startswith("webcam:") or spec == "webcam":
+        index_text = spec.partition(":")[2] or "0"
+        if not index_text.isdigit():
+            raise SourceError(f"bad camera index in '{spec}' (use webcam:0, webcam:1, ...)")
+        source = WebcamSource(int(index_text), size=size)
+    else:
+        path = Path(spec)
+        if not path.exists():
+            raise SourceError(f"no such file: {spec} (a source is webcam:N, demo, or a video/image path)")
+        if path.suffix.lower() in IMAGE_SUFFIXES:
+            source = ImageSource(path, size=size, **options)
+        else:
+            source = VideoSource(path, paced=paced, size=size, **options)
+    source.open()
+    return source
