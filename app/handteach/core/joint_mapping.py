@@ -84,7 +84,9 @@ class SeedBMapping:
         return self._scaled[image_size]
 
     def reset(self, q_current_rad: FloatArray) -> None:
-        self.gripper_closed = False
+        # Nothing to forget: the mapping is absolute. The pinch state is kept on purpose: a
+        # hold with a cube in the gripper must not open it when the hand returns mid-hysteresis.
+        pass
 
     # -- the mapping itself ---------------------------------------------------------------
     def joints_for_features(self, features: HandFeatures) -> FloatArray:

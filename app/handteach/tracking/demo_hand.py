@@ -269,7 +269,7 @@ def seed_b_pick_and_place_targets() -> list[JointTarget]:
     q = np.array([float(np.arctan2(cube_m[1], cube_m[0])), 0.0, 0.0, 0.0])
     poses: list[FloatArray] = []
     for position in (toward_base(cube_m, 0.03, 0.05), cube_m, cube_m + [0, 0, 0.06],
-                     place_m + [0, 0, 0.07], place_m, toward_base(place_m, 0.03, 0.07)):
+                     place_m + [0, 0, 0.07], place_m, place_m + [0, 0, 0.07]):
         q, error_m = solve_wrist_fixed(model, position, q)
         if error_m > 1e-3:
             raise RuntimeError(f"the Seed-B arm cannot reach {position} with its wrist fixed ({error_m:.3f} m off)")

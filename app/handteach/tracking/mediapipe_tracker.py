@@ -1,0 +1,279 @@
+"""MediaPipe Hands (0.10.21, ``mp.solutions.hands``) as a tracker, and the thread that runs it.
+
+:class:`MediaPipeTracker` turns one frame into a :class:`HandObservation` (synchronous: for
+tests and benchmarks). :class:`TrackerThread` runs a source and the tracker on two worker
+threads joined by a one-slot mailbox: the tracker always works on the newest frame and a
+frame it had no time for is dropped and counted, so a slow machine lags by at most one frame
+instead of building up a queue.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
+
+import numpy as np
+
+from handteach.core.hand import NUM_LANDMARKS, HandObservation
+from handteach.tracking.sources import Frame, FrameSource, SourceError
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    model_complexity: int = 1            # the full landmark model: better fingertips than 0
+    max_num_hands: int = 1               # one operator hand drives the arm
+    min_detection_confidence: float = 0.5
+    min_tracking_confidence: float = 0.5
+    # video mode: the palm detector runs only when tracking is lost, which is what keeps a
+    # frame near 10 ms; still images set this to True
+    static_image_mode: bool = False
+
+
+class MediaPipeTracker:
+    """MediaPipe Hands; the model loads on first use. Thread-safe (one frame at a time)."""
+
+    def __init__(self, config: TrackerConfig | None = None) -> None:
+        self.config = config or TrackerConfig()
+        self._hands: Any = None
+        self._lock = threading.Lock()
+
+    def _ensure_model(self) -> Any:
+        if self._hands is None:
+            from mediapipe.python.solutions import hands as mp_hands
+
+            c = self.config
+            self._hands = mp_hands.Hands(
+                static_image_mode=c.static_image_mode, max_num_hands=c.max_num_hands,
+                model_complexity=c.model_complexity, min_detection_confidence=c.min_detection_confidence,
+                min_tracking_confidence=c.min_tracking_confidence,
+            )
+        return self._hands
+
+    def track(self, frame: Frame) -> HandObservation | None:
+        """The hand in this frame, or None. Frames carrying landmarks are passed through."""
+        if frame.observation is not None:
+            return frame.observation
+        return self.track_image(frame.image, frame.capture_time_s, frame.index)
+
+    def track_image(
+        self, image_bgr: np.ndarray, capture_time_s: float, frame_index: int = -1
+    ) -> HandObservation | None:
+        import cv2
+
+        h, w = image_bgr.shape[:2]
+        rgb = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB)
+        rgb.flags.writeable = False
+        with self._lock:
+            result = self._ensure_model().process(rgb)
+        if not result.multi_hand_landmarks:
+            return None
+        landmarks = result.multi_hand_landmarks[0].landmark
+        image_px = np.array([[p.x * w, p.y * h, p.z * w] for p in landmarks], dtype=float)
+        if result.multi_hand_world_landmarks:
+            world = result.multi_hand_world_landmarks[0].landmark
+            world_m = np.array([[p.x, p.y, p.z] for p in world], dtype=float)
+        else:
+            world_m = np.full((NUM_LANDMARKS, 3), np.nan)
+        handedness, score = "Unknown", 0.0
+        if result.multi_handedness:
+            category = result.multi_handedness[0].classification[0]
+            # MediaPipe assumes a mirrored (selfie) image: on a camera that is not mirrored a
+            # right hand reads "Left". Reported as MediaPipe gives it.
+            handedness, score = str(category.label), float(category.score)
+        return HandObservation(image_px, world_m, handedness, score, capture_time_s, (w, h), frame_index)
+
+    def close(self) -> None:
+        with self._lock:
+            if self._hands is not None:
+                self._hands.close()
+                self._hands = None
+
+    def __enter__(self) -> MediaPipeTracker:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Mailbox(Generic[T]):
+    """One slot. put() replaces what is there (and says so); take() waits for an item."""
+
+    def __init__(self) -> None:
+        self._item: T | None = None
+        self._has_item = False
+        self._closed = False
+        self._cond = threading.Condition()
+
+    def put(self, item: T) -> bool:
+        """Store item; True if it replaced one nobody had taken (a dropped frame)."""
+        with self._cond:
+            replaced = self._has_item
+            self._item, self._has_item = item, True
+            self._cond.notify_all()
+            return replaced
+
+    def put_when_empty(self, item: T, timeout_s: float | None = None) -> bool:
+        """Wait until the slot is free (lossless mode); False if closed or timed out."""
+        with self._cond:
+            if not self._cond.wait_for(lambda: not self._has_item or self._closed, timeout_s):
+                return False
+            if self._closed:
+                return False
+            self._item, self._has_item = item, True
+            self._cond.notify_all()
+            return True
+
+    def take(self, timeout_s: float | None = None) -> T | None:
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._has_item or self._closed, timeout_s):
+                return None
+            if not self._has_item:
+                return None
+            item, self._item, self._has_item = self._item, None, False
+            self._cond.notify_all()
+            return item
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    frame: Frame
+    observation: HandObservation | None
+    tracked_time_s: float                # time.monotonic() when tracking finished
+
+
+@dataclass
+class TrackerStats:
+    captured: int = 0
+    tracked: int = 0
+    detected: int = 0
+    dropped: int = 0                     # frames replaced in the mailbox before tracking
+
+
+class TrackerThread:
+    """Source → newest-frame mailbox → tracker, on two threads; results go to a callback.
+
+    ``on_result`` runs on the tracking thread (keep it short: the live control step is). With
+    ``lossless=True`` the source waits for the tracker instead of dropping frames (benchmarks
+    of throughput, offline processing of a file).
+    """
+
+    def __init__(self, source: FrameSource, tracker: MediaPipeTracker | None = None,
+                 on_result: Callable[[TrackResult], None] | None = None, lossless: bool = False,
+                 close_tracker: bool = True) -> None:
+        self.source = source
+        self.tracker = tracker or MediaPipeTracker()
+        self.on_result = on_result
+        self.lossless = lossless
+        self.close_tracker = close_tracker or tracker is None
+        self.stats = TrackerStats()
+        self.error: str | None = None
+        self.finished = threading.Event()       # the source ended (or failed) and all is tracked
+        self._mailbox: Mailbox[Frame] = Mailbox()
+        self._stop = threading.Event()
+        self._latest: TrackResult | None = None
+        self._lock = threading.Lock()
+        self._capture_thread: threading.Thread | None = None
+        self._track_thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        if self._capture_thread is not None:
+            raise RuntimeError("tracker thread already started")
+        self._capture_thread = threading.Thread(target=self._capture_loop, name="handteach-capture", daemon=True)
+        self._track_thread = threading.Thread(target=self._track_loop, name="handteach-tracker", daemon=True)
+        self._track_thread.start()
+        self._capture_thread.start()
+
+    def latest(self) -> TrackResult | None:
+        with self._lock:
+            return self._latest
+
+    @property
+    def running(self) -> bool:
+        return any(t is not None and t.is_alive() for t in (self._capture_thread, self._track_thread))
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Wait for the end of a finite source; True if it ended."""
+        return self.finished.wait(timeout_s)
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop both threads, release the source (and the tracker if it owns it)."""
+        self._stop.set()
+        self._mailbox.close()
+        for thread in (self._capture_thread, self._track_thread):
+            if thread is not None:
+                thread.join(timeout_s)
+        if self._capture_thread is None:   # never started: still release what we hold
+            self.source.close()
+        if self.close_tracker:
+            self.tracker.close()
+
+    def __enter__(self) -> TrackerThread:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # -- threads ------------------------------------------------------------------------
+    def _capture_loop(self) -> None:
+        try:
+            if not self.source.is_open:
+                self.source.open()
+            while not self._stop.is_set():
+                frame = self.source.read()
+                if frame is None:
+                    break
+                self.stats.captured += 1
+                if self.lossless:
+                    while not self._stop.is_set() and not self._mailbox.put_when_empty(frame, 0.1):
+                        if self._mailbox.closed:
+                            break
+                elif self._mailbox.put(frame):
+                    self.stats.dropped += 1
+        except SourceError as exc:
+            self.error = str(exc)
+        except Exception as exc:  # a broken source must report, not vanish
+            self.error = f"{self.source.name}: {exc}"
+        finally:
+            self.source.close()
+            self._mailbox.close()
+
+    def _track_loop(self) -> None:
+        try:
+            while True:
+                frame = self._mailbox.take(0.1)
+                if frame is None:
+                    if self._mailbox.closed or self._stop.is_set():
+                        break
+                    continue
+                if self._stop.is_set():
+                    break
+                observation = self.tracker.track(frame)
+                result = TrackResult(frame, observation, time.monotonic())
+                self.stats.tracked += 1
+                if observation is not None:
+                    self.stats.detected += 1
+                with self._lock:
+                    self._latest = result
+                if self.on_result is not None:
+                    self.on_result(result)
+        except Exception as exc:
+            self.error = f"tracker: {exc}"
+            self._stop.set()
+            self._mailbox.close()
+        finally:
+            self.finished.set()
