@@ -1,0 +1,111 @@
+"""The default retargeting problem of an arm: which tasks and limits, with which weights."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from handteach.core.kinematics import RobotModel
+from handteach.core.retarget.collision_limit import CollisionLimit
+from handteach.core.retarget.joint_limits import AccelerationLimit, PositionLimit, VelocityLimit
+from handteach.core.retarget.limit import Limit
+from handteach.core.retarget.orientation_task import FrameOrientationTask
+from handteach.core.retarget.pitch_task import ToolPitchTask, pitch_of
+from handteach.core.retarget.position_task import FramePositionTask
+from handteach.core.retarget.posture_task import PostureTask
+from handteach.core.retarget.smoothness_task import SmoothnessTask
+from handteach.core.retarget.solver import RetargetSolver, SingularityDamping, StepResult
+from handteach.core.retarget.task import FloatArray, Task, require_finite
+from handteach.core.scene import Scene
+
+
+@dataclass(frozen=True)
+class RetargetConfig:
+    position_cost: float = 1.0          # [1/m]: the tracked quantity
+    orientation_cost: float = 0.2       # [1/rad]: 1 rad weighs like 20 cm; the hand's angle is noisier
+    pitch_cost: float = 0.2             # [1/rad]: the 4-joint arm's single angle
+    posture_cost: float = 1e-3          # [1/rad]: only settles redundancy (the Panda's 7th joint)
+    smoothness_cost: float = 0.05       # [1/rad]: damps step-to-step changes of velocity
+    lm_damping: float = 1e-3            # Levenberg-Marquardt: big errors take cautious steps
+    margin_rad: float = 0.02            # kept from every joint limit
+    dt_s: float = 1.0 / 30.0            # control period: one camera frame
+    collision: bool = True
+    clearance_m: float = 0.02           # delta between links and scene objects
+    influence_m: float = 0.08           # pairs farther apart than this add no row
+    collision_damping_per_s: float = 6.0
+    singularity: SingularityDamping = SingularityDamping()
+
+
+class Retargeter:
+    """End-effector pose targets in, joint commands within limits out, one QP per period.
+
+    Arms with at least 6 joints track all 6 pose coordinates; smaller arms (the 4-joint
+    PX100) track position and the tool's pitch.
+    """
+
+    def __init__(self, robot: RobotModel, scene: Scene | None = None,
+                 config: RetargetConfig | None = None) -> None:
+        self.robot = robot
+        self.config = cfg = config or RetargetConfig()
+        profile = robot.profile
+        self.full_pose = robot.dof >= 6
+        ee = profile.ee_frame
+        self.position_task = FramePositionTask(ee, cfg.position_cost, lm_damping=cfg.lm_damping)
+        self.orientation_task: FrameOrientationTask | None = None
+        self.pitch_task: ToolPitchTask | None = None
+        primary: list[Task] = [self.position_task]
+        if self.full_pose:
+            self.orientation_task = FrameOrientationTask(ee, cfg.orientation_cost, lm_damping=cfg.lm_damping)
+            primary.append(self.orientation_task)
+        else:
+            self.pitch_task = ToolPitchTask(ee, approach_axis=self.approach_axis, cost=cfg.pitch_cost,
+                                            lm_damping=cfg.lm_damping)
+            primary.append(self.pitch_task)
+        self.posture_task = PostureTask(profile.home_rad, cfg.posture_cost)
+        self.smoothness_task = SmoothnessTask(cfg.smoothness_cost)
+        tasks: list[Task] = [*primary, self.posture_task, self.smoothness_task]
+        limits: list[Limit] = [
+            PositionLimit(profile.lower_rad, profile.upper_rad, cfg.margin_rad,
+                          braking_rad_s2=profile.acceleration_rad_s2),
+            VelocityLimit(profile.velocity_rad_s),
+            AccelerationLimit(profile.acceleration_rad_s2),
+        ]
+        self.collision: CollisionLimit | None = None
+        if cfg.collision:
+            self.collision = CollisionLimit(robot, scene, cfg.clearance_m, cfg.influence_m,
+                                            cfg.collision_damping_per_s)
+        self.solver = RetargetSolver(robot, tasks, limits, self.collision, primary, cfg.singularity, cfg.dt_s)
+        self.reset(profile.sleep_rad)
+
+    @property
+    def approach_axis(self) -> int:
+        """The end-effector axis that points out of the gripper: z (Panda) or x (Interbotix)."""
+        return 2 if self.full_pose else 0
+
+    @property
+    def q_rad(self) -> FloatArray:
+        return self.solver.q_rad
+
+    def reset(self, q_rad: FloatArray) -> None:
+        """Start the command stream at q (at rest) and aim at where the arm already is."""
+        self.solver.reset(q_rad)
+        self.set_target(self.robot.frame_pose(self.solver.q_rad))
+
+    def ee_pose(self, q_rad: FloatArray | None = None) -> FloatArray:
+        return self.robot.frame_pose(self.solver.q_rad if q_rad is None else q_rad)
+
+    def set_target(self, T_target_to_base: FloatArray) -> None:
+        """A 4x4 end-effector pose target; NaN/inf raise ValueError and change nothing."""
+        T = require_finite("target pose", T_target_to_base).reshape(4, 4)
+        R = T[:3, :3]
+        if abs(np.linalg.det(R) - 1.0) > 1e-3:
+            raise ValueError("target pose rotation must be a rotation matrix")
+        self.position_task.set_target(T[:3, 3])
+        if self.orientation_task is not None:
+            self.orientation_task.set_target(R)
+        if self.pitch_task is not None:
+            self.pitch_task.set_target(pitch_of(R, self.approach_axis))
+
+    def step(self, dt_s: float | None = None) -> StepResult:
+        return self.solver.step(dt_s)
