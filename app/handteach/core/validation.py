@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from handteach.core.demo_store import DemoLibrary, read_demonstration
-from handteach.core.demonstration import Demonstration, DemoInfo
+from handteach.core.demonstration import DemoInfo, Demonstration
 from handteach.core.playback import PlaybackEvent, PlaybackOptions, Player, waypoint_indices
 from handteach.core.robot_profile import RobotProfile, load_profile
 from handteach.core.scene import Scene, load_scene
@@ -228,7 +228,9 @@ def record_demonstration(profile: RobotProfile, scene: Scene, folder: Path, fps:
                                  "pinch_threshold_px": c.pinch_threshold_px})
 
     teach = TeachMachine(make_info, lambda info, on_error: library.create_writer(info, stem, on_error=on_error))
-    with SimDevice(profile, scene=scene) as live_arm:
+    live_arm = SimDevice(profile, scene=scene)
+    live_arm.connect()
+    try:
         controller = LiveController(live_arm, mapping, clock=lambda: live_arm.sim_time_s)
         controller.add_observer(teach.on_command)
         if not teach.press("R").accepted:
@@ -244,6 +246,8 @@ def record_demonstration(profile: RobotProfile, scene: Scene, folder: Path, fps:
             live_arm.advance(1.0 / fps)
         teach.press("R")
         sim_s = live_arm.sim_time_s
+    finally:
+        live_arm.disconnect()
     if teach.state is not TeachState.IDLE or teach.last_path is None:
         raise RuntimeError("the recording did not end")
     writer_path = teach.last_path
@@ -325,7 +329,9 @@ def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, c
     cube = scene.get("cube")
     home_m = np.asarray(cube.position_m, dtype=float)
     results: list[CycleResult] = []
-    with SimDevice(profile, scene=scene) as arm:
+    arm = SimDevice(profile, scene=scene)
+    arm.connect()
+    try:
         judge = _CycleJudge(arm, scene)
         player = Player(arm, options)
 
@@ -350,6 +356,8 @@ def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, c
         if outcome.failed:
             raise RuntimeError(f"playback failed: {outcome.failed}")
         sim_s = arm.sim_time_s
+    finally:
+        arm.disconnect()
     return results, sim_s
 
 
