@@ -7,6 +7,7 @@ import pytest
 
 pytest.importorskip("pytestqt")
 
+from handteach.core.robot_profile import load_profile  # noqa: E402
 from handteach.gui.main_window import MainWindow  # noqa: E402
 
 
@@ -28,7 +29,7 @@ def test_first_window_renders_the_arm_at_home(qtbot) -> None:
     qtbot.waitExposed(window)
     latest = {}
     window.device_worker.snapshot.connect(lambda s: latest.__setitem__("s", s))
-    home = window.profile.home_rad
+    home = load_profile("px100").home_rad
     # the arm starts at its sleep pose and is sent home once connected
     qtbot.waitUntil(lambda: "s" in latest and np.max(np.abs(latest["s"].state.q_rad - home)) < 2e-2,
                     timeout=15000)
@@ -44,12 +45,13 @@ def test_first_window_renders_the_arm_at_home(qtbot) -> None:
     view.update()
     qtbot.wait(100)
     without_arm = _rgb(window.grab_window())
-    changed = np.any(np.abs(with_arm.astype(int) - without_arm.astype(int)) > 30, axis=2)
-    assert changed.sum() > 2000, "the arm is not drawn"
-    # and those pixels lie inside the 3D pane
+    # compare the 3D pane only: the panels beside it update their live figures meanwhile
     top_left = view.mapTo(window, view.rect().topLeft())
-    rows, cols = np.nonzero(changed)
-    assert rows.min() >= top_left.y() and cols.min() >= top_left.x()
-    assert rows.max() < top_left.y() + view.height() and cols.max() < top_left.x() + view.width()
+    y0, x0 = top_left.y(), top_left.x()
+    pane = (slice(y0, y0 + view.height()), slice(x0, x0 + view.width()))
+    assert with_arm[pane].std() > 10, "the 3D pane is blank"
+    changed = np.any(np.abs(with_arm[pane].astype(int) - without_arm[pane].astype(int)) > 30, axis=2)
+    assert changed.sum() > 2000, "the arm is not drawn"
     window.close()
     assert not window.device_worker._thread.isRunning()
+    assert not window.control_worker._thread.isRunning()

@@ -15,9 +15,10 @@ def run_gui(args: argparse.Namespace) -> int:
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
     app.setApplicationName("handteach")
     app.setOrganizationName("handteach")
-    robot = getattr(args, "robot", None) or "px100"
     try:
-        window = MainWindow(robot=robot)
+        # the remembered (or given) source starts at once; a missing camera shows as a message
+        window = MainWindow(robot=getattr(args, "robot", None), source=getattr(args, "source", None),
+                            start_source=True)
     except Exception as exc:  # a bad profile must read as a message, not a traceback
         QtWidgets.QMessageBox.critical(None, "handteach", f"cannot open the window: {exc}")
         print(f"handteach: {exc}", file=sys.stderr)

@@ -1,57 +1,342 @@
-"""The operator's main window."""
+"""The operator's main window.
+
+Top: mode indicator and the always-visible STOP. Middle: camera preview beside the 3D
+robot view. Below: Record/Play/Loop/Stop. Right: source, arm, demonstrations, calibration.
+The window owns three workers (device, capture+tracking, control); closing it ends them.
+"""
 
 from __future__ import annotations
 
+import time
+
+import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from handteach.core.robot_profile import load_profile
+from handteach.gui.camera_view import CameraOverlay, CameraView
+from handteach.gui.demos_panel import DemosPanel
+from handteach.gui.device_panel import DevicePanel, make_stop_button
+from handteach.gui.mode_indicator import IndicatorState, ModeIndicator
 from handteach.gui.robot_view import RobotView
-from handteach.gui.workers import DeviceSnapshot, DeviceWorker
+from handteach.gui.settings import GuiSettings, load_settings, save_settings
+from handteach.gui.source_panel import SourcePanel
+from handteach.gui.teach_controls import TeachControls
+from handteach.gui.workers import (
+    ControlStatus,
+    ControlWorker,
+    DeviceSnapshot,
+    DeviceWorker,
+    TrackedFrame,
+    TrackingWorker,
+)
+
+GHOST_HIDE_RAD = 0.03   # closer than this to the commanded target, the arm hides its ghost
+TEACH_LABELS = {"idle": "Idle", "recording": "Recording", "playing": "Playing"}
 
 
 class MainWindow(QtWidgets.QMainWindow):
-    def __init__(self, robot: str = "px100", backend: str = "sim", connect: bool = True) -> None:
+    def __init__(self, robot: str | None = None, backend: str | None = None, source: str | None = None,
+                 connect: bool = True, start_source: bool = False, settings: GuiSettings | None = None) -> None:
         super().__init__()
-        self.setWindowTitle("handteach")
-        self.resize(1400, 860)
-        self.robot_name = robot
-        self.backend = backend
-        self.profile = load_profile(robot)
-        self.robot_view = RobotView()
-        self.robot_view.set_robot(self.profile)
-        self.setCentralWidget(self.robot_view)
-        self.status_label = QtWidgets.QLabel("not connected")
-        self.statusBar().addWidget(self.status_label, 1)
-        self.device_worker = DeviceWorker()
-        self.device_worker.snapshot.connect(self._on_snapshot)
-        self.device_worker.connected_changed.connect(self._on_connected)
-        self.device_worker.message.connect(self._on_message)
-        self._go_home_on_connect = True
+        self.setWindowTitle("handteach — teach by demonstration")
+        self.settings = settings or load_settings()
+        self.robot_name = robot or self.settings.robot
+        self.backend = backend or self.settings.backend
+        self.source_spec = source or self.settings.source
         self._closed = False
+        self._stopped_at: float | None = None
+        self._teach_state = "Idle"
+        self._steps = 0
+        self._loop = False
+        self._can_play = False
+        self._fps = 0.0
+        self._control = ControlStatus(False, False, self.settings.mapping)
+        self._device_status = "disconnected"
+        self._last_frame_s = 0.0
+        self._q_rad: np.ndarray | None = None
+
+        # -- widgets -------------------------------------------------------------------------
+        self.mode_indicator = ModeIndicator()
+        self.stop_button = make_stop_button("■ STOP")
+        self.stop_button.setMinimumHeight(74)
+        self.camera_view = CameraView()
+        self.robot_view = RobotView()
+        self.reset_view_button = QtWidgets.QPushButton("Reset view")
+        self.reset_view_button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
+        self.teach_controls = TeachControls()
+        self.source_panel = SourcePanel()
+        self.source_panel.set_spec(self.source_spec)
+        self.device_panel = DevicePanel()
+        self.device_panel.select(self.backend, self.robot_name)
+        self.demos_panel = DemosPanel()
+        self.calibrate_button = QtWidgets.QPushButton("Calibrate camera → workspace…")
+        self.calibrate_button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
+        self.calibration_label = QtWidgets.QLabel(self._calibration_text())
+        self.calibration_label.setWordWrap(True)
+        self.banner = QtWidgets.QLabel("")
+        self.banner.setWordWrap(True)
+        self.banner.setStyleSheet("QLabel { background: #fdecea; color: #8e1b1b; padding: 6px;"
+                                  " border: 1px solid #e0a0a0; border-radius: 4px; font-weight: bold; }")
+        self.banner.hide()
+
+        top = QtWidgets.QHBoxLayout()
+        top.addWidget(self.mode_indicator, 1)
+        top.addWidget(self.stop_button)
+        robot_pane = QtWidgets.QWidget()
+        robot_layout = QtWidgets.QVBoxLayout(robot_pane)
+        robot_layout.setContentsMargins(0, 0, 0, 0)
+        robot_layout.addWidget(self.robot_view, 1)
+        robot_bar = QtWidgets.QHBoxLayout()
+        robot_bar.addStretch(1)
+        robot_bar.addWidget(self.reset_view_button)
+        robot_layout.addLayout(robot_bar)
+        self.splitter = QtWidgets.QSplitter(QtCore.Qt.Orientation.Horizontal)
+        self.splitter.addWidget(self.camera_view)
+        self.splitter.addWidget(robot_pane)
+        self.splitter.setSizes([560, 560])
+        centre = QtWidgets.QVBoxLayout()
+        centre.addLayout(top)
+        centre.addWidget(self.banner)
+        centre.addWidget(self.splitter, 1)
+        centre.addWidget(self.teach_controls)
+        side = QtWidgets.QVBoxLayout()
+        side.addWidget(self.source_panel)
+        side.addWidget(self.device_panel)
+        calibration_box = QtWidgets.QGroupBox("Calibration")
+        calibration_layout = QtWidgets.QVBoxLayout(calibration_box)
+        calibration_layout.addWidget(self.calibration_label)
+        calibration_layout.addWidget(self.calibrate_button)
+        side.addWidget(calibration_box)
+        side.addWidget(self.demos_panel, 1)
+        side_widget = QtWidgets.QWidget()
+        side_widget.setLayout(side)
+        side_widget.setFixedWidth(360)
+        body = QtWidgets.QHBoxLayout()
+        body.addLayout(centre, 1)
+        body.addWidget(side_widget)
+        central = QtWidgets.QWidget()
+        central.setLayout(body)
+        self.setCentralWidget(central)
+        self.status_label = QtWidgets.QLabel("")
+        self.statusBar().addPermanentWidget(self.status_label)
+        if self.settings.geometry is not None:
+            self.restoreGeometry(self.settings.geometry)
+        else:
+            self.resize(1500, 900)
+
+        # -- workers -------------------------------------------------------------------------
+        self.device_worker = DeviceWorker()
+        self.control_worker = ControlWorker(robot=self.robot_name, mapping=self.settings.mapping)
+        self.tracking_worker: TrackingWorker | None = None
+
+        self.device_worker.robot_ready.connect(self._on_robot_ready)
+        self.device_worker.snapshot.connect(self._on_device_snapshot)
+        self.device_worker.connected_changed.connect(self._on_connected)
+        self.device_worker.message.connect(self._on_device_message)
+        self.control_worker.teach_changed.connect(self._on_teach)
+        self.control_worker.demos_listed.connect(self.demos_panel.set_entries)
+        self.control_worker.path_ready.connect(self.robot_view.set_path)
+        self.control_worker.status_changed.connect(self._on_control_status)
+        self.control_worker.message.connect(self._on_control_message)
+
+        self.teach_controls.record_requested.connect(lambda: self.press_key("r"))
+        self.teach_controls.play_requested.connect(lambda: self.press_key("p"))
+        self.teach_controls.loop_toggled.connect(lambda _on: self.press_key("l"))
+        self.teach_controls.stop_requested.connect(self.stop)
+        self.teach_controls.install_shortcuts(self)
+        self.stop_button.clicked.connect(self.stop)
+        self.device_panel.stop_requested.connect(self.stop)
+        self.device_panel.connect_requested.connect(self.connect_device)
+        self.device_panel.disconnect_requested.connect(self.disconnect_device)
+        self.source_panel.start_requested.connect(self.start_source)
+        self.source_panel.stop_requested.connect(self.stop_source)
+        self.demos_panel.selected.connect(self.control_worker.request_select)
+        self.demos_panel.rename_requested.connect(self.control_worker.request_rename)
+        self.demos_panel.delete_requested.connect(self.control_worker.request_delete)
+        self.demos_panel.refresh_requested.connect(self.control_worker.request_refresh)
+        self.reset_view_button.clicked.connect(self.robot_view.reset_view)
+        self.calibrate_button.clicked.connect(self.open_calibration)
+
+        self._indicator_timer = QtCore.QTimer(self)
+        self._indicator_timer.setInterval(100)
+        self._indicator_timer.timeout.connect(self._refresh_indicator)
+        self._indicator_timer.start()
+
         if connect:
-            self.connect_device()
+            self.connect_device(self.backend, self.robot_name)
+        else:
+            self.device_worker.request_robot_view.emit(self.robot_name, None)
+        if start_source:
+            self.start_source(self.source_spec)
 
-    def connect_device(self) -> None:
-        from handteach.core.scene import load_scene
+    # -- device --------------------------------------------------------------------------
+    @QtCore.Slot(str, str)
+    def connect_device(self, backend: str, robot: str) -> None:
+        self.backend, self.robot_name = backend, robot
+        self.device_panel.select(backend, robot)
+        self._device_status = "connecting"
+        self.device_worker.request_connect.emit(backend, robot, None)
 
-        scene = self.profile.default_scene
-        self.robot_view.set_scene(load_scene(scene))
-        self.device_worker.request_connect.emit(self.backend, self.robot_name, scene)
+    @QtCore.Slot()
+    def disconnect_device(self) -> None:
+        self.control_worker.request_device.emit(None)
+        self.device_worker.request_disconnect.emit()
 
-    @QtCore.Slot(object)
-    def _on_snapshot(self, snapshot: DeviceSnapshot) -> None:
-        self.robot_view.set_link_poses(snapshot.link_poses)
-        self.robot_view.set_object_poses(snapshot.object_poses)
+    @QtCore.Slot(object, object, object)
+    def _on_robot_ready(self, profile: object, meshes: object, scene: object) -> None:
+        self.robot_view.set_robot(profile, meshes)  # type: ignore[arg-type]
+        self.robot_view.set_scene(scene)  # type: ignore[arg-type]
 
     @QtCore.Slot(bool, str)
     def _on_connected(self, connected: bool, description: str) -> None:
-        self.status_label.setText(description if connected else "not connected")
-        if connected and self._go_home_on_connect:
+        self.device_panel.set_connected(connected, description)
+        if connected:
+            self._device_status = "connected"
+            self._show_banner(None)
+            device = self.device_worker.device
+            self.control_worker.request_device.emit(device)
             self.device_worker.request_home.emit(2.0)
+        else:
+            if self._device_status != "error":
+                self._device_status = "disconnected"
+            self.control_worker.request_device.emit(None)
+            self.robot_view.set_ghost_poses(None)
+        self._refresh_indicator()
+
+    @QtCore.Slot(object)
+    def _on_device_snapshot(self, snapshot: DeviceSnapshot) -> None:
+        self.robot_view.set_link_poses(snapshot.link_poses)
+        self.robot_view.set_object_poses(snapshot.object_poses)
+        self.device_panel.show_snapshot(snapshot)
+        self._q_rad = snapshot.state.q_rad
+        if snapshot.state.moving:
+            self._stopped_at = None
+            self._device_status = "moving"
+        elif self._stopped_at is not None:
+            self._device_status = "stopped"
+        else:
+            self._device_status = "connected"
 
     @QtCore.Slot(str, str)
-    def _on_message(self, level: str, text: str) -> None:
-        self.statusBar().showMessage(text, 8000)
+    def _on_device_message(self, level: str, text: str) -> None:
+        if level == "error":
+            self._device_status = "error"
+            self.device_panel.show_error(text)
+            self._show_banner(text)
+        self.statusBar().showMessage(text, 10000)
+        self._refresh_indicator()
+
+    # -- source --------------------------------------------------------------------------
+    @QtCore.Slot(str)
+    def start_source(self, spec: str) -> None:
+        self.stop_source()
+        self.source_spec = spec
+        self.source_panel.set_spec(spec)
+        self.source_panel.set_running(True)
+        self.camera_view.set_message(f"opening {spec}…")
+        worker = TrackingWorker(spec, sink=self.control_worker.submit_observation)
+        worker.frame_ready.connect(self._on_frame)
+        worker.error.connect(self._on_source_error)
+        worker.ended.connect(self._on_source_ended)
+        self.control_worker.request_source_name.emit(spec)
+        self.tracking_worker = worker
+        worker.start()
+
+    @QtCore.Slot()
+    def stop_source(self) -> None:
+        worker, self.tracking_worker = self.tracking_worker, None
+        if worker is not None:
+            worker.stop()
+            self.control_worker.submit_observation(None, time.monotonic())
+            self.camera_view.set_message("tracking stopped")
+        self.source_panel.set_running(False)
+        self._fps = 0.0
+
+    @QtCore.Slot(object)
+    def _on_frame(self, frame: TrackedFrame) -> None:
+        if self.tracking_worker is None or self.sender() is not self.tracking_worker:
+            return  # a late frame of a source that was just stopped
+        self._fps = frame.fps
+        self._last_frame_s = time.monotonic()
+        self.camera_view.set_frame(frame.image, frame.observation)  # type: ignore[arg-type]
+        self._update_overlay()
+
+    @QtCore.Slot(str)
+    def _on_source_error(self, text: str) -> None:
+        self.camera_view.set_message(f"{text}\n\nChoose another source on the right, or the demo hand.")
+        self._show_banner(f"hand source: {text}")
+        self.stop_source()
+        self.camera_view.set_message(f"{text}\n\nChoose another source on the right, or the demo hand.")
+
+    @QtCore.Slot(str)
+    def _on_source_ended(self, text: str) -> None:
+        self.stop_source()
+        self.camera_view.set_message(text)
+
+    # -- teaching --------------------------------------------------------------------------
+    def press_key(self, key: str) -> None:
+        self.control_worker.request_key.emit(key)
+
+    @QtCore.Slot()
+    def stop(self) -> None:
+        """STOP: the arm holds now, whatever the control thread is doing."""
+        self._stopped_at = time.monotonic()
+        self.device_worker.stop_now()
+        self.control_worker.request_key.emit("stop")
+
+    @QtCore.Slot(object)
+    def _on_teach(self, snapshot: object) -> None:
+        state = getattr(snapshot, "state", None)
+        self._teach_state = TEACH_LABELS.get(getattr(state, "value", "idle"), "Idle")
+        self._steps = int(getattr(snapshot, "steps_recorded", 0))
+        self._loop = bool(getattr(snapshot, "loop", False))
+        self._can_play = getattr(snapshot, "selected", None) is not None and self._steps > 0
+        self.teach_controls.set_state(self._teach_state, self._can_play, self._loop)
+        message = str(getattr(snapshot, "message", ""))
+        if message:
+            self.statusBar().showMessage(message, 10000)
+        self._update_overlay()
+        self._refresh_indicator()
+
+    @QtCore.Slot(object)
+    def _on_control_status(self, status: ControlStatus) -> None:
+        self._control = status
+        ghost = status.ghost_link_poses
+        if ghost is not None and status.ghost_q_rad is not None and self._q_rad is not None \
+                and len(self._q_rad) == len(status.ghost_q_rad) \
+                and float(np.max(np.abs(self._q_rad - status.ghost_q_rad))) < GHOST_HIDE_RAD:
+            ghost = None   # the arm is on its target: a ghost inside it would only flicker
+        self.robot_view.set_ghost_poses(ghost)
+        self._update_overlay()
+
+    @QtCore.Slot(str, str)
+    def _on_control_message(self, level: str, text: str) -> None:
+        self.statusBar().showMessage(text, 10000)
+        if level == "error":
+            self.demos_panel.show_message(text, error=True)
+
+    def _update_overlay(self) -> None:
+        hand = self._control.hand_found and self.tracking_worker is not None
+        self.camera_view.set_overlay(CameraOverlay(self._teach_state, self._steps, self._loop, self._fps, hand,
+                                                   self._control.control_active))
+
+    def _refresh_indicator(self) -> None:
+        tracking_ok = self._control.hand_found and self.tracking_worker is not None
+        self.mode_indicator.set_state(IndicatorState(self._teach_state, self._control.control_active,
+                                                     self._control.mapping, tracking_ok, self._device_status))
+
+    # -- calibration -----------------------------------------------------------------------
+    def _calibration_text(self) -> str:
+        name = self.settings.calibration
+        return f"current: {name}" if name else "current: default Seed-B ranges"
+
+    @QtCore.Slot()
+    def open_calibration(self) -> None:
+        self.statusBar().showMessage("the calibration wizard is not available yet", 5000)
+
+    # -- banner, screenshot, close ------------------------------------------------------------
+    def _show_banner(self, text: str | None) -> None:
+        self.banner.setText(text or "")
+        self.banner.setVisible(bool(text))
 
     def grab_window(self) -> QtGui.QImage:
         """The whole window, GL panes included (QWidget.grab leaves them black)."""
@@ -66,9 +351,21 @@ class MainWindow(QtWidgets.QMainWindow):
         return image
 
     def shutdown(self) -> None:
+        """End every worker thread (idempotent)."""
         if self._closed:
             return
         self._closed = True
+        self._indicator_timer.stop()
+        self.settings.robot = self.robot_name
+        self.settings.backend = self.backend
+        self.settings.source = self.source_spec
+        self.settings.geometry = self.saveGeometry()
+        try:
+            save_settings(self.settings)
+        except Exception:
+            pass  # an unwritable config folder must not keep the window from closing
+        self.stop_source()
+        self.control_worker.shutdown()
         self.device_worker.shutdown()
 
     def closeEvent(self, event: QtGui.QCloseEvent) -> None:

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 from PySide6 import QtCore
 
+from handteach.core.hand import HandObservation
 from handteach.devices.base import Device, DeviceState
 
 FloatArray = NDArray[np.float64]
@@ -65,12 +68,14 @@ class DeviceWorker(QtCore.QObject):
 
     snapshot = QtCore.Signal(object)          # DeviceSnapshot
     connected_changed = QtCore.Signal(bool, str)  # connected, description
+    robot_ready = QtCore.Signal(object, object, object)   # profile, link meshes, scene (3D view content)
     message = QtCore.Signal(str, str)         # level ("info" | "error"), text
     # sent by the owner (GUI thread) and run on the worker thread
     request_connect = QtCore.Signal(str, str, object)    # backend, robot, scene or None
     request_disconnect = QtCore.Signal()
     request_move = QtCore.Signal(object, float)           # q_rad, moving_time_s
     request_home = QtCore.Signal(float)
+    request_robot_view = QtCore.Signal(str, object)      # robot, scene: only the 3D content, no device
 
     def __init__(self, poll_hz: float = MAX_SIGNAL_HZ) -> None:
         super().__init__()
@@ -88,6 +93,8 @@ class DeviceWorker(QtCore.QObject):
         self.request_disconnect.connect(self._disconnect)
         self.request_move.connect(self._move)
         self.request_home.connect(self._home)
+        self.request_robot_view.connect(self._load_robot)
+        self._meshes: dict[str, list] = {}
         self._thread.start()
 
     # -- thread-safe accessors (any thread) -----------------------------------------------
@@ -143,11 +150,38 @@ class DeviceWorker(QtCore.QObject):
         with self._device_lock:
             self._device = device
         scene_obj = getattr(device, "scene", None)
+        self._emit_robot(device.profile, scene_obj)
         self._movable_objects = [o.name for o in scene_obj.objects if o.mass_kg > 0] if scene_obj else []
         if self._timer is not None:
             self._timer.start()
         self.connected_changed.emit(True, f"{backend}: {device.profile.display_name}")
         self.message.emit("info", f"connected to the {backend} {device.profile.display_name}")
+
+    def _emit_robot(self, profile: object, scene: object) -> None:
+        """Link meshes for the 3D view, read here: OBJ files are disk work."""
+        from handteach.gui.urdf_meshes import load_link_meshes
+
+        name = getattr(profile, "name", "")
+        if name not in self._meshes:
+            try:
+                self._meshes[name] = load_link_meshes(profile.urdf_path, profile.package_dir)  # type: ignore[attr-defined]
+            except Exception as exc:
+                self.message.emit("error", f"cannot draw the arm: {exc}")
+                self._meshes[name] = []
+        self.robot_ready.emit(profile, self._meshes[name], scene)
+
+    @QtCore.Slot(str, object)
+    def _load_robot(self, robot: str, scene: object) -> None:
+        from handteach.core.robot_profile import load_profile
+        from handteach.core.scene import load_scene
+
+        try:
+            profile = load_profile(robot)
+            scene_obj = scene if not isinstance(scene, str | type(None)) else load_scene(scene or profile.default_scene)
+        except Exception as exc:
+            self.message.emit("error", f"cannot load the arm '{robot}': {exc}")
+            return
+        self._emit_robot(profile, scene_obj)
 
     @QtCore.Slot()
     def _disconnect(self) -> None:
@@ -205,3 +239,505 @@ class DeviceWorker(QtCore.QObject):
         if state.error:
             self.message.emit("error", state.error)
             self._disconnect()
+
+
+# -- capture + tracking ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrackedFrame:
+    """One frame for the camera view (image already converted off the GUI thread)."""
+
+    image: object                     # QtGui.QImage, or None when the source draws nothing
+    observation: HandObservation | None
+    fps: float                        # tracked frames per second (smoothed)
+    frame_index: int
+    capture_time_s: float
+
+
+class LatestValue:
+    """A one-slot mailbox: the consumer always gets the newest value, older ones are dropped."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._value: object = None
+        self._has = False
+
+    def put(self, value: object) -> bool:
+        """Store; True if the slot was empty (the consumer needs a wake-up)."""
+        with self._lock:
+            was_empty = not self._has
+            self._value, self._has = value, True
+            return was_empty
+
+    def take(self) -> tuple[bool, object]:
+        with self._lock:
+            value, has = self._value, self._has
+            self._value, self._has = None, False
+            return has, value
+
+
+ObservationSink = Callable[[HandObservation | None, float], None]
+
+
+class TrackingWorker(QtCore.QObject):
+    """Opens a source and runs the tracker (handteach.tracking's TrackerThread) off the GUI thread.
+
+    Every observation (or None: no hand) goes to ``sink`` at the tracker's full rate; the
+    camera view gets frames through ``frame_ready`` at most ``max_hz`` times a second, with
+    the image already converted for Qt.
+    """
+
+    frame_ready = QtCore.Signal(object)   # TrackedFrame
+    error = QtCore.Signal(str)            # the source failed: a message for the operator
+    ended = QtCore.Signal(str)            # the source ran out (a video's end)
+
+    def __init__(self, spec: str, sink: ObservationSink | None = None, max_hz: float = MAX_SIGNAL_HZ,
+                 loop_demo: bool = True) -> None:
+        super().__init__()
+        self.spec = spec
+        self._sink = sink
+        self._min_emit_interval_s = 1.0 / min(max_hz, MAX_SIGNAL_HZ)
+        self._loop_demo = loop_demo
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._last_emit_s = 0.0
+        self._frame_times: deque[float] = deque(maxlen=90)
+        self.frames_tracked = 0
+        self.frames_emitted = 0
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="handteach-source", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 5.0) -> bool:
+        """Ask the threads to end and wait for them (a camera read ends within a frame)."""
+        self._stop.set()
+        thread, self._thread = self._thread, None
+        if thread is None:
+            return True
+        thread.join(timeout_s)
+        return not thread.is_alive()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def _run(self) -> None:
+        from handteach.tracking.mediapipe_tracker import TrackerThread
+        from handteach.tracking.sources import open_source
+
+        try:
+            options = {"loop": True} if self.spec == "demo" and self._loop_demo else {}
+            source = open_source(self.spec, paced=True, **options)
+        except Exception as exc:  # camera missing, file unreadable
+            self.error.emit(str(exc))
+            return
+        tracker = TrackerThread(source, on_result=self._on_result)
+        try:
+            tracker.start()
+            while not self._stop.is_set():
+                if tracker.finished.wait(0.05):
+                    if tracker.error:
+                        self.error.emit(tracker.error)
+                    else:
+                        self.ended.emit(f"{source.name}: end of the source")
+                    break
+        except Exception as exc:
+            self.error.emit(str(exc))
+        finally:
+            tracker.stop()
+
+    def _on_result(self, result: object) -> None:
+        """On the tracking thread: feed the control loop, then (throttled) the camera view."""
+        from handteach.gui.camera_view import bgr_to_qimage
+
+        frame = result.frame  # type: ignore[attr-defined]
+        observation = result.observation  # type: ignore[attr-defined]
+        if self._sink is not None:
+            self._sink(observation, frame.capture_time_s)
+        self.frames_tracked += 1
+        self._frame_times.append(frame.capture_time_s)
+        now = time.monotonic()
+        if now - self._last_emit_s < self._min_emit_interval_s:
+            return
+        self._last_emit_s = now
+        times = self._frame_times
+        fps = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] else 0.0
+        self.frames_emitted += 1
+        self.frame_ready.emit(TrackedFrame(bgr_to_qimage(frame.image), observation, fps, frame.index,
+                                           frame.capture_time_s))
+
+
+# -- teach + live control ----------------------------------------------------------------------
+@dataclass(frozen=True)
+class ControlStatus:
+    """What the mode indicator needs from the control loop."""
+
+    hand_found: bool
+    control_active: bool
+    mapping: str
+    ghost_link_poses: dict[str, FloatArray] | None = None   # the commanded target, T_link_to_base
+    ghost_q_rad: FloatArray | None = None                   # the commanded target's joints
+
+
+class ControlWorker(QtCore.QObject):
+    """Teach state machine, demonstration library and live control on one worker thread.
+
+    Keys, selections and library changes arrive as queued signals; observations arrive from
+    the tracking thread through a one-slot mailbox, so a slow step drops old hands instead
+    of queueing them. Playback runs on the teach machine's own thread.
+    """
+
+    teach_changed = QtCore.Signal(object)         # TeachSnapshot
+    demos_listed = QtCore.Signal(object, object)   # list[DemoEntry], name to select or None
+    path_ready = QtCore.Signal(object)             # (n, 3) end-effector path [m] or None
+    status_changed = QtCore.Signal(object)         # ControlStatus
+    message = QtCore.Signal(str, str)              # level, text
+    # requests (queued onto the worker thread)
+    request_key = QtCore.Signal(str)
+    request_select = QtCore.Signal(str)
+    request_rename = QtCore.Signal(str, str)
+    request_delete = QtCore.Signal(str)
+    request_refresh = QtCore.Signal()
+    request_device = QtCore.Signal(object)         # Device or None
+    request_source_name = QtCore.Signal(str)
+    _observation_waiting = QtCore.Signal()
+
+    def __init__(self, robot: str = "px100", library_dir: object = None, mapping: str = "joint",
+                 status_hz: float = 30.0) -> None:
+        super().__init__()
+        self.robot = robot
+        self.mapping_name = mapping
+        self._library_dir = library_dir
+        self._status_interval_s = 1.0 / min(status_hz, MAX_SIGNAL_HZ)
+        self._last_status_s = 0.0
+        self._mailbox = LatestValue()
+        self._device: Device | None = None
+        self._source_name = ""
+        self._teach: object = None
+        self._library: object = None
+        self._live: object = None
+        self._model: object = None
+        self._last_status: ControlStatus | None = None
+        self._hand_found = False
+        self._control_active = False
+        self._commanded_q: FloatArray | None = None
+        self._ghost_model: object = None
+        self._last_ghost: dict[str, FloatArray] | None = None
+        self._last_ghost_s = 0.0
+        self._watchdog_timer: QtCore.QTimer | None = None
+        self.seed_b_config: object = None   # SeedBConfig from the current calibration; None: defaults
+        self._thread = QtCore.QThread()
+        self._thread.setObjectName("control-worker")
+        self.moveToThread(self._thread)
+        self._thread.started.connect(self._on_started)
+        self.request_key.connect(self._press)
+        self.request_select.connect(self._select)
+        self.request_rename.connect(self._rename)
+        self.request_delete.connect(self._delete)
+        self.request_refresh.connect(self._refresh)
+        self.request_device.connect(self._set_device)
+        self.request_source_name.connect(self._set_source_name)
+        self._observation_waiting.connect(self._drain_observation)
+        self._thread.start()
+
+    # -- any thread ------------------------------------------------------------------------
+    def submit_observation(self, observation: HandObservation | None, capture_time_s: float) -> None:
+        """The tracking worker's sink: keep the newest hand, wake the worker if it sleeps."""
+        if self._mailbox.put((observation, capture_time_s)):
+            self._observation_waiting.emit()
+
+    @property
+    def teach(self) -> object:
+        return self._teach
+
+    def shutdown(self, timeout_ms: int = 3000) -> None:
+        if not self._thread.isRunning():
+            return
+        QtCore.QMetaObject.invokeMethod(self, "_shutdown_in_thread", QtCore.Qt.ConnectionType.BlockingQueuedConnection)
+        self._thread.quit()
+        self._thread.wait(timeout_ms)
+
+    # -- worker thread ---------------------------------------------------------------------
+    @QtCore.Slot()
+    def _on_started(self) -> None:
+        from handteach import __version__
+        from handteach.core.demo_store import DemoLibrary, now_utc_iso
+        from handteach.core.demonstration import DemoInfo
+        from handteach.core.robot_profile import load_profile
+        from handteach.core.teach import TeachMachine
+
+        self._library = DemoLibrary(self._library_dir)  # type: ignore[arg-type]
+        library = self._library
+
+        def make_info() -> DemoInfo:
+            profile = load_profile(self.robot)
+            return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), self._source_name,
+                            {"name": self.mapping_name})
+
+        def make_recorder(info: DemoInfo, on_error: Callable[[str], None]) -> object:
+            return library.create_writer(info, on_error=on_error)  # type: ignore[attr-defined]
+
+        self._watchdog_timer = QtCore.QTimer(self)
+        self._watchdog_timer.setInterval(40)   # with the loop's 80 ms timeout: a hold within ~120 ms
+        self._watchdog_timer.timeout.connect(self._watchdog)
+        self._watchdog_timer.start()
+        teach = TeachMachine(make_info, make_recorder)  # type: ignore[arg-type]
+        teach.add_listener(self._on_teach_snapshot)
+        self._teach = teach
+        self.teach_changed.emit(teach.snapshot())
+        self._refresh()
+
+    @QtCore.Slot()
+    def _shutdown_in_thread(self) -> None:
+        if self._watchdog_timer is not None:
+            self._watchdog_timer.stop()
+        self._live = None
+        teach = self._teach
+        if teach is not None:
+            teach.shutdown()  # type: ignore[attr-defined]
+            teach.wait_playback(2.0)  # type: ignore[attr-defined]
+        self._device = None
+
+    def _on_teach_snapshot(self, snapshot: object) -> None:
+        # may come from the playback thread; a signal is safe from any thread
+        self.teach_changed.emit(snapshot)
+        from handteach.core.teach import TeachState
+
+        if getattr(snapshot, "state", None) is TeachState.IDLE and self._pending_refresh_after_record(snapshot):
+            self.request_refresh.emit()
+
+    def _pending_refresh_after_record(self, snapshot: object) -> bool:
+        message = str(getattr(snapshot, "message", ""))
+        return message.startswith("recorded ") or message.startswith("recording discarded")
+
+    @QtCore.Slot(str)
+    def _set_source_name(self, name: str) -> None:
+        self._source_name = name
+
+    @QtCore.Slot(object)
+    def _set_device(self, device: object) -> None:
+        from handteach.core.playback import Player
+
+        teach = self._teach
+        if teach is None:
+            return
+        if device is None:
+            teach.shutdown()  # type: ignore[attr-defined]
+            teach.player = None  # type: ignore[attr-defined]
+            self._device = None
+            self._live = None
+            return
+        assert isinstance(device, Device)
+        self._device = device
+        self.robot = device.profile.name
+        teach.player = Player(device)  # type: ignore[attr-defined]
+        self._model = None
+        self._live = self._make_live_control(device)
+
+    def _make_live_control(self, device: Device) -> object:
+        """The live loop for this arm, or None where no mapping fits it (said in a message)."""
+        from handteach.core.live_control import LiveController
+
+        mapping = self._make_mapping(device)
+        if mapping is None:
+            return None
+        try:
+            live = LiveController(device, mapping)
+        except Exception as exc:
+            self.message.emit("error", f"live control unavailable: {exc}")
+            return None
+        live.add_observer(self._on_live_command)
+        return live
+
+    def _make_mapping(self, device: Device) -> object:
+        from handteach.core.joint_mapping import SeedBMapping
+
+        profile = device.profile
+        if self.mapping_name == "joint":
+            if profile.dof != 4:
+                self.message.emit("info", f"the joint (Seed-B) mapping drives a 4-joint arm like the PX100; "
+                                          f"{profile.display_name} needs the Cartesian mapping")
+                return None
+            return SeedBMapping(self.seed_b_config, profile)
+        self.message.emit("info", f"the {self.mapping_name} mapping is not available in this build")
+        return None
+
+    def _on_live_command(self, event: object) -> None:
+        """Live-loop observer (this thread): the teach machine records what was sent."""
+        from handteach.core.mapping import ArmCommand
+
+        teach = self._teach
+        q = np.asarray(event.q_rad, dtype=float)  # type: ignore[attr-defined]
+        self._commanded_q = q
+        if teach is not None:
+            teach.on_command(ArmCommand(q, bool(event.gripper_closed), None,  # type: ignore[attr-defined]
+                                        float(event.capture_time_s)))  # type: ignore[attr-defined]
+
+    @QtCore.Slot(str)
+    def _press(self, key: str) -> None:
+        teach = self._teach
+        if teach is None:
+            return
+        live = self._live
+        if live is not None and key.lower() in ("p", "stop", "space", "esc"):
+            # the hand lets go of the arm before a playback or a stop takes it
+            try:
+                live.hold()  # type: ignore[attr-defined]
+            except Exception:
+                pass
+        result = teach.press(key)  # type: ignore[attr-defined]
+        if not result.accepted:
+            self.message.emit("info", result.reason)
+
+    @QtCore.Slot(str)
+    def _select(self, name: str) -> None:
+        teach = self._teach
+        if teach is None:
+            return
+        if not name:
+            teach.select(None)  # type: ignore[attr-defined]
+            self.path_ready.emit(None)
+            return
+        try:
+            demo = self._library.load(name)  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", f"cannot open '{name}': {exc}")
+            return
+        result = teach.select(demo, name)  # type: ignore[attr-defined]
+        if not result.accepted:
+            self.message.emit("info", result.reason)
+        self.path_ready.emit(self._ee_path(demo))
+
+    def _ee_path(self, demo: object) -> FloatArray | None:
+        from handteach.core.kinematics import RobotModel
+        from handteach.core.robot_profile import load_profile
+
+        steps = getattr(demo, "steps", [])
+        info = getattr(demo, "info", None)
+        if not steps or info is None:
+            return None
+        try:
+            if self._model is None or self._model.profile.name != info.robot:  # type: ignore[attr-defined]
+                self._model = RobotModel(load_profile(info.robot))
+            model = self._model
+            return np.array([model.frame_position(s.q_rad) for s in steps])  # type: ignore[attr-defined]
+        except Exception:
+            return None  # a demonstration of an unknown arm has no path to draw
+
+    @QtCore.Slot(str, str)
+    def _rename(self, old: str, new: str) -> None:
+        try:
+            target = self._library.rename(old, new)  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", str(exc))
+            return
+        self.message.emit("info", f"renamed '{old}' to '{target.stem}'")
+        self._refresh(select=target.stem)
+
+    @QtCore.Slot(str)
+    def _delete(self, name: str) -> None:
+        try:
+            self._library.delete(name)  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", str(exc))
+            return
+        teach = self._teach
+        if teach is not None and teach.snapshot().selected == name:  # type: ignore[attr-defined]
+            teach.select(None)  # type: ignore[attr-defined]
+            self.path_ready.emit(None)
+        self.message.emit("info", f"deleted '{name}'")
+        self._refresh()
+
+    @QtCore.Slot()
+    def _refresh(self, select: str | None = None) -> None:
+        try:
+            entries = self._library.entries()  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", f"cannot list the demonstrations: {exc}")
+            return
+        teach = self._teach
+        if select is None and teach is not None:
+            select = teach.snapshot().selected  # type: ignore[attr-defined]
+        self.demos_listed.emit(entries, select)
+
+    @QtCore.Slot()
+    def _drain_observation(self) -> None:
+        has, value = self._mailbox.take()
+        if not has:
+            return
+        observation, capture_time_s = value  # type: ignore[misc]
+        self._hand_found = observation is not None and observation.is_valid()
+        teach = self._teach
+        if self._hand_found and teach is not None:
+            teach.on_observation(observation)  # type: ignore[attr-defined]
+        ghost = self._live_step(observation)
+        self._publish_status(ghost)
+
+    def _status(self, ghost: dict[str, FloatArray] | None) -> ControlStatus:
+        q = self._commanded_q if ghost is not None else None
+        return ControlStatus(self._hand_found, self._control_active, self.mapping_name, ghost, q)
+    def _live_step(self, observation: HandObservation | None) -> dict[str, FloatArray] | None:
+        """Map the hand onto the arm and send the command; the ghost of what was commanded."""
+        from handteach.core.teach import TeachState
+
+        live = self._live
+        teach = self._teach
+        if live is None or (teach is not None and teach.state is TeachState.PLAYING):  # type: ignore[attr-defined]
+            self._control_active = False
+            return None
+        self._commanded_q = None
+        try:
+            result = live.step(observation)  # type: ignore[attr-defined]
+        except Exception as exc:  # a device fault mid-step: report, keep the thread alive
+            self.message.emit("error", f"live control: {exc}")
+            self._control_active = False
+            return None
+        self._control_active = result.status == "sent"
+        if self._commanded_q is None:
+            return None
+        return self._ghost_poses(self._commanded_q)
+
+    def _ghost_poses(self, q_rad: FloatArray) -> dict[str, FloatArray] | None:
+        from handteach.core.kinematics import RobotModel
+
+        device = self._device
+        if device is None:
+            return None
+        now = time.monotonic()
+        if now - self._last_ghost_s < self._status_interval_s:
+            return self._last_ghost
+        try:
+            if self._ghost_model is None or self._ghost_model.profile.name != device.profile.name:  # type: ignore[attr-defined]
+                self._ghost_model = RobotModel(device.profile)
+            model = self._ghost_model
+            self._last_ghost = {name: model.frame_pose(q_rad, name)  # type: ignore[attr-defined]
+                                for name in model.frame_names()}  # type: ignore[attr-defined]
+        except Exception:
+            self._last_ghost = None
+        self._last_ghost_s = now
+        return self._last_ghost
+
+    @QtCore.Slot()
+    def _watchdog(self) -> None:
+        """Hold the arm when observations stop coming (a frozen camera, a stopped source)."""
+        live = self._live
+        if live is not None:
+            try:
+                if live.watchdog():  # type: ignore[attr-defined]
+                    self._control_active = False
+                    self._publish_status(None)
+            except Exception as exc:
+                self.message.emit("error", f"live control: {exc}")
+
+    def _publish_status(self, ghost: dict[str, FloatArray] | None) -> None:
+        now = time.monotonic()
+        status = self._status(ghost)
+        changed = self._last_status is None or (status.hand_found, status.control_active) != (
+            self._last_status.hand_found, self._last_status.control_active)
+        if changed or now - self._last_status_s >= self._status_interval_s:
+            self._last_status_s = now
+            self._last_status = status
+            self.status_changed.emit(status)

@@ -1,0 +1,122 @@
+"""The demonstrations panel: list, rename, delete, select for playback.
+
+The panel only shows entries and asks for changes; the control worker does the disk work
+(listing, loading, renaming, deleting) on its own thread and sends the new list back.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+from PySide6 import QtCore, QtWidgets
+
+if TYPE_CHECKING:
+    from handteach.core.demo_store import DemoEntry
+
+
+def entry_label(entry: DemoEntry) -> str:
+    if entry.error:
+        return f"{entry.name}  — unreadable"
+    steps = f"{entry.steps} steps" if entry.steps is not None else "?"
+    duration = f", {entry.duration_s:.1f} s" if entry.duration_s is not None else ""
+    robot = f", {entry.robot}" if entry.robot else ""
+    recovered = " (recovered)" if entry.recovered else ""
+    return f"{entry.name}  — {steps}{duration}{robot}{recovered}"
+
+
+class DemosPanel(QtWidgets.QGroupBox):
+    selected = QtCore.Signal(str)              # "" when nothing is selected
+    rename_requested = QtCore.Signal(str, str)  # old, new
+    delete_requested = QtCore.Signal(str)
+    refresh_requested = QtCore.Signal()
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
+        super().__init__("Demonstrations", parent)
+        layout = QtWidgets.QVBoxLayout(self)
+        self.list = QtWidgets.QListWidget()
+        self.list.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.SingleSelection)
+        layout.addWidget(self.list)
+        buttons = QtWidgets.QHBoxLayout()
+        self.rename_button = QtWidgets.QPushButton("Rename…")
+        self.delete_button = QtWidgets.QPushButton("Delete")
+        self.refresh_button = QtWidgets.QPushButton("Refresh")
+        for button in (self.rename_button, self.delete_button, self.refresh_button):
+            button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
+            buttons.addWidget(button)
+        layout.addLayout(buttons)
+        self.message_label = QtWidgets.QLabel("")
+        self.message_label.setWordWrap(True)
+        layout.addWidget(self.message_label)
+        self._entries: dict[str, DemoEntry] = {}
+        self._pending_select: str | None = None
+        self.list.currentItemChanged.connect(self._on_current_changed)
+        self.rename_button.clicked.connect(self._ask_rename)
+        self.delete_button.clicked.connect(self._ask_delete)
+        self.refresh_button.clicked.connect(self.refresh_requested)
+        self._update_buttons()
+
+    # -- inputs ----------------------------------------------------------------------------
+    def set_entries(self, entries: Sequence[DemoEntry], select: str | None = None) -> None:
+        keep = select if select is not None else self.current_name()
+        self.list.blockSignals(True)
+        self.list.clear()
+        self._entries = {e.name: e for e in entries}
+        row_to_select = -1
+        for row, entry in enumerate(entries):
+            item = QtWidgets.QListWidgetItem(entry_label(entry))
+            item.setData(QtCore.Qt.ItemDataRole.UserRole, entry.name)
+            if entry.error:
+                item.setToolTip(entry.error)
+                item.setFlags(item.flags() & ~QtCore.Qt.ItemFlag.ItemIsSelectable)
+            self.list.addItem(item)
+            if entry.name == keep:
+                row_to_select = row
+        self.list.blockSignals(False)
+        if row_to_select >= 0:
+            self.list.setCurrentRow(row_to_select)
+            if keep != select:
+                # unchanged selection: do not reload it
+                self._update_buttons()
+                return
+            self._on_current_changed(self.list.currentItem(), None)
+        else:
+            self._update_buttons()
+
+    def show_message(self, text: str, error: bool = False) -> None:
+        self.message_label.setStyleSheet("color: #c62828;" if error else "")
+        self.message_label.setText(text)
+
+    def current_name(self) -> str | None:
+        item = self.list.currentItem()
+        return str(item.data(QtCore.Qt.ItemDataRole.UserRole)) if item is not None else None
+
+    def names(self) -> list[str]:
+        return list(self._entries)
+
+    # -- actions ---------------------------------------------------------------------------
+    def _on_current_changed(self, current: QtWidgets.QListWidgetItem | None, _previous: object) -> None:
+        self._update_buttons()
+        self.selected.emit(str(current.data(QtCore.Qt.ItemDataRole.UserRole)) if current is not None else "")
+
+    def _update_buttons(self) -> None:
+        has = self.current_name() is not None
+        self.rename_button.setEnabled(has)
+        self.delete_button.setEnabled(has)
+
+    def _ask_rename(self) -> None:
+        old = self.current_name()
+        if old is None:
+            return
+        new, ok = QtWidgets.QInputDialog.getText(self, "Rename demonstration", "New name:", text=old)
+        if ok and new.strip() and new.strip() != old:
+            self.rename_requested.emit(old, new.strip())
+
+    def _ask_delete(self) -> None:
+        name = self.current_name()
+        if name is None:
+            return
+        answer = QtWidgets.QMessageBox.question(self, "Delete demonstration",
+                                                f"Delete '{name}'? This cannot be undone.")
+        if answer == QtWidgets.QMessageBox.StandardButton.Yes:
+            self.delete_requested.emit(name)

@@ -1,0 +1,127 @@
+"""Device panel: backend, robot, connect/disconnect, live status and command latency.
+
+The big STOP lives in the main window's top bar so that it is visible whatever panel is
+shown; this panel carries a second one beside the connection controls.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+from PySide6 import QtCore, QtWidgets
+
+from handteach.core.robot_profile import available_robots, load_profile
+from handteach.gui.workers import DeviceSnapshot
+
+STOP_CSS = ("QPushButton { background: #d32f2f; color: white; font-size: 18pt; font-weight: bold;"
+            " border-radius: 8px; padding: 10px 22px; } QPushButton:pressed { background: #8e1b1b; }")
+
+
+def make_stop_button(text: str = "STOP") -> QtWidgets.QPushButton:
+    button = QtWidgets.QPushButton(text)
+    button.setStyleSheet(STOP_CSS)
+    button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
+    button.setToolTip("Halt the arm now (Space or Esc)")
+    return button
+
+
+def ros_backend_available() -> bool:
+    return importlib.util.find_spec("handteach.devices.ros") is not None
+
+
+class DevicePanel(QtWidgets.QGroupBox):
+    connect_requested = QtCore.Signal(str, str)    # backend, robot
+    disconnect_requested = QtCore.Signal()
+    stop_requested = QtCore.Signal()
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
+        super().__init__("Arm", parent)
+        form = QtWidgets.QFormLayout(self)
+        self.backend_combo = QtWidgets.QComboBox()
+        self.backend_combo.addItem("Simulated (PyBullet)", "sim")
+        self.backend_combo.addItem("ROS (real arm)", "ros")
+        if not ros_backend_available():
+            item = self.backend_combo.model().item(1)  # type: ignore[attr-defined]
+            item.setEnabled(False)
+            item.setText("ROS (real arm) — not available in this build")
+        self.robot_combo = QtWidgets.QComboBox()
+        for name in available_robots():
+            try:
+                label = load_profile(name).display_name
+            except Exception:  # a broken profile folder is listed but marked
+                label = f"{name} (profile error)"
+            self.robot_combo.addItem(label, name)
+        self.connect_button = QtWidgets.QPushButton("Connect")
+        self.disconnect_button = QtWidgets.QPushButton("Disconnect")
+        self.stop_button = make_stop_button()
+        buttons = QtWidgets.QHBoxLayout()
+        buttons.addWidget(self.connect_button)
+        buttons.addWidget(self.disconnect_button)
+        self.status_label = QtWidgets.QLabel("disconnected")
+        self.status_label.setStyleSheet("font-weight: bold;")
+        self.latency_label = QtWidgets.QLabel("–")
+        self.joints_label = QtWidgets.QLabel("–")
+        self.joints_label.setStyleSheet("font-family: monospace;")
+        self.message_label = QtWidgets.QLabel("")
+        self.message_label.setWordWrap(True)
+        self.message_label.setStyleSheet("color: #c62828;")
+        form.addRow("Backend", self.backend_combo)
+        form.addRow("Robot", self.robot_combo)
+        form.addRow(buttons)
+        form.addRow("Status", self.status_label)
+        form.addRow("Command latency", self.latency_label)
+        form.addRow("Joints [rad]", self.joints_label)
+        form.addRow(self.message_label)
+        form.addRow(self.stop_button)
+        self.connect_button.clicked.connect(self._on_connect)
+        self.disconnect_button.clicked.connect(self.disconnect_requested)
+        self.stop_button.clicked.connect(self.stop_requested)
+        self.set_connected(False)
+
+    # -- inputs ----------------------------------------------------------------------------
+    @property
+    def backend(self) -> str:
+        return str(self.backend_combo.currentData())
+
+    @property
+    def robot(self) -> str:
+        return str(self.robot_combo.currentData())
+
+    def select(self, backend: str | None = None, robot: str | None = None) -> None:
+        for combo, value in ((self.backend_combo, backend), (self.robot_combo, robot)):
+            if value is not None:
+                index = combo.findData(value)
+                if index >= 0:
+                    combo.setCurrentIndex(index)
+
+    def _on_connect(self) -> None:
+        self.message_label.clear()
+        self.status_label.setText("connecting…")
+        self.connect_button.setEnabled(False)
+        self.connect_requested.emit(self.backend, self.robot)
+
+    # -- outputs ---------------------------------------------------------------------------
+    def set_connected(self, connected: bool, description: str = "") -> None:
+        self.connect_button.setEnabled(not connected)
+        self.disconnect_button.setEnabled(connected)
+        self.backend_combo.setEnabled(not connected)
+        self.robot_combo.setEnabled(not connected)
+        self.status_label.setText(f"connected — {description}" if connected else "disconnected")
+        if not connected:
+            self.latency_label.setText("–")
+            self.joints_label.setText("–")
+
+    def show_error(self, text: str) -> None:
+        self.message_label.setText(text)
+
+    @property
+    def error_text(self) -> str:
+        return self.message_label.text()
+
+    def show_snapshot(self, snapshot: DeviceSnapshot) -> None:
+        state = snapshot.state
+        status = "error" if state.error else ("moving" if state.moving else "holding")
+        self.status_label.setText(status)
+        latency = snapshot.command_latency_ms
+        self.latency_label.setText("–" if latency is None else f"{latency:.1f} ms")
+        self.joints_label.setText(" ".join(f"{v:+.2f}" for v in state.q_rad))

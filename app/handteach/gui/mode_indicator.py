@@ -1,0 +1,76 @@
+"""Big coloured tiles that say what the system is doing, readable from across a bench.
+
+Teach state, control active (activation pose) or not, mapping mode, tracking, device.
+Colour carries the meaning at a distance; the word confirms it up close.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from PySide6 import QtCore, QtWidgets
+
+GREEN, RED, BLUE, AMBER, GREY, PURPLE = "#2e9e4f", "#d63a3a", "#2f7de0", "#e09a1f", "#6d737d", "#8e5bd6"
+
+TEACH_COLORS = {"Idle": GREY, "Recording": RED, "Playing": BLUE, "Looping": BLUE}
+DEVICE_COLORS = {"connected": GREEN, "moving": BLUE, "stopped": AMBER, "error": RED, "disconnected": GREY}
+
+
+@dataclass(frozen=True)
+class IndicatorState:
+    teach: str = "Idle"              # Idle | Recording | Playing
+    control_active: bool = False     # the activation pose is held: the hand drives the arm
+    mapping: str = "joint"           # joint | cartesian
+    tracking_ok: bool = False
+    device: str = "disconnected"     # connected | moving | stopped | error | disconnected
+
+
+class _Tile(QtWidgets.QLabel):
+    def __init__(self, caption: str) -> None:
+        super().__init__()
+        self.caption = caption
+        self.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
+        self.setMinimumSize(150, 74)
+        self.setSizePolicy(QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed)
+        self.value = ""
+        self.color = ""
+
+    def show_value(self, value: str, color: str) -> None:
+        if (value, color) == (self.value, self.color):
+            return
+        self.value, self.color = value, color
+        self.setText(f"<div style='font-size:11pt'>{self.caption}</div>"
+                     f"<div style='font-size:22pt; font-weight:bold'>{value}</div>")
+        self.setStyleSheet(f"QLabel {{ background: {color}; color: white; border-radius: 8px; padding: 4px; }}")
+
+
+class ModeIndicator(QtWidgets.QWidget):
+    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
+        super().__init__(parent)
+        layout = QtWidgets.QHBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.setSpacing(8)
+        self.teach = _Tile("TEACH")
+        self.control = _Tile("CONTROL")
+        self.mapping = _Tile("MAPPING")
+        self.tracking = _Tile("TRACKING")
+        self.device = _Tile("ARM")
+        for tile in (self.teach, self.control, self.mapping, self.tracking, self.device):
+            layout.addWidget(tile)
+        self._state: IndicatorState | None = None
+        self.set_state(IndicatorState())
+
+    @property
+    def state(self) -> IndicatorState:
+        assert self._state is not None
+        return self._state
+
+    def set_state(self, state: IndicatorState) -> None:
+        if state == self._state:
+            return
+        self._state = state
+        self.teach.show_value(state.teach.upper(), TEACH_COLORS.get(state.teach, GREY))
+        self.control.show_value("ACTIVE" if state.control_active else "OFF", GREEN if state.control_active else GREY)
+        self.mapping.show_value(state.mapping.upper(), PURPLE if state.mapping == "cartesian" else GREY)
+        self.tracking.show_value("OK" if state.tracking_ok else "LOST", GREEN if state.tracking_ok else AMBER)
+        self.device.show_value(state.device.upper(), DEVICE_COLORS.get(state.device, GREY))

@@ -1,0 +1,60 @@
+"""What the window remembers between runs: source, robot, backend, calibration, geometry.
+
+Stored with QSettings in an INI file in the user's config folder (HANDTEACH_CONFIG_DIR
+overrides it, so tests never touch the operator's own settings).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from PySide6 import QtCore
+
+from handteach.paths import user_config_path
+
+
+@dataclass
+class GuiSettings:
+    source: str = "demo"             # webcam:N, a video path, or demo
+    robot: str = "px100"
+    backend: str = "sim"
+    calibration: str = ""            # name of the current calibration profile ("" = defaults)
+    mapping: str = "joint"           # joint | cartesian
+    geometry: QtCore.QByteArray | None = None
+
+
+def _store() -> QtCore.QSettings:
+    folder = user_config_path()
+    folder.mkdir(parents=True, exist_ok=True)
+    return QtCore.QSettings(str(folder / "gui.ini"), QtCore.QSettings.Format.IniFormat)
+
+
+def load_settings() -> GuiSettings:
+    s = _store()
+    defaults = GuiSettings()
+
+    def text(key: str, default: str) -> str:
+        value = s.value(key, default)
+        return str(value) if value is not None else default
+
+    geometry = s.value("window/geometry")
+    return GuiSettings(
+        source=text("source", defaults.source),
+        robot=text("robot", defaults.robot),
+        backend=text("backend", defaults.backend),
+        calibration=text("calibration", defaults.calibration),
+        mapping=text("mapping", defaults.mapping),
+        geometry=geometry if isinstance(geometry, QtCore.QByteArray) else None,
+    )
+
+
+def save_settings(settings: GuiSettings) -> None:
+    s = _store()
+    s.setValue("source", settings.source)
+    s.setValue("robot", settings.robot)
+    s.setValue("backend", settings.backend)
+    s.setValue("calibration", settings.calibration)
+    s.setValue("mapping", settings.mapping)
+    if settings.geometry is not None:
+        s.setValue("window/geometry", settings.geometry)
+    s.sync()

@@ -1,0 +1,73 @@
+"""Source selection: the demo hand, a webcam by index, or a video file."""
+
+from __future__ import annotations
+
+from PySide6 import QtCore, QtWidgets
+
+WEBCAM_CHOICES = 4
+
+
+class SourcePanel(QtWidgets.QGroupBox):
+    start_requested = QtCore.Signal(str)   # a source spec: demo, webcam:N, or a path
+    stop_requested = QtCore.Signal()
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
+        super().__init__("Hand source", parent)
+        layout = QtWidgets.QGridLayout(self)
+        self.combo = QtWidgets.QComboBox()
+        self.combo.addItem("Demo hand (no camera needed)", "demo")
+        for index in range(WEBCAM_CHOICES):
+            self.combo.addItem(f"Webcam {index}", f"webcam:{index}")
+        self.combo.addItem("Video file…", "video")
+        self.path_edit = QtWidgets.QLineEdit()
+        self.path_edit.setPlaceholderText("video file")
+        self.browse_button = QtWidgets.QPushButton("Browse…")
+        self.start_button = QtWidgets.QPushButton("Start tracking")
+        self.stop_button = QtWidgets.QPushButton("Stop tracking")
+        for button in (self.browse_button, self.start_button, self.stop_button):
+            button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
+        layout.addWidget(self.combo, 0, 0, 1, 2)
+        layout.addWidget(self.path_edit, 1, 0)
+        layout.addWidget(self.browse_button, 1, 1)
+        layout.addWidget(self.start_button, 2, 0)
+        layout.addWidget(self.stop_button, 2, 1)
+        self.combo.currentIndexChanged.connect(self._update)
+        self.browse_button.clicked.connect(self._browse)
+        self.start_button.clicked.connect(self._start)
+        self.stop_button.clicked.connect(self.stop_requested)
+        self.set_running(False)
+        self._update()
+
+    def spec(self) -> str:
+        kind = str(self.combo.currentData())
+        return self.path_edit.text().strip() if kind == "video" else kind
+
+    def set_spec(self, spec: str) -> None:
+        index = self.combo.findData(spec)
+        if index >= 0:
+            self.combo.setCurrentIndex(index)
+        elif spec:
+            self.combo.setCurrentIndex(self.combo.findData("video"))
+            self.path_edit.setText(spec)
+        self._update()
+
+    def set_running(self, running: bool) -> None:
+        self.start_button.setEnabled(not running)
+        self.stop_button.setEnabled(running)
+        self.combo.setEnabled(not running)
+
+    def _update(self) -> None:
+        video = self.combo.currentData() == "video"
+        self.path_edit.setVisible(video)
+        self.browse_button.setVisible(video)
+
+    def _browse(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Choose a video", "",
+                                                        "Videos (*.mp4 *.avi *.mov *.mkv *.webm);;All files (*)")
+        if path:
+            self.path_edit.setText(path)
+
+    def _start(self) -> None:
+        spec = self.spec()
+        if spec:
+            self.start_requested.emit(spec)
