@@ -17,6 +17,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "gui": ("handteach.commands.gui", "open the operator window (the default)"),
     "robots": ("handteach.commands.robots", "list the arms handteach knows and their limits"),
     "bench": ("handteach.commands.bench", "run the benchmarks and print their tables"),
+    "demos": ("handteach.commands.demos", "list, show, rename or delete recorded demonstrations"),
+    "record": ("handteach.commands.record", "record a demonstration without a window"),
+    "play": ("handteach.commands.play", "replay a demonstration on an arm"),
+    "validate": ("handteach.commands.validate", "Seed B's pick-and-place validation in simulation"),
 }
 
 

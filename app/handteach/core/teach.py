@@ -139,6 +139,7 @@ class TeachMachine:
         self._selected: Demonstration | None = None
         self._selected_name: str | None = None
         self.last_path: Path | None = None
+        self._last_recorder: Recorder | None = None
         self.last_result: PlaybackResult | None = None
         self._playback_done = threading.Event()
         self._playback_done.set()
@@ -292,6 +293,7 @@ class TeachMachine:
             # the writer finishes on its own thread; the caller (often the GUI) never waits on disk
             recorder.close(wait=False)
             self.last_path = recorder.path
+            self._last_recorder = recorder
         if not demo.steps:
             if recorder is not None:
                 self._discard_empty(recorder)
@@ -320,6 +322,20 @@ class TeachMachine:
                 return
             self._finish_recording(Key.RECORD, error=message)
         self._notify()
+
+    def recording_progress(self) -> tuple[int, float]:
+        """(steps, time of the newest step [s]) of the recording in progress; (0, 0) if none."""
+        with self._lock:
+            demo = self._recording
+            if demo is None or not demo.steps:
+                return 0, 0.0
+            return len(demo.steps), demo.steps[-1].t_s
+
+    def wait_recorder_closed(self, timeout_s: float = 10.0) -> bool:
+        """Block until the last recording's file is finished (the console, tests, validation)."""
+        recorder = self._last_recorder
+        waiter = getattr(recorder, "wait_closed", None)
+        return True if waiter is None else bool(waiter(timeout_s))
 
     def on_command(self, command: CommandLike) -> None:
         """Live-loop observer: a command was sent to the arm (control active)."""

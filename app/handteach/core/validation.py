@@ -250,21 +250,9 @@ def record_demonstration(profile: RobotProfile, scene: Scene, folder: Path, fps:
         live_arm.disconnect()
     if teach.state is not TeachState.IDLE or teach.last_path is None:
         raise RuntimeError("the recording did not end")
-    writer_path = teach.last_path
-    _wait_for_file(writer_path)
-    return writer_path, sim_s
-
-
-def _wait_for_file(path: Path, timeout_s: float = 10.0) -> None:
-    """The writer finishes on its thread; wait until the file has its footer."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            if not read_demonstration(path).recovered:
-                return
-        except Exception:
-            pass
-        time.sleep(0.02)
+    if not teach.wait_recorder_closed(10.0):
+        raise RuntimeError("the demonstration file was not finished in time")
+    return teach.last_path, sim_s
 
 
 # -- (b, c) replay and judge ---------------------------------------------------------------------

@@ -1,0 +1,95 @@
+"""``handteach demos``: the library of recorded demonstrations (list, show, rename, delete)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--dir", type=Path, default=None, help="library folder (default: the user's data folder)")
+    sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    p_list = sub.add_parser("list", help="list the demonstrations")
+    p_list.add_argument("--json", action="store_true", help="print JSON")
+    p_show = sub.add_parser("show", help="details of one demonstration (a name or a file path)")
+    p_show.add_argument("name")
+    p_show.add_argument("--json", action="store_true", help="print JSON (steps, duration_s, robot, ...)")
+    p_rename = sub.add_parser("rename", help="rename a demonstration (never overwrites)")
+    p_rename.add_argument("old")
+    p_rename.add_argument("new")
+    p_delete = sub.add_parser("delete", help="delete a demonstration")
+    p_delete.add_argument("name")
+
+
+def run(args: argparse.Namespace) -> int:
+    from handteach.core.demo_store import DemoFileError, DemoLibrary
+
+    library = DemoLibrary(args.dir)
+    try:
+        if args.action == "list":
+            return _list(library, args.json)
+        if args.action == "show":
+            return _show(library, args.name, args.json)
+        if args.action == "rename":
+            target = library.rename(args.old, args.new)
+            print(f"renamed {args.old} → {target.stem}")
+            return 0
+        library.delete(args.name)
+        print(f"deleted {args.name}")
+        return 0
+    except DemoFileError as exc:
+        print(f"error: {exc}")
+        return 2
+
+
+def _list(library, as_json: bool) -> int:  # type: ignore[no-untyped-def]
+    entries = library.entries()
+    if as_json:
+        print(json.dumps([e.to_json() for e in entries], indent=2))
+        return 0
+    if not entries:
+        print(f"no demonstrations in {library.folder}")
+        return 0
+    print(f"{len(entries)} demonstration(s) in {library.folder}")
+    for e in entries:
+        if e.steps is None:
+            print(f"  {e.name:32s} unreadable: {e.error}")
+            continue
+        note = "  (recovered: ended without a summary)" if e.recovered else ""
+        print(f"  {e.name:32s} {e.robot:8s} {e.steps:6d} steps {e.duration_s:7.1f} s  {e.created_utc}{note}")
+    return 0
+
+
+def _show(library, name: str, as_json: bool) -> int:  # type: ignore[no-untyped-def]
+    path = library.resolve(name)
+    demo = library.load(name)
+    info = demo.info
+    out = {
+        "name": path.stem,
+        "path": str(path),
+        "robot": info.robot,
+        "joint_names": list(info.joint_names),
+        "steps": len(demo.steps),
+        "duration_s": demo.duration_s,
+        "gripper_events": demo.gripper_events,
+        "observations": len(demo.observations),
+        "app_version": info.app_version,
+        "created_utc": info.created_utc,
+        "source": info.source,
+        "mapping": info.mapping,
+        "calibration": info.calibration,
+        "recovered": demo.recovered,
+        "damage": demo.damage,
+    }
+    if as_json:
+        print(json.dumps(out, indent=2))
+        return 0
+    for key in ("name", "path", "robot", "steps", "duration_s", "gripper_events", "observations", "app_version",
+                "created_utc", "source"):
+        value = out[key]
+        print(f"{key:15s} {value:.2f}" if isinstance(value, float) else f"{key:15s} {value}")
+    print(f"{'mapping':15s} {out['mapping'].get('name', '-')}")
+    if demo.recovered:
+        print(f"{'recovered':15s} yes: {demo.damage}")
+    return 0

@@ -1,0 +1,87 @@
+"""``handteach play FILE``: replay a demonstration on an arm (headless)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", help="a demonstration: a library name or an .mcap path")
+    parser.add_argument("--robot", default=None, help="arm profile (default: the one it was recorded for)")
+    parser.add_argument("--device", default="sim", help="sim or null (default sim)")
+    parser.add_argument("--realtime", action="store_true", help="sim: run at wall-clock pace")
+    parser.add_argument("--loop", type=int, default=1, metavar="N", help="play N cycles (default 1)")
+    parser.add_argument("--approach-time", type=float, default=3.0, metavar="S",
+                        help="moving time to the first pose, 2-10 s (default 3)")
+    parser.add_argument("--step-time", type=float, default=0.6, metavar="S", help="moving time per step (0.6)")
+    parser.add_argument("--timing", choices=("fixed", "recorded"), default="fixed",
+                        help="fixed: every step takes --step-time; recorded: the recorded timing")
+    parser.add_argument("--waypoint-spacing", type=float, default=None, metavar="RAD",
+                        help="merge steps closer than this (default: play every step)")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    from handteach.core.demo_store import DemoFileError, DemoLibrary
+    from handteach.core.playback import PlaybackOptions, Player, waypoint_indices
+    from handteach.core.robot_profile import ProfileError, load_profile
+    from handteach.devices import make_device
+
+    try:
+        demo = DemoLibrary().load(args.file)
+    except DemoFileError as exc:
+        print(f"error: {exc}")
+        return 2
+    if args.loop < 1:
+        print("error: --loop needs at least 1 cycle")
+        return 2
+    try:
+        options = PlaybackOptions(approach_time_s=args.approach_time, step_time_s=args.step_time,
+                                  timing=args.timing, waypoint_spacing_rad=args.waypoint_spacing)
+        profile = load_profile(args.robot or demo.info.robot)
+        extra = {"realtime": args.realtime} if args.device == "sim" else {}
+        device = make_device(args.device, profile, **extra)
+    except (ValueError, ProfileError) as exc:
+        print(f"error: {exc}")
+        return 2
+    wall_start = time.perf_counter()
+    device.connect()
+    try:
+        t0 = device.state().time_s
+        player = Player(device, options)
+        try:
+            result = player.play(demo, cycles=args.loop)
+        except KeyboardInterrupt:
+            player.stop()
+            raise
+        elapsed_device_s = device.state().time_s - t0
+        final_q = device.state().q_rad
+    finally:
+        device.disconnect()
+    out = {
+        "file": args.file,
+        "robot": profile.name,
+        "device": args.device,
+        "steps": len(demo.steps),
+        "steps_played": len(waypoint_indices(demo, options.waypoint_spacing_rad)),
+        "cycles_requested": args.loop,
+        "cycles_done": result.cycles_done,
+        "ok": result.ok,
+        "failed": result.failed,
+        "max_step_error_rad": result.max_step_error_rad,
+        "device_time_s": elapsed_device_s,
+        "wall_s": time.perf_counter() - wall_start,
+        "final_q_rad": [float(v) for v in final_q],
+        "recovered": demo.recovered,
+    }
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        status = "ok" if result.ok else f"failed: {result.failed}"
+        print(f"played {out['steps_played']} of {out['steps']} steps x {result.cycles_done}/{args.loop} cycles "
+              f"on {args.device} ({status})")
+        print(f"worst pose error at a step's end {result.max_step_error_rad:.4f} rad; "
+              f"{elapsed_device_s:.1f} s arm time in {out['wall_s']:.1f} s")
+    return 0 if result.ok else 1

@@ -1,0 +1,152 @@
+"""``handteach record``: teach a demonstration without a window.
+
+The source's frames are tracked (MediaPipe, or the demo hand's own landmarks) on worker
+threads; each observation drives the live loop (the arm follows the hand) and the teach
+state machine, which records every command sent while the activation pose is held. The file
+is written as it goes, so an interrupted run still leaves a readable demonstration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, or demo (default)")
+    parser.add_argument("--robot", default="px100", help="arm profile (default px100)")
+    parser.add_argument("--device", default="sim", help="sim or null (default sim)")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="stop after S seconds (default: when the source ends)")
+    parser.add_argument("--out", type=Path, default=None, metavar="FILE",
+                        help="the .mcap file to write (never overwritten; default: a new file in the library)")
+    parser.add_argument("--fast", action="store_true",
+                        help="do not pace video files at their frame rate (the arm then lags behind)")
+    parser.add_argument("--json", action="store_true", help="print a JSON summary at the end")
+
+
+def run(args: argparse.Namespace) -> int:
+    from handteach import __version__
+    from handteach.core.demo_store import DemoFileError, DemoLibrary, DemoWriter, now_utc_iso
+    from handteach.core.demonstration import DemoInfo
+    from handteach.core.joint_mapping import SeedBMapping
+    from handteach.core.live_control import LiveController
+    from handteach.core.robot_profile import ProfileError, load_profile
+    from handteach.core.teach import TeachMachine
+    from handteach.devices import make_device
+    from handteach.tracking.mediapipe_tracker import TrackerThread, TrackResult
+    from handteach.tracking.sources import SourceError, open_source
+
+    out: Path | None = args.out
+    if out is not None:
+        if out.suffix != ".mcap":
+            out = out.with_suffix(out.suffix + ".mcap") if out.suffix else out.with_suffix(".mcap")
+        if out.exists():
+            print(f"error: {out} exists; a recording never overwrites another (choose a new --out)")
+            return 2
+    try:
+        profile = load_profile(args.robot)
+        extra = {"realtime": True} if args.device == "sim" else {}
+        device = make_device(args.device, profile, **extra)
+    except (ProfileError, ValueError) as exc:
+        print(f"error: {exc}")
+        return 2
+    try:
+        source = open_source(args.source, paced=not args.fast)
+    except SourceError as exc:
+        print(f"error: {exc}")
+        return 2
+
+    mapping = SeedBMapping(profile=profile)
+    library = DemoLibrary()
+
+    def make_info() -> DemoInfo:
+        c = mapping.config
+        return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source=args.source,
+                        mapping={"name": mapping.name, "image_size": list(c.image_size),
+                                 "center_x_px": list(c.center_x_px), "waist_rad": list(c.waist_rad),
+                                 "prof_px": list(c.prof_px), "shoulder_rad": list(c.shoulder_rad),
+                                 "center_y_px": list(c.center_y_px), "elbow_rad": list(c.elbow_rad),
+                                 "wrist_angle_rad": c.wrist_angle_rad,
+                                 "pinch_threshold_px": c.pinch_threshold_px})
+
+    def make_recorder(info: DemoInfo, on_error):  # type: ignore[no-untyped-def]
+        if out is not None:
+            return DemoWriter(out, info, on_error=on_error)
+        return library.create_writer(info, on_error=on_error)
+
+    teach = TeachMachine(make_info, make_recorder)
+    device.connect()
+    controller = LiveController(device, mapping)
+    controller.add_observer(teach.on_command)
+
+    def on_result(result: TrackResult) -> None:
+        if result.observation is not None:
+            teach.on_observation(result.observation)
+        controller.step(result.observation)
+
+    tracker = TrackerThread(source, on_result=on_result)
+    started = teach.press("R")
+    if not started.accepted:
+        print(f"error: {started.reason}")
+        device.disconnect()
+        source.close()
+        return 2
+    print(f"{started.reason}", flush=True)
+    stop = threading.Event()
+    wall_start = time.monotonic()
+    tracker.start()
+    try:
+        next_report = wall_start + 0.5
+        while not stop.is_set():
+            if tracker.finished.wait(0.02):
+                break
+            controller.watchdog()
+            now = time.monotonic()
+            if args.duration is not None and now - wall_start >= args.duration:
+                break
+            if teach.state.value != "recording":
+                break      # the writer stopped (disk full): live control goes on, recording ends
+            if now >= next_report:
+                steps, t_last = teach.recording_progress()
+                # a progress line every half second: steps so far and the time of the newest step
+                print(f"recording t={t_last:.3f} s steps={steps}", flush=True)
+                next_report = now + 0.5
+    except KeyboardInterrupt:
+        pass
+    finally:
+        tracker.stop()
+        controller.hold()
+        message = teach.snapshot().message
+        if teach.state.value == "recording":
+            message = teach.press("R").reason
+        device.disconnect()
+    path = teach.last_path
+    error = None
+    if path is not None:
+        teach.wait_recorder_closed(10.0)
+    summary = {"file": str(path) if path else None, "message": message, "frames": tracker.stats.tracked,
+               "detected": tracker.stats.detected, "commands": controller.stats.commands,
+               "tracker_error": tracker.error}
+    if path is not None and path.exists():
+        try:
+            demo = library.load(path)
+            summary.update(steps=len(demo.steps), duration_s=demo.duration_s, recovered=demo.recovered)
+        except DemoFileError as exc:
+            error = str(exc)
+            summary.update(steps=0, duration_s=0.0, error=error)
+    else:
+        summary.update(steps=0, duration_s=0.0)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(message)
+        if tracker.error:
+            print(f"source/tracker: {tracker.error}", file=sys.stderr)
+        if path is not None and summary.get("steps"):
+            print(f"saved {path} ({summary['steps']} steps, {summary['duration_s']:.1f} s)")
+    return 0 if summary.get("steps") else 1

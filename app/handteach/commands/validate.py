@@ -1,0 +1,46 @@
+"""``handteach validate``: Seed B's pick-and-place validation in simulation (Table 2)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", default="px100", help="arm profile (default px100)")
+    parser.add_argument("--cycles", type=int, default=50, help="replay cycles (default 50)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the placement noise")
+    parser.add_argument("--placement-noise", type=float, default=0.0, metavar="M",
+                        help="jitter the cube's start by up to M metres (default 0)")
+    parser.add_argument("--step-time", type=float, default=0.6, metavar="S", help="replay moving time per step")
+    parser.add_argument("--waypoint-spacing", type=float, default=0.1, metavar="RAD",
+                        help="replay waypoints at least this far apart (default 0.1 rad)")
+    parser.add_argument("--keep-demo", type=Path, default=None, metavar="DIR",
+                        help="save the taught demonstration in DIR (default: a temporary folder)")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    from handteach.core.playback import PlaybackOptions
+    from handteach.core.validation import ValidationConfig, run_validation
+
+    if args.cycles < 1:
+        print("error: --cycles needs at least 1")
+        return 2
+    if args.placement_noise < 0 or args.placement_noise > 0.02:
+        print("error: --placement-noise is 0 … 0.02 m")
+        return 2
+    try:
+        options = PlaybackOptions(step_time_s=args.step_time, waypoint_spacing_rad=args.waypoint_spacing)
+    except ValueError as exc:
+        print(f"error: {exc}")
+        return 2
+    config = ValidationConfig(robot=args.robot, cycles=args.cycles, seed=args.seed,
+                              placement_noise_m=args.placement_noise, playback=options, demo_dir=args.keep_demo)
+    result = run_validation(config)
+    if args.json:
+        print(json.dumps(result.to_json(), indent=2))
+    else:
+        print(result.table())
+    return 0
