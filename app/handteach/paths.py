@@ -44,3 +44,9 @@ def user_data_path() -> Path:
 def user_config_path() -> Path:
     override = os.environ.get("HANDTEACH_CONFIG_DIR")
     return Path(override) if override else Path(user_config_dir("handteach", appauthor=False))
+
+
+def shared_data_path() -> Path:
+    """Reference videos beside the checkout (../shared/data); HANDTEACH_SHARED_DATA overrides."""
+    override = os.environ.get("HANDTEACH_SHARED_DATA")
+    return Path(override) if override else _PACKAGE_DIR.parents[2] / "shared" / "data"

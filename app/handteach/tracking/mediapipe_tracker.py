@@ -54,6 +54,11 @@ class MediaPipeTracker:
             )
         return self._hands
 
+    def load(self) -> None:
+        """Load the model now (it takes up to a few seconds), not on the first frame."""
+        with self._lock:
+            self._ensure_model()
+
     def track(self, frame: Frame) -> HandObservation | None:
         """The hand in this frame, or None. Frames carrying landmarks are passed through."""
         if frame.observation is not None:
@@ -184,6 +189,7 @@ class TrackerThread:
         self.finished = threading.Event()       # the source ended (or failed) and all is tracked
         self._mailbox: Mailbox[Frame] = Mailbox()
         self._stop = threading.Event()
+        self._ready = threading.Event()          # the model is loaded: frames may start
         self._latest: TrackResult | None = None
         self._lock = threading.Lock()
         self._capture_thread: threading.Thread | None = None
@@ -231,6 +237,10 @@ class TrackerThread:
     # -- threads ------------------------------------------------------------------------
     def _capture_loop(self) -> None:
         try:
+            # no frames while the model loads: they would all be dropped or wait for seconds
+            while not self._ready.wait(0.05):
+                if self._stop.is_set():
+                    return
             if not self.source.is_open:
                 self.source.open()
             while not self._stop.is_set():
@@ -254,6 +264,9 @@ class TrackerThread:
 
     def _track_loop(self) -> None:
         try:
+            if not self.source.provides_landmarks:
+                self.tracker.load()
+            self._ready.set()
             while True:
                 frame = self._mailbox.take(0.1)
                 if frame is None:
@@ -276,4 +289,5 @@ class TrackerThread:
             self._stop.set()
             self._mailbox.close()
         finally:
+            self._ready.set()
             self.finished.set()

@@ -137,11 +137,12 @@ class VideoSource(FrameSource):
     """A video file, paced at its own frame rate (like a camera) or as fast as it decodes."""
 
     def __init__(self, path: str | Path, paced: bool = True, size: tuple[int, int] | None = None,
-                 loop: bool = False) -> None:
+                 loop: bool = False, max_frames: int | None = None) -> None:
         self.path = Path(path)
         self.paced = paced
         self.size = size
         self.loop = loop
+        self.max_frames = max_frames      # stop after this many frames (short benchmark runs)
         self.name = str(self.path.name)
         self._capture: Any = None
         self._count = 0
@@ -167,6 +168,10 @@ class VideoSource(FrameSource):
     def read(self) -> Frame | None:
         if self._capture is None:
             raise SourceError(f"{self.name} is not open")
+        if self.max_frames is not None and self._count >= self.max_frames:
+            return None
+        if self._count == 0:
+            self._start_s = time.monotonic()   # pacing starts with the first frame read
         if self.paced and self.fps:
             # frame i is "captured" at start + i / fps, like a camera would deliver it
             due = self._start_s + self._count / self.fps
@@ -277,6 +282,8 @@ class DemoSource(FrameSource):
             if not self.loop:
                 return None
             t_script %= hand.duration_s
+        if self._count == 0:
+            self._start_s = time.monotonic()
         if self.paced:
             delay = self._start_s + self._count / self.fps - time.monotonic()
             if delay > 0:

@@ -1,0 +1,91 @@
+"""``handteach teleop``: the live loop without a window — a hand moves the arm.
+
+source → tracker thread → live control step (filter, features, Seed-B mapping, rate limit)
+→ device. Reports commands sent, frames dropped and capture→command latency.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from handteach.commands.track import add_source_arguments
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, or demo (default)")
+    parser.add_argument("--robot", default="px100", help="arm profile (the Seed-B joint mapping drives the px100)")
+    parser.add_argument("--device", default="sim", choices=("sim", "null"), help="arm backend")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_source_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from handteach.core.joint_mapping import SeedBMapping
+    from handteach.core.live_control import LiveController
+    from handteach.core.robot_profile import ProfileError, load_profile
+    from handteach.devices import make_device
+    from handteach.tracking.mediapipe_tracker import TrackerThread, TrackResult
+    from handteach.tracking.sources import SourceError, open_source
+
+    try:
+        profile = load_profile(args.robot)
+    except (ProfileError, FileNotFoundError) as exc:
+        print(f"handteach teleop: {exc}", file=sys.stderr)
+        return 2
+    if profile.dof != 4:
+        print(f"handteach teleop: the Seed-B joint mapping drives a 4-joint arm like the px100, "
+              f"not {profile.display_name}", file=sys.stderr)
+        return 2
+    try:
+        source = open_source(args.source, paced=not args.fast, size=args.size)
+    except SourceError as exc:
+        print(f"handteach teleop: {exc}", file=sys.stderr)
+        return 2
+    options = {"realtime": True} if args.device == "sim" else {}
+    device = make_device(args.device, profile, **options)
+    device.connect()
+    controller = LiveController(device, SeedBMapping(profile=profile))
+
+    def on_result(result: TrackResult) -> None:
+        controller.step(result.observation)
+
+    thread = TrackerThread(source, on_result=on_result, lossless=args.fast)
+    started = time.monotonic()
+    thread.start()
+    try:
+        while not thread.wait(0.02):
+            controller.watchdog()      # holds the arm if frames stop coming
+            if args.duration is not None and time.monotonic() - started >= args.duration:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        thread.stop()
+        controller.hold()
+        final_q = device.state().q_rad
+        device.disconnect()
+    elapsed = max(time.monotonic() - started, 1e-9)
+    s, t = controller.stats, thread.stats
+    latency = {k: (round(v, 2) if v is not None else None) for k, v in s.latency_ms().items()}
+    result = {
+        "source": args.source, "robot": profile.name, "device": args.device,
+        "frames": t.tracked, "detected": t.detected, "dropped": t.dropped,
+        "commands": s.commands, "holds": s.holds, "inactive_frames": s.inactive,
+        "rate_limited": s.rate_limited, "fps": round(t.tracked / elapsed, 2),
+        "latency_ms": latency, "final_q_rad": [round(float(v), 4) for v in final_q],
+    }
+    if thread.error:
+        result["error"] = thread.error
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"source    {args.source} → {profile.display_name} ({args.device})")
+        print(f"frames    {t.tracked} tracked, {t.detected} with a hand, {t.dropped} dropped")
+        print(f"commands  {s.commands} sent, {s.holds} holds, {s.inactive} frames without the activation pose")
+        print(f"latency   capture→command p50 {latency['p50']} ms, p99 {latency['p99']} ms")
+        if thread.error:
+            print(f"error     {thread.error}")
+    return 1 if thread.error else 0
