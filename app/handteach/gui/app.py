@@ -12,6 +12,9 @@ def run_gui(args: argparse.Namespace) -> int:
 
     from handteach.gui.main_window import MainWindow
 
+    # pyqtgraph compiles its shaders once per process: the GL views of every window (main
+    # window, calibration wizard) must share one set of GL resources
+    QtCore.QCoreApplication.setAttribute(QtCore.Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
     app.setApplicationName("handteach")
     app.setOrganizationName("handteach")

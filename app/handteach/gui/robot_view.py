@@ -30,8 +30,8 @@ MIN_LINK_RGB = 0.2
 
 # pyqtgraph's "shaded" lights from behind the camera's right shoulder with little ambient
 # light, which leaves the black PX100 a silhouette; this one is a soft headlight.
-_LIT_SHADER = shaders.ShaderProgram("handteach_lit", [
-    shaders.VertexShader("""
+# A compiled program belongs to one GL context; each view makes its own (see lit_shader).
+_LIT_VERTEX = """
         uniform mat4 u_mvp;
         uniform mat3 u_normal;
         attribute vec4 a_position;
@@ -44,8 +44,8 @@ _LIT_SHADER = shaders.ShaderProgram("handteach_lit", [
             v_color = a_color;
             gl_Position = u_mvp * a_position;
         }
-    """),
-    shaders.FragmentShader("""
+"""
+_LIT_FRAGMENT = """
         #ifdef GL_ES
         precision mediump float;
         #endif
@@ -57,8 +57,15 @@ _LIT_SHADER = shaders.ShaderProgram("handteach_lit", [
             vec3 rgb = v_color.rgb * (0.35 + 0.6 * key + 0.2 * fill);
             gl_FragColor = vec4(min(rgb, vec3(1.0)), v_color.a);
         }
-    """),
-])
+"""
+_shader_count = 0
+
+
+def lit_shader() -> shaders.ShaderProgram:
+    global _shader_count
+    _shader_count += 1
+    return shaders.ShaderProgram(f"handteach_lit_{_shader_count}", [
+        shaders.VertexShader(_LIT_VERTEX), shaders.FragmentShader(_LIT_FRAGMENT)])
 
 
 def transform3d(T: FloatArray) -> pg.Transform3D:
@@ -66,13 +73,14 @@ def transform3d(T: FloatArray) -> pg.Transform3D:
     return pg.Transform3D(*np.asarray(T, dtype=float).reshape(-1).tolist())
 
 
-def _mesh_item(mesh: TriMesh, rgba: tuple[float, ...], translucent: bool = False) -> gl.GLMeshItem:
+def _mesh_item(mesh: TriMesh, rgba: tuple[float, ...], shader: shaders.ShaderProgram,
+               translucent: bool = False) -> gl.GLMeshItem:
     item = gl.GLMeshItem(
         vertexes=np.asarray(mesh.vertices_m, dtype=np.float32),
         faces=np.asarray(mesh.faces, dtype=np.uint32),
         color=tuple(rgba),
         smooth=False,
-        shader=_LIT_SHADER,
+        shader=shader,
         glOptions="translucent" if translucent else "opaque",
     )
     return item
@@ -84,6 +92,7 @@ class RobotView(gl.GLViewWidget):
     def __init__(self, parent: QtCore.QObject | None = None) -> None:
         super().__init__(parent)
         self.setBackgroundColor(BACKGROUND)
+        self._shader = lit_shader()
         self.setMinimumSize(320, 240)
         self._links: dict[str, gl.GLMeshItem] = {}
         self._ghost: dict[str, gl.GLMeshItem] = {}
@@ -112,10 +121,10 @@ class RobotView(gl.GLViewWidget):
         for link_mesh in meshes:
             # pure white meshes (the Panda) would vanish against the background; tone them down
             rgba = tuple(min(max(c, MIN_LINK_RGB), 0.8) for c in link_mesh.rgba[:3]) + (1.0,)
-            item = _mesh_item(link_mesh.mesh, rgba)
+            item = _mesh_item(link_mesh.mesh, rgba, self._shader)
             self.addItem(item)
             self._links[link_mesh.link] = item
-            ghost = _mesh_item(link_mesh.mesh, GHOST_RGBA, translucent=True)
+            ghost = _mesh_item(link_mesh.mesh, GHOST_RGBA, self._shader, translucent=True)
             ghost.setVisible(False)
             self.addItem(ghost)
             self._ghost[link_mesh.link] = ghost
@@ -129,7 +138,7 @@ class RobotView(gl.GLViewWidget):
             return
         for obj in scene.objects:
             # opaque: overlapping translucent faces of flat markers draw as streaks
-            item = _mesh_item(self._object_mesh(obj), (*obj.color_rgba[:3], 1.0))
+            item = _mesh_item(self._object_mesh(obj), (*obj.color_rgba[:3], 1.0), self._shader)
             item.setTransform(transform3d(obj.pose()))
             self.addItem(item)
             self._objects[obj.name] = item
@@ -188,7 +197,7 @@ class RobotView(gl.GLViewWidget):
             self._grasp_item = None
         if T_grasp_to_base is None:
             return
-        self._grasp_item = _mesh_item(sphere_mesh(radius_m), GRASP_RGBA, translucent=True)
+        self._grasp_item = _mesh_item(sphere_mesh(radius_m), GRASP_RGBA, self._shader, translucent=True)
         self._grasp_item.setTransform(transform3d(T_grasp_to_base))
         self.addItem(self._grasp_item)
 

@@ -1,0 +1,63 @@
+"""Fixtures for the GUI tests: a main window on the simulated PX100, checked for leftovers."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pytestqt")
+
+from PySide6 import QtCore  # noqa: E402
+
+# as the application does: GL views in several windows share their GL resources
+QtCore.QCoreApplication.setAttribute(QtCore.Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
+
+# every worker thread the window can start, by name
+WORKER_THREADS = ("sim-physics", "handteach-source", "handteach-capture", "handteach-tracker", "teach-playback",
+                  "device-stop", "demo-writer")
+
+
+def live_worker_threads() -> list[str]:
+    return [t.name for t in threading.enumerate() if t.is_alive() and t.name.startswith(WORKER_THREADS)]
+
+
+def wait_threads_gone(timeout_s: float = 3.0) -> list[str]:
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if not live_worker_threads():
+            return []
+        time.sleep(0.02)
+    return live_worker_threads()
+
+
+@pytest.fixture
+def main_window(qtbot) -> Iterator[object]:
+    """A connected window (sim PX100), no source running; closed and checked afterwards."""
+    from handteach.gui.main_window import MainWindow
+
+    assert not live_worker_threads(), f"threads left by an earlier test: {live_worker_threads()}"
+    window = MainWindow(robot="px100", backend="sim", source="demo", connect=True, start_source=False)
+    qtbot.addWidget(window)
+    window.resize(1400, 860)
+    window.show()
+    qtbot.waitExposed(window)
+    # no window manager under Xvfb: activate by hand (window shortcuts need an active window)
+    window.activateWindow()
+    qtbot.waitUntil(window.isActiveWindow, timeout=3000)
+    qtbot.waitUntil(lambda: window.device_worker.device is not None and window.control_worker.teach is not None
+                    and window.control_worker.teach.player is not None, timeout=10000)
+    yield window
+    window.close()
+    assert not window.device_worker._thread.isRunning()
+    assert not window.control_worker._thread.isRunning()
+    assert window.tracking_worker is None
+    assert wait_threads_gone() == []
+
+
+def arm_q(window) -> np.ndarray:
+    return np.asarray(window.device_worker.device.state().q_rad)

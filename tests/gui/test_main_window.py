@@ -1,0 +1,170 @@
+"""The operator window: keys drive teaching from any widget, playback moves the sim arm,
+Stop halts it, the device panel connects and reports errors, closing ends every thread."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from conftest import arm_q, wait_threads_gone
+from PySide6 import QtCore
+
+pytest.importorskip("pytestqt")
+
+
+def _key(qtbot, widget, key) -> None:
+    widget.setFocus()
+    qtbot.keyClick(widget, key)
+
+
+def _focus_targets(window) -> list:
+    # the widgets an operator is likely to have clicked last
+    return [window.robot_view, window.demos_panel.list, window.source_panel.combo, window.source_panel.path_edit]
+
+
+def test_keys_drive_recording_play_loop_stop_from_any_widget(main_window, qtbot) -> None:
+    w = main_window
+    targets = _focus_targets(w)
+    w.start_source("demo")
+    # the demo hand comes up after a one-second fist; wait for live control
+    qtbot.waitUntil(lambda: w._control.control_active, timeout=10000)
+
+    # R (3D view focused) starts a recording; buttons and overlay follow
+    _key(qtbot, targets[0], QtCore.Qt.Key.Key_R)
+    qtbot.waitUntil(lambda: w._teach_state == "Recording", timeout=3000)
+    assert w.camera_view.overlay.state == "Recording"
+    assert w.mode_indicator.state.teach == "Recording"
+    assert "Stop recording" in w.teach_controls.record_button.text()
+    assert not w.teach_controls.play_button.isEnabled()
+    qtbot.waitUntil(lambda: w._steps >= 20, timeout=10000)
+    assert w.camera_view.overlay.steps >= 1
+
+    # R again (demos list focused) ends it; the new demonstration is listed and selected
+    _key(qtbot, targets[1], QtCore.Qt.Key.Key_R)
+    qtbot.waitUntil(lambda: w._teach_state == "Idle" and w._can_play, timeout=5000)
+    qtbot.waitUntil(lambda: len(w.demos_panel.names()) == 1, timeout=5000)
+    assert w.teach_controls.play_button.isEnabled()
+
+    # L toggles the loop from a combo box and from the 3D view
+    _key(qtbot, targets[2], QtCore.Qt.Key.Key_L)
+    qtbot.waitUntil(lambda: w.camera_view.overlay.loop, timeout=3000)
+    assert w.teach_controls.loop_button.isChecked()
+    _key(qtbot, targets[0], QtCore.Qt.Key.Key_L)
+    qtbot.waitUntil(lambda: not w.camera_view.overlay.loop, timeout=3000)
+
+    # the hand lets go; put the arm far from the recording's first pose
+    w.stop_source()
+    device = w.device_worker.device
+    qtbot.wait(200)
+    device.set_joint_positions_now(device.profile.sleep_rad)
+    q_before = arm_q(w)
+
+    # P (demos list focused) plays: the sim arm moves
+    _key(qtbot, targets[1], QtCore.Qt.Key.Key_P)
+    qtbot.waitUntil(lambda: w._teach_state == "Playing", timeout=3000)
+    assert w.camera_view.overlay.state == "Playing"
+    assert not w.teach_controls.record_button.isEnabled()
+    qtbot.waitUntil(lambda: np.max(np.abs(arm_q(w) - q_before)) > 0.15, timeout=5000)
+    assert device.state().moving
+
+    # Space (3D view focused) stops it: within 100 ms the arm no longer moves
+    _key(qtbot, targets[0], QtCore.Qt.Key.Key_Space)
+    t_stop = time.monotonic()
+    while time.monotonic() - t_stop < 0.1:
+        qtbot.wait(5)
+    q_100ms = arm_q(w)
+    qtbot.wait(400)
+    assert np.max(np.abs(arm_q(w) - q_100ms)) < 0.01, "the arm still moved after Stop"
+    qtbot.waitUntil(lambda: w._teach_state == "Idle", timeout=3000)
+    assert w.teach_controls.play_button.isEnabled()
+
+
+def test_escape_ends_a_recording_and_stops_playback_from_a_text_field(main_window, qtbot) -> None:
+    w = main_window
+    w.start_source("demo")
+    qtbot.waitUntil(lambda: w._control.control_active, timeout=10000)
+    _key(qtbot, w.robot_view, QtCore.Qt.Key.Key_R)
+    qtbot.waitUntil(lambda: w._steps >= 10, timeout=10000)
+    # Esc works while a text field has focus (letters there would go to the text)
+    w.source_panel.combo.setCurrentIndex(w.source_panel.combo.findData("video"))
+    _key(qtbot, w.source_panel.path_edit, QtCore.Qt.Key.Key_Escape)
+    qtbot.waitUntil(lambda: w._teach_state == "Idle" and w._can_play, timeout=5000)
+    w.stop_source()
+    qtbot.wait(200)
+    device = w.device_worker.device
+    device.set_joint_positions_now(device.profile.sleep_rad)
+    q_before = arm_q(w)
+    w.teach_controls.play_button.click()
+    qtbot.waitUntil(lambda: np.max(np.abs(arm_q(w) - q_before)) > 0.15, timeout=5000)
+    _key(qtbot, w.demos_panel.list, QtCore.Qt.Key.Key_Escape)
+    qtbot.waitUntil(lambda: w._teach_state == "Idle", timeout=3000)
+    q_stopped = arm_q(w)
+    qtbot.wait(400)
+    assert np.max(np.abs(arm_q(w) - q_stopped)) < 0.01
+
+
+def test_device_panel_disconnect_connect_and_an_induced_error(main_window, qtbot) -> None:
+    w = main_window
+    panel = w.device_panel
+    panel.disconnect_button.click()
+    qtbot.waitUntil(lambda: w.device_worker.device is None and panel.connect_button.isEnabled(), timeout=5000)
+    assert panel.status_label.text() == "disconnected"
+    assert wait_threads_gone() == []      # the physics thread ended with the connection
+    qtbot.waitUntil(lambda: w.mode_indicator.state.device == "disconnected", timeout=2000)
+
+    panel.connect_button.click()
+    qtbot.waitUntil(lambda: w.device_worker.device is not None and panel.disconnect_button.isEnabled(),
+                    timeout=10000)
+    qtbot.waitUntil(lambda: w.mode_indicator.state.device in ("connected", "moving"), timeout=3000)
+
+    # the arm faults: the state read fails on the device thread
+    device = w.device_worker.device
+
+    def broken_state():
+        raise RuntimeError("servo 2 overload")
+
+    device.state = broken_state
+    qtbot.waitUntil(lambda: "servo 2 overload" in panel.error_text, timeout=5000)
+    assert "servo 2 overload" in w.banner.text() and w.banner.isVisible()
+    qtbot.waitUntil(lambda: w.mode_indicator.state.device == "error", timeout=2000)
+    qtbot.waitUntil(lambda: w.device_worker.device is None, timeout=5000)
+
+
+def test_missing_camera_and_missing_video_are_messages(main_window, qtbot) -> None:
+    w = main_window
+    w.start_source("webcam:7")
+    qtbot.waitUntil(lambda: w.tracking_worker is None and "camera 7" in (w.camera_view.message or ""),
+                    timeout=10000)
+    assert w.banner.isVisible()
+    w.start_source("/nonexistent/hand.mp4")
+    qtbot.waitUntil(lambda: w.tracking_worker is None and "no such file" in (w.camera_view.message or ""),
+                    timeout=5000)
+    assert w.source_panel.start_button.isEnabled()
+
+
+def test_closing_while_tracking_ends_every_thread(qtbot) -> None:
+    from handteach.gui.main_window import MainWindow
+
+    window = MainWindow(robot="px100", source="demo", connect=True, start_source=True)
+    qtbot.addWidget(window)
+    window.show()
+    qtbot.waitUntil(lambda: window.camera_view.frames_shown > 5 and window.device_worker.device is not None,
+                    timeout=10000)
+    tracker = window.tracking_worker
+    assert tracker is not None and tracker.running
+    window.close()
+    assert not tracker.running
+    assert not window.device_worker._thread.isRunning()
+    assert not window.control_worker._thread.isRunning()
+    assert wait_threads_gone() == []
+
+
+def test_letters_typed_into_a_text_field_stay_text(main_window, qtbot) -> None:
+    w = main_window
+    w.source_panel.combo.setCurrentIndex(w.source_panel.combo.findData("video"))
+    _key(qtbot, w.source_panel.path_edit, QtCore.Qt.Key.Key_R)
+    qtbot.keyClicks(w.source_panel.path_edit, "pl")
+    qtbot.wait(200)
+    assert w.source_panel.path_edit.text().lower() == "rpl"
+    assert w._teach_state == "Idle" and not w._loop
