@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Iterator
 
-import numpy as np
 import pytest
 
 pytest.importorskip("pytestqt")
@@ -15,24 +13,7 @@ from PySide6 import QtCore  # noqa: E402
 # as the application does: GL views in several windows share their GL resources
 QtCore.QCoreApplication.setAttribute(QtCore.Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
 
-# every worker thread the window can start, by name
-WORKER_THREADS = ("sim-physics", "handteach-source", "handteach-capture", "handteach-tracker", "teach-playback",
-                  "device-stop", "demo-writer")
-
-
-def live_worker_threads() -> list[str]:
-    return [t.name for t in threading.enumerate() if t.is_alive() and t.name.startswith(WORKER_THREADS)]
-
-
-def wait_threads_gone(timeout_s: float = 3.0) -> list[str]:
-    import time
-
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if not live_worker_threads():
-            return []
-        time.sleep(0.02)
-    return live_worker_threads()
+from gui_helpers import live_worker_threads, wait_threads_gone  # noqa: E402
 
 
 @pytest.fixture
@@ -57,7 +38,3 @@ def main_window(qtbot) -> Iterator[object]:
     assert not window.control_worker._thread.isRunning()
     assert window.tracking_worker is None
     assert wait_threads_gone() == []
-
-
-def arm_q(window) -> np.ndarray:
-    return np.asarray(window.device_worker.device.state().q_rad)

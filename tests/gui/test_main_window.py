@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import arm_q, wait_threads_gone
+from gui_helpers import arm_q, wait_threads_gone
 from PySide6 import QtCore
 
 pytest.importorskip("pytestqt")
