@@ -241,6 +241,7 @@ def read_demonstration(path: Path) -> Demonstration:
     Records are read from the start until the first damage; what came before is kept.
     Raises DemoFileError when nothing usable is left (foreign, empty, damaged header).
     """
+    from mcap.exceptions import EndOfFile
     from mcap.records import Channel, DataEnd, Footer, Header, Message
     from mcap.stream_reader import StreamReader
 
@@ -303,6 +304,8 @@ def read_demonstration(path: Path) -> Demonstration:
                     break
         except _ForeignFileError as exc:
             raise DemoFileError(f"{label}: not a handteach demonstration (MCAP profile '{exc}')") from None
+        except EndOfFile:
+            damage = _NO_SUMMARY
         except Exception as exc:  # damaged bytes can fail anywhere in the parser
             damage = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
     if not header_seen or info is None or demo is None:
@@ -312,8 +315,11 @@ def read_demonstration(path: Path) -> Demonstration:
         raise DemoFileError(f"{label}: {why}")
     if not complete:
         demo.recovered = True
-        demo.damage = damage or "the file ends without a summary (recording was interrupted)"
+        demo.damage = damage or _NO_SUMMARY
     return demo
+
+
+_NO_SUMMARY = "the file ends without a summary (the recording was interrupted)"
 
 
 class _ForeignFileError(Exception):
