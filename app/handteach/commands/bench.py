@@ -11,7 +11,9 @@ import importlib
 import json
 
 # section name -> module; the --gui section runs only when asked for
-SECTIONS: dict[str, str] = {}
+SECTIONS: dict[str, str] = {
+    "tracking": "handteach.bench.tracking",
+}
 GUI_SECTION = ("gui", "handteach.bench.gui")
 
 

@@ -1,0 +1,92 @@
+"""Frame sources: webcam errors, video files, still images, the demo source."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from handteach.tracking.sources import (
+    DemoSource,
+    ImageSource,
+    SourceError,
+    VideoSource,
+    WebcamSource,
+    open_source,
+)
+
+
+def test_missing_camera_gives_a_clear_error():
+    with pytest.raises(SourceError, match="camera 57 could not be opened"):
+        open_source("webcam:57")
+    with pytest.raises(SourceError, match="bad camera index"):
+        open_source("webcam:front")
+    cam = WebcamSource(57)
+    with pytest.raises(SourceError, match="not open"):
+        cam.read()
+
+
+def test_missing_or_unreadable_files_give_clear_errors(tmp_path):
+    with pytest.raises(SourceError, match="no such file"):
+        open_source(str(tmp_path / "nothing.mp4"))
+    fake = tmp_path / "broken.mp4"
+    fake.write_text("not a video")
+    with pytest.raises(SourceError, match="cannot read video"):
+        open_source(str(fake))
+    fake_image = tmp_path / "broken.png"
+    fake_image.write_text("not an image")
+    with pytest.raises(SourceError, match="cannot read image"):
+        open_source(str(fake_image))
+
+
+def test_video_frames_in_order_resized_with_capture_times(shared_data):
+    source = open_source(str(shared_data / "mediapipe_samples_hand.mp4"), paced=False, size=(320, 180))
+    assert isinstance(source, VideoSource) and source.fps == pytest.approx(25.0)
+    frames = list(source)
+    source.close()
+    assert len(frames) == 202
+    assert [f.index for f in frames] == list(range(202))
+    assert all(f.image.shape == (180, 320, 3) and f.image.dtype == np.uint8 for f in frames)
+    times = [f.capture_time_s for f in frames]
+    assert all(b >= a for a, b in zip(times, times[1:], strict=False))
+    assert not source.is_open
+
+
+def test_paced_video_delivers_at_its_own_frame_rate(shared_data):
+    with VideoSource(shared_data / "mediapipe_samples_hand.mp4", paced=True, max_frames=11) as source:
+        frames = list(source)
+    assert len(frames) == 11
+    span_s = frames[-1].capture_time_s - frames[0].capture_time_s
+    assert span_s >= 10 / 25.0 - 0.005         # never faster than the file's 25 fps
+
+
+def test_still_image_source(shared_data):
+    with ImageSource(shared_data / "mediapipe_samples_hand.jpg", repeat=3) as source:
+        frames = list(source)
+    assert len(frames) == 3 and frames[0].size == (640, 427)
+    assert frames[0].observation is None
+
+
+def test_demo_source_frames_carry_landmarks_and_a_preview():
+    with DemoSource(paced=False, fps=30.0) as source:
+        first = source.read()
+        assert first is not None and first.observation is not None
+        assert first.size == (640, 480) and first.observation.image_size == (640, 480)
+        assert first.observation.capture_time_s == first.capture_time_s
+        # the skeleton is drawn where the landmarks are
+        x, y = np.round(first.observation.image_px[0, :2]).astype(int)
+        assert first.image[y, x].max() > 150 and first.image[5, 600].max() < 100
+        count = 1 + sum(1 for _ in source)
+        assert count == int(source.hand.duration_s * 30) + 1
+    with DemoSource(paced=False, loop=True, render=False) as looping:
+        for _ in range(count + 10):
+            assert looping.read() is not None
+
+
+def test_paced_demo_source_runs_at_its_fps():
+    with DemoSource(paced=True, fps=50.0, render=False) as source:
+        t0 = time.monotonic()
+        for _ in range(11):
+            source.read()
+        assert time.monotonic() - t0 >= 10 / 50.0 - 0.005
