@@ -105,13 +105,14 @@ class FastSimClock:
 
     def sleep(self, seconds: float, stop: threading.Event) -> bool:
         advance: Callable[[float], None] = self.device.advance  # type: ignore[attr-defined]
-        remaining = seconds
-        while remaining > 1e-9:
+        config = getattr(self.device, "config", None)
+        step_s = float(getattr(config, "timestep_s", 1e-3))
+        # aim at a sim time, so the physics' whole time steps never add up to a drift
+        end_s = self.now_s() + seconds
+        while (remaining := end_s - self.now_s()) > 0.5 * step_s:
             if stop.is_set():
                 return False
-            dt = min(self.slice_s, remaining)
-            advance(dt)
-            remaining -= dt
+            advance(max(min(self.slice_s, remaining), step_s))
         return not stop.is_set()
 
 
