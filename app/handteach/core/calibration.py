@@ -179,19 +179,20 @@ def fit_seed_b(points: list[CalibrationPoint], profile: RobotProfile,
     fitted: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {}
     residuals = np.zeros((len(points), 3))
     features = np.array([[p.feature(f) for _, f in SEED_B_AXES] for p in points])
+    for k, (_, feature) in enumerate(SEED_B_AXES):
+        spread = float(features[:, k].max() - features[:, k].min())
+        if spread < MIN_SPREAD[feature]:
+            what = {"center_x": "left and right", "center_y": "up and down", "prof": "nearer and farther"}[feature]
+            raise CalibrationError(f"the hand hardly moved {what} ({spread:.0f} px over all points): "
+                                   f"move it further {what} as the prompts ask")
     centred = features - features.mean(axis=0)
-    sv = np.linalg.svd(centred / np.maximum(centred.std(axis=0), 1e-9), compute_uv=False)
+    sv = np.linalg.svd(centred / centred.std(axis=0), compute_uv=False)
     if sv[1] < 0.05 * sv[0]:
         raise CalibrationError("the hand positions lie on one line: follow the prompts — left/right, "
                                "near/far and high/low must all change between points")
     for k, ((joint, feature), j) in enumerate(zip(SEED_B_AXES, indices, strict=True)):
         x = features[:, k]
         q = np.array([p.prompt.q_rad[j] for p in points])
-        spread = float(x.max() - x.min())
-        if spread < MIN_SPREAD[feature]:
-            what = {"center_x": "left and right", "center_y": "up and down", "prof": "nearer and farther"}[feature]
-            raise CalibrationError(f"the hand hardly moved {what} ({spread:.0f} px over all points): "
-                                   f"move it further {what} as the prompts ask")
         b, a = np.polyfit(x, q, 1)
         if abs(b) < 1e-9:
             raise CalibrationError(f"{joint}: the hand's {feature} does not follow the prompts")

@@ -71,6 +71,12 @@ class MainWindow(QtWidgets.QMainWindow):
         self.calibrate_button = QtWidgets.QPushButton("Calibrate camera → workspace…")
         self.calibrate_button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
         self.calibration_label = QtWidgets.QLabel(self._calibration_text())
+        self.mapping_combo = QtWidgets.QComboBox()
+        self.mapping_combo.addItem("Joint (Seed B gestures)", "joint")
+        self.mapping_combo.addItem("Cartesian (retargeting QP)", "cartesian")
+        self.mapping_combo.setCurrentIndex(max(self.mapping_combo.findData(self.settings.mapping), 0))
+        self.wizard: QtWidgets.QWizard | None = None
+        self._meshes: dict[str, object] = {}
         self.calibration_label.setWordWrap(True)
         self.banner = QtWidgets.QLabel("")
         self.banner.setWordWrap(True)
@@ -101,8 +107,12 @@ class MainWindow(QtWidgets.QMainWindow):
         side = QtWidgets.QVBoxLayout()
         side.addWidget(self.source_panel)
         side.addWidget(self.device_panel)
-        calibration_box = QtWidgets.QGroupBox("Calibration")
+        calibration_box = QtWidgets.QGroupBox("Mapping and calibration")
         calibration_layout = QtWidgets.QVBoxLayout(calibration_box)
+        mapping_row = QtWidgets.QHBoxLayout()
+        mapping_row.addWidget(QtWidgets.QLabel("Mapping"))
+        mapping_row.addWidget(self.mapping_combo, 1)
+        calibration_layout.addLayout(mapping_row)
         calibration_layout.addWidget(self.calibration_label)
         calibration_layout.addWidget(self.calibrate_button)
         side.addWidget(calibration_box)
@@ -137,6 +147,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.control_worker.path_ready.connect(self.robot_view.set_path)
         self.control_worker.status_changed.connect(self._on_control_status)
         self.control_worker.message.connect(self._on_control_message)
+        self.control_worker.calibration_changed.connect(self._on_calibration_changed)
+        self.mapping_combo.currentIndexChanged.connect(self._on_mapping_chosen)
+        if self.settings.calibration:
+            self.control_worker.request_calibration.emit(self.settings.calibration)
 
         self.teach_controls.record_requested.connect(lambda: self.press_key("r"))
         self.teach_controls.play_requested.connect(lambda: self.press_key("p"))
@@ -183,6 +197,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     @QtCore.Slot(object, object, object)
     def _on_robot_ready(self, profile: object, meshes: object, scene: object) -> None:
+        self._meshes[getattr(profile, "name", "")] = meshes
         self.robot_view.set_robot(profile, meshes)  # type: ignore[arg-type]
         self.robot_view.set_scene(scene)  # type: ignore[arg-type]
 
@@ -306,6 +321,12 @@ class MainWindow(QtWidgets.QMainWindow):
                 and float(np.max(np.abs(self._q_rad - status.ghost_q_rad))) < GHOST_HIDE_RAD:
             ghost = None   # the arm is on its target: a ghost inside it would only flicker
         self.robot_view.set_ghost_poses(ghost)
+        if status.grasp_center_m is not None:
+            T = np.eye(4)
+            T[:3, 3] = status.grasp_center_m
+            self.robot_view.set_grasp(T)
+        else:
+            self.robot_view.set_grasp(None)
         self._update_overlay()
 
     @QtCore.Slot(str, str)
@@ -329,9 +350,58 @@ class MainWindow(QtWidgets.QMainWindow):
         name = self.settings.calibration
         return f"current: {name}" if name else "current: default Seed-B ranges"
 
+    @QtCore.Slot(int)
+    def _on_mapping_chosen(self, _index: int) -> None:
+        name = str(self.mapping_combo.currentData())
+        self.settings.mapping = name
+        self._control = ControlStatus(self._control.hand_found, False, name)
+        self.control_worker.request_mapping.emit(name)
+        self._refresh_indicator()
+
+    @QtCore.Slot(str, str)
+    def _on_calibration_changed(self, name: str, error: str) -> None:
+        if error:
+            self.statusBar().showMessage(error, 10000)
+            self.settings.calibration = ""
+        else:
+            self.settings.calibration = name
+        self.calibration_label.setText(self._calibration_text())
+
     @QtCore.Slot()
     def open_calibration(self) -> None:
-        self.statusBar().showMessage("the calibration wizard is not available yet", 5000)
+        """The wizard takes its frames from this window's tracking (started if it is not)."""
+        from handteach.gui.calibration_wizard import CalibrationWizard
+
+        if self.wizard is not None:
+            self.wizard.raise_()
+            return
+        if self.tracking_worker is None:
+            self.start_source(self.source_spec)
+        wizard = CalibrationWizard(self.robot_name, self.source_spec, feed=self.tracking_worker,
+                                   meshes=self._meshes.get(self.robot_name),  # type: ignore[arg-type]
+                                   sources=["demo", "webcam:0", "webcam:1", "webcam:2"], parent=self)
+        wizard.setAttribute(QtCore.Qt.WidgetAttribute.WA_DeleteOnClose)
+        wizard.calibrated.connect(self._on_calibrated)
+        wizard.source_requested.connect(self._on_wizard_source)
+        wizard.finished.connect(self._on_wizard_closed)
+        self.wizard = wizard
+        wizard.show()
+
+    @QtCore.Slot(str)
+    def _on_wizard_source(self, spec: str) -> None:
+        self.start_source(spec)
+        if self.wizard is not None and self.tracking_worker is not None:
+            self.wizard.set_feed(self.tracking_worker)  # type: ignore[attr-defined]
+
+    @QtCore.Slot(object, bool)
+    def _on_calibrated(self, profile: object, make_current: bool) -> None:
+        self.statusBar().showMessage(f"calibration '{getattr(profile, 'name', '')}' saved", 10000)
+        if make_current:
+            self.control_worker.request_calibration.emit(profile)
+
+    @QtCore.Slot(int)
+    def _on_wizard_closed(self, _result: int) -> None:
+        self.wizard = None
 
     # -- banner, screenshot, close ------------------------------------------------------------
     def _show_banner(self, text: str | None) -> None:
@@ -359,11 +429,14 @@ class MainWindow(QtWidgets.QMainWindow):
         self.settings.robot = self.robot_name
         self.settings.backend = self.backend
         self.settings.source = self.source_spec
+        self.settings.mapping = str(self.mapping_combo.currentData())
         self.settings.geometry = self.saveGeometry()
         try:
             save_settings(self.settings)
         except Exception:
             pass  # an unwritable config folder must not keep the window from closing
+        if self.wizard is not None:
+            self.wizard.close()
         self.stop_source()
         self.control_worker.shutdown()
         self.device_worker.shutdown()

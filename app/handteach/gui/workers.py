@@ -380,6 +380,7 @@ class ControlStatus:
     mapping: str
     ghost_link_poses: dict[str, FloatArray] | None = None   # the commanded target, T_link_to_base
     ghost_q_rad: FloatArray | None = None                   # the commanded target's joints
+    grasp_center_m: FloatArray | None = None                # recommended grasp (Cartesian mode), base frame
 
 
 class ControlWorker(QtCore.QObject):
@@ -403,6 +404,9 @@ class ControlWorker(QtCore.QObject):
     request_refresh = QtCore.Signal()
     request_device = QtCore.Signal(object)         # Device or None
     request_source_name = QtCore.Signal(str)
+    request_mapping = QtCore.Signal(str)           # joint | cartesian
+    request_calibration = QtCore.Signal(object)    # CalibrationProfile, a profile name, or None (defaults)
+    calibration_changed = QtCore.Signal(str, str)  # name ("" = defaults), error ("" = none)
     _observation_waiting = QtCore.Signal()
 
     def __init__(self, robot: str = "px100", library_dir: object = None, mapping: str = "joint",
@@ -429,6 +433,7 @@ class ControlWorker(QtCore.QObject):
         self._last_ghost_s = 0.0
         self._watchdog_timer: QtCore.QTimer | None = None
         self.seed_b_config: object = None   # SeedBConfig from the current calibration; None: defaults
+        self.workspace: object = None       # WorkspaceTransform from the current calibration; None: defaults
         self._thread = QtCore.QThread()
         self._thread.setObjectName("control-worker")
         self.moveToThread(self._thread)
@@ -440,6 +445,8 @@ class ControlWorker(QtCore.QObject):
         self.request_refresh.connect(self._refresh)
         self.request_device.connect(self._set_device)
         self.request_source_name.connect(self._set_source_name)
+        self.request_mapping.connect(self._set_mapping)
+        self.request_calibration.connect(self._set_calibration)
         self._observation_waiting.connect(self._drain_observation)
         self._thread.start()
 
@@ -517,6 +524,42 @@ class ControlWorker(QtCore.QObject):
     def _set_source_name(self, name: str) -> None:
         self._source_name = name
 
+    @QtCore.Slot(str)
+    def _set_mapping(self, name: str) -> None:
+        if name == self.mapping_name:
+            return
+        self.mapping_name = name
+        self._rebuild_live()
+
+    @QtCore.Slot(object)
+    def _set_calibration(self, calibration: object) -> None:
+        """A calibration profile (or its name, read here: disk work) for both mappings."""
+        from handteach.core.calibration import CalibrationProfile, load_profile_named
+
+        name = ""
+        if isinstance(calibration, str) and calibration:
+            try:
+                calibration = load_profile_named(calibration)
+            except Exception as exc:
+                self.calibration_changed.emit("", f"calibration '{calibration}' not loaded: {exc}")
+                return
+        if isinstance(calibration, CalibrationProfile):
+            self.seed_b_config, self.workspace, name = calibration.seed_b, calibration.workspace, calibration.name
+        else:
+            self.seed_b_config, self.workspace = None, None
+        self.calibration_changed.emit(name, "")
+        self._rebuild_live()
+
+    def _rebuild_live(self) -> None:
+        if self._live is not None:
+            try:
+                self._live.hold()  # type: ignore[attr-defined]
+            except Exception:
+                pass
+        self._live = self._make_live_control(self._device) if self._device is not None else None
+        self._control_active = False
+        self._publish_status(None)
+
     @QtCore.Slot(object)
     def _set_device(self, device: object) -> None:
         from handteach.core.playback import Player
@@ -562,7 +605,16 @@ class ControlWorker(QtCore.QObject):
                                           f"{profile.display_name} needs the Cartesian mapping")
                 return None
             return SeedBMapping(self.seed_b_config, profile)
-        self.message.emit("info", f"the {self.mapping_name} mapping is not available in this build")
+        if self.mapping_name == "cartesian":
+            try:
+                from handteach.core.retarget.mapping import CartesianMapping
+
+                return CartesianMapping(profile, scene=getattr(device, "scene", None),
+                                        transform=self.workspace)  # type: ignore[arg-type]
+            except Exception as exc:
+                self.message.emit("error", f"the Cartesian mapping cannot start: {exc}")
+                return None
+        self.message.emit("info", f"unknown mapping '{self.mapping_name}'")
         return None
 
     def _on_live_command(self, event: object) -> None:
@@ -678,7 +730,12 @@ class ControlWorker(QtCore.QObject):
 
     def _status(self, ghost: dict[str, FloatArray] | None) -> ControlStatus:
         q = self._commanded_q if ghost is not None else None
-        return ControlStatus(self._hand_found, self._control_active, self.mapping_name, ghost, q)
+        grasp = None
+        mapping = getattr(self._live, "mapping", None)
+        recommendation = getattr(mapping, "last_recommendation", None)
+        if recommendation is not None and self._control_active:
+            grasp = np.asarray(recommendation.candidate.center_m, dtype=float)
+        return ControlStatus(self._hand_found, self._control_active, self.mapping_name, ghost, q, grasp)
     def _live_step(self, observation: HandObservation | None) -> dict[str, FloatArray] | None:
         """Map the hand onto the arm and send the command; the ghost of what was commanded."""
         from handteach.core.teach import TeachState

@@ -1,0 +1,419 @@
+"""The calibration wizard: camera → workspace mapping from ≥ 6 prompted hand positions.
+
+Pages: choose camera and robot → capture the prompted points (auto-capture once the hand is
+steady for about a second, with a countdown) → the fit with residuals per point and overall
+→ a live check where the robot ghost follows the hand → save as a named profile.
+
+The fits and the refusals live in :mod:`handteach.core.calibration`; this module is only
+the dialogue. Frames come from the main window's tracking worker (``frame_ready`` of any
+QObject carrying :class:`TrackedFrame`), so the wizard never opens a camera itself.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import threading
+
+import numpy as np
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from handteach.core.calibration import (
+    CalibrationError,
+    CalibrationPoint,
+    CalibrationProfile,
+    CalibrationResult,
+    SteadyCapture,
+    check_new_point,
+    check_profile_name,
+    default_prompts,
+    fit_calibration,
+    save_profile,
+)
+from handteach.core.features import compute_features
+from handteach.core.hand import HandObservation
+from handteach.core.joint_mapping import SeedBMapping
+from handteach.core.kinematics import RobotModel
+from handteach.core.robot_profile import RobotProfile, available_robots, load_profile
+from handteach.gui.camera_view import CameraView
+from handteach.gui.robot_view import RobotView
+from handteach.gui.urdf_meshes import LinkMesh
+from handteach.gui.workers import TrackedFrame
+
+ERROR_CSS = "color: #c62828; font-weight: bold;"
+
+
+def link_poses_for(model: RobotModel, q_rad: np.ndarray) -> dict[str, np.ndarray]:
+    return {name: model.frame_pose(q_rad, name) for name in model.frame_names()}
+
+
+class _Shared:
+    """State the pages share."""
+
+    def __init__(self, profile: RobotProfile, source: str, meshes: list[LinkMesh] | None) -> None:
+        self.profile = profile
+        self.source = source
+        self.meshes = meshes
+        self.model = RobotModel(profile)
+        self.prompts = default_prompts(profile)
+        self.points: list[CalibrationPoint] = []
+        self.result: CalibrationResult | None = None
+        self.last_observation: HandObservation | None = None
+
+
+class SetupPage(QtWidgets.QWizardPage):
+    def __init__(self, shared: _Shared, sources: list[str]) -> None:
+        super().__init__()
+        self.shared = shared
+        self.setTitle("Camera and robot")
+        self.setSubTitle("Choose the camera that sees your hand and the arm to calibrate for.")
+        form = QtWidgets.QFormLayout(self)
+        self.source_combo = QtWidgets.QComboBox()
+        for spec in dict.fromkeys([shared.source, *sources]):
+            self.source_combo.addItem(spec, spec)
+        self.robot_combo = QtWidgets.QComboBox()
+        for name in available_robots():
+            self.robot_combo.addItem(name, name)
+        self.robot_combo.setCurrentIndex(max(self.robot_combo.findData(shared.profile.name), 0))
+        form.addRow("Camera", self.source_combo)
+        form.addRow("Robot", self.robot_combo)
+        hint = QtWidgets.QLabel(f"You will hold your hand still at {len(shared.prompts)} places. Each is "
+                                "captured automatically after about a second; a countdown shows how long.")
+        hint.setWordWrap(True)
+        form.addRow(hint)
+
+
+class CapturePage(QtWidgets.QWizardPage):
+    def __init__(self, shared: _Shared) -> None:
+        super().__init__()
+        self.shared = shared
+        self.setTitle("Capture the points")
+        self.steady = SteadyCapture(hold_s=1.0)
+        layout = QtWidgets.QGridLayout(self)
+        self.camera = CameraView()
+        self.camera.setMinimumSize(400, 300)
+        self.target_view = RobotView()
+        self.target_view.setMinimumSize(300, 300)
+        self.prompt_label = QtWidgets.QLabel()
+        self.prompt_label.setWordWrap(True)
+        self.prompt_label.setStyleSheet("font-size: 16pt; font-weight: bold;")
+        self.countdown_label = QtWidgets.QLabel()
+        self.countdown_label.setStyleSheet("font-size: 26pt; font-weight: bold; color: #1f5fbf;")
+        self.message_label = QtWidgets.QLabel()
+        self.message_label.setWordWrap(True)
+        self.redo_button = QtWidgets.QPushButton("Redo the last point")
+        self.restart_button = QtWidgets.QPushButton("Start over")
+        layout.addWidget(self.prompt_label, 0, 0, 1, 2)
+        layout.addWidget(self.camera, 1, 0)
+        layout.addWidget(self.target_view, 1, 1)
+        layout.addWidget(self.countdown_label, 2, 0)
+        buttons = QtWidgets.QHBoxLayout()
+        buttons.addWidget(self.redo_button)
+        buttons.addWidget(self.restart_button)
+        layout.addLayout(buttons, 2, 1)
+        layout.addWidget(self.message_label, 3, 0, 1, 2)
+        self.redo_button.clicked.connect(self.redo_last)
+        self.restart_button.clicked.connect(self.restart)
+
+    def initializePage(self) -> None:
+        if self.shared.meshes is not None:
+            self.target_view.set_robot(self.shared.profile, self.shared.meshes)
+        else:
+            self.target_view.set_robot(self.shared.profile)
+        self._show_prompt()
+
+    @property
+    def index(self) -> int:
+        return len(self.shared.points)
+
+    def _show_prompt(self) -> None:
+        prompts = self.shared.prompts
+        self.steady.reset()
+        if self.index >= len(prompts):
+            self.prompt_label.setText(f"All {len(prompts)} points captured. Press Next for the fit.")
+            self.countdown_label.setText("✓")
+        else:
+            prompt = prompts[self.index]
+            self.prompt_label.setText(f"Point {self.index + 1} of {len(prompts)}: hold your hand {prompt.text}, "
+                                      "as the arm on the right stands, and keep it still.")
+            self.target_view.set_link_poses(link_poses_for(self.shared.model, prompt.q_rad))
+            self.countdown_label.setText("")
+        self.redo_button.setEnabled(self.index > 0)
+        self.completeChanged.emit()
+
+    def isComplete(self) -> bool:
+        return self.index >= len(self.shared.prompts)
+
+    def show_message(self, text: str, error: bool = False) -> None:
+        self.message_label.setStyleSheet(ERROR_CSS if error else "")
+        self.message_label.setText(text)
+
+    @QtCore.Slot()
+    def redo_last(self) -> None:
+        if self.shared.points:
+            self.shared.points.pop()
+            self.show_message("the last point was removed: capture it again")
+            self._show_prompt()
+
+    @QtCore.Slot()
+    def restart(self) -> None:
+        self.shared.points.clear()
+        self.show_message("")
+        self._show_prompt()
+
+    def on_frame(self, frame: TrackedFrame) -> None:
+        self.camera.set_frame(frame.image, frame.observation)  # type: ignore[arg-type]
+        if self.isComplete():
+            return
+        observation = frame.observation
+        valid = observation is not None and observation.is_valid()
+        features = compute_features(observation) if valid and observation is not None else None
+        status, left_s, captured = self.steady.update(features, frame.capture_time_s)
+        if captured is None:
+            self.countdown_label.setText(f"{left_s:.1f} s" if features is not None else "")
+            if features is None:
+                self.show_message(status, error=True)
+            elif self.message_label.text().startswith("no hand"):
+                self.show_message("")
+            return
+        assert observation is not None
+        mean, _ = captured
+        prompt = self.shared.prompts[self.index]
+        point = CalibrationPoint(prompt, mean[:2].copy(), float(mean[2]), observation.image_size,
+                                 self._wrist(observation), self.shared.model.frame_position(prompt.q_rad))
+        try:
+            check_new_point(self.shared.points, point)
+        except CalibrationError as exc:
+            self.show_message(str(exc), error=True)
+            return
+        self.shared.points.append(point)
+        self.show_message(f"point {self.index} captured")
+        self._show_prompt()
+
+    def _wrist(self, observation: HandObservation) -> np.ndarray | None:
+        """The wrist in the camera frame, for the Cartesian fit (None when it cannot be estimated)."""
+        try:
+            from handteach.core.hand_pose import HandPoseEstimator
+
+            pose = HandPoseEstimator().estimate(observation)
+        except Exception:
+            return None
+        return None if pose is None else np.asarray(pose.wrist_cam_m, dtype=float)
+
+
+class FitPage(QtWidgets.QWizardPage):
+    def __init__(self, shared: _Shared) -> None:
+        super().__init__()
+        self.shared = shared
+        self.setTitle("The fit")
+        self.setSubTitle("How far each captured point lies from the fitted mapping.")
+        layout = QtWidgets.QVBoxLayout(self)
+        self.table = QtWidgets.QTableWidget(0, 5)
+        self.table.setHorizontalHeaderLabels(["point", "waist [rad]", "shoulder [rad]", "elbow [rad]", "RMS [rad]"])
+        self.table.horizontalHeader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.Stretch)
+        self.overall_label = QtWidgets.QLabel()
+        self.overall_label.setStyleSheet("font-size: 13pt; font-weight: bold;")
+        self.cartesian_label = QtWidgets.QLabel()
+        self.cartesian_label.setWordWrap(True)
+        self.error_label = QtWidgets.QLabel()
+        self.error_label.setWordWrap(True)
+        self.error_label.setStyleSheet(ERROR_CSS)
+        layout.addWidget(self.table)
+        layout.addWidget(self.overall_label)
+        layout.addWidget(self.cartesian_label)
+        layout.addWidget(self.error_label)
+
+    def initializePage(self) -> None:
+        self.shared.result = None
+        self.table.setRowCount(0)
+        self.error_label.clear()
+        self.overall_label.clear()
+        self.cartesian_label.clear()
+        try:
+            result = fit_calibration(self.shared.points, self.shared.profile)
+        except CalibrationError as exc:
+            self.error_label.setText(f"{exc}\n\nGo Back to capture the points again.")
+            self.completeChanged.emit()
+            return
+        self.shared.result = result
+        residuals = result.joint.residuals_rad
+        self.table.setRowCount(len(residuals))
+        for row, (r, rms) in enumerate(zip(residuals, result.joint.per_point_rad, strict=True)):
+            for col, value in enumerate([f"{row + 1}", *(f"{v:.3f}" for v in r), f"{rms:.3f}"]):
+                self.table.setItem(row, col, QtWidgets.QTableWidgetItem(value))
+        self.overall_label.setText(f"overall: {result.joint.rms_rad:.3f} rad RMS (joint mapping)")
+        if result.cartesian is not None:
+            c = result.cartesian
+            self.cartesian_label.setText(
+                f"Cartesian: {c.rms_m * 1000:.1f} mm RMS, scale {c.transform.scale:.2f} (robot m per hand m)")
+        else:
+            self.cartesian_label.setText(result.cartesian_note)
+        self.completeChanged.emit()
+
+    def isComplete(self) -> bool:
+        return self.shared.result is not None
+
+
+class LiveCheckPage(QtWidgets.QWizardPage):
+    def __init__(self, shared: _Shared) -> None:
+        super().__init__()
+        self.shared = shared
+        self.setTitle("Live check")
+        self.setSubTitle("Move your hand: the translucent arm follows it with the new mapping.")
+        layout = QtWidgets.QHBoxLayout(self)
+        self.camera = CameraView()
+        self.view = RobotView()
+        self.view.setMinimumSize(360, 320)
+        layout.addWidget(self.camera, 1)
+        layout.addWidget(self.view, 1)
+        self.mapping: SeedBMapping | None = None
+        self.last_ghost_q: np.ndarray | None = None
+
+    def initializePage(self) -> None:
+        self.view.set_robot(self.shared.profile, self.shared.meshes)
+        self.view.set_link_poses(link_poses_for(self.shared.model, self.shared.profile.home_rad))
+        result = self.shared.result
+        self.mapping = SeedBMapping(result.joint.config, self.shared.profile) if result is not None else None
+
+    def on_frame(self, frame: TrackedFrame) -> None:
+        self.camera.set_frame(frame.image, frame.observation)  # type: ignore[arg-type]
+        observation = frame.observation
+        if self.mapping is None or observation is None or not observation.is_valid():
+            self.view.set_ghost_poses(None)
+            return
+        q = self.mapping.joints_for_features(compute_features(observation))
+        self.last_ghost_q = q
+        self.view.set_ghost_poses(link_poses_for(self.shared.model, q))
+
+
+class SavePage(QtWidgets.QWizardPage):
+    saved = QtCore.Signal(object, str)   # CalibrationProfile, error ("" when saved)
+
+    def __init__(self, shared: _Shared) -> None:
+        super().__init__()
+        self.shared = shared
+        self.setTitle("Save")
+        form = QtWidgets.QFormLayout(self)
+        self.name_edit = QtWidgets.QLineEdit("calibration-" + dt.datetime.now().strftime("%Y%m%d-%H%M"))
+        self.make_current = QtWidgets.QCheckBox("use it now and at the next start")
+        self.make_current.setChecked(True)
+        self.message_label = QtWidgets.QLabel()
+        self.message_label.setWordWrap(True)
+        form.addRow("Name", self.name_edit)
+        form.addRow(self.make_current)
+        form.addRow(self.message_label)
+        self.profile: CalibrationProfile | None = None
+        self._saving = False
+        self._done = False
+        self.saved.connect(self._on_saved)
+
+    def validatePage(self) -> bool:
+        if self._done:
+            return True
+        if self._saving:
+            return False
+        try:
+            name = check_profile_name(self.name_edit.text())
+        except CalibrationError as exc:
+            self.message_label.setStyleSheet(ERROR_CSS)
+            self.message_label.setText(str(exc))
+            return False
+        result = self.shared.result
+        assert result is not None
+        profile = CalibrationProfile.from_result(name, self.shared.profile.name, self.shared.source, result,
+                                                 self.shared.points)
+        self._saving = True
+        self.message_label.setStyleSheet("")
+        self.message_label.setText("saving…")
+
+        def write() -> None:  # the GUI thread does not wait on the disk
+            try:
+                save_profile(profile)
+                self.saved.emit(profile, "")
+            except Exception as exc:
+                self.saved.emit(profile, str(exc))
+
+        threading.Thread(target=write, name="calibration-save", daemon=True).start()
+        return False
+
+    @QtCore.Slot(object, str)
+    def _on_saved(self, profile: object, error: str) -> None:
+        self._saving = False
+        if error:
+            self.message_label.setStyleSheet(ERROR_CSS)
+            self.message_label.setText(f"could not save: {error}")
+            return
+        self.profile = profile  # type: ignore[assignment]
+        self._done = True
+        self.wizard().accept()
+
+
+class CalibrationWizard(QtWidgets.QWizard):
+    """Emits ``calibrated(profile, make_current)`` when a profile was saved."""
+
+    calibrated = QtCore.Signal(object, bool)
+    source_requested = QtCore.Signal(str)     # the operator chose another camera on the first page
+
+    def __init__(self, robot: str, source: str, feed: QtCore.QObject | None = None,
+                 meshes: list[LinkMesh] | None = None, sources: list[str] | None = None,
+                 parent: QtWidgets.QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.setWindowTitle("Calibrate camera → workspace")
+        self.resize(1000, 680)
+        self.shared = _Shared(load_profile(robot), source, meshes)
+        self.setup_page = SetupPage(self.shared, sources or ["demo", "webcam:0", "webcam:1"])
+        self.capture_page = CapturePage(self.shared)
+        self.fit_page = FitPage(self.shared)
+        self.live_page = LiveCheckPage(self.shared)
+        self.save_page = SavePage(self.shared)
+        for page in (self.setup_page, self.capture_page, self.fit_page, self.live_page, self.save_page):
+            self.addPage(page)
+        self._feed: QtCore.QObject | None = None
+        if feed is not None:
+            self.set_feed(feed)
+        self.currentIdChanged.connect(self._on_page)
+        self.accepted.connect(self._on_accepted)
+
+    def set_feed(self, feed: QtCore.QObject) -> None:
+        """Where TrackedFrames come from (the main window's tracking worker, or a test)."""
+        if self._feed is not None:
+            try:
+                self._feed.frame_ready.disconnect(self.on_frame)  # type: ignore[attr-defined]
+            except (RuntimeError, TypeError):
+                pass
+        self._feed = feed
+        feed.frame_ready.connect(self.on_frame)  # type: ignore[attr-defined]
+
+    @QtCore.Slot(int)
+    def _on_page(self, _page_id: int) -> None:
+        if self.currentPage() is self.capture_page:
+            source = str(self.setup_page.source_combo.currentData())
+            robot = str(self.setup_page.robot_combo.currentData())
+            if robot != self.shared.profile.name:
+                self.shared.__init__(load_profile(robot), source, None)  # type: ignore[misc]
+                self.capture_page.initializePage()
+            if source != self.shared.source:
+                self.shared.source = source
+                self.source_requested.emit(source)
+
+    @QtCore.Slot(object)
+    def on_frame(self, frame: TrackedFrame) -> None:
+        page = self.currentPage()
+        if page is self.capture_page:
+            self.capture_page.on_frame(frame)
+        elif page is self.live_page:
+            self.live_page.on_frame(frame)
+
+    @QtCore.Slot()
+    def _on_accepted(self) -> None:
+        if self.save_page.profile is not None:
+            self.calibrated.emit(self.save_page.profile, self.save_page.make_current.isChecked())
+
+    def grab_window(self) -> QtGui.QImage:
+        image = self.grab().toImage()
+        painter = QtGui.QPainter(image)
+        for view in self.findChildren(RobotView):
+            if view.isVisible():
+                painter.drawImage(QtCore.QRect(view.mapTo(self, QtCore.QPoint(0, 0)), view.size()),
+                                  view.grab_image())
+        painter.end()
+        return image
