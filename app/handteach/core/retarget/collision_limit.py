@@ -125,6 +125,7 @@ class CollisionLimit:
         self.max_rows = max(1, min(int(max_rows), len(pairs)))
         self.G = np.zeros((self.max_rows, robot.dof), order="F")
         self.h = np.ones(self.max_rows)
+        self.row_pairs: list[int] = []      # the pair (index into ``pairs``) of each filled row
         self.distances_m = np.full(len(pairs), np.inf)
 
     # -- set-up ---------------------------------------------------------------------------
@@ -197,6 +198,7 @@ class CollisionLimit:
         if candidates.size > self.max_rows:
             candidates = candidates[np.argsort(d_all[candidates])[: self.max_rows]]
         row_index = 0
+        self.row_pairs = []
         for k in candidates.tolist():
             res = results[k]
             d = d_all[k]
@@ -214,6 +216,7 @@ class CollisionLimit:
             # dd = row @ dq >= -xi (d - clearance), at most a small push when already inside
             G[row_index] = -row
             h[row_index] = max(xi * (d - self.clearance_m), -self.push_out_m)
+            self.row_pairs.append(k)
             row_index += 1
         return G, h
 

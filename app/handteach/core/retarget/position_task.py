@@ -9,6 +9,8 @@ from handteach.core.retarget.task import FloatArray, Task, require_finite
 
 
 class FramePositionTask(Task):
+    """r = p(q) - p_target, J = the frame's linear Jacobian."""
+
     dim = 3
 
     def __init__(self, frame: str, cost: float = 1.0, gain: float = 1.0, lm_damping: float = 0.0) -> None:

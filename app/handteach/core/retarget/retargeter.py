@@ -27,7 +27,12 @@ class RetargetConfig:
     pitch_cost: float = 0.2             # [1/rad]: the 4-joint arm's single angle
     posture_cost: float = 1e-3          # [1/rad]: only settles redundancy (the Panda's 7th joint)
     smoothness_cost: float = 0.05       # [1/rad]: damps step-to-step changes of velocity
-    lm_damping: float = 1e-3            # Levenberg-Marquardt: big errors take cautious steps
+    # Levenberg-Marquardt, mu = lm |W r|^2: far targets (unreachable, a large residual) take
+    # cautious steps; without it Gauss-Newton rings between conflicting tasks out there
+    lm_damping: float = 0.05
+    # [1/s] fraction of the pose error removed per second; below a_max / v_max (about 3.2 for
+    # both arms) the arm brakes into a target within its acceleration limits instead of ringing
+    task_rate_per_s: float = 3.0
     margin_rad: float = 0.02            # kept from every joint limit
     dt_s: float = 1.0 / 30.0            # control period: one camera frame
     collision: bool = True
@@ -75,7 +80,8 @@ class Retargeter:
         if cfg.collision:
             self.collision = CollisionLimit(robot, scene, cfg.clearance_m, cfg.influence_m,
                                             cfg.collision_damping_per_s)
-        self.solver = RetargetSolver(robot, tasks, limits, self.collision, primary, cfg.singularity, cfg.dt_s)
+        self.solver = RetargetSolver(robot, tasks, limits, self.collision, primary, cfg.singularity, cfg.dt_s,
+                                     cfg.task_rate_per_s)
         self.reset(profile.sleep_rad)
 
     @property

@@ -62,6 +62,7 @@ class RetargetSolver:
         primary_tasks: Sequence[Task] = (),
         singularity: SingularityDamping | None = None,
         dt_s: float = 1.0 / 30.0,
+        task_rate_per_s: float | None = None,
     ) -> None:
         self.robot = robot
         self.state = KinematicState(robot)
@@ -71,6 +72,10 @@ class RetargetSolver:
         self.primary_tasks = list(primary_tasks)
         self.singularity = singularity or SingularityDamping()
         self.dt_s = float(dt_s)
+        # Task gains as a rate: each step removes the fraction min(1, rate dt) of the error.
+        # A greedy full step (gain 1) asks for more than the acceleration limit gives and
+        # then overshoots; a rate below a_max / v_max brakes within the limits (no ringing).
+        self.task_rate_per_s = task_rate_per_s
         n = robot.dof
         self.n = n
         self.H = np.zeros((n, n), order="F")
@@ -125,6 +130,7 @@ class RetargetSolver:
         self._Ab = np.zeros(m)
         self._H_diag = np.einsum("ii->i", self.H)   # a writable view of H's diagonal
         self._diag_w2 = float(sum(float(t.cost[0]) ** 2 for t in self._diag_tasks))
+        # the smoothness task's "error" is the last step itself: always gain 1
         self._diag_gain_w2 = [(t, t.gain * float(t.cost[0]) ** 2) for t in self._diag_tasks]
 
     @staticmethod
@@ -164,8 +170,13 @@ class RetargetSolver:
             if lm > 0.0:
                 mu += lm * float(Wr @ Wr)
         np.matmul(self.A.T, self.A, out=H)
-        np.multiply(self.b, self._row_gain, out=self._Ab)
-        np.matmul(self.A.T, self._Ab, out=c)
+        rate = self.task_rate_per_s
+        if rate is None:
+            np.multiply(self.b, self._row_gain, out=self._Ab)
+            np.matmul(self.A.T, self._Ab, out=c)
+        else:
+            np.matmul(self.A.T, self.b, out=c)
+            c *= min(1.0, rate * dt_s)
         for task, gain_w2 in self._diag_gain_w2:
             c += gain_w2 * task.residual(state)
         damping = self._singularity_damping()
