@@ -56,9 +56,12 @@ class CycleResult:
     cycle_time_s: float | None          # start of the pick motion → end of the release (sim)
     cube_start_m: tuple[float, float, float]
     lifted_m: float                     # highest rise of the cube above its start
+    grasp_contacts: int                 # finger links touching the cube once the gripper closed
+    grasp_offset_mm: float | None       # cube centre from the tool centre along the closing axis
 
     def to_json(self) -> dict[str, Any]:
-        return {"index": self.index, "outcome": self.outcome,
+        return {"index": self.index, "outcome": self.outcome, "grasp_contacts": self.grasp_contacts,
+                "grasp_offset_mm": None if self.grasp_offset_mm is None else round(self.grasp_offset_mm, 2),
                 "placement_error_mm": round(self.placement_error_mm, 3),
                 "cycle_time_s": None if self.cycle_time_s is None else round(self.cycle_time_s, 4),
                 "cube_start_m": [round(v, 4) for v in self.cube_start_m], "lifted_m": round(self.lifted_m, 4)}
@@ -274,6 +277,8 @@ class _CycleJudge:
         self.t_start: float | None = None
         self.t_release_end: float | None = None
         self.held_at_release: bool | None = None
+        self.grasp_contacts = 0
+        self.grasp_offset_mm: float | None = None
 
     def on_event(self, event: PlaybackEvent) -> None:
         if event.kind == "cycle_start":
@@ -281,7 +286,13 @@ class _CycleJudge:
             return
         pos, _ = self.device.object_pose("cube")
         self.max_rise_m = max(self.max_rise_m, float(pos[2] - self.start_m[2]))
-        if event.kind == "gripper" and event.gripper_closed is False and self.held_at_release is None:
+        if event.kind == "gripper_done" and event.gripper_closed is True and self.grasp_offset_mm is None:
+            # centred grasp: the cube's centre on the tool centre point between the finger pads
+            T_tcp_to_base = self.device.link_poses()[self.device.profile.ee_frame]
+            offset = T_tcp_to_base[:3, :3].T @ (pos - T_tcp_to_base[:3, 3])
+            self.grasp_offset_mm = abs(float(offset[1])) * 1000.0
+            self.grasp_contacts = self.device.finger_contacts("cube")
+        elif event.kind == "gripper" and event.gripper_closed is False and self.held_at_release is None:
             self.held_at_release = self.device.finger_contacts("cube") == 2
         elif event.kind == "gripper_done" and event.gripper_closed is False and self.t_release_end is None:
             self.t_release_end = event.time_s
@@ -304,7 +315,8 @@ class _CycleJudge:
         cycle_time = (self.t_release_end - self.t_start
                       if self.t_start is not None and self.t_release_end is not None else None)
         return CycleResult(index, outcome, error_m * 1000.0, cycle_time,
-                           tuple(float(v) for v in self.start_m), self.max_rise_m)  # type: ignore[arg-type]
+                           tuple(float(v) for v in self.start_m), self.max_rise_m,  # type: ignore[arg-type]
+                           self.grasp_contacts, self.grasp_offset_mm)
 
 
 def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, cycles: int,

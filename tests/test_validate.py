@@ -1,0 +1,36 @@
+"""``handteach validate --cycles 5``: taught through the hand pipeline, every replay succeeds."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from handteach.cli import main
+
+
+def test_validate_five_cycles_all_succeed(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
+    assert main(["validate", "--cycles", "5", "--json", "--keep-demo", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    result = json.loads(out[out.index("{"):])
+    for key in ("total", "successes", "failures", "success_rate", "cycle_time_mean_s", "cycle_time_std_s",
+                "placement_error_mm", "sim_s", "wall_s"):
+        assert key in result
+    assert result["total"] == 5
+    assert result["successes"] == 5, result["cycles"]
+    assert result["failures"] == {"not_picked": 0, "dropped": 0, "outside_target": 0}
+    assert result["success_rate"] == 1.0
+    assert result["placement_error_mm"]["max"] <= 10.0
+    assert all(c["lifted_m"] >= 0.04 for c in result["cycles"]), "the cube was carried, not pushed"
+    # both fingers on the cube, closing across its centre (the gripper opens to 7.4 cm, the cube is 4 cm)
+    assert all(c["grasp_contacts"] == 2 and c["grasp_offset_mm"] <= 3.0 for c in result["cycles"])
+    # the demonstration was taught through the hand pipeline and saved as a file
+    demo = result["demonstration"]
+    assert demo["steps"] > 100 and (tmp_path / "validation-pick-and-place.mcap").is_file()
+    assert result["cycle_time_mean_s"] > 5.0 and result["sim_s"] > 5 * result["cycle_time_mean_s"]
+
+
+def test_validate_rejects_bad_arguments(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["validate", "--cycles", "0"]) == 2
+    assert main(["validate", "--placement-noise", "-0.1"]) == 2
+    assert "error" in capsys.readouterr().out
