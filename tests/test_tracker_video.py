@@ -1,0 +1,231 @@
+"""MediaPipe tracking on the real reference videos, checked against what the frames show.
+
+What the frames show was written down by looking at them (frames exported with OpenCV):
+
+dexretargeting_human_hand.mp4 (621 frames, a right hand, palm to the camera):
+- the thumb tip meets the index tip at frame 309/310 (309 blurred, closing) and they stay
+  together until frame 333; at 334 the thumb has swung away again;
+- the hand closes into a fist at about 251..282 and again from 604 to the end; in a fist
+  the curled fingertips lie next to the thumb, so the paper's pixel threshold reads those
+  frames as "pinched" too — there the activation pose is absent and no command is sent,
+  except for a few frames while the fingers are still coming down;
+- elsewhere the thumb is clearly apart from the index (other fingers bend and touch the
+  thumb at 360..380, 412..424, 452..476: those are not thumb–index pinches, but the
+  thumb–index distance then is about half a palm).
+mediapipe_samples_hand.mp4 (202 frames): the open hand hangs small by the body in the
+first frames (wrist to fingertips about 45 px of the 640x360 frame), swings up and comes
+towards the camera until about frame 60, and is large and near until the end (about
+150 px at frame 200).
+mediapipe_samples_gesture.mp4 (195 frames): no hand in frames 0..18; a thumb enters at the
+bottom edge at frame 19 and the thumbs-up hand rises in front of the face.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from handteach.core.features import compute_features
+from handteach.core.joint_mapping import SeedBMapping
+from handteach.core.live_control import LiveController
+from handteach.core.robot_profile import load_profile
+from handteach.devices.null import NullDevice
+from handteach.tracking.mediapipe_tracker import Mailbox, MediaPipeTracker, TrackerThread
+from handteach.tracking.sources import VideoSource, WebcamSource
+
+SIZE = (640, 360)
+PINCH_CLOSES = (308, 311)     # frames where the close may be detected
+PINCH_OPENS = (333, 336)      # frames where the open may be detected
+FIST_SPANS = ((249, 284), (602, 620))
+GESTURE_NO_HAND = range(0, 19)
+
+
+def _track_video(path, size, max_frames=None):
+    with MediaPipeTracker() as tracker, VideoSource(path, paced=False, size=size, max_frames=max_frames) as src:
+        return [tracker.track(frame) for frame in src]
+
+
+@pytest.fixture(scope="module")
+def dex(shared_data):
+    return _track_video(shared_data / "dexretargeting_human_hand.mp4", SIZE)
+
+
+@pytest.fixture(scope="module")
+def samples_hand(shared_data):
+    return _track_video(shared_data / "mediapipe_samples_hand.mp4", None)
+
+
+@pytest.fixture(scope="module")
+def gesture(shared_data):
+    return _track_video(shared_data / "mediapipe_samples_gesture.mp4", None, max_frames=60)
+
+
+@pytest.fixture(scope="module")
+def profile():
+    return load_profile("px100")
+
+
+class RecordingDevice(NullDevice):
+    def __init__(self, profile) -> None:
+        super().__init__(profile)
+        self.commands: list[tuple[int, str]] = []
+        self.frame = -1
+
+    def move_to(self, q_rad, moving_time_s=2.0, blocking=True):
+        self.commands.append((self.frame, "move"))
+        return super().move_to(q_rad, moving_time_s, blocking)
+
+    def set_gripper(self, width_m, blocking=False):
+        closed = width_m <= self.profile.gripper.closed_width_m + 1e-9
+        self.commands.append((self.frame, "close" if closed else "open"))
+        return super().set_gripper(width_m, blocking)
+
+
+def _drive(observations, profile, fps):
+    """Run the live control step over tracked frames (camera-like timestamps)."""
+    device = RecordingDevice(profile)
+    device.connect()
+    t = {"now": 0.0}
+    controller = LiveController(device, SeedBMapping(profile=profile), clock=lambda: t["now"])
+    for i, obs in enumerate(observations):
+        t["now"] = i / fps
+        device.frame = i
+        if obs is not None:
+            obs = dataclasses.replace(obs, capture_time_s=i / fps, frame_index=i)
+        controller.step(obs)
+    return device, controller
+
+
+def _in(frame, spans):
+    return any(a <= frame <= b for a, b in spans)
+
+
+def test_hand_found_in_almost_every_frame_of_the_dex_video(dex):
+    assert len(dex) == 621
+    found = [o for o in dex if o is not None]
+    assert len(found) >= 615
+    for o in found[::50]:
+        assert o.is_valid() and o.image_size == SIZE
+        assert np.all(np.abs(o.world_m) < 0.25)                  # metres, around the hand
+        assert 0.5 <= o.score <= 1.0
+
+
+def test_pinch_closes_and_opens_where_thumb_and_index_touch_and_part(dex, profile):
+    device, _ = _drive(dex, profile, fps=30.0)
+    gripper = [(f, c) for f, c in device.commands if c != "move"]
+    assert gripper[0][1] == "open"                               # the first command opens
+    closes = [f for f, c in gripper if c == "close" and not _in(f, FIST_SPANS)]
+    opens = [f for f, c in gripper if c == "open" and not _in(f, FIST_SPANS)]
+    assert len(closes) == 1 and PINCH_CLOSES[0] <= closes[0] <= PINCH_CLOSES[1]
+    assert any(PINCH_OPENS[0] <= f <= PINCH_OPENS[1] for f in opens)
+    # closed through the whole contact, and a command went out on every one of those frames
+    moves = {f for f, c in device.commands if c == "move"}
+    assert set(range(PINCH_CLOSES[1] + 1, PINCH_OPENS[0])) <= moves
+    raw = SeedBMapping()
+    for i in range(PINCH_CLOSES[1] + 1, PINCH_OPENS[0]):
+        assert compute_features(dex[i]).pinch_px < raw.config_for(SIZE).pinch_threshold_px
+
+
+def test_no_detection_and_no_command_before_the_hand_appears(gesture, profile):
+    assert all(gesture[i] is None for i in GESTURE_NO_HAND)
+    assert sum(o is not None for o in gesture[19:60]) > 20       # and the hand is found once it is there
+    device, controller = _drive(gesture[:19], profile, fps=25.0)
+    assert device.commands == [] and controller.stats.commands == 0
+
+
+def test_hand_coming_towards_the_camera_raises_prof_and_the_shoulder(samples_hand):
+    assert sum(o is not None for o in samples_hand) >= 195
+    prof = np.array([compute_features(o).prof_px if o is not None else np.nan for o in samples_hand])
+    early, late = np.nanmedian(prof[:15]), np.nanmedian(prof[150:])
+    # the hand's apparent size grows about threefold (45 px → 150 px seen in the frames)
+    assert late > 2.0 * early
+    mapping = SeedBMapping()
+    shoulder = np.array([mapping.joints_for_features(compute_features(o))[1]
+                         for o in samples_hand if o is not None])
+    assert np.median(shoulder[-50:]) > np.median(shoulder[:15]) + 0.5    # the arm leans forward
+    # and it grows over the clip, not only at its ends
+    thirds = [np.nanmedian(prof[a:b]) for a, b in ((0, 30), (30, 70), (100, 202))]
+    assert thirds[0] < thirds[1] < thirds[2]
+
+
+def test_still_image_hand_is_found(shared_data):
+    import cv2
+
+    image = cv2.imread(str(shared_data / "mediapipe_samples_hand.jpg"))
+    with MediaPipeTracker() as tracker:
+        obs = tracker.track_image(image, 0.0)
+    assert obs is not None and obs.is_valid() and obs.image_size == (640, 427)
+
+
+# -- the tracker thread -------------------------------------------------------------------
+class SlowTracker:
+    """Stands in for MediaPipe: 40 ms a frame, so a fast source must drop frames."""
+
+    def __init__(self) -> None:
+        self.seen: list[int] = []
+        self.closed = False
+
+    def load(self) -> None:
+        pass
+
+    def track(self, frame):
+        time.sleep(0.04)
+        self.seen.append(frame.index)
+        return None
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_thread_tracks_the_newest_frame_and_counts_the_dropped(shared_data):
+    tracker = SlowTracker()
+    source = VideoSource(shared_data / "mediapipe_samples_hand.mp4", paced=False, size=(320, 180))
+    thread = TrackerThread(source, tracker)   # type: ignore[arg-type]
+    thread.start()
+    assert thread.wait(30.0)
+    thread.stop()
+    s = thread.stats
+    assert s.captured == 202 and s.dropped > 100
+    assert s.tracked + s.dropped == s.captured                    # one slot: nothing else is held
+    assert tracker.seen == sorted(tracker.seen) and tracker.seen[-1] == 201   # the last frame is tracked
+    assert not thread.running and not source.is_open and tracker.closed
+
+
+def test_thread_stops_cleanly_and_releases_the_video(shared_data):
+    results = []
+    source = VideoSource(shared_data / "mediapipe_samples_hand.mp4", paced=True)
+    thread = TrackerThread(source, on_result=results.append)
+    thread.start()
+    deadline = time.monotonic() + 20.0
+    while len(results) < 5 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    thread.stop(timeout_s=5.0)
+    assert len(results) >= 5 and any(r.observation is not None for r in results)
+    assert not thread.running and not source.is_open
+    assert thread.tracker._hands is None                           # the model is released too
+    assert all(r.observation is None or r.observation.capture_time_s == r.frame.capture_time_s for r in results)
+    assert not [t for t in threading.enumerate() if t.name.startswith("handteach-")]
+
+
+def test_thread_reports_a_missing_camera_and_ends():
+    thread = TrackerThread(WebcamSource(57), SlowTracker())     # type: ignore[arg-type]
+    thread.start()
+    assert thread.wait(10.0)
+    thread.stop()
+    assert thread.error is not None and "camera 57" in thread.error
+    assert not thread.running
+
+
+def test_mailbox_keeps_only_the_newest():
+    box: Mailbox[int] = Mailbox()
+    assert box.put(1) is False
+    assert box.put(2) is True                                      # 1 was dropped
+    assert box.take(0.01) == 2
+    assert box.take(0.01) is None
+    box.put(3)
+    box.close()
+    assert box.take(0.01) == 3 and box.take(0.01) is None
