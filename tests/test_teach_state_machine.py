@@ -349,3 +349,22 @@ def test_overlay_text_follows_the_state(rig: Rig) -> None:
     m.press("P")
     assert m.snapshot().overlay_text() == "Playing (approach) | steps: 1 | loop: on"
     m.press("P")
+
+
+def test_observations_are_kept_beside_the_steps(rig: Rig) -> None:
+    from handteach.core.hand import NUM_LANDMARKS, HandObservation
+
+    m = rig.machine
+    good = HandObservation(np.full((NUM_LANDMARKS, 3), 100.0), np.zeros((NUM_LANDMARKS, 3)), "Right", 0.9, 5.0,
+                           (640, 480), 3)
+    bad = HandObservation(np.full((NUM_LANDMARKS, 3), np.nan), np.zeros((NUM_LANDMARKS, 3)), "Right", 0.9, 5.1,
+                          (640, 480), 4)
+    m.on_observation(good)                              # idle: not kept
+    m.press("R")
+    m.on_observation(good)
+    m.on_observation(bad)                               # NaN landmarks: not kept
+    rig.command([0, 0, 0, 0], False, 5.2)
+    m.press("R")
+    assert m.selected is not None
+    assert len(m.selected.observations) == 1 and len(rig.recorders[0].observations) == 1
+    assert m.selected.steps[0].t_s == pytest.approx(0.2), "steps are timed from the first frame seen"
