@@ -12,6 +12,11 @@ Each pair closer than ``influence_m`` gets one row (Faverjon-Tournassoud damper,
 i.e. the gap to the clearance may shrink by at most a fraction ``xi`` each step, so the
 arm slows down as it nears an object and stops at the clearance. A pair already inside
 the clearance may push out by at most ``push_out_m`` a step (a gentle recovery, no jump).
+
+The rows hold ``clearance_m + safety_margin_m``: the margin absorbs the linearisation
+between steps and the difference between models of the same shapes (PyBullet's GJK rounds
+box edges by its collision margin; against the analytic box distance it reads up to about
+1.4 mm off either way), so any exact measure still finds at least ``clearance_m``.
 """
 
 from __future__ import annotations
@@ -60,9 +65,11 @@ class CollisionLimit:
         ignored: Iterable[tuple[str, str]] = (),
         reference_poses_rad: Iterable[FloatArray] = (),
         max_rows: int = 8,
+        safety_margin_m: float = 0.002,
     ) -> None:
         profile = robot.profile
         self.clearance_m = float(clearance_m)
+        self.safety_margin_m = float(safety_margin_m)
         self.influence_m = float(influence_m)
         self.damping_per_s = float(damping_per_s)
         self.push_out_m = float(push_out_m)
@@ -215,7 +222,7 @@ class CollisionLimit:
                 continue  # no joint moves this pair (a link turning in place over the table)
             # dd = row @ dq >= -xi (d - clearance), at most a small push when already inside
             G[row_index] = -row
-            h[row_index] = max(xi * (d - self.clearance_m), -self.push_out_m)
+            h[row_index] = max(xi * (d - self.clearance_m - self.safety_margin_m), -self.push_out_m)
             self.row_pairs.append(k)
             row_index += 1
         return G, h

@@ -1,0 +1,90 @@
+"""A scripted hand path straight through the Seed-B platform: the QP keeps every link at
+least the clearance away (measured by PyBullet's exact distance) and still reaches the goal
+on the far side, going around the obstacle."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handteach.core.ik import solve_ik
+from handteach.core.kinematics import RobotModel
+from handteach.core.retarget import RetargetConfig, Retargeter
+from handteach.core.robot_profile import load_profile
+from handteach.core.scene import load_scene
+from handteach.devices.sim import SimDevice
+
+CLEARANCE_M = 0.02
+
+
+def _pose(position: np.ndarray, pitch_rad: float) -> np.ndarray:
+    """Tool pose at a position, facing away from the base, tilted down by the pitch."""
+    yaw = np.arctan2(position[1], position[0])
+    cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch_rad), np.sin(pitch_rad)
+    T = np.eye(4)
+    T[:3, :3] = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]]) @ np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    T[:3, 3] = position
+    return T
+
+
+def _pybullet_clearance_m(sim: SimDevice, objects: list[str]) -> float:
+    c = sim.client
+    nearest = np.inf
+    for name in objects:
+        for point in c.getClosestPoints(sim.robot_id, sim.object_ids[name], distance=0.2):
+            if point[3] >= 0:   # a moving link (the base stays put)
+                nearest = min(nearest, point[8])
+    return float(nearest)
+
+
+@pytest.fixture(scope="module")
+def px100():
+    profile = load_profile("px100")
+    scene = load_scene("seed_b")
+    sim = SimDevice(profile, scene)
+    sim.connect()
+    yield profile, scene, sim
+    sim.disconnect()
+
+
+def test_path_through_the_platform_keeps_clearance_and_reaches_the_far_side(px100) -> None:
+    profile, scene, sim = px100
+    model = RobotModel(profile)
+    retargeter = Retargeter(model, scene, RetargetConfig(clearance_m=CLEARANCE_M))
+    platform = scene.get("platform")
+    radius = 0.20       # the arc crosses the platform's near half (it spans 0.187..0.267 m)
+    height, pitch = 0.08, 0.6   # well below the platform's top (0.13 m)
+
+    def on_arc(angle_deg: float) -> np.ndarray:
+        a = np.radians(angle_deg)
+        return np.array([radius * np.cos(a), radius * np.sin(a), height])
+
+    start_deg, goal_deg = -10.0, 80.0
+    # the straight path really goes through the platform: its middle lies inside the box
+    azimuth = np.degrees(np.arctan2(platform.position_m[1], platform.position_m[0]))
+    inside = (np.linalg.inv(platform.pose()) @ np.append(on_arc(azimuth), 1.0))[:3]
+    assert np.all(np.abs(inside) < platform.half_extents_m)
+
+    q_start, error = solve_ik(model, on_arc(start_deg), profile.home_rad, pitch_rad=pitch)
+    assert error < 1e-4
+    retargeter.reset(q_start)
+    goal = on_arc(goal_deg)
+    frames = 90          # 3 s of hand motion at 30 Hz, then 5 s holding the goal
+    clearances: list[float] = []
+    exact: list[float] = []
+    for k in range(frames + 150):
+        s = min(k / frames, 1.0)
+        retargeter.set_target(_pose(on_arc(start_deg + s * (goal_deg - start_deg)), pitch))
+        q = retargeter.step().q_rad
+        sim.set_joint_positions_now(q)
+        clearances.append(_pybullet_clearance_m(sim, ["platform", "cube"]))
+        assert retargeter.collision is not None
+        exact.append(min(d for d, pair in zip(retargeter.collision.distances_m, retargeter.collision.pairs,
+                                               strict=True) if pair.second in ("platform", "cube")))
+    clearances_m = np.array(clearances)
+    assert clearances_m.min() >= CLEARANCE_M, f"closest approach {clearances_m.min() * 1000:.2f} mm"
+    assert min(exact) >= CLEARANCE_M       # and by the analytic (coal) distance
+    # it really went close (the constraint was active), not on a wide detour
+    assert clearances_m.min() < CLEARANCE_M + 0.005
+    reached = model.frame_position(retargeter.q_rad)
+    assert np.linalg.norm(reached - goal) < 0.002
