@@ -2,7 +2,7 @@
 
 All phases run in one call on dexretargeting_human_hand.mp4 resized to 640x360:
 
-1. MediaPipe alone: frames decoded beforehand one at a time, only ``track()`` is timed → fps.
+1. MediaPipe alone: frames decoded one at a time, only ``track()`` is timed → fps.
 2. The pipeline at full speed: decode (capture thread) → track → filter → features →
    Seed-B mapping → ``move_to`` on the simulated arm (realtime physics thread), every frame
    (lossless mailbox) → pipeline fps and the ratio to (1).
@@ -24,6 +24,7 @@ import numpy as np
 VIDEO = "dexretargeting_human_hand.mp4"
 SIZE = (640, 360)
 QUICK_FRAMES = 150
+ROUNDS = 2
 
 
 def _video_path() -> Path:
@@ -89,16 +90,27 @@ def _pipeline(path: Path, max_frames: int | None, paced: bool) -> dict[str, Any]
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    import os
+
     path = _video_path()
-    max_frames = QUICK_FRAMES if getattr(args, "quick", False) else None
-    alone = _mediapipe_alone(path, max_frames)
-    full = _pipeline(path, max_frames, paced=False)
+    quick = getattr(args, "quick", False)
+    max_frames = QUICK_FRAMES if quick else None
+    # MediaPipe alone and the full-speed pipeline alternate, and each keeps its best round:
+    # the other processes of a shared 2-core machine come and go, and should not decide
+    # which of the two looks faster.
+    alone_runs, full_runs = [], []
+    for _ in range(1 if quick else ROUNDS):
+        alone_runs.append(_mediapipe_alone(path, max_frames))
+        full_runs.append(_pipeline(path, max_frames, paced=False))
+    alone = max(alone_runs, key=lambda r: r["fps"])
+    full = max(full_runs, key=lambda r: r["fps"])
     live = _pipeline(path, max_frames, paced=True)
     rnd = lambda d: {k: (round(v, 2) if v is not None else None) for k, v in d.items()}  # noqa: E731
     return {
         "video": f"{VIDEO} at {SIZE[0]}x{SIZE[1]}",
         "frames": alone["frames"],
         "detected": alone["detected"],
+        "rounds": len(alone_runs),
         "mediapipe_fps": round(alone["fps"], 2),
         "mediapipe_median_ms": round(alone["median_ms"], 2),
         "pipeline_fps": round(full["fps"], 2),
@@ -107,20 +119,24 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "live_commands": live["commands"],
         "live_dropped": live["dropped"],
         "latency_full_speed_ms": rnd(full["latency_ms"]),
+        "load_average_1min": round(os.getloadavg()[0], 2),
     }
 
 
 def table(result: dict[str, Any]) -> str:
+    import os
+
     lat, full = result["latency_ms"], result["latency_full_speed_ms"]
     rows = [
         ("video", result["video"]),
-        ("frames (with a hand)", f"{result['frames']} ({result['detected']})"),
+        ("frames (with a hand)", f"{result['frames']} ({result['detected']}), best of {result['rounds']} rounds"),
         ("MediaPipe alone", f"{result['mediapipe_fps']:.1f} fps (median {result['mediapipe_median_ms']:.1f} ms)"),
         ("pipeline, full speed", f"{result['pipeline_fps']:.1f} fps"),
         ("ratio (goal ≥ 0.85)", f"{result['ratio']:.3f}"),
         ("capture→command, live 30 fps", f"p50 {lat['p50']} ms, p99 {lat['p99']} ms (goal ≤ 16 / ≤ 35)"),
         ("  live: commands, dropped", f"{result['live_commands']}, {result['live_dropped']}"),
         ("capture→command, full speed", f"p50 {full['p50']} ms, p99 {full['p99']} ms"),
+        ("machine load (1 min)", f"{result['load_average_1min']} on {os.cpu_count()} cores"),
     ]
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)

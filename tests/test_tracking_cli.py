@@ -1,0 +1,60 @@
+"""The headless commands: ``handteach track``, ``handteach teleop`` and the tracking benchmark."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from handteach import cli
+
+
+def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
+    code = cli.main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_track_demo_json(capsys):
+    code, out, _ = run_cli(capsys, "track", "demo", "--fast", "--json")
+    assert code == 0
+    result = json.loads(out)
+    assert {"frames", "detected", "fps", "latency_ms"} <= result.keys()
+    assert result["frames"] == result["detected"] > 500           # the demo hand is always in view
+    assert result["latency_ms"]["p50"] <= result["latency_ms"]["p99"]
+
+
+def test_track_real_image(capsys, shared_data):
+    code, out, _ = run_cli(capsys, "track", str(shared_data / "mediapipe_samples_thumb_up.jpg"), "--json")
+    assert code == 0
+    assert json.loads(out)["frames"] == json.loads(out)["detected"] == 1
+
+
+def test_track_missing_camera_is_a_clear_error(capsys):
+    code, _, err = run_cli(capsys, "track", "webcam:57")
+    assert code == 2 and "camera 57 could not be opened" in err
+
+
+def test_teleop_demo_drives_the_arm(capsys):
+    code, out, _ = run_cli(capsys, "teleop", "--source", "demo", "--device", "null", "--fast", "--json")
+    assert code == 0
+    result = json.loads(out)
+    assert result["commands"] > 300 and result["dropped"] == 0
+    assert result["inactive_frames"] > 0                           # the fist at the start and the end
+    assert result["latency_ms"]["p50"] is not None
+    assert result["final_q_rad"][0] < -0.5                         # it ended over the destination
+
+
+def test_teleop_refuses_an_arm_the_mapping_does_not_fit(capsys):
+    code, _, err = run_cli(capsys, "teleop", "--robot", "panda", "--device", "null")
+    assert code == 2 and "4-joint" in err
+
+
+def test_tracking_bench_section_reports_its_keys(shared_data):
+    from handteach.bench import tracking
+
+    result = tracking.run(argparse.Namespace(quick=True))
+    assert {"mediapipe_fps", "pipeline_fps", "ratio", "latency_ms"} <= result.keys()
+    assert result["frames"] == tracking.QUICK_FRAMES == result["detected"]
+    assert result["ratio"] == round(result["pipeline_fps"] / result["mediapipe_fps"], 3)
+    assert set(result["latency_ms"]) == {"p50", "p99"}
+    assert "ratio" in tracking.table(result)
