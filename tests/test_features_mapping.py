@@ -171,3 +171,12 @@ def test_landmark_filter_keeps_timestamps_and_shape_and_resets():
     assert a.image_px[0, 0] < out_b.image_px[0, 0] < b.image_px[0, 0]
     lf.reset()
     assert np.array_equal(lf(b).image_px, b.image_px)
+
+
+def test_a_new_calibration_replaces_the_scaled_ranges():
+    m = SeedBMapping()
+    assert m.config_for((1280, 720)).pinch_threshold_px == pytest.approx(70.0)
+    m.config = SeedBConfig(pinch_threshold_px=20.0, prof_px=(40.0, 100.0))
+    assert m.config_for((1280, 720)).pinch_threshold_px == pytest.approx(40.0)
+    q = m.joints_for_features(features_at((640.0, 360.0), 80.0, size=(1280, 720)))
+    assert q[1] == pytest.approx(-1.9)

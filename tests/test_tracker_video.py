@@ -229,3 +229,20 @@ def test_mailbox_keeps_only_the_newest():
     box.put(3)
     box.close()
     assert box.take(0.01) == 3 and box.take(0.01) is None
+
+
+def test_thread_can_be_stopped_from_its_own_callback(shared_data):
+    holder = {}
+
+    def on_result(result):
+        if result.frame.index >= 3:
+            holder["thread"].stop()
+
+    source = VideoSource(shared_data / "mediapipe_samples_hand.mp4", paced=False, size=(320, 180))
+    thread = TrackerThread(source, SlowTracker(), on_result=on_result)   # type: ignore[arg-type]
+    holder["thread"] = thread
+    thread.start()
+    assert thread.wait(10.0)
+    thread.stop()
+    assert thread.error is None and not thread.running and not source.is_open
+    assert thread.stats.tracked < 10

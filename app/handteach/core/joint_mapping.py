@@ -73,10 +73,20 @@ class SeedBMapping:
     name = "joint"
 
     def __init__(self, config: SeedBConfig | None = None, profile: RobotProfile | None = None) -> None:
+        self._scaled: dict[tuple[int, int], SeedBConfig] = {}
         self.config = config or SeedBConfig()
         self.profile = profile      # if given, every command is clipped to its limits
-        self._scaled: dict[tuple[int, int], SeedBConfig] = {}
         self.gripper_closed = False
+
+    @property
+    def config(self) -> SeedBConfig:
+        return self._config
+
+    @config.setter
+    def config(self, value: SeedBConfig) -> None:
+        # a new calibration: the ranges scaled for each resolution are recomputed
+        self._config = value
+        self._scaled = {}
 
     def config_for(self, image_size: tuple[int, int]) -> SeedBConfig:
         if image_size not in self._scaled:

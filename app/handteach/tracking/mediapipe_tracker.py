@@ -220,7 +220,8 @@ class TrackerThread:
         self._stop.set()
         self._mailbox.close()
         for thread in (self._capture_thread, self._track_thread):
-            if thread is not None:
+            # stop() may come from on_result, i.e. from the tracking thread itself
+            if thread is not None and thread is not threading.current_thread():
                 thread.join(timeout_s)
         if self._capture_thread is None:   # never started: still release what we hold
             self.source.close()
