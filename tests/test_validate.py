@@ -12,7 +12,7 @@ from handteach.cli import main
 def test_validate_five_cycles_all_succeed(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
     assert main(["validate", "--cycles", "5", "--json", "--keep-demo", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    result = json.loads(out[out.index("{"):])
+    result = json.loads(out)
     for key in ("total", "successes", "failures", "success_rate", "cycle_time_mean_s", "cycle_time_std_s",
                 "placement_error_mm", "sim_s", "wall_s"):
         assert key in result

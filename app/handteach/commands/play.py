@@ -24,6 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from handteach.commands.validate import native_stdout_to_stderr
     from handteach.core.demo_store import DemoFileError, DemoLibrary
     from handteach.core.playback import PlaybackOptions, Player, waypoint_indices
     from handteach.core.robot_profile import ProfileError, load_profile
@@ -47,7 +48,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}")
         return 2
     wall_start = time.perf_counter()
-    device.connect()
+    with native_stdout_to_stderr():
+        device.connect()
     try:
         t0 = device.state().time_s
         player = Player(device, options)

@@ -80,7 +80,10 @@ def run(args: argparse.Namespace) -> int:
         return library.create_writer(info, on_error=on_error)
 
     teach = TeachMachine(make_info, make_recorder)
-    device.connect()
+    from handteach.commands.validate import native_stdout_to_stderr
+
+    with native_stdout_to_stderr():
+        device.connect()
     controller = LiveController(device, mapping)
     controller.add_observer(teach.on_command)
 
@@ -96,7 +99,9 @@ def run(args: argparse.Namespace) -> int:
         device.disconnect()
         source.close()
         return 2
-    print(f"{started.reason}", flush=True)
+    # with --json, stdout carries only the summary; progress goes to stderr
+    status_out = sys.stderr if args.json else sys.stdout
+    print(f"{started.reason}", file=status_out, flush=True)
     stop = threading.Event()
     wall_start = time.monotonic()
     tracker.start()
@@ -114,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
             if now >= next_report:
                 steps, t_last = teach.recording_progress()
                 # a progress line every half second: steps so far and the time of the newest step
-                print(f"recording t={t_last:.3f} s steps={steps}", flush=True)
+                print(f"recording t={t_last:.3f} s steps={steps}", file=status_out, flush=True)
                 next_report = now + 0.5
     except KeyboardInterrupt:
         pass

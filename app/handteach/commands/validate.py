@@ -4,7 +4,30 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+
+
+@contextmanager
+def native_stdout_to_stderr() -> Iterator[None]:
+    """Send what native libraries print to stdout (PyBullet's URDF warnings) to stderr,
+    so that ``--json`` output stays one clean JSON document."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     config = ValidationConfig(robot=args.robot, cycles=args.cycles, seed=args.seed,
                               placement_noise_m=args.placement_noise, playback=options, demo_dir=args.keep_demo)
-    result = run_validation(config)
+    with native_stdout_to_stderr():
+        result = run_validation(config)
     if args.json:
         print(json.dumps(result.to_json(), indent=2))
     else:
