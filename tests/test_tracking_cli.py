@@ -34,8 +34,9 @@ def test_track_missing_camera_is_a_clear_error(capsys):
     assert code == 2 and "camera 57 could not be opened" in err
 
 
-def test_teleop_demo_drives_the_arm(capsys):
-    code, out, _ = run_cli(capsys, "teleop", "--source", "demo", "--device", "null", "--fast", "--json")
+def test_teleop_demo_drives_the_simulated_arm(capfd):
+    # capfd: what native code (PyBullet) prints on the real stdout must not spoil the JSON
+    code, out, _ = run_cli(capfd, "teleop", "--source", "demo", "--device", "sim", "--fast", "--json")
     assert code == 0
     result = json.loads(out)
     assert result["commands"] > 300 and result["dropped"] == 0

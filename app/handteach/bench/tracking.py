@@ -55,6 +55,7 @@ def _mediapipe_alone(path: Path, max_frames: int | None) -> dict[str, Any]:
 
 
 def _pipeline(path: Path, max_frames: int | None, paced: bool) -> dict[str, Any]:
+    from handteach.commands.teleop import native_stdout_to_stderr
     from handteach.core.joint_mapping import SeedBMapping
     from handteach.core.live_control import LiveController
     from handteach.core.robot_profile import load_profile
@@ -64,7 +65,8 @@ def _pipeline(path: Path, max_frames: int | None, paced: bool) -> dict[str, Any]
 
     profile = load_profile("px100")
     device = SimDevice(profile, realtime=True)
-    device.connect()
+    with native_stdout_to_stderr():     # PyBullet's URDF warnings would break --json
+        device.connect()
     try:
         controller = LiveController(device, SeedBMapping(profile=profile))
 

@@ -7,11 +7,33 @@ source → tracker thread → live control step (filter, features, Seed-B mappin
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
 import time
+from collections.abc import Iterator
 
 from handteach.commands.track import add_source_arguments
+
+
+@contextlib.contextmanager
+def native_stdout_to_stderr() -> Iterator[None]:
+    """Send what native code prints on stdout (PyBullet's URDF warnings) to stderr, so that
+    ``--json`` output stays one clean JSON object."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:          # no real stdout (embedded, some test runners): nothing to guard
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,8 +67,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"handteach teleop: {exc}", file=sys.stderr)
         return 2
     options = {"realtime": True} if args.device == "sim" else {}
-    device = make_device(args.device, profile, **options)
-    device.connect()
+    with native_stdout_to_stderr():
+        device = make_device(args.device, profile, **options)
+        device.connect()
     controller = LiveController(device, SeedBMapping(profile=profile))
 
     def on_result(result: TrackResult) -> None:
