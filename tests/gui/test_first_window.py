@@ -40,9 +40,7 @@ def test_first_window_renders_the_arm_at_home(qtbot) -> None:
 
     # the same view without the arm: the arm's pixels are what differs
     view = window.robot_view
-    for item in view._links.values():
-        item.setVisible(False)
-    view.update()
+    view.set_arm_visible(False)
     qtbot.wait(100)
     without_arm = _rgb(window.grab_window())
     # compare the 3D pane only: the panels beside it update their live figures meanwhile

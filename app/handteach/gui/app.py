@@ -15,6 +15,9 @@ def run_gui(args: argparse.Namespace) -> int:
     # pyqtgraph compiles its shaders once per process: the GL views of every window (main
     # window, calibration wizard) must share one set of GL resources
     QtCore.QCoreApplication.setAttribute(QtCore.Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
+    # worker threads (physics, tracking, control) hold the GIL for up to this long at a time;
+    # the default 5 ms would show as stutter in the window
+    sys.setswitchinterval(0.001)
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
     app.setApplicationName("handteach")
     app.setOrganizationName("handteach")

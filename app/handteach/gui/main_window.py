@@ -35,10 +35,12 @@ TEACH_LABELS = {"idle": "Idle", "recording": "Recording", "playing": "Playing"}
 
 class MainWindow(QtWidgets.QMainWindow):
     def __init__(self, robot: str | None = None, backend: str | None = None, source: str | None = None,
-                 connect: bool = True, start_source: bool = False, settings: GuiSettings | None = None) -> None:
+                 connect: bool = True, start_source: bool = False, settings: GuiSettings | None = None,
+                 remember: bool = True) -> None:
         super().__init__()
         self.setWindowTitle("handteach — teach by demonstration")
         self.settings = settings or load_settings()
+        self._remember = remember      # False: a benchmark or test window leaves the settings alone
         self.robot_name = robot or self.settings.robot
         self.backend = backend or self.settings.backend
         self.source_spec = source or self.settings.source
@@ -432,7 +434,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.settings.mapping = str(self.mapping_combo.currentData())
         self.settings.geometry = self.saveGeometry()
         try:
-            save_settings(self.settings)
+            if self._remember:
+                save_settings(self.settings)
         except Exception:
             pass  # an unwritable config folder must not keep the window from closing
         if self.wizard is not None:

@@ -12,7 +12,8 @@ import pyqtgraph as pg
 import pyqtgraph.opengl as gl
 from numpy.typing import NDArray
 from pyqtgraph.opengl import shaders
-from PySide6 import QtCore, QtGui
+from pyqtgraph.opengl.GLViewWidget import GLViewMixin
+from PySide6 import QtCore, QtGui, QtOpenGL, QtWidgets
 
 from handteach.core.robot_profile import RobotProfile
 from handteach.core.scene import Scene, SceneObject
@@ -86,15 +87,44 @@ def _mesh_item(mesh: TriMesh, rgba: tuple[float, ...], shader: shaders.ShaderPro
     return item
 
 
-class RobotView(gl.GLViewWidget):
+class _GLWindow(GLViewMixin, QtOpenGL.QOpenGLWindow):
+    """pyqtgraph's 3D view on a QOpenGLWindow of its own.
+
+    A QOpenGLWidget makes Qt compose the whole main window through OpenGL on every repaint,
+    which costs tens of milliseconds per frame with a software renderer; a native GL window
+    in a container leaves the rest of the window raster-painted.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        surface = QtGui.QSurfaceFormat.defaultFormat()
+        surface.setDepthBufferSize(24)   # a QOpenGLWindow has none unless asked
+        surface.setSamples(4)
+        self.setFormat(surface)
+        # never take the keyboard: R/P/L/Space/Esc must reach the main window's shortcuts
+        self.setFlag(QtCore.Qt.WindowType.WindowDoesNotAcceptFocus, True)
+
+    def devicePixelRatioF(self) -> float:
+        return float(self.devicePixelRatio())
+
+
+class RobotView(QtWidgets.QWidget):
     """The arm's links moved by transforms, plus its scene and overlays."""
 
-    def __init__(self, parent: QtCore.QObject | None = None) -> None:
+    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
-        self.setBackgroundColor(BACKGROUND)
-        self._shader = lit_shader()
+        self.gl = _GLWindow()
+        self.gl.setBackgroundColor(BACKGROUND)
+        container = QtWidgets.QWidget.createWindowContainer(self.gl, self)
+        container.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
+        layout = QtWidgets.QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(container)
+        self.setFocusPolicy(QtCore.Qt.FocusPolicy.ClickFocus)
         self.setMinimumSize(320, 240)
+        self._shader = lit_shader()
         self._links: dict[str, gl.GLMeshItem] = {}
+        self._last_poses: dict[str, FloatArray] = {}
         self._ghost: dict[str, gl.GLMeshItem] = {}
         self._objects: dict[str, gl.GLMeshItem] = {}
         self._profile: RobotProfile | None = None
@@ -109,6 +139,17 @@ class RobotView(gl.GLViewWidget):
         self._grid = grid
         self.reset_view()
 
+    def addItem(self, item: gl.GLGraphicsItem.GLGraphicsItem) -> None:
+        self.gl.addItem(item)
+
+    def removeItem(self, item: gl.GLGraphicsItem.GLGraphicsItem) -> None:
+        self.gl.removeItem(item)
+
+    def set_arm_visible(self, visible: bool) -> None:
+        for item in self._links.values():
+            item.setVisible(visible)
+        self.gl.update()
+
     # -- content ---------------------------------------------------------------------------
     def set_robot(self, profile: RobotProfile, meshes: list[LinkMesh] | None = None) -> None:
         """Build the link meshes (once per arm) and a hidden ghost copy."""
@@ -116,6 +157,7 @@ class RobotView(gl.GLViewWidget):
             self.removeItem(item)
         self._links.clear()
         self._ghost.clear()
+        self._last_poses.clear()
         self._profile = profile
         meshes = meshes if meshes is not None else load_link_meshes(profile.urdf_path, profile.package_dir)
         for link_mesh in meshes:
@@ -156,12 +198,20 @@ class RobotView(gl.GLViewWidget):
 
     # -- per-frame updates -----------------------------------------------------------------
     def set_link_poses(self, poses: dict[str, FloatArray]) -> None:
-        """Move every link by its T_link_to_base."""
+        """Move every link by its T_link_to_base; a still arm costs no redraw."""
+        changed = False
         for name, T in poses.items():
             item = self._links.get(name)
-            if item is not None:
-                item.setTransform(transform3d(T))
-        self.frames_drawn += 1
+            if item is None:
+                continue
+            last = self._last_poses.get(name)
+            if last is not None and np.allclose(last, T, atol=1e-5):
+                continue
+            item.setTransform(transform3d(T))
+            self._last_poses[name] = np.array(T, copy=True)
+            changed = True
+        if changed:
+            self.frames_drawn += 1
 
     def set_object_poses(self, poses: dict[str, FloatArray]) -> None:
         """T_object_to_base of movable scene objects (the cube while it is carried)."""
@@ -208,14 +258,14 @@ class RobotView(gl.GLViewWidget):
         centre_height = 0.2
         if self._profile is not None and self._profile.dof > 5:
             reach, centre_height = 0.9, 0.45   # a Panda-sized arm stands about 1 m tall
-        self.setCameraPosition(pos=QtGui.QVector3D(reach * 0.4, 0.0, reach * centre_height),
-                               distance=reach * 2.0, elevation=30, azimuth=-40)
+        self.gl.setCameraPosition(pos=QtGui.QVector3D(reach * 0.4, 0.0, reach * centre_height),
+                                  distance=reach * 2.0, elevation=30, azimuth=-40)
         self._grid.setSize(reach * 3.0, reach * 3.0)
         self._grid.setSpacing(0.05 if reach < 0.5 else 0.1, 0.05 if reach < 0.5 else 0.1)
 
     def grab_image(self) -> QtGui.QImage:
         """The rendered view (QWidget.grab may leave GL areas black)."""
-        return self.grabFramebuffer()
+        return self.gl.grabFramebuffer()
 
 
 def _translation(xyz: tuple[float, float, float]) -> FloatArray:

@@ -24,6 +24,9 @@ from handteach.devices.base import Device, DeviceState
 FloatArray = NDArray[np.float64]
 
 MAX_SIGNAL_HZ = 60.0
+# The 3D view follows the arm at 30 Hz: smooth for an arm, and half the software-GL cost
+# of 60 Hz on machines without a GPU.
+DEVICE_POLL_HZ = 30.0
 
 
 @dataclass(frozen=True)
@@ -77,7 +80,7 @@ class DeviceWorker(QtCore.QObject):
     request_home = QtCore.Signal(float)
     request_robot_view = QtCore.Signal(str, object)      # robot, scene: only the 3D content, no device
 
-    def __init__(self, poll_hz: float = MAX_SIGNAL_HZ) -> None:
+    def __init__(self, poll_hz: float = DEVICE_POLL_HZ) -> None:
         super().__init__()
         self._poll_interval_ms = int(round(1000.0 / min(poll_hz, MAX_SIGNAL_HZ)))
         self._device: Device | None = None

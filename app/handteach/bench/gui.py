@@ -1,0 +1,121 @@
+"""Benchmark ``gui``: how long the GUI thread stalls while the window tracks a hand at 30 fps.
+
+The main window runs as an operator would use it: the simulated PX100 (realtime physics
+thread), the live Seed-B loop and the camera and 3D views. A precise 10 ms timer on the GUI
+thread measures its own lateness: every millisecond it fires late is a millisecond the
+window could not repaint or react to a key. Two runs: the demo hand (no MediaPipe) and, when
+the reference video is there, the video tracked by MediaPipe at its own 30 fps.
+
+Keys: stall_ms_p50, stall_ms_p99 (of the worse run), frames_shown, rss_mb (peak resident
+memory of the process). Goals: stall p99 ≤ 20 ms, rss ≤ 1200 MB. Needs an X display (the 3D
+view is OpenGL): run it under ``xvfb-run`` on a machine without a screen.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+TICK_MS = 10
+VIDEO = "dexretargeting_human_hand.mp4"
+
+
+def _spin(app: Any, seconds: float) -> None:
+    from PySide6 import QtCore
+
+    loop = QtCore.QEventLoop()
+    QtCore.QTimer.singleShot(int(seconds * 1000), loop.quit)
+    loop.exec()
+
+
+def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
+    from PySide6 import QtCore, QtWidgets
+
+    from handteach.gui.main_window import MainWindow
+    from handteach.gui.settings import GuiSettings
+
+    app = QtWidgets.QApplication.instance()
+    window = MainWindow(robot="px100", backend="sim", source=spec, connect=True, start_source=True,
+                        settings=GuiSettings(source=spec), remember=False)
+    window.resize(1500, 900)
+    window.show()
+    _spin(app, warmup_s)
+    frames_before = window.camera_view.frames_shown
+    robot_before = window.robot_view.frames_drawn
+    ticks: list[float] = []
+    timer = QtCore.QTimer()
+    timer.setTimerType(QtCore.Qt.TimerType.PreciseTimer)
+    timer.setInterval(TICK_MS)
+    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
+    timer.start()
+    _spin(app, seconds)
+    timer.stop()
+    frames = window.camera_view.frames_shown - frames_before
+    robot_frames = window.robot_view.frames_drawn - robot_before
+    tracked = window.tracking_worker.frames_tracked if window.tracking_worker is not None else 0
+    error = window.camera_view.message
+    window.close()
+    _spin(app, 0.2)
+    lateness = np.clip(np.diff(np.asarray(ticks)) * 1000.0 - TICK_MS, 0.0, None)
+    if lateness.size == 0:
+        raise RuntimeError("the GUI timer never fired")
+    return {
+        "source": spec if spec == "demo" else os.path.basename(spec),
+        "seconds": seconds,
+        "stall_ms_p50": round(float(np.percentile(lateness, 50)), 2),
+        "stall_ms_p99": round(float(np.percentile(lateness, 99)), 2),
+        "stall_ms_max": round(float(lateness.max()), 2),
+        "frames_shown": int(frames),
+        "camera_fps_shown": round(frames / seconds, 1),
+        "robot_view_fps": round(robot_frames / seconds, 1),
+        "frames_tracked_total": int(tracked),
+        "source_message": error,
+    }
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    from PySide6 import QtCore, QtWidgets
+
+    from handteach.paths import shared_data_path
+
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        raise SystemExit("handteach bench --gui needs a display: run it as  xvfb-run -a handteach bench --gui")
+    QtCore.QCoreApplication.setAttribute(QtCore.Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
+    sys.setswitchinterval(0.001)   # as handteach gui does
+    QtWidgets.QApplication.instance() or QtWidgets.QApplication(["handteach-bench"])
+    quick = bool(getattr(args, "quick", False))
+    seconds, warmup_s = (5.0, 1.5) if quick else (20.0, 3.0)
+    runs = [_measure("demo", seconds, warmup_s)]
+    video = shared_data_path() / VIDEO
+    if video.is_file():
+        runs.append(_measure(str(video), seconds, warmup_s + 2.0))  # the model loads during warm-up
+    worst = max(runs, key=lambda r: r["stall_ms_p99"])
+    return {
+        "stall_ms_p50": worst["stall_ms_p50"],
+        "stall_ms_p99": worst["stall_ms_p99"],
+        "frames_shown": sum(r["frames_shown"] for r in runs),
+        "rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+        "runs": runs,
+    }
+
+
+def table(result: dict[str, Any]) -> str:
+    rows = [
+        ("GUI stall p50 / p99 (goal p99 ≤ 20 ms)", f"{result['stall_ms_p50']} / {result['stall_ms_p99']} ms"),
+        ("frames shown (all runs)", str(result["frames_shown"])),
+        ("peak RSS (goal ≤ 1200 MB)", f"{result['rss_mb']} MB"),
+    ]
+    for r in result["runs"]:
+        rows.append((f"  {r['source']}, {r['seconds']:.0f} s",
+                     f"stall p50 {r['stall_ms_p50']} / p99 {r['stall_ms_p99']} / max {r['stall_ms_max']} ms; "
+                     f"camera {r['camera_fps_shown']} fps, 3D {r['robot_view_fps']} fps"))
+        if r["source_message"]:
+            rows.append(("    source", str(r["source_message"])))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
