@@ -13,6 +13,7 @@ import json
 # section name -> module; the --gui section runs only when asked for
 SECTIONS: dict[str, str] = {
     "tracking": "handteach.bench.tracking",
+    "retarget": "handteach.bench.retarget",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 

@@ -5,6 +5,9 @@ convex collision meshes), the same shapes PyBullet simulates, so the clearance t
 is the one the simulator measures; GJK/EPA gives signed distances, witness points and the
 normal, all from one C++ call for every pair. Scene objects are boxes, the table a half-space.
 
+A broad phase first bounds every pair's distance from bounding spheres (one vector
+operation); only pairs that may lie within ``influence_m`` get the exact distance.
+
 Each pair closer than ``influence_m`` gets one row (Faverjon-Tournassoud damper, per step):
 
     d + dd >= clearance + (1 - xi) (d - clearance),   dd = n^T (J_2(p_2) - J_1(p_1)) dq
@@ -125,6 +128,7 @@ class CollisionLimit:
         self._geom_joint = [int(o.parentJoint) for o in gm.geometryObjects]
         self._pair_ids = [(int(p.first), int(p.second)) for p in gm.collisionPairs]
         self._active = np.ones(len(pairs), dtype=bool)
+        self._set_up_broad_phase()
         if self_collision:
             self._drop_resting_self_pairs(robot, [profile.home_rad, profile.sleep_rad, *reference_poses_rad])
         # a fixed number of rows keeps the QP's size constant (one PIQP set-up, then updates);
@@ -166,11 +170,58 @@ class CollisionLimit:
                 if pair.self_collision and d[k] < self.clearance_m + 0.01:
                     self._active[k] = False
 
+    def _set_up_broad_phase(self) -> None:
+        gm = self.geometry_model
+        centres, radii = [], []
+        for obj in gm.geometryObjects:
+            geometry = obj.geometry
+            if isinstance(geometry, coal.Halfspace):
+                centres.append(np.zeros(3))
+                radii.append(0.0)
+                continue
+            geometry.computeLocalAABB()
+            centres.append(np.asarray(geometry.aabb_center, dtype=float))
+            radii.append(float(geometry.aabb_radius))
+        # meshes make exact distances costly (GJK over hull vertices): then the sphere test
+        # first pays; for boxes alone one C++ pass over all pairs is cheaper
+        self._broad_phase = any(isinstance(o.geometry, coal.ConvexBase) for o in gm.geometryObjects)
+        self._local_centres = np.array(centres)
+        self._radii = np.array(radii)
+        self._table_id = self._object_ids.get(TABLE, -1)
+        first = np.array([a for a, _ in self._pair_ids], dtype=int)
+        second = np.array([b for _, b in self._pair_ids], dtype=int)
+        self._first, self._second = first, second
+        self._is_table_pair = second == self._table_id
+        self._pair_radii = self._radii[first] + self._radii[second]
+        self._moving = sorted({int(g) for g in np.concatenate([first, second]) if self._geom_joint[g] > 0})
+        self._centres = np.zeros((len(gm.geometryObjects), 3))
+        self._update_fixed_centres()
+
+    def _update_fixed_centres(self) -> None:
+        for g, obj in enumerate(self.geometry_model.geometryObjects):
+            if self._geom_joint[g] == 0:
+                self._centres[g] = obj.placement.act(self._local_centres[g])
+
+    def _lower_bounds(self) -> FloatArray:
+        """Distance lower bounds of every pair from bounding spheres (geometry placements current)."""
+        oMg = self.geometry_data.oMg
+        centres = self._centres
+        for g in self._moving:
+            centres[g] = oMg[g].act(self._local_centres[g])
+        diff = centres[self._first] - centres[self._second]
+        bound = np.sqrt(np.einsum("ij,ij->i", diff, diff)) - self._pair_radii
+        if self._table_id >= 0:
+            # a sphere over the table plane z = 0: its height minus its radius
+            table = self._is_table_pair
+            bound[table] = centres[self._first[table], 2] - self._radii[self._first[table]]
+        return bound
+
     def set_object_pose(self, name: str, T_object_to_base: FloatArray) -> None:
         """Move a scene object (a carried or pushed cube)."""
         gid = self._object_ids[name]
         self.geometry_model.geometryObjects[gid].placement = pin.SE3(
             np.asarray(T_object_to_base[:3, :3]), np.asarray(T_object_to_base[:3, 3]))
+        self._update_fixed_centres()
 
     def set_pair_enabled(self, link: str, object_name: str, enabled: bool) -> None:
         """Allow contact between one link and one object (the fingers and the cube while grasping)."""
@@ -194,14 +245,26 @@ class CollisionLimit:
 
         ``state`` must be up to date (``state.update(q)`` this step).
         """
-        d_all = self._compute_distances(state)
+        gm, gd = self.geometry_model, self.geometry_data
+        pin.updateGeometryPlacements(self.model, state.data, gm, gd)
+        if self._broad_phase:
+            # exact distances only where the bounding spheres come within the influence
+            # distance; elsewhere the sphere bound stands in (it is below the true distance)
+            d_all = self._lower_bounds()
+            near = np.flatnonzero(self._active & (d_all < self.influence_m)).tolist()
+            for k in near:
+                d_all[k] = pin.computeDistance(gm, gd, k).min_distance
+        else:
+            pin.computeDistances(gm, gd)
+            d_all = np.array([r.min_distance for r in gd.distanceResults])
+            near = np.flatnonzero(self._active & (d_all < self.influence_m)).tolist()
         self.distances_m = d_all
         G, h = self.G, self.h
         G.fill(0.0)
         h.fill(1.0)
         xi = min(1.0, self.damping_per_s * dt_s)
         results = self.geometry_data.distanceResults
-        candidates = np.flatnonzero(self._active & (d_all < self.influence_m))
+        candidates = np.array([k for k in near if d_all[k] < self.influence_m], dtype=int)
         if candidates.size > self.max_rows:
             candidates = candidates[np.argsort(d_all[candidates])[: self.max_rows]]
         row_index = 0
@@ -210,14 +273,18 @@ class CollisionLimit:
             res = results[k]
             d = d_all[k]
             first, second = self._pair_ids[k]
-            n = np.asarray(res.normal)          # from the first geometry to the second
-            row = np.zeros(state.dof)
+            n = res.normal                      # from the first geometry to the second
             j1 = self._geom_joint[first]
-            if j1 > 0:
-                row -= n @ state.point_jacobian(j1, np.asarray(res.getNearestPoint1()))
             j2 = self._geom_joint[second]
-            if j2 > 0:
-                row += n @ state.point_jacobian(j2, np.asarray(res.getNearestPoint2()))
+            if j1 > 0 and j2 > 0:
+                row = (state.point_direction_row(j2, res.getNearestPoint2(), n)
+                       - state.point_direction_row(j1, res.getNearestPoint1(), n))
+            elif j1 > 0:
+                row = -state.point_direction_row(j1, res.getNearestPoint1(), n)
+            elif j2 > 0:
+                row = state.point_direction_row(j2, res.getNearestPoint2(), n)
+            else:
+                continue
             if float(row @ row) < 1e-12:
                 continue  # no joint moves this pair (a link turning in place over the table)
             # dd = row @ dq >= -xi (d - clearance), at most a small push when already inside

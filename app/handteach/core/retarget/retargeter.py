@@ -16,8 +16,16 @@ from handteach.core.retarget.position_task import FramePositionTask
 from handteach.core.retarget.posture_task import PostureTask
 from handteach.core.retarget.smoothness_task import SmoothnessTask
 from handteach.core.retarget.solver import RetargetSolver, SingularityDamping, StepResult
-from handteach.core.retarget.task import FloatArray, Task, require_finite
+from handteach.core.retarget.task import FloatArray, Task
 from handteach.core.scene import Scene
+
+_EYE3 = np.eye(3)
+
+
+def _det3(R: FloatArray) -> float:
+    return float(R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
+                 - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
+                 + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0]))
 
 
 @dataclass(frozen=True)
@@ -103,15 +111,18 @@ class Retargeter:
 
     def set_target(self, T_target_to_base: FloatArray) -> None:
         """A 4x4 end-effector pose target; NaN/inf raise ValueError and change nothing."""
-        T = require_finite("target pose", T_target_to_base).reshape(4, 4)
+        T = np.asarray(T_target_to_base, dtype=float)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise ValueError(f"target pose must be a finite 4x4 matrix, got {T.tolist()}")
         R = T[:3, :3]
-        if abs(np.linalg.det(R) - 1.0) > 1e-3:
+        if np.abs(R @ R.T - _EYE3).max() > 1e-3 or _det3(R) < 0.0:
             raise ValueError("target pose rotation must be a rotation matrix")
-        self.position_task.set_target(T[:3, 3])
+        # validated once here; the tasks take the values as they are (the per-frame path)
+        self.position_task.target_m = T[:3, 3].copy()
         if self.orientation_task is not None:
-            self.orientation_task.set_target(R)
+            self.orientation_task.R_target_to_base = R.copy()
         if self.pitch_task is not None:
-            self.pitch_task.set_target(pitch_of(R, self.approach_axis))
+            self.pitch_task.target_rad = float(np.clip(pitch_of(R, self.approach_axis), -0.5 * np.pi, 0.5 * np.pi))
 
     def step(self, dt_s: float | None = None) -> StepResult:
         return self.solver.step(dt_s)

@@ -104,3 +104,15 @@ class KinematicState:
         Jv[1] += Jw[2] * r[0] - Jw[0] * r[2]
         Jv[2] += Jw[0] * r[1] - Jw[1] * r[0]
         return Jv
+
+    def point_direction_row(self, joint_id: int, point_m: FloatArray, direction: FloatArray) -> FloatArray:
+        """n^T J_point: the rate of a point's motion along a direction (1 x dof), in one product.
+
+        n . (v_o + w x r) = n . v_o + (r x n) . w, r from the joint origin to the point.
+        """
+        J = self.joint_jacobian(joint_id)
+        o = self.data.oMi[joint_id].translation
+        rx, ry, rz = float(point_m[0] - o[0]), float(point_m[1] - o[1]), float(point_m[2] - o[2])
+        nx, ny, nz = float(direction[0]), float(direction[1]), float(direction[2])
+        weights = np.array([nx, ny, nz, ry * nz - rz * ny, rz * nx - rx * nz, rx * ny - ry * nx])
+        return np.asarray(weights @ J)
