@@ -34,6 +34,9 @@ def main_window(qtbot) -> Iterator[object]:
                     and window.control_worker.teach.player is not None, timeout=10000)
     yield window
     window.close()
+    from PySide6 import QtWidgets
+
+    assert not [x for x in QtWidgets.QApplication.topLevelWidgets() if x.isVisible()], "a window outlived the test"
     assert not window.device_worker._thread.isRunning()
     assert not window.control_worker._thread.isRunning()
     assert window.tracking_worker is None

@@ -168,3 +168,66 @@ def test_letters_typed_into_a_text_field_stay_text(main_window, qtbot) -> None:
     qtbot.wait(200)
     assert w.source_panel.path_edit.text().lower() == "rpl"
     assert w._teach_state == "Idle" and not w._loop
+
+
+def _pane_std(image, widget, window) -> float:
+    from PySide6 import QtGui
+
+    image = image.convertToFormat(QtGui.QImage.Format.Format_RGB888)
+    array = np.frombuffer(image.constBits(), np.uint8).reshape(image.height(), image.bytesPerLine())
+    array = array[:, : image.width() * 3].reshape(image.height(), image.width(), 3)
+    top_left = widget.mapTo(window, widget.rect().topLeft())
+    crop = array[top_left.y(): top_left.y() + widget.height(), top_left.x(): top_left.x() + widget.width()]
+    return float(crop.std())
+
+
+def test_screenshot_while_tracking_shows_camera_and_3d(main_window, qtbot, tmp_path) -> None:
+    w = main_window
+    w.start_source("demo")
+    qtbot.waitUntil(lambda: w._control.control_active and w.camera_view.frames_shown > 30, timeout=10000)
+    image = w.grab_window()
+    path = tmp_path / "window.png"
+    assert image.save(str(path)) and path.stat().st_size > 10_000
+    assert _pane_std(image, w.camera_view, w) > 10, "camera pane blank"
+    assert _pane_std(image, w.robot_view, w) > 10, "3D pane blank"
+    # the skeleton is drawn: the camera pane differs from the same frame without the hand
+    assert w.camera_view.overlay.hand_found
+
+
+def test_demos_panel_rename_delete_and_settings_remembered(main_window, qtbot) -> None:
+    from handteach.gui.settings import load_settings
+
+    w = main_window
+    w.start_source("demo")
+    qtbot.waitUntil(lambda: w._control.control_active, timeout=10000)
+    w.press_key("r")
+    qtbot.waitUntil(lambda: w._steps >= 5, timeout=10000)
+    w.press_key("r")
+    qtbot.waitUntil(lambda: len(w.demos_panel.names()) == 1, timeout=5000)
+    old = w.demos_panel.names()[0]
+    w.demos_panel.rename_requested.emit(old, "pick cube")
+    qtbot.waitUntil(lambda: w.demos_panel.names() == ["pick cube"], timeout=5000)
+    w.demos_panel.rename_requested.emit("pick cube", "bad/name")
+    qtbot.waitUntil(lambda: "not a usable name" in w.statusBar().currentMessage(), timeout=3000)
+    assert w.demos_panel.names() == ["pick cube"]
+    w.demos_panel.delete_requested.emit("pick cube")
+    qtbot.waitUntil(lambda: w.demos_panel.names() == [], timeout=5000)
+    qtbot.waitUntil(lambda: not w._can_play, timeout=3000)
+
+    w.mapping_combo.setCurrentIndex(w.mapping_combo.findData("cartesian"))
+    w.close()
+    remembered = load_settings()
+    assert remembered.source == "demo" and remembered.robot == "px100" and remembered.mapping == "cartesian"
+
+
+def test_calibration_wizard_opens_on_the_live_feed(main_window, qtbot) -> None:
+    w = main_window
+    w.start_source("demo")
+    w.calibrate_button.click()
+    wizard = w.wizard
+    assert wizard is not None
+    qtbot.waitExposed(wizard)
+    wizard.next()
+    qtbot.waitUntil(lambda: wizard.capture_page.camera.frames_shown > 5, timeout=5000)
+    wizard.reject()
+    qtbot.waitUntil(lambda: w.wizard is None, timeout=2000)

@@ -29,7 +29,7 @@ from handteach.gui.workers import (
     TrackingWorker,
 )
 
-GHOST_HIDE_RAD = 0.03   # closer than this to the commanded target, the arm hides its ghost
+GHOST_HIDE_RAD = 0.08   # closer than this to the commanded target, the arm hides its ghost
 TEACH_LABELS = {"idle": "Idle", "recording": "Recording", "playing": "Playing"}
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pyqtgraph as pg
 import pyqtgraph.opengl as gl
 from numpy.typing import NDArray
+from OpenGL import GL
 from pyqtgraph.opengl import shaders
 from pyqtgraph.opengl.GLViewWidget import GLViewMixin
 from PySide6 import QtCore, QtGui, QtOpenGL, QtWidgets
@@ -21,7 +22,7 @@ from handteach.gui.urdf_meshes import LinkMesh, TriMesh, box_mesh, disc_mesh, lo
 
 FloatArray = NDArray[np.float64]
 
-GHOST_RGBA = (0.3, 0.75, 1.0, 0.28)
+GHOST_RGBA = (0.3, 0.75, 1.0, 0.18)
 GRASP_RGBA = (1.0, 0.85, 0.1, 0.9)
 PATH_RGBA = (1.0, 0.55, 0.1, 1.0)
 BACKGROUND = (206, 211, 218)
@@ -74,15 +75,25 @@ def transform3d(T: FloatArray) -> pg.Transform3D:
     return pg.Transform3D(*np.asarray(T, dtype=float).reshape(-1).tolist())
 
 
+# The ghost is drawn over everything, without depth test: where it nearly coincides with
+# the arm, depth-tested translucent faces would flicker in stripes.
+GHOST_GL_OPTIONS = {
+    GL.GL_DEPTH_TEST: False,
+    GL.GL_BLEND: True,
+    GL.GL_CULL_FACE: False,
+    "glBlendFunc": (GL.GL_SRC_ALPHA, GL.GL_ONE_MINUS_SRC_ALPHA),
+}
+
+
 def _mesh_item(mesh: TriMesh, rgba: tuple[float, ...], shader: shaders.ShaderProgram,
-               translucent: bool = False) -> gl.GLMeshItem:
+               translucent: bool = False, gl_options: object = None) -> gl.GLMeshItem:
     item = gl.GLMeshItem(
         vertexes=np.asarray(mesh.vertices_m, dtype=np.float32),
         faces=np.asarray(mesh.faces, dtype=np.uint32),
         color=tuple(rgba),
         smooth=False,
         shader=shader,
-        glOptions="translucent" if translucent else "opaque",
+        glOptions=gl_options or ("translucent" if translucent else "opaque"),
     )
     return item
 
@@ -166,7 +177,8 @@ class RobotView(QtWidgets.QWidget):
             item = _mesh_item(link_mesh.mesh, rgba, self._shader)
             self.addItem(item)
             self._links[link_mesh.link] = item
-            ghost = _mesh_item(link_mesh.mesh, GHOST_RGBA, self._shader, translucent=True)
+            ghost = _mesh_item(link_mesh.mesh, GHOST_RGBA, self._shader, gl_options=GHOST_GL_OPTIONS)
+            ghost.setDepthValue(10)   # after the opaque scene
             ghost.setVisible(False)
             self.addItem(ghost)
             self._ghost[link_mesh.link] = ghost

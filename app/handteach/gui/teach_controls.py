@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
-_BUTTON_CSS = "QPushButton {{ font-size: 15pt; font-weight: bold; padding: 8px 14px; {extra} }}"
+_BUTTON_CSS = ("QPushButton {{ font-size: 15pt; font-weight: bold; padding: 8px 14px; {extra} }}"
+               " QPushButton:disabled {{ color: #a0a0a0; }}")
 
 
 class TeachControls(QtWidgets.QWidget):
