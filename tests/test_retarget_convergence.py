@@ -140,3 +140,27 @@ def test_reaches_reachable_targets_within_1mm_and_1deg(robot: str) -> None:
         else:
             angle = abs(pitch_of(T[:3, :3]) - pitch_of(T_goal[:3, :3]))
         assert np.degrees(angle) < 1.0
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_fast_path_rows_equal_the_tasks_definitions(robot: str) -> None:
+    """The solver's fill() writes cost * J and cost * r, the same as jacobian()/residual()."""
+    profile = load_profile(robot)
+    model = RobotModel(profile)
+    state = KinematicState(model)
+    rng = np.random.default_rng(21)
+    tasks = [FramePositionTask(profile.ee_frame, 0.7), FrameOrientationTask(profile.ee_frame, 0.3),
+             ToolPitchTask(profile.ee_frame, approach_axis=0 if robot == "px100" else 2, cost=0.4)]
+    for _ in range(10):
+        q = _random_q(profile, rng)
+        T_goal = model.frame_pose(_random_q(profile, rng))
+        tasks[0].set_target(T_goal[:3, 3])
+        tasks[1].set_target(T_goal[:3, :3])
+        tasks[2].set_target(0.2)
+        state.update(q)
+        for task in tasks:
+            WJ = np.zeros((task.dim, profile.dof))
+            Wr = np.zeros(task.dim)
+            task.fill(state, WJ, Wr)
+            np.testing.assert_allclose(WJ, task.cost[0] * task.jacobian(state), atol=1e-12)
+            np.testing.assert_allclose(Wr, task.cost[0] * task.residual(state), atol=1e-12)

@@ -6,6 +6,7 @@ One run, both solvers fed the same end-effector targets, for both arms:
   MediaPipe and fitted in metres (PnP), and the index fingertip of the keypoint file
   dexretargeting_human_joint_right.npy (its motion about the wrist), both carried into the
   arm's workspace by the clutch (anchored at the arm's home pose);
+- the pieces joined by one-second transitions (a hand moves continuously);
 - scripted paths: a circle and a figure of eight about the home pose, and for the PX100 the
   Seed-B arc through the platform.
 
@@ -37,7 +38,7 @@ KEYPOINTS = "dexretargeting_human_joint_right.npy"
 QUICK_FRAMES = 120
 ROBOTS = ("px100", "panda")
 # hand motion → arm motion: the PX100's workspace is about half the Panda's
-MOTION_SCALE = {"px100": 0.5, "panda": 1.0}
+MOTION_SCALE = {"px100": 0.3, "panda": 1.0}
 
 
 # -- target streams -----------------------------------------------------------------------
@@ -116,6 +117,27 @@ def _seed_b_arc(quick: bool) -> list[np.ndarray]:
     return targets
 
 
+def _joined(pieces: list[list[np.ndarray]], frames: int = 30) -> list[np.ndarray]:
+    """The pieces one after another, each reached from the last over ``frames`` steps (an
+    operator's hand moves continuously; a jump would measure a step response instead)."""
+    import pinocchio as pin
+
+    out: list[np.ndarray] = []
+    for piece in pieces:
+        if not piece:
+            continue
+        if out:
+            A, B = out[-1], piece[0]
+            log = pin.log3(A[:3, :3].T @ B[:3, :3])
+            for s in np.linspace(0.0, 1.0, frames + 2)[1:-1]:
+                T = np.eye(4)
+                T[:3, :3] = A[:3, :3] @ pin.exp3(s * log)
+                T[:3, 3] = (1 - s) * A[:3, 3] + s * B[:3, 3]
+                out.append(T)
+        out.extend(piece)
+    return out
+
+
 def _streams(robot: str, quick: bool, video_poses, keypoint_poses) -> tuple[list[np.ndarray], np.ndarray]:
     from handteach.core.kinematics import RobotModel
     from handteach.core.robot_profile import load_profile
@@ -124,11 +146,11 @@ def _streams(robot: str, quick: bool, video_poses, keypoint_poses) -> tuple[list
     model = RobotModel(profile)
     T_home = model.frame_pose(profile.home_rad)
     scale = MOTION_SCALE[robot]
-    targets = (_clutched_targets(T_home, video_poses, scale) + _clutched_targets(T_home, keypoint_poses, scale)
-               + _scripted_targets(T_home, 0.1 * scale, quick))
+    pieces = [_clutched_targets(T_home, video_poses, scale), _clutched_targets(T_home, keypoint_poses, scale),
+              _scripted_targets(T_home, 0.1 * scale, quick)]
     if robot == "px100":
-        targets += _seed_b_arc(quick)
-    return targets, profile.home_rad
+        pieces.append(_seed_b_arc(quick))
+    return _joined(pieces), profile.home_rad
 
 
 # -- the two solvers ----------------------------------------------------------------------
@@ -200,8 +222,11 @@ def _run_pink(robot: str, targets: list[np.ndarray], q0: np.ndarray) -> dict[str
 
     profile = load_profile(robot)
     model = RobotModel(profile).model
-    data = model.createData()
     cfg = RetargetConfig()
+    # the same joint range as ours: the limits less the margin
+    model.lowerPositionLimit = model.lowerPositionLimit + cfg.margin_rad
+    model.upperPositionLimit = model.upperPositionLimit - cfg.margin_rad
+    data = model.createData()
     gain = min(1.0, cfg.task_rate_per_s * DT_S)
     # pink damps with lm * |gain W e|^2, ours with lm * |W e|^2: the same mu
     lm = cfg.lm_damping / (gain * gain)

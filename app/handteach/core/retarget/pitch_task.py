@@ -7,6 +7,8 @@ a full orientation task.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from handteach.core.retarget.state import KinematicState
@@ -58,3 +60,18 @@ class ToolPitchTask(Task):
             norm = float(np.linalg.norm(n))
         J_angular = state.frame_jacobian(state.frame_id(self.frame))[3:]
         return np.asarray(((n / norm) @ J_angular)[None, :])
+
+    def fill(self, state: KinematicState, WJ_out: FloatArray, Wr_out: FloatArray) -> None:
+        """As residual/jacobian, in scalar arithmetic (z x a = (-a_y, a_x, 0))."""
+        fid = state.frame_id(self.frame)
+        R = state.frame_rotation(fid)
+        ax, ay, az = R[:, self.approach_axis].tolist()
+        h = math.hypot(ax, ay)
+        w = float(self.cost[0])
+        if h > 1e-9:
+            n = np.array([-ay * w / h, ax * w / h, 0.0])
+        else:
+            other = R[:, (self.approach_axis + 1) % 3]
+            n = other * (w / float(np.linalg.norm(other)))
+        np.matmul(n, state.frame_jacobian(fid)[3:], out=WJ_out[0])
+        Wr_out[0] = w * (math.atan2(-az, h) - self.target_rad)
