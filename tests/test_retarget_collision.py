@@ -88,3 +88,49 @@ def test_path_through_the_platform_keeps_clearance_and_reaches_the_far_side(px10
     assert clearances_m.min() < CLEARANCE_M + 0.005
     reached = model.frame_position(retargeter.q_rad)
     assert np.linalg.norm(reached - goal) < 0.002
+
+
+def test_panda_hand_driven_into_its_own_shoulder_keeps_self_clearance() -> None:
+    """A target inside the Panda's own shoulder: the hand stops at the clearance from links
+    1 and 2 (PyBullet's distance between the robot's own links), and from the table."""
+    profile = load_profile("panda")
+    scene = load_scene("table")
+    model = RobotModel(profile)
+    retargeter = Retargeter(model, scene, RetargetConfig(clearance_m=CLEARANCE_M))
+    retargeter.reset(profile.home_rad)
+    collision = retargeter.collision
+    assert collision is not None
+    pairs = [p for k, p in enumerate(collision.pairs) if collision._active[k]]
+    assert any(p.self_collision for p in pairs)
+    sim = SimDevice(profile, scene)
+    sim.connect()
+    try:
+        c = sim.client
+        T_home = model.frame_pose(profile.home_rad)
+        goal = np.array([0.0, 0.0, 0.25])          # between link 1 and link 2
+        closest_self = np.inf
+        closest_table = np.inf
+        for k in range(200):
+            s = min(k / 60, 1.0)
+            T = T_home.copy()
+            T[:3, 3] = (1 - s) * T_home[:3, 3] + s * goal
+            retargeter.set_target(T)
+            sim.set_joint_positions_now(retargeter.step().q_rad)
+            for pair in pairs:
+                link_a = pair.first.rsplit("_", 1)[0]
+                if pair.self_collision:
+                    link_b = pair.second.rsplit("_", 1)[0]
+                    points = c.getClosestPoints(sim.robot_id, sim.robot_id, 0.2, linkIndexA=sim.link_ids[link_a],
+                                                linkIndexB=sim.link_ids[link_b])
+                    closest_self = min([closest_self, *(p[8] for p in points)])
+                else:
+                    points = c.getClosestPoints(sim.robot_id, sim.object_ids["ground"], 0.2,
+                                                linkIndexA=sim.link_ids[link_a])
+                    closest_table = min([closest_table, *(p[8] for p in points)])
+    finally:
+        sim.disconnect()
+    assert closest_self >= CLEARANCE_M, f"self clearance {closest_self * 1000:.2f} mm"
+    assert closest_self < CLEARANCE_M + 0.005          # the hand did press towards the shoulder
+    assert closest_table >= CLEARANCE_M
+    # it stopped short of the goal rather than passing through itself
+    assert np.linalg.norm(model.frame_position(retargeter.q_rad) - goal) > 0.05

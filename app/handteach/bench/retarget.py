@@ -14,7 +14,8 @@ Ours: :class:`handteach.core.retarget.Retargeter` (PIQP dense, one solver object
 per step). Pink: pin-pink with PIQP, the same tasks (frame position + orientation, or
 position + pitch through a small pink task; posture; low acceleration), the same costs,
 gains and Levenberg-Marquardt damping, and its configuration, velocity and acceleration
-limits. Timed per step: target set-up, QP build and solve, integration, forward kinematics.
+limits. Timed per step: target set-up, QP build and solve, integration, forward kinematics;
+each step's time is the faster of two identical runs (see ``run``).
 Error: mean distance of the end effector from the step's target [mm]. Collision: ours with
 the clearance dampers on in the Seed-B scene (arm-object pairs, the Panda's self pairs).
 
@@ -279,25 +280,31 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     try:
         for robot in ROBOTS:
             targets, q0 = _streams(robot, quick, video_poses, keypoint_poses)
-            # interleave rounds so load from other processes hits both solvers alike
+            # Two identical rounds, interleaved, each step timed as the faster of its two runs:
+            # the computation is deterministic, so the slower run only measures other
+            # processes preempting this one on a shared machine; both solvers get the same.
             ours = _run_ours(robot, targets, q0, collision=False)
             pink_result = _run_pink(robot, targets, q0)
-            ours2 = _run_ours(robot, targets, q0, collision=False)
             collision = _run_ours(robot, targets, q0, collision=True)
+            ours2 = _run_ours(robot, targets, q0, collision=False)
+            pink2 = _run_pink(robot, targets, q0)
+            collision2 = _run_ours(robot, targets, q0, collision=True)
             us = np.minimum(ours["us"], ours2["us"])
+            pink_step_us = np.minimum(pink_result["us"], pink2["us"])
+            col_step_us = np.minimum(collision["us"], collision2["us"])
             ours_us.append(us)
-            pink_us.append(pink_result["us"])
-            col_us.append(collision["us"])
+            pink_us.append(pink_step_us)
+            col_us.append(col_step_us)
             ours_err.append(ours["err_m"])
             pink_err.append(pink_result["err_m"])
             per_robot[robot] = {
                 "steps": len(targets),
                 "ours_us_p50": float(np.median(us)),
-                "pink_us_p50": float(np.median(pink_result["us"])),
+                "pink_us_p50": float(np.median(pink_step_us)),
                 "ours_err_mm": float(np.mean(ours["err_m"]) * 1e3),
                 "pink_err_mm": float(np.mean(pink_result["err_m"]) * 1e3),
-                "collision_us_p50": float(np.median(collision["us"])),
-                "collision_us_p99": float(np.percentile(collision["us"], 99)),
+                "collision_us_p50": float(np.median(col_step_us)),
+                "collision_us_p99": float(np.percentile(col_step_us, 99)),
                 "collision_err_mm": float(np.mean(collision["err_m"]) * 1e3),
                 "pink_failures": int(pink_result["failures"]),
             }

@@ -97,29 +97,39 @@ class FusedJointLimits:
         return FusedJointLimits(by_kind["PositionLimit"], by_kind["VelocityLimit"],  # type: ignore[arg-type]
                                 by_kind["AccelerationLimit"])  # type: ignore[arg-type]
 
+    def _per_dt(self, dt_s: float) -> None:
+        """Products with the period, recomputed only when the period changes."""
+        self._dt = dt_s
+        self._dv = self.acceleration * dt_s            # velocity change allowed this step
+        self._step_max = self.velocity * dt_s
+        if self.braking2 is not None:
+            self._two_over_a = 2.0 / self.braking2
+            self._a_dt = self.braking2 * dt_s
+
     def bounds(self, q: FloatArray, v_prev: FloatArray, dt_s: float, lower: FloatArray,
                upper: FloatArray) -> None:
+        if dt_s != getattr(self, "_dt", None):
+            self._per_dt(dt_s)
         n, D, tmp = self.n, self._D, self._tmp
         np.subtract(self.upper_m, q, out=D[:n])
         np.subtract(q, self.lower_m, out=D[n:])
         np.maximum(D, 0.0, out=D)
         if self.braking2 is not None:
-            np.multiply(D, 2.0, out=tmp)
-            tmp /= self.braking2
+            # a (sqrt(dt^2 + 2 D / a) - dt) dt
+            np.multiply(D, self._two_over_a, out=tmp)
             tmp += dt_s * dt_s
             np.sqrt(tmp, out=tmp)
             tmp -= dt_s
-            tmp *= self.braking2
-            tmp *= dt_s
+            tmp *= self._a_dt
             np.minimum(D, tmp, out=D)
-        # velocity after acceleration limits, then the tighter of it and the velocity limit
-        v = self._v
-        np.multiply(self.acceleration, dt_s, out=v)
-        np.add(v_prev, v, out=upper)
-        np.subtract(v_prev, v, out=lower)
-        np.minimum(upper, self.velocity, out=upper)
-        np.maximum(lower, -self.velocity, out=lower)
+        # velocity after the acceleration limit, capped by the velocity limit, as a step
+        np.add(v_prev, self._dv, out=upper)
+        np.subtract(v_prev, self._dv, out=lower)
         upper *= dt_s
         lower *= dt_s
+        np.minimum(upper, self._step_max, out=upper)
         np.minimum(upper, D[:n], out=upper)
-        np.maximum(lower, -D[n:], out=lower)
+        np.negative(lower, out=lower)
+        np.minimum(lower, self._step_max, out=lower)
+        np.minimum(lower, D[n:], out=lower)
+        np.negative(lower, out=lower)

@@ -23,9 +23,8 @@ _EYE3 = np.eye(3)
 
 
 def _det3(R: FloatArray) -> float:
-    return float(R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
-                 - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
-                 + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0]))
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
 
 
 @dataclass(frozen=True)

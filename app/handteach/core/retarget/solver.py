@@ -42,7 +42,7 @@ class SingularityDamping:
     max_damping: float = 0.02
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class StepResult:
     q_rad: FloatArray             # the next command
     dq_rad: FloatArray            # the step taken
@@ -228,7 +228,7 @@ class RetargetSolver:
             raise ValueError("dt must be a positive number of seconds")
         damping, G, h = self.build(dt)
         dq = self._solve_qp(G, h)
-        solved = dq is not None and bool(np.all(np.isfinite(dq)))
+        solved = dq is not None and bool(np.isfinite(dq).all())
         if dq is None or not solved:
             dq = np.clip(np.zeros(self.n), self.lower, self.upper)
         # PIQP meets bounds to its tolerance; the command meets them exactly
