@@ -132,6 +132,12 @@ class ValidationResult:
             f"  sim time / wall time   {self.sim_s:.1f} s / {self.wall_s:.1f} s = "
             f"{j['sim_per_wall']:.1f}x",
         ]
+        failed = [c for c in self.cycles if c.outcome != "success"]
+        for c in failed[:10]:
+            lines.append(f"  cycle {c.index:3d} {c.outcome:15s} error {c.placement_error_mm:.1f} mm, "
+                         f"lifted {c.lifted_m * 1000:.0f} mm, cube start {np.round(c.cube_start_m, 4).tolist()}")
+        if len(failed) > 10:
+            lines.append(f"  ... and {len(failed) - 10} more failed cycles (see --json)")
         return "\n".join(lines)
 
 
