@@ -9,6 +9,19 @@ While RECORDING, the live loop's observers feed ``on_command`` (every command se
 the activation pose is held) and ``on_observation`` (every hand seen); each command becomes
 a step, written to disk on the recorder's own thread. Playback runs on a worker thread
 (or inline, for the simulator's fast clock) and is stopped at once by P or stop.
+
+Wiring (as ``handteach record`` does it; a window does the same from its key handlers)::
+
+    library = DemoLibrary()
+    teach = TeachMachine(make_info, lambda info, on_error: library.create_writer(info, on_error=on_error),
+                         player=Player(device))
+    controller.add_observer(teach.on_command)       # LiveController: every command sent
+    # per observation: teach.on_observation(obs); controller.step(obs)
+    teach.add_listener(show)                        # gets a TeachSnapshot after every change
+    teach.press("R")  # or "P", "L", "stop"
+
+Listeners run on whichever thread made the change (key handler, live loop, writer or
+playback thread); a Qt window forwards them through a queued signal.
 """
 
 from __future__ import annotations
