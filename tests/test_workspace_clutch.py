@@ -145,3 +145,23 @@ def test_mapping_refuses_invalid_observations(hand: SyntheticHand) -> None:
     assert mapping.map(obs, np.full(profile.dof, np.nan)) is None
     command = mapping.map(obs, profile.home_rad)
     assert command is not None and profile.within_limits(command.q_rad)
+
+
+def test_gripper_follows_the_pinch() -> None:
+    from handteach.core.retarget.gripper import PinchConfig, PinchGripper
+
+    config = PinchConfig(closed_pinch_m=0.02, open_pinch_m=0.09, close_below_m=0.035, open_above_m=0.05)
+    # the PX100: open/closed with hysteresis; jitter around one threshold does not chatter
+    binary = PinchGripper(load_profile("px100").gripper, continuous=False, config=config)
+    states = [binary.update(p)[0] for p in (0.08, 0.04, 0.034, 0.04, 0.045, 0.049, 0.051, 0.04, float("nan"))]
+    assert states == [False, False, True, True, True, True, False, False, False]
+    assert binary.update(0.01) == (True, binary.gripper.closed_width_m)
+    assert binary.update(float("nan"))[0] is True          # a lost pinch keeps the last state
+    # the Panda: the width follows the pinch continuously within the gripper's range
+    panda = load_profile("panda").gripper
+    continuous = PinchGripper(panda, continuous=True, config=config)
+    pinches = np.linspace(0.0, 0.12, 25)
+    widths = [continuous.update(p)[1] for p in pinches]
+    assert np.all(np.diff(widths) >= 0)
+    assert widths[0] == panda.closed_width_m and widths[-1] == panda.open_width_m
+    assert continuous.update(0.055)[1] == pytest.approx(0.5 * (panda.open_width_m + panda.closed_width_m))

@@ -17,8 +17,9 @@ class SmoothnessTask(Task):
         self.dq_prev_rad = np.zeros(0)
 
     def residual(self, state: KinematicState) -> FloatArray:
-        dq_prev = self.dq_prev_rad if self.dq_prev_rad.size == state.dof else np.zeros(state.dof)
-        return np.asarray(-dq_prev)
+        if self.dq_prev_rad.size != state.dof:
+            return np.zeros(state.dof)
+        return -self.dq_prev_rad
 
     def jacobian(self, state: KinematicState) -> FloatArray:
         return np.eye(state.dof)

@@ -11,6 +11,7 @@ limits; targets with NaN/inf are refused before they reach any task.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -224,7 +225,7 @@ class RetargetSolver:
     def step(self, dt_s: float | None = None) -> StepResult:
         """Solve one period towards the tasks' current targets and advance the command state."""
         dt = self.dt_s if dt_s is None else float(dt_s)
-        if not np.isfinite(dt) or dt <= 0:
+        if not math.isfinite(dt) or dt <= 0:
             raise ValueError("dt must be a positive number of seconds")
         damping, G, h = self.build(dt)
         dq = self._solve_qp(G, h)
