@@ -11,6 +11,7 @@ from handteach.core.retarget import AccelerationLimit, PositionLimit, RetargetCo
 from handteach.core.retarget.joint_limits import FusedJointLimits
 from handteach.core.retarget.state import KinematicState
 from handteach.core.robot_profile import load_profile
+from handteach.core.scene import load_scene
 
 DT_S = 1.0 / 30.0
 
@@ -26,11 +27,14 @@ def _random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
     ], axis=1)
 
 
-# 10^5 random targets in all, split between the two arms
-@pytest.mark.parametrize(("robot", "count"), [("px100", 60_000), ("panda", 40_000)])
-def test_random_targets_keep_every_limit(robot: str, count: int) -> None:
+# 10^5 random targets in all, split between the two arms; a share with the collision rows on
+# (the Seed-B scene), where infeasible steps fall back to braking
+@pytest.mark.parametrize(("robot", "count", "collision"),
+                         [("px100", 52_000, False), ("panda", 40_000, False), ("px100", 8_000, True)])
+def test_random_targets_keep_every_limit(robot: str, count: int, collision: bool) -> None:
     profile = load_profile(robot)
-    retargeter = Retargeter(RobotModel(profile), None, RetargetConfig(collision=False, dt_s=DT_S))
+    scene = load_scene("seed_b") if collision else None
+    retargeter = Retargeter(RobotModel(profile), scene, RetargetConfig(collision=collision, dt_s=DT_S))
     retargeter.reset(profile.home_rad)
     rng = np.random.default_rng(5)
     reach = 0.4 if robot == "px100" else 0.9
@@ -54,9 +58,7 @@ def test_random_targets_keep_every_limit(robot: str, count: int) -> None:
         T[:3, 3] = positions[i]
         if bad[i]:
             j = bad_where[refused]
-            T[j // 4 if j < 12 else 0, j % 4 if j < 12 else 3] = bad_values[refused]
-            if j % 4 == 3:
-                T[j // 4, 3] = bad_values[refused]
+            T[j // 4, j % 4] = bad_values[refused]       # a rotation or a position entry
             target_before = retargeter.position_task.target_m.copy()
             with pytest.raises(ValueError):
                 retargeter.set_target(T)
