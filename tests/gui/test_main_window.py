@@ -45,6 +45,8 @@ def test_keys_drive_recording_play_loop_stop_from_any_widget(main_window, qtbot)
     qtbot.waitUntil(lambda: w._teach_state == "Idle" and w._can_play, timeout=5000)
     qtbot.waitUntil(lambda: len(w.demos_panel.names()) == 1, timeout=5000)
     assert w.teach_controls.play_button.isEnabled()
+    # the selected demonstration's end-effector path is drawn in the 3D view
+    qtbot.waitUntil(lambda: w.robot_view._path_item is not None, timeout=3000)
 
     # L toggles the loop from a combo box and from the 3D view
     _key(qtbot, targets[2], QtCore.Qt.Key.Key_L)
@@ -231,3 +233,16 @@ def test_calibration_wizard_opens_on_the_live_feed(main_window, qtbot) -> None:
     qtbot.waitUntil(lambda: wizard.capture_page.camera.frames_shown > 5, timeout=5000)
     wizard.reject()
     qtbot.waitUntil(lambda: w.wizard is None, timeout=2000)
+
+
+def test_device_panel_switches_to_the_panda(main_window, qtbot) -> None:
+    w = main_window
+    panel = w.device_panel
+    panel.disconnect_button.click()
+    qtbot.waitUntil(lambda: panel.connect_button.isEnabled(), timeout=5000)
+    panel.select(robot="panda")
+    panel.connect_button.click()
+    qtbot.waitUntil(lambda: w.device_worker.device is not None
+                    and w.device_worker.device.profile.name == "panda", timeout=20000)
+    qtbot.waitUntil(lambda: "panda_link0" in w.robot_view.link_names, timeout=10000)
+    assert "Franka Panda" in panel.status_label.text() or panel.disconnect_button.isEnabled()

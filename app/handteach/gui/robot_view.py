@@ -26,6 +26,9 @@ GHOST_RGBA = (0.3, 0.75, 1.0, 0.18)
 GRASP_RGBA = (1.0, 0.85, 0.1, 0.9)
 PATH_RGBA = (1.0, 0.55, 0.1, 1.0)
 BACKGROUND = (206, 211, 218)
+# No multisampling: with a software renderer (no GPU, Xvfb) 4x MSAA costs the GUI thread
+# ~10 ms a frame; jagged edges are the cheaper price.
+GL_SAMPLES = 0
 # the PX100 is black: lift dark links off the floor so their shading stays readable
 MIN_LINK_RGB = 0.2
 
@@ -110,7 +113,7 @@ class _GLWindow(GLViewMixin, QtOpenGL.QOpenGLWindow):
         super().__init__()
         surface = QtGui.QSurfaceFormat.defaultFormat()
         surface.setDepthBufferSize(24)   # a QOpenGLWindow has none unless asked
-        surface.setSamples(4)
+        surface.setSamples(GL_SAMPLES)
         self.setFormat(surface)
         # never take the keyboard: R/P/L/Space/Esc must reach the main window's shortcuts
         self.setFlag(QtCore.Qt.WindowType.WindowDoesNotAcceptFocus, True)
@@ -266,12 +269,11 @@ class RobotView(QtWidgets.QWidget):
     # -- camera ----------------------------------------------------------------------------
     def reset_view(self) -> None:
         """Look at the workspace from the front-left, a little above the table."""
-        reach = 0.35
-        centre_height = 0.2
+        reach, centre_height, distance = 0.35, 0.2, 2.0
         if self._profile is not None and self._profile.dof > 5:
-            reach, centre_height = 0.9, 0.45   # a Panda-sized arm stands about 1 m tall
+            reach, centre_height, distance = 0.9, 0.45, 1.6   # a Panda-sized arm stands about 1 m tall
         self.gl.setCameraPosition(pos=QtGui.QVector3D(reach * 0.4, 0.0, reach * centre_height),
-                                  distance=reach * 2.0, elevation=30, azimuth=-40)
+                                  distance=reach * distance, elevation=30, azimuth=-40)
         self._grid.setSize(reach * 3.0, reach * 3.0)
         self._grid.setSpacing(0.05 if reach < 0.5 else 0.1, 0.05 if reach < 0.5 else 0.1)
 
