@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from handteach.core.kinematics import RobotModel
 from handteach.core.retarget.collision_limit import CollisionLimit
-from handteach.core.retarget.joint_limits import FusedJointLimits
+from handteach.core.retarget.joint_limits import FusedJointLimits, PositionLimit
 from handteach.core.retarget.limit import Limit
 from handteach.core.retarget.smoothness_task import SmoothnessTask
 from handteach.core.retarget.state import KinematicState
@@ -96,6 +96,9 @@ class RetargetSolver:
         self._smoothness = [t for t in self.tasks if isinstance(t, SmoothnessTask)]
         self._prepare_rows()
         self._fused = FusedJointLimits.from_limits(self.limits)
+        margins = [min(np.min(lim.lower_rad - self._q_lower), np.min(self._q_upper - lim.upper_rad))
+                   for lim in self.limits if isinstance(lim, PositionLimit)]
+        self._exact_limits = not margins or max(margins) < 1e-9
 
     def reset(self, q_rad: FloatArray, v_rad_s: FloatArray | None = None) -> None:
         q = np.asarray(q_rad, dtype=float).reshape(-1)
@@ -133,6 +136,8 @@ class RetargetSolver:
         self._diag_w2 = float(sum(float(t.cost[0]) ** 2 for t in self._diag_tasks))
         # the smoothness task's "error" is the last step itself: always gain 1
         self._diag_gain_w2 = [(t, t.gain * float(t.cost[0]) ** 2) for t in self._diag_tasks]
+        smooths = [t for t in self._diag_tasks if isinstance(t, SmoothnessTask)]
+        self._smooth_fast = smooths[0] if len(smooths) == 1 else None
 
     @staticmethod
     def _block_slices(dims: list[int]) -> list[slice]:
@@ -163,7 +168,7 @@ class RetargetSolver:
         state = self.state
         state.update(self.q_rad)
         for t in self._smoothness:
-            t.dq_prev_rad = self.v_rad_s * dt_s
+            t.dq_prev_rad = self.v_rad_s * dt_s       # for anyone reading the task's residual
         H, c = self.H, self.c
         mu = 1e-9
         for task, WJ, Wr, _gain, lm in self._blocks:
@@ -179,7 +184,10 @@ class RetargetSolver:
             np.matmul(self.A.T, self.b, out=c)
             c *= min(1.0, rate * dt_s)
         for task, gain_w2 in self._diag_gain_w2:
-            c += gain_w2 * task.residual(state)
+            if task is self._smooth_fast:
+                c -= (gain_w2 * dt_s) * self.v_rad_s     # r = -dq_prev = -v dt
+            else:
+                c += gain_w2 * task.residual(state)
         damping = self._singularity_damping()
         self._H_diag += self._diag_w2 + (damping + mu)
         lower, upper = self.lower, self.upper
@@ -219,7 +227,8 @@ class RetargetSolver:
         status = s.solve()
         if status != piqp.PIQP_SOLVED:
             return None
-        return np.array(s.result.x)
+        x = np.array(s.result.x)
+        return x if np.isfinite(x).all() else None
 
     # -- one step -----------------------------------------------------------------------------
     def step(self, dt_s: float | None = None) -> StepResult:
@@ -229,17 +238,19 @@ class RetargetSolver:
             raise ValueError("dt must be a positive number of seconds")
         damping, G, h = self.build(dt)
         dq = self._solve_qp(G, h)
-        solved = dq is not None and bool(np.isfinite(dq).all())
-        if dq is None or not solved:
+        solved = dq is not None
+        if dq is None:
             dq = np.clip(np.zeros(self.n), self.lower, self.upper)
         # PIQP meets bounds to its tolerance; the command meets them exactly
         np.maximum(dq, self.lower, out=dq)
         np.minimum(dq, self.upper, out=dq)
         q_next = self.q_rad + dq
-        # the position bounds already keep q inside; this guards the last rounding bit
-        np.maximum(q_next, self._q_lower, out=q_next)
-        np.minimum(q_next, self._q_upper, out=q_next)
-        dq = q_next - self.q_rad
-        self.q_rad = q_next.copy()
-        self.v_rad_s = dq / dt
-        return StepResult(q_next, dq, solved, damping)
+        if self._exact_limits:
+            # no margin: guard the last rounding bit at the limit itself (with a margin the
+            # position bounds keep q inside by far more than that)
+            np.maximum(q_next, self._q_lower, out=q_next)
+            np.minimum(q_next, self._q_upper, out=q_next)
+            dq = q_next - self.q_rad
+        self.q_rad = q_next
+        self.v_rad_s = dq * (1.0 / dt)
+        return StepResult(q_next.copy(), dq, solved, damping)
