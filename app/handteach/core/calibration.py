@@ -246,7 +246,7 @@ def calibrations_dir() -> Path:
     return user_data_path() / "calibrations"
 
 
-def _config_to_json(c: SeedBConfig) -> dict[str, Any]:
+def seed_b_to_json(c: SeedBConfig) -> dict[str, Any]:
     return {"image_size": list(c.image_size), "center_x_px": list(c.center_x_px), "waist_rad": list(c.waist_rad),
             "prof_px": list(c.prof_px), "shoulder_rad": list(c.shoulder_rad), "center_y_px": list(c.center_y_px),
             "elbow_rad": list(c.elbow_rad), "wrist_angle_rad": c.wrist_angle_rad,
@@ -285,7 +285,7 @@ class CalibrationProfile:
 
     def to_json(self) -> dict[str, Any]:
         return {"format": "handteach-calibration", "version": 1, "name": self.name, "robot": self.robot,
-                "source": self.source, "seed_b": _config_to_json(self.seed_b),
+                "source": self.source, "seed_b": seed_b_to_json(self.seed_b),
                 "workspace": self.workspace.to_dict() if self.workspace is not None else None,
                 "joint_rms_rad": self.joint_rms_rad, "cartesian_rms_m": self.cartesian_rms_m,
                 "points": self.points}

@@ -73,6 +73,7 @@ class DevicePanel(QtWidgets.QGroupBox):
         form.addRow("Joints [rad]", self.joints_label)
         form.addRow(self.message_label)
         form.addRow(self.stop_button)
+        self._capture_to_command_ms: float | None = None
         self.connect_button.clicked.connect(self._on_connect)
         self.disconnect_button.clicked.connect(self.disconnect_requested)
         self.stop_button.clicked.connect(self.stop_requested)
@@ -123,5 +124,12 @@ class DevicePanel(QtWidgets.QGroupBox):
         status = "error" if state.error else ("moving" if state.moving else "holding")
         self.status_label.setText(status)
         latency = snapshot.command_latency_ms
-        self.latency_label.setText("–" if latency is None else f"{latency:.1f} ms")
+        text = "–" if latency is None else f"{latency:.1f} ms per call"
+        if self._capture_to_command_ms is not None:
+            text += f", {self._capture_to_command_ms:.0f} ms from frame capture"
+        self.latency_label.setText(text)
         self.joints_label.setText(" ".join(f"{v:+.2f}" for v in state.q_rad))
+
+    def show_capture_latency(self, ms: float | None) -> None:
+        """Frame capture → command sent, from the live loop (what the operator feels)."""
+        self._capture_to_command_ms = ms

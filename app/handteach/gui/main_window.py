@@ -317,6 +317,7 @@ class MainWindow(QtWidgets.QMainWindow):
     @QtCore.Slot(object)
     def _on_control_status(self, status: ControlStatus) -> None:
         self._control = status
+        self.device_panel.show_capture_latency(status.capture_to_command_ms)
         ghost = status.ghost_link_poses
         if ghost is not None and status.ghost_q_rad is not None and self._q_rad is not None \
                 and len(self._q_rad) == len(status.ghost_q_rad) \

@@ -384,6 +384,7 @@ class ControlStatus:
     ghost_link_poses: dict[str, FloatArray] | None = None   # the commanded target, T_link_to_base
     ghost_q_rad: FloatArray | None = None                   # the commanded target's joints
     grasp_center_m: FloatArray | None = None                # recommended grasp (Cartesian mode), base frame
+    capture_to_command_ms: float | None = None              # last live command, frame capture → arm
 
 
 class ControlWorker(QtCore.QObject):
@@ -431,12 +432,14 @@ class ControlWorker(QtCore.QObject):
         self._hand_found = False
         self._control_active = False
         self._commanded_q: FloatArray | None = None
+        self._latency_ms: float | None = None
         self._ghost_model: object = None
         self._last_ghost: dict[str, FloatArray] | None = None
         self._last_ghost_s = 0.0
         self._watchdog_timer: QtCore.QTimer | None = None
         self.seed_b_config: object = None   # SeedBConfig from the current calibration; None: defaults
         self.workspace: object = None       # WorkspaceTransform from the current calibration; None: defaults
+        self.calibration_name = ""
         self._thread = QtCore.QThread()
         self._thread.setObjectName("control-worker")
         self.moveToThread(self._thread)
@@ -484,8 +487,15 @@ class ControlWorker(QtCore.QObject):
 
         def make_info() -> DemoInfo:
             profile = load_profile(self.robot)
+            calibration: dict[str, object] = {"name": self.calibration_name}
+            if self.seed_b_config is not None:
+                from handteach.core.calibration import seed_b_to_json
+
+                calibration["seed_b"] = seed_b_to_json(self.seed_b_config)  # type: ignore[arg-type]
+            if self.workspace is not None:
+                calibration["workspace"] = self.workspace.to_dict()  # type: ignore[attr-defined]
             return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), self._source_name,
-                            {"name": self.mapping_name})
+                            {"name": self.mapping_name}, calibration)
 
         def make_recorder(info: DemoInfo, on_error: Callable[[str], None]) -> object:
             return library.create_writer(info, on_error=on_error)  # type: ignore[attr-defined]
@@ -550,6 +560,7 @@ class ControlWorker(QtCore.QObject):
             self.seed_b_config, self.workspace, name = calibration.seed_b, calibration.workspace, calibration.name
         else:
             self.seed_b_config, self.workspace = None, None
+        self.calibration_name = name
         self.calibration_changed.emit(name, "")
         self._rebuild_live()
 
@@ -627,6 +638,7 @@ class ControlWorker(QtCore.QObject):
         teach = self._teach
         q = np.asarray(event.q_rad, dtype=float)  # type: ignore[attr-defined]
         self._commanded_q = q
+        self._latency_ms = 1000.0 * float(event.latency_s)  # type: ignore[attr-defined]
         if teach is not None:
             teach.on_command(ArmCommand(q, bool(event.gripper_closed), None,  # type: ignore[attr-defined]
                                         float(event.capture_time_s)))  # type: ignore[attr-defined]
@@ -738,7 +750,8 @@ class ControlWorker(QtCore.QObject):
         recommendation = getattr(mapping, "last_recommendation", None)
         if recommendation is not None and self._control_active:
             grasp = np.asarray(recommendation.candidate.center_m, dtype=float)
-        return ControlStatus(self._hand_found, self._control_active, self.mapping_name, ghost, q, grasp)
+        return ControlStatus(self._hand_found, self._control_active, self.mapping_name, ghost, q, grasp,
+                             self._latency_ms)
     def _live_step(self, observation: HandObservation | None) -> dict[str, FloatArray] | None:
         """Map the hand onto the arm and send the command; the ghost of what was commanded."""
         from handteach.core.teach import TeachState
