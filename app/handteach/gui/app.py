@@ -3,11 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
 
+def _no_display() -> bool:
+    return (sys.platform.startswith("linux") and not os.environ.get("DISPLAY")
+            and not os.environ.get("WAYLAND_DISPLAY") and not os.environ.get("QT_QPA_PLATFORM"))
+
+
 def run_gui(args: argparse.Namespace) -> int:
+    if _no_display():
+        print("handteach: no display found (DISPLAY is not set). Start it from a desktop session, or "
+              "for screenshots on a headless machine:  xvfb-run -a handteach --screenshot out.png --quit-after 5",
+              file=sys.stderr)
+        return 2
     from PySide6 import QtCore, QtWidgets
 
     from handteach.gui.main_window import MainWindow
