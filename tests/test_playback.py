@@ -157,3 +157,19 @@ def test_recorded_timing_and_waypoints(px100) -> None:
         # 39 steps of 0.1 s as recorded, plus the gripper's travel at the change
         assert end - start == pytest.approx(3.9 + gripper_s, abs=0.15)
         assert len(steps) == 39
+
+
+def test_the_play_command(tmp_path: Path, px100, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from handteach.cli import main
+    from handteach.core.demo_store import write_demonstration
+
+    path = write_demonstration(tmp_path / "line.mcap", _line_demo(px100, 12))
+    assert main(["play", str(path), "--device", "sim", "--loop", "2", "--step-time", "0.2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["ok"] and out["cycles_done"] == 2 and out["steps"] == 12
+    assert out["max_step_error_rad"] <= 1e-2
+    np.testing.assert_allclose(out["final_q_rad"], _line_demo(px100, 12).steps[-1].q_rad, atol=1e-2)
+    assert main(["play", str(tmp_path / "missing.mcap")]) == 2
+    assert "no demonstration" in capsys.readouterr().out

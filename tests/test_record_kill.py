@@ -60,3 +60,23 @@ def test_sigkill_while_recording_loses_at_most_half_a_second(tmp_path: Path) -> 
     assert lost_s <= 0.5, f"lost {lost_s:.3f} s of the recording"
     steps = [s.t_s for s in demo.steps]
     assert steps == sorted(steps)
+
+
+def test_record_to_the_end_writes_a_complete_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from handteach.cli import main
+
+    out = tmp_path / "demo.mcap"
+    assert main(["record", "--source", "demo", "--device", "null", "--duration", "3", "--out", str(out),
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["file"] == str(out) and summary["steps"] > 20
+    demo = read_demonstration(out)
+    assert not demo.recovered and len(demo.steps) == summary["steps"]
+    assert demo.info.source == "demo" and demo.info.mapping["name"] == "joint"
+    assert len(demo.observations) >= len(demo.steps)
+    # a second recording to the same file is refused, the first one is kept
+    assert main(["record", "--source", "demo", "--device", "null", "--duration", "1", "--out", str(out)]) == 2
+    assert "never overwrites" in capsys.readouterr().out
+    assert len(read_demonstration(out).steps) == summary["steps"]
