@@ -90,6 +90,7 @@ class CapturePage(QtWidgets.QWizardPage):
         self.steady = SteadyCapture(hold_s=1.0)
         layout = QtWidgets.QGridLayout(self)
         self.camera = CameraView()
+        self.camera.show_overlay = False
         self.camera.setMinimumSize(400, 300)
         self.target_view = RobotView()
         self.target_view.setMinimumSize(300, 300)
@@ -261,6 +262,7 @@ class LiveCheckPage(QtWidgets.QWizardPage):
         self.setSubTitle("Move your hand: the translucent arm follows it with the new mapping.")
         layout = QtWidgets.QHBoxLayout(self)
         self.camera = CameraView()
+        self.camera.show_overlay = False
         self.view = RobotView()
         self.view.setMinimumSize(360, 320)
         layout.addWidget(self.camera, 1)

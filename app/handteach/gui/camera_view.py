@@ -54,6 +54,7 @@ class CameraView(QtWidgets.QWidget):
         self._overlay = CameraOverlay()
         self._message: str | None = "no source: choose a camera, a video or the demo hand"
         self.frames_shown = 0
+        self.show_overlay = True       # False: frames and skeleton only (the calibration wizard)
 
     # -- inputs ----------------------------------------------------------------------------
     def set_frame(self, frame: BGRImage | QtGui.QImage | None, observation: HandObservation | None) -> None:
@@ -110,7 +111,8 @@ class CameraView(QtWidgets.QWidget):
             painter.setFont(font)
             painter.drawText(self.rect().adjusted(20, 20, -20, -20),
                              QtCore.Qt.AlignmentFlag.AlignCenter | QtCore.Qt.TextFlag.TextWordWrap, self._message)
-        self._draw_overlay(painter, target)
+        if self.show_overlay:
+            self._draw_overlay(painter, target)
         painter.end()
 
     def _draw_skeleton(self, painter: QtGui.QPainter, target: QtCore.QRectF) -> None:
