@@ -100,3 +100,35 @@ def test_feasibility_is_one_for_a_closed_grasp_on_the_cube_and_zero_beside_it(sc
     assert grasp_feasibility(model, q_beside, width, cube) == 0.0
     # open fingers around the cube do not hold it
     assert grasp_feasibility(model, q_now, profile.gripper.open_width_m, cube) == 0.0
+
+
+def test_the_qp_brings_the_gripper_around_the_cube_but_keeps_the_arm_clear(scene) -> None:
+    """Approach stage through the retargeting QP with the Seed-B collision scene: the gripper
+    may touch the graspable cube and come within 5 mm of the platform it stands on, so it
+    reaches the grasp pose (F = 1 once closed); the rest of the arm keeps 2 cm."""
+    from handteach.core.retarget import RetargetConfig, Retargeter
+    from handteach.tracking.demo_hand import solve_wrist_fixed
+
+    profile = load_profile("px100")
+    model = RobotModel(profile)
+    cube = scene.get("cube")
+    cube_m = np.asarray(cube.position_m)
+    radial = np.array([cube_m[0], cube_m[1], 0.0]) / np.hypot(cube_m[0], cube_m[1])
+    q_seed = np.array([float(np.arctan2(cube_m[1], cube_m[0])), 0.0, 0.0, 0.0])
+    q_pre, _ = solve_wrist_fixed(model, cube_m - 0.05 * radial + [0, 0, 0.05], q_seed)
+    q_grasp, _ = solve_wrist_fixed(model, cube_m, q_pre)
+    retargeter = Retargeter(model, scene, RetargetConfig(clearance_m=0.02, gripper_clearance_m=0.005))
+    collision = retargeter.collision
+    assert collision is not None
+    collision.set_gripper_may_touch("cube", True)
+    gripper = collision.gripper_links
+    retargeter.reset(q_pre)
+    retargeter.set_target(model.frame_pose(q_grasp))
+    for _ in range(200):
+        retargeter.step()
+        for k, pair in enumerate(collision.pairs):
+            if pair.second == "platform":
+                limit = 0.005 if pair.first.rsplit("_", 1)[0] in gripper else 0.02
+                assert collision.distances_m[k] >= limit
+    assert np.linalg.norm(model.frame_position(retargeter.q_rad) - cube_m) < 0.002
+    assert grasp_feasibility(model, retargeter.q_rad, 0.04, cube) == 1.0

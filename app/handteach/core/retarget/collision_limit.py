@@ -85,7 +85,6 @@ class CollisionLimit:
                 obj.geometry.buildConvexRepresentation(False)
                 obj.geometry = obj.geometry.convex
         self.arm_geometries = [o.name for o in gm.geometryObjects]
-        self.finger_links = self._finger_links(robot)
         ignored_set = {frozenset(p) for p in ignored}
         self._object_ids: dict[str, int] = {}
         if scene is not None:
@@ -128,6 +127,7 @@ class CollisionLimit:
         self._geom_joint = [int(o.parentJoint) for o in gm.geometryObjects]
         self._pair_ids = [(int(p.first), int(p.second)) for p in gm.collisionPairs]
         self._active = np.ones(len(pairs), dtype=bool)
+        self._clearance = np.full(len(pairs), self.clearance_m)   # per pair, see set_clearance
         self._set_up_broad_phase()
         if self_collision:
             self._drop_resting_self_pairs(robot, [profile.home_rad, profile.sleep_rad, *reference_poses_rad])
@@ -140,16 +140,6 @@ class CollisionLimit:
         self.distances_m = np.full(len(pairs), np.inf)
 
     # -- set-up ---------------------------------------------------------------------------
-    @staticmethod
-    def _finger_links(robot: RobotModel) -> set[str]:
-        joints = set(robot.profile.gripper.joints)
-        links = set()
-        for frame in robot.model.frames:
-            if frame.parentFrame < robot.model.nframes and robot.model.frames[frame.parentFrame].name in joints:
-                if frame.type == pin.FrameType.BODY:
-                    links.add(frame.name)
-        return links
-
     @staticmethod
     def _box_placement(obj: SceneObject) -> pin.SE3:
         T = obj.pose()
@@ -229,8 +219,27 @@ class CollisionLimit:
             if _link_of(pair.first) == link and pair.second == object_name:
                 self._active[k] = enabled
 
-    def set_fingers_may_touch(self, object_name: str, allowed: bool) -> None:
-        for link in self.finger_links:
+    def set_clearance(self, links: Iterable[str], object_name: str, clearance_m: float) -> None:
+        """Another clearance for some links against one object (the hand over the surface it
+        picks from)."""
+        chosen = set(links)
+        for k, pair in enumerate(self.pairs):
+            if _link_of(pair.first) in chosen and pair.second == object_name:
+                self._clearance[k] = float(clearance_m)
+
+    def clearance_of(self, pair_index: int) -> float:
+        return float(self._clearance[pair_index])
+
+    @property
+    def gripper_links(self) -> set[str]:
+        """Links carried by the last arm joint: the hand, its fingers and what holds them."""
+        last = max(self._geom_joint[self.geometry_model.getGeometryId(n)] for n in self.arm_geometries)
+        return {_link_of(n) for n in self.arm_geometries
+                if self._geom_joint[self.geometry_model.getGeometryId(n)] == last}
+
+    def set_gripper_may_touch(self, object_name: str, allowed: bool) -> None:
+        """The gripper must reach around what it picks up; the rest of the arm keeps clear."""
+        for link in self.gripper_links:
             self.set_pair_enabled(link, object_name, not allowed)
 
     # -- per step ----------------------------------------------------------------------------
@@ -289,7 +298,7 @@ class CollisionLimit:
                 continue  # no joint moves this pair (a link turning in place over the table)
             # dd = row @ dq >= -xi (d - clearance), at most a small push when already inside
             G[row_index] = -row
-            h[row_index] = max(xi * (d - self.clearance_m - self.safety_margin_m), -self.push_out_m)
+            h[row_index] = max(xi * (d - self._clearance[k] - self.safety_margin_m), -self.push_out_m)
             self.row_pairs.append(k)
             row_index += 1
         return G, h

@@ -27,7 +27,8 @@ from handteach.core.workspace import Clutch, WorkspaceTransform
 
 @dataclass(frozen=True)
 class CartesianConfig:
-    retarget: RetargetConfig = field(default_factory=RetargetConfig)
+    # the hand may come within 5 mm of obstacles (to pick the cube off its platform)
+    retarget: RetargetConfig = field(default_factory=lambda: RetargetConfig(gripper_clearance_m=0.005))
     # pinch as features.pinch_ratio (|P4-P8| / |P9-P0|): the same at any distance to the camera
     pinch: PinchConfig = field(default_factory=lambda: PinchConfig(
         closed_pinch_m=0.25, open_pinch_m=1.0, close_below_m=0.32, open_above_m=0.42))
@@ -61,9 +62,9 @@ class CartesianMapping:
         self.last_recommendation: GraspRecommendation | None = None
         self._last_capture_s: float | None = None
         if self.retargeter.collision is not None and scene is not None:
-            # the fingers must reach around what they pick up; the rest of the arm keeps clear
+            # the gripper must reach around what it picks up; the rest of the arm keeps clear
             for obj in scene.graspables:
-                self.retargeter.collision.set_fingers_may_touch(obj.name, True)
+                self.retargeter.collision.set_gripper_may_touch(obj.name, True)
 
     @property
     def transform(self) -> WorkspaceTransform:

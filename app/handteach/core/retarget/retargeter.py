@@ -44,6 +44,9 @@ class RetargetConfig:
     dt_s: float = 1.0 / 30.0            # control period: one camera frame
     collision: bool = True
     clearance_m: float = 0.02           # delta between links and scene objects
+    # delta between the gripper and the obstacles (None: clearance_m); picking an object off
+    # a platform brings the fingers closer to it than the rest of the arm may come
+    gripper_clearance_m: float | None = None
     influence_m: float = 0.08           # pairs farther apart than this add no row
     collision_damping_per_s: float = 6.0
     singularity: SingularityDamping = SingularityDamping()
@@ -87,6 +90,9 @@ class Retargeter:
         if cfg.collision:
             self.collision = CollisionLimit(robot, scene, cfg.clearance_m, cfg.influence_m,
                                             cfg.collision_damping_per_s)
+            if cfg.gripper_clearance_m is not None and scene is not None:
+                for obj in scene.obstacles:
+                    self.collision.set_clearance(self.collision.gripper_links, obj.name, cfg.gripper_clearance_m)
         self.solver = RetargetSolver(robot, tasks, limits, self.collision, primary, cfg.singularity, cfg.dt_s,
                                      cfg.task_rate_per_s)
         self.reset(profile.sleep_rad)
