@@ -236,8 +236,9 @@ def fit_calibration(points: list[CalibrationPoint], profile: RobotProfile) -> Ca
     except CalibrationError as exc:
         return CalibrationResult(joint, None, f"Cartesian fit refused: {exc}")
     if cart.rms_m > MAX_CARTESIAN_RMS_M:
-        return CalibrationResult(joint, None, f"Cartesian fit refused: residuals {cart.rms_m * 100:.1f} cm RMS "
-                                              "(hand depth is unreliable at this distance)")
+        return CalibrationResult(joint, None, f"Cartesian fit refused: residuals {cart.rms_m * 100:.1f} cm RMS — "
+                                              "the wrist positions do not follow the gripper positions closely "
+                                              "enough; Cartesian mode keeps its present transform")
     return CalibrationResult(joint, cart)
 
 
