@@ -165,3 +165,48 @@ def test_gripper_follows_the_pinch() -> None:
     assert np.all(np.diff(widths) >= 0)
     assert widths[0] == panda.closed_width_m and widths[-1] == panda.open_width_m
     assert continuous.update(0.055)[1] == pytest.approx(0.5 * (panda.open_width_m + panda.closed_width_m))
+
+
+def test_live_loop_drives_the_simulated_arm_through_the_cartesian_mapping(hand: SyntheticHand) -> None:
+    """The Cartesian mapping in the live loop, beside which the joint mapping also plugs in:
+    the simulated PX100 follows the hand 5 cm to its right, holds when the clutch opens, and
+    resumes from where it stands when it closes again far away."""
+    from handteach.core.live_control import LiveController
+    from handteach.devices.sim import SimDevice
+
+    profile = load_profile("px100")
+    model = RobotModel(profile)
+    sim = SimDevice(profile, "seed_b")
+    sim.connect()
+    try:
+        sim.set_joint_positions_now(profile.home_rad)
+        mapping = CartesianMapping(profile, sim.scene, robot=model)
+        now = [0.0]
+        controller = LiveController(sim, mapping, clock=lambda: now[0])
+        start = model.frame_position(sim.state().q_rad)
+        wrist = np.array([0.0, 0.05, 0.5])
+
+        def frame(position: np.ndarray, R: np.ndarray) -> str:
+            obs = hand.observe(position, R)
+            now[0] = obs.capture_time_s
+            result = controller.step(obs)
+            sim.advance(1.0 / 30.0)
+            return result.status
+
+        statuses = [frame(wrist + [0.05 * min(1.0, k / 30), 0, 0], R_FINGERS_UP) for k in range(90)]
+        assert statuses.count("sent") > 80
+        sim.advance(1.0)
+        moved = model.frame_position(sim.state().q_rad) - start
+        assert moved[1] == pytest.approx(-0.05, abs=0.006) and abs(moved[0]) < 0.006 and abs(moved[2]) < 0.006
+        # clutch open (fingers down): nothing is sent; the hand travels 20 cm meanwhile
+        for k in range(20):
+            assert frame(wrist + [0.05 + 0.01 * k, 0, 0], R_FINGERS_DOWN) != "sent"
+        sim.advance(0.5)
+        held = model.frame_position(sim.state().q_rad)
+        q_before = sim.state().q_rad
+        assert frame(wrist + [0.25, 0, 0], R_FINGERS_UP) == "sent"
+        sim.advance(0.5)
+        assert np.linalg.norm(model.frame_position(sim.state().q_rad) - held) < 0.002
+        assert np.max(np.abs(sim.state().q_rad - q_before)) < 0.01
+    finally:
+        sim.disconnect()
