@@ -164,3 +164,23 @@ def test_fast_path_rows_equal_the_tasks_definitions(robot: str) -> None:
             task.fill(state, WJ, Wr)
             np.testing.assert_allclose(WJ, task.cost[0] * task.jacobian(state), atol=1e-12)
             np.testing.assert_allclose(Wr, task.cost[0] * task.residual(state), atol=1e-12)
+
+
+def test_retarget_bench_section_reports_its_keys(shared_data, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The ``retarget`` bench section runs on the reference data (a short stream) and reports
+    every key; speed is not asserted here, only that both solvers tracked the same stream."""
+    import argparse
+
+    from handteach.bench import retarget as bench
+
+    monkeypatch.setenv("HANDTEACH_SHARED_DATA", str(shared_data))
+    monkeypatch.setattr(bench, "QUICK_FRAMES", 30)
+    result = bench.run(argparse.Namespace(quick=True))
+    for key in ("ours_us_p50", "ours_us_p99", "pink_us_p50", "speedup", "ours_err_mm", "pink_err_mm",
+                "collision_us_p99"):
+        assert np.isfinite(result[key]) and result[key] > 0, key
+    assert result["video_frames_with_wrist"] > 20
+    assert set(result["per_robot"]) == {"px100", "panda"}
+    # the same formulation: both track the stream to within a few millimetres of each other
+    assert abs(result["ours_err_mm"] - result["pink_err_mm"]) < 0.2 * result["pink_err_mm"]
+    assert "speedup" in bench.table(result)
