@@ -119,33 +119,26 @@ class RetargetSolver:
         self.b = np.zeros(m)
         self._blocks: list[tuple[Task, FloatArray, FloatArray, float, float]] = []
         self._row_gain = np.ones(m)
+        primary = {id(t) for t in self.primary_tasks}
+        primary_rows: list[int] = []
         start = 0
         for task, dim in zip(self._row_tasks, dims, strict=True):
             sl = slice(start, start + dim)
             self._blocks.append((task, self.A[sl], self.b[sl], task.gain, task.lm_damping))
             self._row_gain[sl] = task.gain
+            if id(task) in primary:
+                primary_rows.extend(range(start, start + dim))
             start += dim
-        primary = {id(t) for t in self.primary_tasks}
-        rows = [np.arange(s.start, s.stop) for (t, *_), s in
-                zip(self._blocks, self._block_slices(dims), strict=True) if id(t) in primary]
-        self._primary_rows = np.concatenate(rows) if rows else np.zeros(0, dtype=int)
-        self._primary_contiguous = (self._primary_rows.size > 0 and np.array_equal(
-            self._primary_rows, np.arange(self._primary_rows[0], self._primary_rows[0] + self._primary_rows.size)))
+        self._primary_rows = np.array(primary_rows, dtype=int)
+        self._primary_contiguous = bool(primary_rows) and primary_rows == list(
+            range(primary_rows[0], primary_rows[0] + len(primary_rows)))
         self._Ab = np.zeros(m)
         self._H_diag = np.einsum("ii->i", self.H)   # a writable view of H's diagonal
         self._diag_w2 = float(sum(float(t.cost[0]) ** 2 for t in self._diag_tasks))
-        # the smoothness task's "error" is the last step itself: always gain 1
+        # identity-Jacobian tasks keep their own gain (the rate applies to the pose tasks)
         self._diag_gain_w2 = [(t, t.gain * float(t.cost[0]) ** 2) for t in self._diag_tasks]
         smooths = [t for t in self._diag_tasks if isinstance(t, SmoothnessTask)]
         self._smooth_fast = smooths[0] if len(smooths) == 1 else None
-
-    @staticmethod
-    def _block_slices(dims: list[int]) -> list[slice]:
-        out, start = [], 0
-        for d in dims:
-            out.append(slice(start, start + d))
-            start += d
-        return out
 
     def _singularity_damping(self) -> float:
         if self._primary_rows.size == 0:
