@@ -65,7 +65,7 @@ def test_keys_drive_recording_play_loop_stop_from_any_widget(main_window, qtbot)
     # P (demos list focused) plays: the sim arm moves
     _key(qtbot, targets[1], QtCore.Qt.Key.Key_P)
     qtbot.waitUntil(lambda: w._teach_state == "Playing", timeout=3000)
-    assert w.camera_view.overlay.state == "Playing"
+    assert w.camera_view.overlay.state.startswith("Playing")
     assert not w.teach_controls.record_button.isEnabled()
     qtbot.waitUntil(lambda: np.max(np.abs(arm_q(w) - q_before)) > 0.15, timeout=5000)
     assert device.state().moving

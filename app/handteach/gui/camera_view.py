@@ -141,7 +141,7 @@ class CameraView(QtWidgets.QWidget):
         font.setBold(True)
         painter.setFont(font)
         lines = [
-            (o.state.upper(), STATE_COLORS.get(o.state, QtGui.QColor(200, 200, 200))),
+            (o.state.upper(), STATE_COLORS.get(o.state.split(" ")[0], QtGui.QColor(200, 200, 200))),
             (f"steps: {o.steps}", QtGui.QColor(240, 240, 240)),
             (f"loop: {'on' if o.loop else 'off'}", QtGui.QColor(240, 240, 240)),
             (f"{o.fps:4.1f} fps", QtGui.QColor(240, 240, 240)),

@@ -47,6 +47,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._closed = False
         self._stopped_at: float | None = None
         self._teach_state = "Idle"
+        self._teach_phase: str | None = None
         self._steps = 0
         self._loop = False
         self._can_play = False
@@ -304,6 +305,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_teach(self, snapshot: object) -> None:
         state = getattr(snapshot, "state", None)
         self._teach_state = TEACH_LABELS.get(getattr(state, "value", "idle"), "Idle")
+        self._teach_phase = getattr(snapshot, "phase", None)
         self._steps = int(getattr(snapshot, "steps_recorded", 0))
         self._loop = bool(getattr(snapshot, "loop", False))
         self._can_play = getattr(snapshot, "selected", None) is not None and self._steps > 0
@@ -340,7 +342,10 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _update_overlay(self) -> None:
         hand = self._control.hand_found and self.tracking_worker is not None
-        self.camera_view.set_overlay(CameraOverlay(self._teach_state, self._steps, self._loop, self._fps, hand,
+        state = self._teach_state
+        if state == "Playing" and self._teach_phase == "approach":
+            state = "Playing (approach)"
+        self.camera_view.set_overlay(CameraOverlay(state, self._steps, self._loop, self._fps, hand,
                                                    self._control.control_active))
 
     def _refresh_indicator(self) -> None:

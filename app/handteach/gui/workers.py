@@ -432,6 +432,7 @@ class ControlWorker(QtCore.QObject):
         self._hand_found = False
         self._control_active = False
         self._commanded_q: FloatArray | None = None
+        self._last_teach_state: object = None
         self._latency_ms: float | None = None
         self._ghost_model: object = None
         self._last_ghost: dict[str, FloatArray] | None = None
@@ -523,15 +524,23 @@ class ControlWorker(QtCore.QObject):
 
     def _on_teach_snapshot(self, snapshot: object) -> None:
         # may come from the playback thread; a signal is safe from any thread
-        self.teach_changed.emit(snapshot)
         from handteach.core.teach import TeachState
 
-        if getattr(snapshot, "state", None) is TeachState.IDLE and self._pending_refresh_after_record(snapshot):
-            self.request_refresh.emit()
+        self.teach_changed.emit(snapshot)
+        state = getattr(snapshot, "state", None)
+        ended_recording = self._last_teach_state is TeachState.RECORDING and state is not TeachState.RECORDING
+        self._last_teach_state = state
+        if ended_recording:
+            teach = self._teach
 
-    def _pending_refresh_after_record(self, snapshot: object) -> bool:
-        message = str(getattr(snapshot, "message", ""))
-        return message.startswith("recorded ") or message.startswith("recording discarded")
+            def refresh_when_written() -> None:
+                # list the new file once its writer has finished it, not half-written
+                waiter = getattr(teach, "wait_recorder_closed", None)
+                if waiter is not None:
+                    waiter(10.0)
+                self.request_refresh.emit()   # queued back onto the worker thread
+
+            threading.Thread(target=refresh_when_written, name="demo-writer-wait", daemon=True).start()
 
     @QtCore.Slot(str)
     def _set_source_name(self, name: str) -> None:
