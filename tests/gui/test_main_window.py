@@ -246,3 +246,19 @@ def test_device_panel_switches_to_the_panda(main_window, qtbot) -> None:
                     and w.device_worker.device.profile.name == "panda", timeout=20000)
     qtbot.waitUntil(lambda: "panda_link0" in w.robot_view.link_names, timeout=10000)
     assert "Franka Panda" in panel.status_label.text() or panel.disconnect_button.isEnabled()
+
+
+def test_mouse_orbits_the_3d_view_and_reset_restores_it(main_window, qtbot) -> None:
+    from PySide6.QtTest import QTest
+
+    view = main_window.robot_view.gl
+    start = dict(view.opts)
+    centre = QtCore.QPoint(view.width() // 2, view.height() // 2)
+    QTest.mousePress(view, QtCore.Qt.MouseButton.LeftButton, QtCore.Qt.KeyboardModifier.NoModifier, centre)
+    for dx in range(10, 110, 10):
+        QTest.mouseMove(view, centre + QtCore.QPoint(dx, 0))
+    QTest.mouseRelease(view, QtCore.Qt.MouseButton.LeftButton, QtCore.Qt.KeyboardModifier.NoModifier,
+                       centre + QtCore.QPoint(100, 0))
+    assert abs(view.opts["azimuth"] - start["azimuth"]) > 20
+    main_window.reset_view_button.click()
+    assert view.opts["azimuth"] == start["azimuth"] and view.opts["distance"] == start["distance"]
