@@ -29,7 +29,7 @@ from handteach.devices.base import CommandReport, Device, DeviceError, DeviceSta
 @dataclass(frozen=True)
 class SimConfig:
     timestep_s: float = 1.0 / 240.0     # PyBullet's default; contacts stay stable for small cubes
-    solver_iterations: int = 100        # firmer finger contacts than the default 50
+    solver_iterations: int = 50        # PyBullet's default; with coupled fingers a held cube does not creep
     arm_torque_nm: float = 20.0         # stiff enough to follow the profile under load
     start_pose: str = "sleep"           # where a real arm is when its driver starts
     settle_tolerance_rad: float = 1e-3  # "arrived" for blocking moves
@@ -65,6 +65,7 @@ class SimDevice(Device):
         self.link_ids: dict[str, int] = {}
         self._segment: QuinticSegment | None = None
         self._gripper_target_value = profile.gripper.joint_value(profile.gripper.open_width_m)
+        self._gripper_motor_value: float | None = None   # what the finger motors were last told
         self._error: str | None = None
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -77,6 +78,7 @@ class SimDevice(Device):
             client.setTimeStep(self.config.timestep_s)
             client.setPhysicsEngineParameter(numSolverIterations=self.config.solver_iterations)
             self._client = client
+            self._gripper_motor_value = None
             if self.config.with_ground:
                 self._load_ground()
             self._load_robot()
@@ -214,14 +216,17 @@ class SimDevice(Device):
         tau_arm = np.clip(tau[self._arm_dof], -self.config.arm_torque_nm, self.config.arm_torque_nm)
         c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.TORQUE_CONTROL,
                                     forces=tau_arm.tolist())
-        g = self.profile.gripper
-        for joint_id in self._finger_joint_ids:
-            # per-joint call: only setJointMotorControl2 takes a speed limit for one joint
-            c.setJointMotorControl2(
-                self.robot_id, joint_id, pybullet.POSITION_CONTROL,
-                targetPosition=self._gripper_target_value, force=g.force_n,
-                positionGain=0.05, maxVelocity=g.speed_m_s,
-            )
+        if self._gripper_motor_value != self._gripper_target_value:
+            # PyBullet keeps a motor's setting: send it only when the target changes
+            g = self.profile.gripper
+            for joint_id in self._finger_joint_ids:
+                # per-joint call: only setJointMotorControl2 takes a speed limit for one joint
+                c.setJointMotorControl2(
+                    self.robot_id, joint_id, pybullet.POSITION_CONTROL,
+                    targetPosition=self._gripper_target_value, force=g.force_n,
+                    positionGain=0.05, maxVelocity=g.speed_m_s,
+                )
+            self._gripper_motor_value = self._gripper_target_value
         c.stepSimulation()
         self._sim_time_s += self.config.timestep_s
 
