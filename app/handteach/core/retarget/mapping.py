@@ -96,7 +96,10 @@ class CartesianMapping:
             return None
         features = compute_features(observation)
         if not self.clutch_enabled or (self.config.use_activation_pose and not features.active):
-            self.clutch.disengage()
+            if self.clutch.engaged:
+                # released: the arm holds where it is, so the command stream restarts there at rest
+                self.clutch.disengage()
+                self.retargeter.reset(q_current)
             self._last_capture_s = None
             return None
         pose = self.estimator.estimate(observation)
