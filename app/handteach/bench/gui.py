@@ -41,8 +41,10 @@ def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
     from handteach.gui.settings import GuiSettings
 
     app = QtWidgets.QApplication.instance()
-    window = MainWindow(robot="px100", backend="sim", source=spec, connect=True, start_source=True,
+    window = MainWindow(robot="px100", backend="sim", source=spec, connect=True, start_source=False,
                         settings=GuiSettings(source=spec), remember=False)
+    window.loop_videos = True   # the reference video is shorter than warm-up + measurement
+    window.start_source(spec)
     window.resize(1500, 900)
     window.show()
     _spin(app, warmup_s)

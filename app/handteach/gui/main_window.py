@@ -41,6 +41,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.setWindowTitle("handteach — teach by demonstration")
         self.settings = settings or load_settings()
         self._remember = remember      # False: a benchmark or test window leaves the settings alone
+        self.loop_videos = False       # True: a video file starts again at its end (benchmarks, demos)
         self.robot_name = robot or self.settings.robot
         self.backend = backend or self.settings.backend
         self.source_spec = source or self.settings.source
@@ -251,7 +252,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_panel.set_spec(spec)
         self.source_panel.set_running(True)
         self.camera_view.set_message(f"opening {spec}…")
-        worker = TrackingWorker(spec, sink=self.control_worker.submit_observation)
+        worker = TrackingWorker(spec, sink=self.control_worker.submit_observation, loop_video=self.loop_videos)
         worker.frame_ready.connect(self._on_frame)
         worker.error.connect(self._on_source_error)
         worker.ended.connect(self._on_source_ended)

@@ -294,9 +294,10 @@ class TrackingWorker(QtCore.QObject):
     ended = QtCore.Signal(str)            # the source ran out (a video's end)
 
     def __init__(self, spec: str, sink: ObservationSink | None = None, max_hz: float = MAX_SIGNAL_HZ,
-                 loop_demo: bool = True) -> None:
+                 loop_demo: bool = True, loop_video: bool = False) -> None:
         super().__init__()
         self.spec = spec
+        self._loop_video = loop_video
         self._sink = sink
         self._min_emit_interval_s = 1.0 / min(max_hz, MAX_SIGNAL_HZ)
         self._loop_demo = loop_demo
@@ -332,7 +333,10 @@ class TrackingWorker(QtCore.QObject):
         from handteach.tracking.sources import open_source
 
         try:
-            options = {"loop": True} if self.spec == "demo" and self._loop_demo else {}
+            is_demo = self.spec == "demo"
+            looped = (is_demo and self._loop_demo) or (not is_demo and self._loop_video
+                                                        and not self.spec.startswith("webcam"))
+            options = {"loop": True} if looped else {}
             source = open_source(self.spec, paced=True, **options)
         except Exception as exc:  # camera missing, file unreadable
             self.error.emit(str(exc))
