@@ -24,6 +24,8 @@ import numpy as np
 
 TICK_MS = 10
 VIDEO = "dexretargeting_human_hand.mp4"
+RUN_S = (20.0, 3.0)          # measurement, warm-up [s]
+QUICK_RUN_S = (5.0, 1.5)
 
 
 def _spin(app: Any, seconds: float) -> None:
@@ -92,11 +94,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     sys.setswitchinterval(0.001)   # as handteach gui does
     QtWidgets.QApplication.instance() or QtWidgets.QApplication(["handteach-bench"])
     quick = bool(getattr(args, "quick", False))
-    seconds, warmup_s = (5.0, 1.5) if quick else (20.0, 3.0)
-    runs = [_measure("demo", seconds, warmup_s)]
-    video = shared_data_path() / VIDEO
-    if video.is_file():
-        runs.append(_measure(str(video), seconds, warmup_s + 2.0))  # the model loads during warm-up
+    seconds, warmup_s = QUICK_RUN_S if quick else RUN_S
+    from handteach.commands.teleop import native_stdout_to_stderr
+
+    with native_stdout_to_stderr():     # PyBullet's URDF warnings would break --json
+        runs = [_measure("demo", seconds, warmup_s)]
+        video = shared_data_path() / VIDEO
+        if video.is_file():
+            runs.append(_measure(str(video), seconds, warmup_s + 2.0))  # the model loads during warm-up
     worst = max(runs, key=lambda r: r["stall_ms_p99"])
     return {
         "stall_ms_p50": worst["stall_ms_p50"],
