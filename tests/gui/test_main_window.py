@@ -262,3 +262,20 @@ def test_mouse_orbits_the_3d_view_and_reset_restores_it(main_window, qtbot) -> N
     assert abs(view.opts["azimuth"] - start["azimuth"]) > 20
     main_window.reset_view_button.click()
     assert view.opts["azimuth"] == start["azimuth"] and view.opts["distance"] == start["distance"]
+
+
+def test_no_arm_backend_still_shows_the_commanded_arm(main_window, qtbot) -> None:
+    w = main_window
+    panel = w.device_panel
+    panel.disconnect_button.click()
+    qtbot.waitUntil(lambda: panel.connect_button.isEnabled(), timeout=5000)
+    panel.select(backend="null")
+    panel.connect_button.click()
+    qtbot.waitUntil(lambda: w.device_worker.device is not None and w.device_worker.device.name == "NullDevice",
+                    timeout=5000)
+    drawn = w.robot_view.frames_drawn
+    w.start_source("demo")
+    qtbot.waitUntil(lambda: w._control.control_active, timeout=10000)
+    # the links follow the joint state (forward kinematics), as they would for a real arm
+    qtbot.waitUntil(lambda: w.robot_view.frames_drawn > drawn + 5, timeout=5000)
+    assert panel.error_text == ""

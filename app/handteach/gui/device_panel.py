@@ -39,9 +39,10 @@ class DevicePanel(QtWidgets.QGroupBox):
         form = QtWidgets.QFormLayout(self)
         self.backend_combo = QtWidgets.QComboBox()
         self.backend_combo.addItem("Simulated (PyBullet)", "sim")
+        self.backend_combo.addItem("No arm (tracking only)", "null")
         self.backend_combo.addItem("ROS (real arm)", "ros")
         if not ros_backend_available():
-            item = self.backend_combo.model().item(1)  # type: ignore[attr-defined]
+            item = self.backend_combo.model().item(2)  # type: ignore[attr-defined]
             item.setEnabled(False)
             item.setText("ROS (real arm) — not available in this build")
         self.robot_combo = QtWidgets.QComboBox()

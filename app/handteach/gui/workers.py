@@ -88,6 +88,7 @@ class DeviceWorker(QtCore.QObject):
         self._timer: QtCore.QTimer | None = None
         self._latency_ms: float | None = None
         self._movable_objects: list[str] = []
+        self._fk_model: object = None
         self._thread = QtCore.QThread()
         self._thread.setObjectName("device-worker")
         self.moveToThread(self._thread)
@@ -222,6 +223,16 @@ class DeviceWorker(QtCore.QObject):
         if device is not None:
             self._move(device.profile.home_rad, moving_time_s)
 
+    def _fk_poses(self, device: Device, state: DeviceState) -> dict[str, FloatArray]:
+        """Link poses from the joint state, for backends without a simulator (null, real arms)."""
+        from handteach.core.kinematics import RobotModel
+
+        if self._fk_model is None or self._fk_model.profile.name != device.profile.name:  # type: ignore[attr-defined]
+            self._fk_model = RobotModel(device.profile)
+        model = self._fk_model
+        q = np.asarray(state.q_rad, dtype=float)
+        return {name: model.frame_pose(q, name) for name in model.frame_names()}  # type: ignore[attr-defined]
+
     @QtCore.Slot()
     def _poll(self) -> None:
         device = self.device
@@ -229,7 +240,7 @@ class DeviceWorker(QtCore.QObject):
             return
         try:
             state = device.state()
-            link_poses = device.link_poses() if hasattr(device, "link_poses") else {}
+            link_poses = device.link_poses() if hasattr(device, "link_poses") else self._fk_poses(device, state)
             objects = {}
             for name in self._movable_objects:
                 pos, quat = device.object_pose(name)  # type: ignore[attr-defined]
