@@ -8,7 +8,7 @@ filtered independently with the same parameters.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -86,8 +86,6 @@ class LandmarkFilter:
         self._world.reset()
 
     def __call__(self, observation: HandObservation) -> HandObservation:
-        from dataclasses import replace
-
         # beta is given for a 640 px wide image: rescale speeds so any resolution behaves alike
         self._image.speed_scale = self.REFERENCE_WIDTH_PX / max(1.0, float(observation.image_size[0]))
         t = observation.capture_time_s
