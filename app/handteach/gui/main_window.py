@@ -350,7 +350,9 @@ class MainWindow(QtWidgets.QMainWindow):
                                                    self._control.control_active))
 
     def _refresh_indicator(self) -> None:
-        tracking_ok = self._control.hand_found and self.tracking_worker is not None
+        # a camera that froze (no frame for a second) is as good as a lost hand
+        fresh = time.monotonic() - self._last_frame_s < 1.0
+        tracking_ok = self._control.hand_found and self.tracking_worker is not None and fresh
         self.mode_indicator.set_state(IndicatorState(self._teach_state, self._control.control_active,
                                                      self._control.mapping, tracking_ok, self._device_status))
 
