@@ -199,3 +199,36 @@ def test_observers_get_every_command_with_its_latency(profile):
     assert controller.stats.latency_ms()["p50"] == pytest.approx(12.0)
     assert controller.stats.observer_errors == 10
     assert np.array_equal(events[-1].q_rad, device.moves[-1])
+
+
+class WidthMapping:
+    """A mapping with a continuous gripper width (as the Panda's retargeting has)."""
+
+    name = "cartesian"
+
+    def __init__(self, widths_m: list[float]) -> None:
+        self.widths_m = list(widths_m)
+
+    def reset(self, q_current_rad) -> None:
+        pass
+
+    def map(self, observation, q_current_rad):
+        from handteach.core.mapping import ArmCommand
+
+        width = self.widths_m.pop(0)
+        return ArmCommand(np.asarray(q_current_rad, dtype=float), width < 0.02, width, observation.capture_time_s)
+
+
+def test_a_continuous_gripper_width_is_streamed_beyond_a_deadband():
+    panda = load_profile("panda")
+    device = RecordingDevice(panda)
+    device.connect()
+    widths = [0.08, 0.0795, 0.07, 0.05, 0.0505, 0.01]
+    clock = FakeClock()
+    controller = LiveController(device, WidthMapping(widths), clock=clock)
+    for _ in widths:
+        clock.t += 1 / FPS
+        obs = dataclasses.replace(script_hand(), capture_time_s=clock.t, image_size=(640, 480))
+        assert controller.step(obs).status == "sent"
+    # changes under the 2 mm deadband (0.5 mm) are not re-sent; the others are, in order
+    assert device.gripper == [0.08, 0.07, 0.05, 0.01]

@@ -49,8 +49,22 @@ def test_teleop_demo_drives_the_simulated_arm(capfd):
 
 
 def test_teleop_refuses_an_arm_the_mapping_does_not_fit(capsys):
-    code, _, err = run_cli(capsys, "teleop", "--robot", "panda", "--device", "null")
-    assert code == 2 and "4-joint" in err
+    code, _, err = run_cli(capsys, "teleop", "--robot", "panda", "--mapping", "joint", "--device", "null")
+    assert code == 2 and "4-joint" in err and "--mapping cartesian" in err
+
+
+def test_teleop_drives_the_panda_through_the_retargeting_qp(capfd):
+    code, out, _ = run_cli(capfd, "teleop", "--source", "demo", "--robot", "panda", "--device", "sim",
+                           "--fast", "--duration", "6", "--json")
+    assert code == 0
+    result = json.loads(out)
+    assert result["mapping"] == "cartesian" and result["commands"] > 50
+    from handteach.core.robot_profile import load_profile
+
+    panda = load_profile("panda")
+    final = result["final_q_rad"]
+    assert panda.within_limits(final, tol=1e-3)
+    assert max(abs(a - b) for a, b in zip(final, panda.sleep_rad, strict=True)) > 0.05, "the arm followed the hand"
 
 
 def test_tracking_bench_section_reports_its_keys(shared_data):

@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     QtWidgets.QApplication.instance() or QtWidgets.QApplication(["handteach-bench"])
     quick = bool(getattr(args, "quick", False))
     seconds, warmup_s = QUICK_RUN_S if quick else RUN_S
-    from handteach.commands.teleop import native_stdout_to_stderr
+    from handteach.native_output import native_stdout_to_stderr
 
     with native_stdout_to_stderr():     # PyBullet's URDF warnings would break --json
         runs = [_measure("demo", seconds, warmup_s)]

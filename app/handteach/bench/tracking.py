@@ -55,11 +55,11 @@ def _mediapipe_alone(path: Path, max_frames: int | None) -> dict[str, Any]:
 
 
 def _pipeline(path: Path, max_frames: int | None, paced: bool) -> dict[str, Any]:
-    from handteach.commands.teleop import native_stdout_to_stderr
     from handteach.core.joint_mapping import SeedBMapping
     from handteach.core.live_control import LiveController
     from handteach.core.robot_profile import load_profile
     from handteach.devices.sim import SimDevice
+    from handteach.native_output import native_stdout_to_stderr
     from handteach.tracking.mediapipe_tracker import MediaPipeTracker, TrackerThread, TrackResult
     from handteach.tracking.sources import VideoSource
 

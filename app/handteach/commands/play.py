@@ -24,11 +24,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from handteach.commands.validate import native_stdout_to_stderr
     from handteach.core.demo_store import DemoFileError, DemoLibrary
     from handteach.core.playback import PlaybackOptions, Player, waypoint_indices
     from handteach.core.robot_profile import ProfileError, load_profile
     from handteach.devices import make_device
+    from handteach.native_output import native_stdout_to_stderr
 
     try:
         demo = DemoLibrary().load(args.file)

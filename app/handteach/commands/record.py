@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         return library.create_writer(info, on_error=on_error)
 
     teach = TeachMachine(make_info, make_recorder)
-    from handteach.commands.validate import native_stdout_to_stderr
+    from handteach.native_output import native_stdout_to_stderr
 
     with native_stdout_to_stderr():
         device.connect()

@@ -7,38 +7,20 @@ source → tracker thread → live control step (filter, features, Seed-B mappin
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import os
 import sys
 import time
-from collections.abc import Iterator
 
 from handteach.commands.track import add_source_arguments
-
-
-@contextlib.contextmanager
-def native_stdout_to_stderr() -> Iterator[None]:
-    """Send what native code prints on stdout (PyBullet's URDF warnings) to stderr, so that
-    ``--json`` output stays one clean JSON object."""
-    sys.stdout.flush()
-    try:
-        saved = os.dup(1)
-    except OSError:          # no real stdout (embedded, some test runners): nothing to guard
-        yield
-        return
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
+from handteach.native_output import native_stdout_to_stderr
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, or demo (default)")
-    parser.add_argument("--robot", default="px100", help="arm profile (the Seed-B joint mapping drives the px100)")
+    parser.add_argument("--robot", default="px100", help="arm profile (px100, panda, …)")
+    parser.add_argument("--mapping", default=None, choices=("joint", "cartesian"),
+                        help="joint: Seed B's gestures (4-joint arms); cartesian: the retargeting QP "
+                             "(default: joint for the px100, cartesian for other arms)")
     parser.add_argument("--device", default="sim", choices=("sim", "null"), help="arm backend")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     add_source_arguments(parser)
@@ -47,6 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from handteach.core.joint_mapping import SeedBMapping
     from handteach.core.live_control import LiveController
+    from handteach.core.mapping import Mapping
     from handteach.core.robot_profile import ProfileError, load_profile
     from handteach.devices import make_device
     from handteach.tracking.mediapipe_tracker import TrackerThread, TrackResult
@@ -57,9 +40,10 @@ def run(args: argparse.Namespace) -> int:
     except (ProfileError, FileNotFoundError) as exc:
         print(f"handteach teleop: {exc}", file=sys.stderr)
         return 2
-    if profile.dof != 4:
+    mapping_name = args.mapping or ("joint" if profile.dof == 4 else "cartesian")
+    if mapping_name == "joint" and profile.dof != 4:
         print(f"handteach teleop: the Seed-B joint mapping drives a 4-joint arm like the px100, "
-              f"not {profile.display_name}", file=sys.stderr)
+              f"not {profile.display_name}; use --mapping cartesian", file=sys.stderr)
         return 2
     try:
         source = open_source(args.source, paced=not args.fast, size=args.size)
@@ -70,7 +54,13 @@ def run(args: argparse.Namespace) -> int:
     with native_stdout_to_stderr():
         device = make_device(args.device, profile, **options)
         device.connect()
-    controller = LiveController(device, SeedBMapping(profile=profile))
+    if mapping_name == "cartesian":
+        from handteach.core.retarget.mapping import CartesianMapping
+
+        mapping: Mapping = CartesianMapping(profile, scene=getattr(device, "scene", None))
+    else:
+        mapping = SeedBMapping(profile=profile)
+    controller = LiveController(device, mapping)
 
     def on_result(result: TrackResult) -> None:
         controller.step(result.observation)
@@ -94,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     s, t = controller.stats, thread.stats
     latency = {k: (round(v, 2) if v is not None else None) for k, v in s.latency_ms().items()}
     result = {
-        "source": args.source, "robot": profile.name, "device": args.device,
+        "source": args.source, "robot": profile.name, "device": args.device, "mapping": mapping_name,
         "frames": t.tracked, "detected": t.detected, "dropped": t.dropped,
         "commands": s.commands, "holds": s.holds, "inactive_frames": s.inactive,
         "rate_limited": s.rate_limited, "fps": round(t.tracked / elapsed, 2),
@@ -105,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"source    {args.source} → {profile.display_name} ({args.device})")
+        print(f"source    {args.source} → {profile.display_name} ({args.device}, {mapping_name} mapping)")
         print(f"frames    {t.tracked} tracked, {t.detected} with a hand, {t.dropped} dropped")
         print(f"commands  {s.commands} sent, {s.holds} holds, {s.inactive} frames without the activation pose")
         print(f"latency   capture→command p50 {latency['p50']} ms, p99 {latency['p99']} ms")

@@ -4,30 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
-
-@contextmanager
-def native_stdout_to_stderr() -> Iterator[None]:
-    """Send what native libraries print to stdout (PyBullet's URDF warnings) to stderr,
-    so that ``--json`` output stays one clean JSON document."""
-    sys.stdout.flush()
-    try:
-        saved = os.dup(1)
-    except OSError:
-        yield
-        return
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
+from handteach.native_output import native_stdout_to_stderr
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -42,6 +42,9 @@ class LiveControlConfig:
     # Observations stop arriving for this long → hold (the watchdog); below the 100 ms promise.
     loss_timeout_s: float = 0.08
     filter_landmarks: bool = True
+    # A continuous gripper width is re-sent only when it changes by this much, so the
+    # pinch's pixel jitter does not flood the gripper with commands.
+    gripper_deadband_m: float = 0.002
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,7 @@ class LiveController:
         self._last_capture_s: float | None = None
         self._last_seen_s: float | None = None         # clock time of the last observation
         self._gripper_closed: bool | None = None       # last gripper command; None = none yet
+        self._gripper_width_m: float | None = None     # last continuous width sent
         self.mapping.reset(self.device.state().q_rad)
 
     # -- observers ----------------------------------------------------------------------
@@ -151,12 +155,7 @@ class LiveController:
                 self.stats.refused += 1
                 self._hold()
                 return StepResult("refused", features, presence_event=event)
-            if command.gripper_closed != self._gripper_closed:
-                if command.gripper_closed:
-                    self.device.close_gripper(blocking=False)
-                else:
-                    self.device.open_gripper(blocking=False)
-                self._gripper_closed = command.gripper_closed
+            self._command_gripper(command.gripper_closed, command.gripper_width_m)
             sent = self.clock()
             self._last_q = np.asarray(report.sent_rad, dtype=float).copy()
             self._last_capture_s = observation.capture_time_s
@@ -188,6 +187,20 @@ class LiveController:
             self._hold()
 
     # -- internals ----------------------------------------------------------------------
+    def _command_gripper(self, closed: bool, width_m: float | None) -> None:
+        """Open/close on a change; a mapping with a continuous width (the Panda's) streams it."""
+        if width_m is not None and np.isfinite(width_m):
+            if self._gripper_width_m is None or abs(width_m - self._gripper_width_m) >= self.config.gripper_deadband_m:
+                self._gripper_width_m = self.device.set_gripper(width_m, blocking=False)
+            self._gripper_closed = closed
+            return
+        if closed != self._gripper_closed:
+            if closed:
+                self.device.close_gripper(blocking=False)
+            else:
+                self.device.open_gripper(blocking=False)
+            self._gripper_closed = closed
+
     def _hold(self) -> None:
         if self._last_q is None:
             return

@@ -17,8 +17,12 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
-from pybullet_utils.bullet_client import BulletClient
+
+from handteach.native_output import native_stdout_to_stderr
+
+with native_stdout_to_stderr():  # PyBullet prints its build time on import
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
 
 from handteach.core.robot_profile import RobotProfile
 from handteach.core.scene import Scene, SceneObject, load_scene
@@ -73,17 +77,18 @@ class SimDevice(Device):
         with self._lock:
             if self._client is not None:
                 return
-            client = BulletClient(connection_mode=pybullet.DIRECT)
-            client.setGravity(0, 0, -9.81)
-            client.setTimeStep(self.config.timestep_s)
-            client.setPhysicsEngineParameter(numSolverIterations=self.config.solver_iterations)
-            self._client = client
-            self._gripper_motor_value = None
-            if self.config.with_ground:
-                self._load_ground()
-            self._load_robot()
-            for obj in self.scene.objects:
-                self.object_ids[obj.name] = self._load_object(obj)
+            with native_stdout_to_stderr():  # its URDF warnings go to stdout otherwise
+                client = BulletClient(connection_mode=pybullet.DIRECT)
+                client.setGravity(0, 0, -9.81)
+                client.setTimeStep(self.config.timestep_s)
+                client.setPhysicsEngineParameter(numSolverIterations=self.config.solver_iterations)
+                self._client = client
+                self._gripper_motor_value = None
+                if self.config.with_ground:
+                    self._load_ground()
+                self._load_robot()
+                for obj in self.scene.objects:
+                    self.object_ids[obj.name] = self._load_object(obj)
             start = self.profile.sleep_rad if self.config.start_pose == "sleep" else self.profile.home_rad
             self._reset_arm(start)
         if self.realtime:
