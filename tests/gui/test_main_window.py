@@ -145,6 +145,23 @@ def test_missing_camera_and_missing_video_are_messages(main_window, qtbot) -> No
     assert w.source_panel.start_button.isEnabled()
 
 
+def test_default_source_falls_back_to_the_demo_hand_without_a_camera(qtbot, monkeypatch) -> None:
+    from handteach.gui import workers
+    from handteach.gui.main_window import MainWindow
+
+    monkeypatch.setattr(workers, "AUTO_CAMERA", "webcam:9")   # a camera index no machine here has
+    window = MainWindow(robot="px100", connect=False, start_source=True)
+    qtbot.addWidget(window)
+    window.show()
+    assert window.source_spec == "auto", "a fresh user starts on the default source"
+    qtbot.waitUntil(lambda: window.camera_view.frames_shown > 5, timeout=10000)
+    assert window.active_source_spec == "demo"
+    assert "no camera found" in window.statusBar().currentMessage()
+    assert not window.banner.isVisible(), "a missing camera is no error when the demo hand stands in"
+    window.close()
+    assert not wait_threads_gone()
+
+
 def test_closing_while_tracking_ends_every_thread(qtbot) -> None:
     from handteach.gui.main_window import MainWindow
 

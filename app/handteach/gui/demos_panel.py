@@ -48,6 +48,11 @@ class DemosPanel(QtWidgets.QGroupBox):
         self.message_label = QtWidgets.QLabel("")
         self.message_label.setWordWrap(True)
         layout.addWidget(self.message_label)
+        self.empty_label = QtWidgets.QLabel("No demonstrations yet. Press R to record one with your hand, "
+                                            "R again to stop; P plays the selected one, L loops it.")
+        self.empty_label.setWordWrap(True)
+        self.empty_label.setStyleSheet("color: #666;")
+        layout.insertWidget(1, self.empty_label)
         self._entries: dict[str, DemoEntry] = {}
         self._pending_select: str | None = None
         self.list.currentItemChanged.connect(self._on_current_changed)
@@ -73,6 +78,7 @@ class DemosPanel(QtWidgets.QGroupBox):
             if entry.name == keep:
                 row_to_select = row
         self.list.blockSignals(False)
+        self.empty_label.setVisible(not entries)
         if row_to_select >= 0:
             self.list.setCurrentRow(row_to_select)
             if keep != select:

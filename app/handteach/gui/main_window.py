@@ -45,6 +45,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.robot_name = robot or self.settings.robot
         self.backend = backend or self.settings.backend
         self.source_spec = source or self.settings.source
+        self.active_source_spec = self.source_spec
         self._closed = False
         self._stopped_at: float | None = None
         self._teach_state = "Idle"
@@ -249,6 +250,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def start_source(self, spec: str) -> None:
         self.stop_source()
         self.source_spec = spec
+        self.active_source_spec = spec     # what "auto" resolved to, once it has
         self.source_panel.set_spec(spec)
         self.source_panel.set_running(True)
         self.camera_view.set_message(f"opening {spec}…")
@@ -256,6 +258,7 @@ class MainWindow(QtWidgets.QMainWindow):
         worker.frame_ready.connect(self._on_frame)
         worker.error.connect(self._on_source_error)
         worker.ended.connect(self._on_source_ended)
+        worker.resolved.connect(self._on_source_resolved)
         self.control_worker.request_source_name.emit(spec)
         self.tracking_worker = worker
         worker.start()
@@ -285,6 +288,15 @@ class MainWindow(QtWidgets.QMainWindow):
         self._show_banner(f"hand source: {text}")
         self.stop_source()
         self.camera_view.set_message(f"{text}\n\nChoose another source on the right, or the demo hand.")
+
+    @QtCore.Slot(str, str)
+    def _on_source_resolved(self, spec: str, note: str) -> None:
+        """'auto' picked a camera or the demo hand: say which, and record the real source."""
+        if self.sender() is not self.tracking_worker:
+            return
+        self.active_source_spec = spec
+        self.control_worker.request_source_name.emit(spec)
+        self.statusBar().showMessage(note, 15000)
 
     @QtCore.Slot(str)
     def _on_source_ended(self, text: str) -> None:
@@ -388,7 +400,7 @@ class MainWindow(QtWidgets.QMainWindow):
             return
         if self.tracking_worker is None:
             self.start_source(self.source_spec)
-        wizard = CalibrationWizard(self.robot_name, self.source_spec, feed=self.tracking_worker,
+        wizard = CalibrationWizard(self.robot_name, self.active_source_spec, feed=self.tracking_worker,
                                    meshes=self._meshes.get(self.robot_name),  # type: ignore[arg-type]
                                    sources=["demo", "webcam:0", "webcam:1", "webcam:2"], parent=self)
         wizard.setAttribute(QtCore.Qt.WidgetAttribute.WA_DeleteOnClose)

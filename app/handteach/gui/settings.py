@@ -15,7 +15,7 @@ from handteach.paths import user_config_path
 
 @dataclass
 class GuiSettings:
-    source: str = "demo"             # webcam:N, a video path, or demo
+    source: str = "auto"             # auto (webcam 0, else the demo hand), webcam:N, a video path, or demo
     robot: str = "px100"
     backend: str = "sim"
     calibration: str = ""            # name of the current calibration profile ("" = defaults)

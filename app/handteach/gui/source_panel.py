@@ -15,6 +15,7 @@ class SourcePanel(QtWidgets.QGroupBox):
         super().__init__("Hand source", parent)
         layout = QtWidgets.QGridLayout(self)
         self.combo = QtWidgets.QComboBox()
+        self.combo.addItem("Webcam 0, else the demo hand", "auto")
         self.combo.addItem("Demo hand (no camera needed)", "demo")
         for index in range(WEBCAM_CHOICES):
             self.combo.addItem(f"Webcam {index}", f"webcam:{index}")

@@ -13,6 +13,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +25,8 @@ from handteach.devices.base import Device, DeviceState
 FloatArray = NDArray[np.float64]
 
 MAX_SIGNAL_HZ = 60.0
+AUTO_SOURCE = "auto"        # the default: the first webcam, or the demo hand where there is none
+AUTO_CAMERA = "webcam:0"
 # The 3D view follows the arm at 30 Hz: smooth for an arm, and half the software-GL cost
 # of 60 Hz on machines without a GPU.
 DEVICE_POLL_HZ = 30.0
@@ -302,6 +305,7 @@ class TrackingWorker(QtCore.QObject):
 
     frame_ready = QtCore.Signal(object)   # TrackedFrame
     error = QtCore.Signal(str)            # the source failed: a message for the operator
+    resolved = QtCore.Signal(str, str)    # "auto" became this source spec; a note for the operator
     ended = QtCore.Signal(str)            # the source ran out (a video's end)
 
     def __init__(self, spec: str, sink: ObservationSink | None = None, max_hz: float = MAX_SIGNAL_HZ,
@@ -344,11 +348,10 @@ class TrackingWorker(QtCore.QObject):
         from handteach.tracking.sources import open_source
 
         try:
-            is_demo = self.spec == "demo"
-            looped = (is_demo and self._loop_demo) or (not is_demo and self._loop_video
-                                                        and not self.spec.startswith("webcam"))
-            options = {"loop": True} if looped else {}
-            source = open_source(self.spec, paced=True, **options)
+            if self.spec == AUTO_SOURCE:
+                source = self._open_auto_source()
+            else:
+                source = open_source(self.spec, paced=True, **self._source_options(self.spec))
         except Exception as exc:  # camera missing, file unreadable
             self.error.emit(str(exc))
             return
@@ -366,6 +369,26 @@ class TrackingWorker(QtCore.QObject):
             self.error.emit(str(exc))
         finally:
             tracker.stop()
+
+    def _source_options(self, spec: str) -> dict[str, bool]:
+        is_demo = spec == "demo"
+        looped = (is_demo and self._loop_demo) or (not is_demo and self._loop_video
+                                                    and not spec.startswith("webcam"))
+        return {"loop": True} if looped else {}
+
+    def _open_auto_source(self) -> Any:
+        """The first webcam where there is one, else the demo hand (on this worker thread:
+        probing a camera can take a moment)."""
+        from handteach.tracking.sources import SourceError, open_source
+
+        try:
+            source = open_source(AUTO_CAMERA, paced=True)
+        except SourceError as exc:
+            source = open_source("demo", paced=True, **self._source_options("demo"))
+            self.resolved.emit("demo", f"no camera found ({exc}): showing the demo hand")
+            return source
+        self.resolved.emit(AUTO_CAMERA, "tracking webcam 0")
+        return source
 
     def _on_result(self, result: object) -> None:
         """On the tracking thread: feed the control loop, then (throttled) the camera view."""

@@ -179,7 +179,9 @@ class DemoHand:
 
         w, h = self.image_size
         image = np.full((h, w, 3), (58, 52, 46), dtype=np.uint8)
-        cv2.putText(image, "demo hand", (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (200, 200, 200), 1, cv2.LINE_AA)
+        # bottom-left: the GUI's state overlay sits at the top-left of the preview
+        cv2.putText(image, "demo hand", (10, h - 14), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (200, 200, 200), 1,
+                    cv2.LINE_AA)
         if observation is None:
             return image
         pts = np.round(observation.image_px[:, :2]).astype(int)
