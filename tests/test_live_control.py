@@ -212,7 +212,7 @@ class WidthMapping:
     def reset(self, q_current_rad) -> None:
         pass
 
-    def map(self, observation, q_current_rad):
+    def map(self, observation, q_current_rad, features=None):
         from handteach.core.mapping import ArmCommand
 
         width = self.widths_m.pop(0)

@@ -54,8 +54,9 @@ def test_teleop_refuses_an_arm_the_mapping_does_not_fit(capsys):
 
 
 def test_teleop_drives_the_panda_through_the_retargeting_qp(capfd):
+    # paced like a camera, so the real-time arm has the time to follow
     code, out, _ = run_cli(capfd, "teleop", "--source", "demo", "--robot", "panda", "--device", "sim",
-                           "--fast", "--duration", "6", "--json")
+                           "--duration", "7", "--json")
     assert code == 0
     result = json.loads(out)
     assert result["mapping"] == "cartesian" and result["commands"] > 50

@@ -130,10 +130,13 @@ class SeedBMapping:
             return None
         return ArmCommand(q, self.pinch_closed(features), None, features.capture_time_s)
 
-    def map(self, observation: HandObservation, q_current_rad: FloatArray) -> ArmCommand | None:
-        if not observation.is_valid():
-            return None
-        return self.map_features(compute_features(observation))
+    def map(self, observation: HandObservation, q_current_rad: FloatArray,
+            features: HandFeatures | None = None) -> ArmCommand | None:
+        if features is None:
+            if not observation.is_valid():
+                return None
+            features = compute_features(observation)
+        return self.map_features(features)
 
     # -- the inverse ----------------------------------------------------------------------
     def features_for_joints(

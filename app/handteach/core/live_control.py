@@ -144,7 +144,7 @@ class LiveController:
             filtered = self.filter(observation) if self.config.filter_landmarks else observation
             features = compute_features(filtered)
             q_ref = self._last_q if self._last_q is not None else self.device.state().q_rad
-            command = self.mapping.map(filtered, q_ref)
+            command = self.mapping.map(filtered, q_ref, features)
             if command is None:
                 self.stats.inactive += 1
                 self._hold()

@@ -12,6 +12,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from handteach.core.features import HandFeatures
 from handteach.core.hand import HandObservation
 
 FloatArray = NDArray[np.float64]
@@ -33,5 +34,9 @@ class Mapping(Protocol):
     def reset(self, q_current_rad: FloatArray) -> None:
         """Forget filter/clutch state; the next command starts from the arm's current pose."""
 
-    def map(self, observation: HandObservation, q_current_rad: FloatArray) -> ArmCommand | None:
-        """A command, or None where this observation must not move the arm."""
+    def map(self, observation: HandObservation, q_current_rad: FloatArray,
+            features: HandFeatures | None = None) -> ArmCommand | None:
+        """A command, or None where this observation must not move the arm.
+
+        ``features`` are the observation's, where the caller has computed them already
+        (the live loop does, once per frame)."""

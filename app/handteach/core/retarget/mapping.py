@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from handteach.core.features import compute_features
+from handteach.core.features import HandFeatures, compute_features
 from handteach.core.grasp import GraspRecommendation, GraspRecommender
 from handteach.core.hand import HandObservation, Landmark
 from handteach.core.hand_pose import CameraIntrinsics, HandPose, HandPoseEstimator
@@ -88,13 +88,15 @@ class CartesianMapping:
             return self.retargeter.config.dt_s
         return float(np.clip(capture_time_s - last, c.min_dt_s, c.max_dt_s))
 
-    def map(self, observation: HandObservation, q_current_rad: FloatArray) -> ArmCommand | None:
-        if not observation.is_valid():
+    def map(self, observation: HandObservation, q_current_rad: FloatArray,
+            features: HandFeatures | None = None) -> ArmCommand | None:
+        if features is None and not observation.is_valid():
             return None
         q_current = np.asarray(q_current_rad, dtype=float)
         if q_current.shape != (self.profile.dof,) or not np.all(np.isfinite(q_current)):
             return None
-        features = compute_features(observation)
+        if features is None:
+            features = compute_features(observation)
         if not self.clutch_enabled or (self.config.use_activation_pose and not features.active):
             if self.clutch.engaged:
                 # released: the arm holds where it is, so the command stream restarts there at rest
