@@ -232,3 +232,27 @@ def test_a_continuous_gripper_width_is_streamed_beyond_a_deadband():
         assert controller.step(obs).status == "sent"
     # changes under the 2 mm deadband (0.5 mm) are not re-sent; the others are, in order
     assert device.gripper == [0.08, 0.07, 0.05, 0.01]
+
+
+def test_disarm_keeps_the_arm_still_until_the_pose_is_taken_again(profile):
+    controller, device, clock = make(profile)
+    active, fist = script_hand(active=True), script_hand(active=False)
+    t = clock.t
+    for i in range(5):
+        clock.t = t + i / FPS
+        assert controller.step(at(active, clock.t, i)).status == "sent"
+    controller.disarm()
+    moves_at_stop, stops_at_stop = len(device.moves), device.stops
+    assert stops_at_stop >= 1, "disarm holds the arm at once"
+    for i in range(5, 15):                      # the hand keeps the pose: nothing moves
+        clock.t = t + i / FPS
+        assert controller.step(at(active, clock.t, i)).status == "disarmed"
+    assert len(device.moves) == moves_at_stop and not controller.armed
+    for i in range(15, 25):                     # a fist (the filter needs a few frames to see it)
+        clock.t += 1 / FPS
+        assert controller.step(at(fist, clock.t, i)).status in ("disarmed", "inactive")
+    assert controller.armed and len(device.moves) == moves_at_stop
+    for i in range(25, 35):                     # the pose again: control resumes
+        clock.t += 1 / FPS
+        controller.step(at(active, clock.t, i))
+    assert len(device.moves) > moves_at_stop

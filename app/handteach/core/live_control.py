@@ -10,7 +10,10 @@ Safety rules it keeps:
   when observations stop coming at all), so it holds within 100 ms of the loss;
 - each command moves every joint at most ``velocity_rad_s * dt`` from the previous one (dt:
   time between the frames), so neither a resumed hand nor a one-frame outlier makes a jump;
-  after a hold, the first step starts from where the arm actually is.
+  after a hold, the first step starts from where the arm actually is;
+- after :meth:`disarm` (the operator's STOP, a playback that ended, a new source or mapping)
+  the arm stays still even while the hand keeps its activation pose: control comes back only
+  once the hand has left the pose (or the view) and taken it again.
 """
 
 from __future__ import annotations
@@ -66,7 +69,7 @@ class CommandEvent:
 
 @dataclass(frozen=True)
 class StepResult:
-    status: str                         # "sent", "inactive", "lost", "invalid", "refused"
+    status: str                         # "sent", "inactive", "lost", "invalid", "refused", "disarmed"
     features: HandFeatures | None = None
     command: CommandEvent | None = None
     presence_event: str | None = None   # "found" / "lost" when it changed on this frame
@@ -112,6 +115,7 @@ class LiveController:
         self._last_seen_s: float | None = None         # clock time of the last observation
         self._gripper_closed: bool | None = None       # last gripper command; None = none yet
         self._gripper_width_m: float | None = None     # last continuous width sent
+        self._armed = True                             # False: wait for the hand to re-take the pose
         self.mapping.reset(self.device.state().q_rad)
 
     # -- observers ----------------------------------------------------------------------
@@ -138,11 +142,17 @@ class LiveController:
                 status = "lost" if observation is None else "invalid"
                 setattr(self.stats, status, getattr(self.stats, status) + 1)
                 self._hold()
+                self._armed = True       # a hand that comes back has to take the pose anew
                 self.filter.reset()      # a hand coming back must not be smeared with the old one
                 return StepResult(status, presence_event=event)
             self._last_seen_s = now
             filtered = self.filter(observation) if self.config.filter_landmarks else observation
             features = compute_features(filtered)
+            if not self._armed:
+                if not features.active:
+                    self._armed = True   # the pose was let go: taking it again means "control"
+                self.stats.inactive += 1
+                return StepResult("inactive" if self._armed else "disarmed", features, presence_event=event)
             q_ref = self._last_q if self._last_q is not None else self.device.state().q_rad
             command = self.mapping.map(filtered, q_ref, features)
             if command is None:
@@ -182,9 +192,20 @@ class LiveController:
             return True
 
     def hold(self) -> None:
-        """Stop commanding and hold the arm where it is (e.g. the operator pressed stop)."""
+        """Stop commanding and hold the arm where it is; the next active frame resumes."""
         with self._lock:
             self._hold()
+
+    def disarm(self) -> None:
+        """Hold now and stay still until the hand leaves the activation pose and takes it again
+        (the operator's STOP must not be undone by the very next frame)."""
+        with self._lock:
+            self._hold()
+            self._armed = False
+
+    @property
+    def armed(self) -> bool:
+        return self._armed
 
     # -- internals ----------------------------------------------------------------------
     def _command_gripper(self, closed: bool, width_m: float | None) -> None:
