@@ -368,3 +368,25 @@ def test_observations_are_kept_beside_the_steps(rig: Rig) -> None:
     assert m.selected is not None
     assert len(m.selected.observations) == 1 and len(rig.recorders[0].observations) == 1
     assert m.selected.steps[0].t_s == pytest.approx(0.2), "steps are timed from the first frame seen"
+
+
+def test_a_stop_before_the_playback_thread_runs_still_stops_it(px100, tmp_path) -> None:
+    """P then Space in quick succession: the playback thread may start only after the stop."""
+    pending: list = []
+    rig = Rig(px100, tmp_path)
+    rig.machine = TeachMachine(rig.make_info, rig.make_recorder, rig.player, spawn=pending.append)
+    rig.record_demo()
+    assert rig.machine.press("P").accepted
+    assert rig.machine.press("stop").accepted
+    assert rig.machine.state is TeachState.IDLE
+    moves_before = len(rig.device.moves)
+    worker = threading.Thread(target=pending.pop())
+    worker.start()
+    rig.clock.allow(1000)
+    worker.join(5.0)
+    assert not worker.is_alive(), "the late playback thread must end at once"
+    assert len(rig.device.moves) == moves_before, "the arm got no command after the stop"
+    assert not rig.player.playing
+    assert rig.machine.press("P").accepted, "a new P works after the stop"
+    rig.machine.press("stop")
+    rig.machine.shutdown()

@@ -165,10 +165,21 @@ class Player:
         self.clock = clock or clock_for(device)
         self._stop = threading.Event()
         self._busy = threading.Lock()
+        self._reserved = False   # reserve() took _busy for a play() that another thread will run
 
     @property
     def playing(self) -> bool:
         return self._busy.locked()
+
+    def reserve(self) -> None:
+        """Claim the player now for a play() that starts later on another thread.
+
+        A stop() between the two then still counts: play() no longer clears it.
+        """
+        if not self._busy.acquire(blocking=False):
+            raise RuntimeError("a playback is already running on this device")
+        self._stop.clear()
+        self._reserved = True
 
     def stop(self) -> None:
         """Stop now; the arm holds where it is. Safe from any thread, and when idle."""
@@ -198,9 +209,12 @@ class Player:
         (the teach machine's loop flag, which the operator may toggle while it plays).
         before_cycle(i) runs with the arm at the first pose before cycle i (scene resets).
         """
-        if not self._busy.acquire(blocking=False):
+        if self._reserved:
+            self._reserved = False          # reserve() already claimed it and cleared stop
+        elif self._busy.acquire(blocking=False):
+            self._stop.clear()
+        else:
             raise RuntimeError("a playback is already running on this device")
-        self._stop.clear()
         result = PlaybackResult()
         emit = on_event or (lambda event: None)
         try:

@@ -392,6 +392,7 @@ class TeachMachine:
         assert self.player is not None and self._selected is not None
         demo = self._selected
         player = self.player
+        player.reserve()    # now, under the lock: a stop that comes before the thread runs still counts
         self._state = TeachState.PLAYING
         self._phase = "approach"
         self._cycle = 0
