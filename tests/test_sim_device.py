@@ -190,3 +190,24 @@ def test_null_device_checks_like_any_other(px100) -> None:
     assert not device.move_to(np.array([np.nan, 0, 0, 0])).sent
     with pytest.raises(ValueError, match="unknown device"):
         make_device("warp-drive", px100)
+
+
+def test_a_target_replaced_in_motion_keeps_velocity_and_acceleration_limits(sim: SimDevice, px100) -> None:
+    """The live loop replaces the target every frame: a reversal at speed must not exceed the limits."""
+    sim.move_to(np.array([0.0, 0.0, 0.0, 0.0]), 2.0)
+    sim.move_to(np.array([2.5, 0.0, 0.0, 0.0]), 1.2, blocking=False)
+    sim.advance(0.6)                                    # the waist is near its peak speed
+    assert abs(sim.state().dq_rad_s[0]) > 2.0
+    report = sim.move_to(np.array([0.3, 0.0, 0.0, 0.0]), 0.3, blocking=False)   # behind it, too soon
+    assert report.moving_time_s > 0.3 and "slowed" in report.message()
+    segment = sim._segment
+    assert segment is not None
+    v_peak, a_peak = segment.peaks(201)
+    assert np.all(v_peak <= px100.velocity_rad_s * (1 + 1e-3))
+    assert np.all(a_peak <= px100.acceleration_rad_s2 * (1 + 1e-3))
+    peak_speed = 0.0
+    while sim.state().moving:
+        sim.advance(0.01)
+        peak_speed = max(peak_speed, float(np.max(np.abs(sim.state().dq_rad_s))))
+    assert peak_speed <= np.pi * 1.05
+    assert abs(sim.state().q_rad[0] - 0.3) < 2e-3

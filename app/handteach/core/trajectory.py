@@ -19,6 +19,31 @@ _QUINTIC_PEAK_VELOCITY = 1.875
 _QUINTIC_PEAK_ACCELERATION = 10.0 / np.sqrt(3.0)
 
 
+def plan_within_limits(
+    start_time_s: float,
+    p0: FloatArray,
+    v0: FloatArray,
+    a0: FloatArray,
+    p1: FloatArray,
+    duration_s: float,
+    velocity_limit_rad_s: FloatArray,
+    acceleration_limit_rad_s2: FloatArray,
+) -> QuinticSegment:
+    """A segment of at least duration_s whose velocity and acceleration stay within the limits,
+    also when it starts in motion (a replaced target): the duration grows until they fit."""
+    T = max(float(duration_s), minimum_duration_s(np.asarray(p1) - np.asarray(p0), velocity_limit_rad_s,
+                                                  acceleration_limit_rad_s2))
+    segment = QuinticSegment.plan(start_time_s, p0, v0, a0, p1, T)
+    for _ in range(30):
+        v_peak, a_peak = segment.peaks()
+        over = max(float(np.max(v_peak / velocity_limit_rad_s)), float(np.max(a_peak / acceleration_limit_rad_s2)))
+        if over <= 1.0 + 1e-6:
+            break
+        T *= min(max(over, 1.1), 2.0) ** 0.5
+        segment = QuinticSegment.plan(start_time_s, p0, v0, a0, p1, T)
+    return segment
+
+
 def minimum_duration_s(
     distance_rad: FloatArray, velocity_limit_rad_s: FloatArray, acceleration_limit_rad_s2: FloatArray
 ) -> float:
@@ -70,6 +95,15 @@ class QuinticSegment:
 
     def done(self, t_s: float) -> bool:
         return t_s >= self.end_time_s
+
+    def peaks(self, samples: int = 41) -> tuple[FloatArray, FloatArray]:
+        """Per-joint peak |velocity| and |acceleration| over the segment (sampled)."""
+        tau = np.linspace(0.0, self.duration_s, samples)[:, None]
+        k = np.arange(6)
+        # d/dt of t^k is k t^(k-1); the clip keeps 0**negative out of the powers
+        v_basis = k * tau ** np.clip(k - 1, 0, None)
+        a_basis = k * (k - 1) * tau ** np.clip(k - 2, 0, None)
+        return np.max(np.abs(v_basis @ self.coefficients), axis=0), np.max(np.abs(a_basis @ self.coefficients), axis=0)
 
     def sample(self, t_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Position, velocity, acceleration at time t_s (held at the target after the end)."""

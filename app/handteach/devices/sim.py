@@ -26,7 +26,7 @@ with native_stdout_to_stderr():  # PyBullet prints its build time on import
 
 from handteach.core.robot_profile import RobotProfile
 from handteach.core.scene import Scene, SceneObject, load_scene
-from handteach.core.trajectory import QuinticSegment, minimum_duration_s
+from handteach.core.trajectory import QuinticSegment, plan_within_limits
 from handteach.devices.base import CommandReport, Device, DeviceError, DeviceState, FloatArray, check_target
 
 
@@ -200,7 +200,12 @@ class SimDevice(Device):
         segment = self._segment
         assert segment is not None
         p, v, a = segment.sample(self._sim_time_s)
-        p = np.clip(p, self.profile.lower_rad, self.profile.upper_rad)
+        # a replaced target started in motion may overshoot: the reference stops at the limit
+        at_limit = (p <= self.profile.lower_rad) | (p >= self.profile.upper_rad)
+        if np.any(at_limit):
+            p = np.clip(p, self.profile.lower_rad, self.profile.upper_rad)
+            v = np.where(at_limit, 0.0, v)
+            a = np.where(at_limit, 0.0, a)
         # Computed-torque control: PyBullet's position motors sag under gravity, which
         # would put the arm millimetres off its commanded poses.
         arm = c.getJointStates(self.robot_id, self._arm_joint_ids)
@@ -300,12 +305,11 @@ class SimDevice(Device):
             assert self._segment is not None
             t = self._sim_time_s
             p0, v0, a0 = self._segment.sample(t)
-            needed = minimum_duration_s(target - p0, self.profile.velocity_rad_s, self.profile.acceleration_rad_s2)
-            duration = float(moving_time_s)
-            if needed > duration:
-                notes.append(f"slowed to {needed:.2f} s to respect velocity/acceleration limits")
-                duration = needed
-            self._segment = QuinticSegment.plan(t, p0, v0, a0, target, duration)
+            self._segment = plan_within_limits(t, p0, v0, a0, target, moving_time_s,
+                                               self.profile.velocity_rad_s, self.profile.acceleration_rad_s2)
+            duration = self._segment.duration_s
+            if duration > moving_time_s + 1e-9:
+                notes.append(f"slowed to {duration:.2f} s to respect velocity/acceleration limits")
         report = CommandReport(requested, target, duration, clipped, notes=tuple(notes))
         if blocking:
             self.wait_for_motion(duration + 1.0)
