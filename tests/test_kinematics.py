@@ -120,3 +120,19 @@ def test_inconsistent_profile_is_refused(tmp_path) -> None:
         load_profile(folder / "profile.toml")
     with pytest.raises(ProfileError, match="no robot profile"):
         load_profile("no_such_arm")
+
+
+@pytest.mark.parametrize(("old", "new", "message"), [
+    ("lower_rad = [-3.141592653589793,", "lower_rad = [nan,", "finite"),
+    ("velocity_rad_s = [3.141592653589793,", "velocity_rad_s = [0.0,", "positive"),
+    ('ee_frame = "ee_gripper_link"', "", "missing entry 'ee_frame'"),
+    ("[arm]", "[arm", "not a valid robot profile"),
+])
+def test_a_damaged_profile_is_a_clear_error(tmp_path, old: str, new: str, message: str) -> None:
+    folder = tmp_path / "damaged"
+    shutil.copytree(load_profile("px100").folder, folder)
+    text = (folder / "profile.toml").read_text()
+    assert old in text
+    (folder / "profile.toml").write_text(text.replace(old, new, 1))
+    with pytest.raises(ProfileError, match=message):
+        load_profile(folder / "profile.toml")

@@ -211,3 +211,19 @@ def test_a_target_replaced_in_motion_keeps_velocity_and_acceleration_limits(sim:
         peak_speed = max(peak_speed, float(np.max(np.abs(sim.state().dq_rad_s))))
     assert peak_speed <= np.pi * 1.05
     assert abs(sim.state().q_rad[0] - 0.3) < 2e-3
+
+
+def test_a_dead_physics_thread_refuses_commands(px100, monkeypatch) -> None:
+    with SimDevice(px100, scene="table", realtime=True) as sim:
+        def broken_step() -> None:
+            raise RuntimeError("physics server lost")
+
+        monkeypatch.setattr(sim, "_step_once", broken_step)
+        deadline = time.monotonic() + 2.0
+        while sim.state().error is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert "physics server lost" in (sim.state().error or "")
+        with pytest.raises(DeviceError, match="physics server lost"):
+            sim.move_to(px100.home_rad, 1.0, blocking=False)
+        with pytest.raises(DeviceError):
+            sim.set_gripper(0.05)

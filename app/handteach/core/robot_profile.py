@@ -100,8 +100,18 @@ def load_profile(name_or_path: str | Path) -> RobotProfile:
         path = robots_dir() / str(name_or_path) / "profile.toml"
     if not path.is_file():
         raise ProfileError(f"no robot profile '{name_or_path}' (known: {', '.join(available_robots())})")
-    with path.open("rb") as f:
-        raw = tomllib.load(f)
+    try:
+        with path.open("rb") as f:
+            raw = tomllib.load(f)
+        return _profile_from(raw, path)
+    except ProfileError:
+        raise
+    except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:
+        missing = f"missing entry {exc}" if isinstance(exc, KeyError) else str(exc)
+        raise ProfileError(f"{path}: not a valid robot profile ({missing})") from exc
+
+
+def _profile_from(raw: dict, path: Path) -> RobotProfile:
     name = raw.get("name", path.parent.name)
     arm = raw["arm"]
     joints = tuple(arm["joints"])
@@ -109,8 +119,15 @@ def load_profile(name_or_path: str | Path) -> RobotProfile:
     urdf, package_dir = _resolve_urdf(path.parent, raw["urdf"])
     lower = _array(arm, "lower_rad", n, name)
     upper = _array(arm, "upper_rad", n, name)
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+        raise ProfileError(f"{name}: joint limits must be finite numbers")
     if np.any(lower >= upper):
         raise ProfileError(f"{name}: every lower limit must be below its upper limit")
+    velocity = _array(arm, "velocity_rad_s", n, name)
+    acceleration = _array(arm, "acceleration_rad_s2", n, name)
+    for label, values in (("velocity_rad_s", velocity), ("acceleration_rad_s2", acceleration)):
+        if not np.all(np.isfinite(values) & (values > 0)):
+            raise ProfileError(f"{name}: arm.{label} must be positive finite numbers")
     home = _array(arm, "home_rad", n, name)
     sleep = _array(arm, "sleep_rad", n, name)
     for label, pose in (("home", home), ("sleep", sleep)):
@@ -137,8 +154,8 @@ def load_profile(name_or_path: str | Path) -> RobotProfile:
         arm_joints=joints,
         lower_rad=lower,
         upper_rad=upper,
-        velocity_rad_s=_array(arm, "velocity_rad_s", n, name),
-        acceleration_rad_s2=_array(arm, "acceleration_rad_s2", n, name),
+        velocity_rad_s=velocity,
+        acceleration_rad_s2=acceleration,
         home_rad=home,
         sleep_rad=sleep,
         gripper=gripper,

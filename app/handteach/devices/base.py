@@ -70,6 +70,8 @@ def check_target(profile: RobotProfile, q_rad: FloatArray) -> tuple[FloatArray |
         bad = [j for j, v in zip(profile.arm_joints, q, strict=True) if not np.isfinite(v)]
         return None, (), "non-finite target for " + ", ".join(bad)
     clipped = profile.clip(q)
+    if not np.all(np.isfinite(clipped)):   # never trust limits more than the target
+        return None, (), "the robot profile's joint limits are not finite"
     names = tuple(
         j for j, a, b in zip(profile.arm_joints, q, clipped, strict=True) if abs(a - b) > 1e-12
     )

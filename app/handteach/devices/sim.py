@@ -84,6 +84,7 @@ class SimDevice(Device):
                 client.setPhysicsEngineParameter(numSolverIterations=self.config.solver_iterations)
                 self._client = client
                 self._gripper_motor_value = None
+                self._error = None
                 if self.config.with_ground:
                     self._load_ground()
                 self._load_robot()
@@ -302,6 +303,8 @@ class SimDevice(Device):
         with self._lock:
             if self._client is None:
                 raise DeviceError("the simulated arm is not connected")
+            if self._error is not None:   # the physics thread died: nothing would execute it
+                raise DeviceError(self._error)
             assert self._segment is not None
             t = self._sim_time_s
             p0, v0, a0 = self._segment.sample(t)
@@ -310,10 +313,9 @@ class SimDevice(Device):
             duration = self._segment.duration_s
             if duration > moving_time_s + 1e-9:
                 notes.append(f"slowed to {duration:.2f} s to respect velocity/acceleration limits")
-        report = CommandReport(requested, target, duration, clipped, notes=tuple(notes))
-        if blocking:
-            self.wait_for_motion(duration + 1.0)
-        return report
+        if blocking and not self.wait_for_motion(duration + 1.0):
+            notes.append("did not settle at the target (blocked, or the simulation stopped)")
+        return CommandReport(requested, target, duration, clipped, notes=tuple(notes))
 
     def wait_for_motion(self, timeout_s: float = 10.0) -> bool:
         """Block until the current move has ended and the joints have settled."""
@@ -347,6 +349,8 @@ class SimDevice(Device):
         if not np.isfinite(width_m):
             raise ValueError("gripper width must be finite")
         width = float(np.clip(width_m, g.closed_width_m, g.open_width_m))
+        if self._error is not None:
+            raise DeviceError(self._error)
         with self._lock:
             self._gripper_target_value = g.joint_value(width)
         if blocking:
