@@ -133,3 +133,21 @@ def test_stretching_into_a_singularity_slows_down_and_never_jumps(robot: str) ->
     reach = np.linalg.norm(model.frame_position(retargeter.q_rad))
     samples = np.random.default_rng(0).uniform(profile.lower_rad, profile.upper_rad, (2000, profile.dof))
     assert reach > 0.85 * max(np.linalg.norm(model.frame_position(q)) for q in samples)
+
+
+@pytest.mark.parametrize("robot", ["px100", "panda"])
+def test_a_state_rushing_at_a_limit_never_crosses_it(robot: str) -> None:
+    """Reset next to a joint limit while moving fast towards it (a state the solver did not make,
+    e.g. handed over from another controller): its commands still stay within the limits."""
+    profile = load_profile(robot)
+    model = RobotModel(profile)
+    retargeter = Retargeter(model, None, RetargetConfig(collision=False, dt_s=DT_S))
+    q = profile.home_rad.copy()
+    q[1] = profile.lower_rad[1] + 0.05
+    v = np.zeros(profile.dof)
+    v[1] = -3.0
+    retargeter.solver.reset(q, v)
+    retargeter.set_target(model.frame_pose(q))
+    for _ in range(30):
+        step = retargeter.step(DT_S)
+        assert profile.within_limits(step.q_rad), step.q_rad

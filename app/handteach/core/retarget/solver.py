@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from handteach.core.kinematics import RobotModel
 from handteach.core.retarget.collision_limit import CollisionLimit
-from handteach.core.retarget.joint_limits import FusedJointLimits, PositionLimit
+from handteach.core.retarget.joint_limits import FusedJointLimits
 from handteach.core.retarget.limit import Limit
 from handteach.core.retarget.smoothness_task import SmoothnessTask
 from handteach.core.retarget.state import KinematicState
@@ -96,9 +96,6 @@ class RetargetSolver:
         self._smoothness = [t for t in self.tasks if isinstance(t, SmoothnessTask)]
         self._prepare_rows()
         self._fused = FusedJointLimits.from_limits(self.limits)
-        margins = [min(np.min(lim.lower_rad - self._q_lower), np.min(self._q_upper - lim.upper_rad))
-                   for lim in self.limits if isinstance(lim, PositionLimit)]
-        self._exact_limits = not margins or max(margins) < 1e-9
 
     def reset(self, q_rad: FloatArray, v_rad_s: FloatArray | None = None) -> None:
         q = np.asarray(q_rad, dtype=float).reshape(-1)
@@ -238,11 +235,11 @@ class RetargetSolver:
         np.maximum(dq, self.lower, out=dq)
         np.minimum(dq, self.upper, out=dq)
         q_next = self.q_rad + dq
-        if self._exact_limits:
-            # no margin: guard the last rounding bit at the limit itself (with a margin the
-            # position bounds keep q inside by far more than that)
-            np.maximum(q_next, self._q_lower, out=q_next)
-            np.minimum(q_next, self._q_upper, out=q_next)
+        # the hard limits hold whatever happened above (an empty step box from a state this
+        # solver did not produce settles on one of its sides, which may lie past a limit)
+        q_clamped = np.clip(q_next, self._q_lower, self._q_upper)
+        if not np.array_equal(q_clamped, q_next):
+            q_next = q_clamped
             dq = q_next - self.q_rad
         self.q_rad = q_next
         self.v_rad_s = dq * (1.0 / dt)
