@@ -172,4 +172,4 @@ def test_the_play_command(tmp_path: Path, px100, capsys: pytest.CaptureFixture[s
     assert out["max_step_error_rad"] <= 1e-2
     np.testing.assert_allclose(out["final_q_rad"], _line_demo(px100, 12).steps[-1].q_rad, atol=1e-2)
     assert main(["play", str(tmp_path / "missing.mcap")]) == 2
-    assert "no demonstration" in capsys.readouterr().out
+    assert "no demonstration" in capsys.readouterr().err

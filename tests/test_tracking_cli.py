@@ -74,6 +74,7 @@ def test_tracking_bench_section_reports_its_keys(shared_data):
     result = tracking.run(argparse.Namespace(quick=True))
     assert {"mediapipe_fps", "pipeline_fps", "ratio", "latency_ms"} <= result.keys()
     assert result["frames"] == tracking.QUICK_FRAMES == result["detected"]
-    assert result["ratio"] == round(result["pipeline_fps"] / result["mediapipe_fps"], 3)
+    assert 0.0 < result["ratio"] <= 1.5
+    assert abs(result["ratio"] - result["pipeline_fps"] / result["mediapipe_fps"]) < 2e-3   # fps are rounded
     assert set(result["latency_ms"]) == {"p50", "p99"}
     assert "ratio" in tracking.table(result)

@@ -59,14 +59,12 @@ def _pipeline(path: Path, max_frames: int | None, paced: bool) -> dict[str, Any]
     from handteach.core.live_control import LiveController
     from handteach.core.robot_profile import load_profile
     from handteach.devices.sim import SimDevice
-    from handteach.native_output import native_stdout_to_stderr
     from handteach.tracking.mediapipe_tracker import MediaPipeTracker, TrackerThread, TrackResult
     from handteach.tracking.sources import VideoSource
 
     profile = load_profile("px100")
     device = SimDevice(profile, realtime=True)
-    with native_stdout_to_stderr():     # PyBullet's URDF warnings would break --json
-        device.connect()
+    device.connect()
     try:
         controller = LiveController(device, SeedBMapping(profile=profile))
 

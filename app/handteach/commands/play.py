@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 
@@ -28,12 +29,11 @@ def run(args: argparse.Namespace) -> int:
     from handteach.core.playback import PlaybackOptions, Player, waypoint_indices
     from handteach.core.robot_profile import ProfileError, load_profile
     from handteach.devices import make_device
-    from handteach.native_output import native_stdout_to_stderr
 
     try:
         demo = DemoLibrary().load(args.file)
     except DemoFileError as exc:
-        print(f"error: {exc}")
+        print(f"handteach play: {exc}", file=sys.stderr)
         return 2
     if args.loop < 1:
         print("error: --loop needs at least 1 cycle")
@@ -45,11 +45,10 @@ def run(args: argparse.Namespace) -> int:
         extra = {"realtime": args.realtime} if args.device == "sim" else {}
         device = make_device(args.device, profile, **extra)
     except (ValueError, ProfileError) as exc:
-        print(f"error: {exc}")
+        print(f"handteach play: {exc}", file=sys.stderr)
         return 2
     wall_start = time.perf_counter()
-    with native_stdout_to_stderr():
-        device.connect()
+    device.connect()
     try:
         t0 = device.state().time_s
         player = Player(device, options)

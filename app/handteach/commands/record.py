@@ -80,10 +80,12 @@ def run(args: argparse.Namespace) -> int:
         return library.create_writer(info, on_error=on_error)
 
     teach = TeachMachine(make_info, make_recorder)
-    from handteach.native_output import native_stdout_to_stderr
-
-    with native_stdout_to_stderr():
+    try:
         device.connect()
+    except Exception as exc:  # the camera must not stay open behind a failed arm
+        source.close()
+        print(f"handteach record: cannot connect the arm: {exc}", file=sys.stderr)
+        return 2
     controller = LiveController(device, mapping)
     controller.add_observer(teach.on_command)
 

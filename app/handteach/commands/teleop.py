@@ -12,7 +12,6 @@ import sys
 import time
 
 from handteach.commands.track import add_source_arguments
-from handteach.native_output import native_stdout_to_stderr
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,9 +50,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"handteach teleop: {exc}", file=sys.stderr)
         return 2
     options = {"realtime": True} if args.device == "sim" else {}
-    with native_stdout_to_stderr():
-        device = make_device(args.device, profile, **options)
+    device = make_device(args.device, profile, **options)
+    try:
         device.connect()
+    except Exception as exc:  # the camera must not stay open behind a failed arm
+        source.close()
+        print(f"handteach teleop: cannot connect the arm: {exc}", file=sys.stderr)
+        return 2
     if mapping_name == "cartesian":
         from handteach.core.retarget.mapping import CartesianMapping
 

@@ -6,8 +6,6 @@ import argparse
 import json
 from pathlib import Path
 
-from handteach.native_output import native_stdout_to_stderr
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default="px100", help="arm profile (default px100)")
@@ -40,8 +38,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     config = ValidationConfig(robot=args.robot, cycles=args.cycles, seed=args.seed,
                               placement_noise_m=args.placement_noise, playback=options, demo_dir=args.keep_demo)
-    with native_stdout_to_stderr():
-        result = run_validation(config)
+    result = run_validation(config)
     if args.json:
         print(json.dumps(result.to_json(), indent=2))
     else:
