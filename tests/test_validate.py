@@ -33,4 +33,10 @@ def test_validate_five_cycles_all_succeed(capsys: pytest.CaptureFixture[str], tm
 def test_validate_rejects_bad_arguments(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["validate", "--cycles", "0"]) == 2
     assert main(["validate", "--placement-noise", "-0.1"]) == 2
-    assert "error" in capsys.readouterr().out
+    err = capsys.readouterr().err
+    assert "--cycles needs at least 1" in err and "--placement-noise is 0" in err
+
+
+def test_validate_refuses_an_arm_its_mapping_cannot_drive(capsys) -> None:
+    assert main(["validate", "--robot", "panda", "--cycles", "1"]) == 2
+    assert "4-joint" in capsys.readouterr().err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 
@@ -23,22 +24,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from handteach.core.playback import PlaybackOptions
+    from handteach.core.robot_profile import ProfileError
     from handteach.core.validation import ValidationConfig, run_validation
 
     if args.cycles < 1:
-        print("error: --cycles needs at least 1")
+        print("handteach validate: --cycles needs at least 1", file=sys.stderr)
         return 2
     if args.placement_noise < 0 or args.placement_noise > 0.02:
-        print("error: --placement-noise is 0 … 0.02 m")
+        print("handteach validate: --placement-noise is 0 … 0.02 m", file=sys.stderr)
         return 2
     try:
         options = PlaybackOptions(step_time_s=args.step_time, waypoint_spacing_rad=args.waypoint_spacing)
     except ValueError as exc:
-        print(f"error: {exc}")
+        print(f"handteach validate: {exc}", file=sys.stderr)
         return 2
     config = ValidationConfig(robot=args.robot, cycles=args.cycles, seed=args.seed,
                               placement_noise_m=args.placement_noise, playback=options, demo_dir=args.keep_demo)
-    result = run_validation(config)
+    try:
+        result = run_validation(config)
+    except (ValueError, ProfileError) as exc:
+        print(f"handteach validate: {exc}", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps(result.to_json(), indent=2))
     else:

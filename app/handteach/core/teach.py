@@ -374,7 +374,8 @@ class TeachMachine:
         """Live-loop observer: a hand was seen (whether or not control is active)."""
         if not self._keep_observations:
             return
-        if not (np.all(np.isfinite(observation.image_px)) and np.all(np.isfinite(observation.world_m))):
+        if not (np.all(np.isfinite(observation.image_px)) and np.all(np.isfinite(observation.world_m))
+                and np.isfinite(observation.score)):
             return  # a tracker glitch; JSON has no NaN and the step stream never used it
         with self._lock:
             if self._state is not TeachState.RECORDING or self._recording is None:

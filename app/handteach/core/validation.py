@@ -370,6 +370,9 @@ def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, c
 def run_validation(config: ValidationConfig) -> ValidationResult:
     wall_start = time.perf_counter()
     profile = load_profile(config.robot)
+    if profile.dof != 4:
+        # the demonstration is acted out through the joint (Seed B) mapping of a 4-joint arm
+        raise ValueError(f"the Seed-B validation needs a 4-joint arm like the px100, not {profile.display_name}")
     scene = load_scene("seed_b")
     with tempfile.TemporaryDirectory(prefix="handteach-validate-") as tmp:
         folder = config.demo_dir if config.demo_dir is not None else Path(tmp)

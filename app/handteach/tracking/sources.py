@@ -279,7 +279,7 @@ class DemoSource(FrameSource):
             raise SourceError("demo source is not open")
         t_script = self._count / self.fps
         if t_script > hand.duration_s:
-            if not self.loop:
+            if not self.loop or hand.duration_s <= 0:   # a script of no length ends at once
                 return None
             t_script %= hand.duration_s
         if self._count == 0:
