@@ -156,7 +156,9 @@ def test_default_source_falls_back_to_the_demo_hand_without_a_camera(qtbot, monk
     assert window.source_spec == "auto", "a fresh user starts on the default source"
     qtbot.waitUntil(lambda: window.camera_view.frames_shown > 5, timeout=10000)
     assert window.active_source_spec == "demo"
-    assert "no camera found" in window.statusBar().currentMessage()
+    # the panel names what runs, not the choice "Webcam 0, else the demo hand"
+    qtbot.waitUntil(lambda: "demo hand" in window.source_panel.active_text, timeout=3000)
+    assert "no camera found" in window.source_panel.active_text
     assert not window.banner.isVisible(), "a missing camera is no error when the demo hand stands in"
     window.close()
     assert not wait_threads_gone()
@@ -262,7 +264,10 @@ def test_device_panel_switches_to_the_panda(main_window, qtbot) -> None:
     qtbot.waitUntil(lambda: w.device_worker.device is not None
                     and w.device_worker.device.profile.name == "panda", timeout=20000)
     qtbot.waitUntil(lambda: "panda_link0" in w.robot_view.link_names, timeout=10000)
-    assert "Franka Panda" in panel.status_label.text() or panel.disconnect_button.isEnabled()
+    assert "Franka Panda" in panel.status_label.text()
+    # the joint (Seed-B) mapping drives 4-joint arms only: the Panda gets the Cartesian one, and says so
+    qtbot.waitUntil(lambda: w.mapping_combo.currentData() == "cartesian", timeout=10000)
+    qtbot.waitUntil(lambda: w.mode_indicator.state.mapping == "cartesian", timeout=3000)
 
 
 def test_mouse_orbits_the_3d_view_and_reset_restores_it(main_window, qtbot) -> None:

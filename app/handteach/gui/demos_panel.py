@@ -30,6 +30,7 @@ class DemosPanel(QtWidgets.QGroupBox):
     rename_requested = QtCore.Signal(str, str)  # old, new
     delete_requested = QtCore.Signal(str)
     refresh_requested = QtCore.Signal()
+    stop_requested = QtCore.Signal()            # Space or Esc while one of its dialogs is open
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__("Demonstrations", parent)
@@ -55,6 +56,7 @@ class DemosPanel(QtWidgets.QGroupBox):
         layout.insertWidget(1, self.empty_label)
         self._entries: dict[str, DemoEntry] = {}
         self._pending_select: str | None = None
+        self.active_dialog: QtWidgets.QDialog | None = None   # the rename or delete question while open
         self.list.currentItemChanged.connect(self._on_current_changed)
         self.rename_button.clicked.connect(self._ask_rename)
         self.delete_button.clicked.connect(self._ask_delete)
@@ -114,15 +116,35 @@ class DemosPanel(QtWidgets.QGroupBox):
         old = self.current_name()
         if old is None:
             return
-        new, ok = QtWidgets.QInputDialog.getText(self, "Rename demonstration", "New name:", text=old)
-        if ok and new.strip() and new.strip() != old:
-            self.rename_requested.emit(old, new.strip())
+        dialog = QtWidgets.QInputDialog(self)
+        dialog.setWindowTitle("Rename demonstration")
+        dialog.setLabelText("New name:")
+        dialog.setTextValue(old)
+        ok = self._exec(dialog) == QtWidgets.QDialog.DialogCode.Accepted
+        new = dialog.textValue().strip()
+        if ok and new and new != old:
+            self.rename_requested.emit(old, new)
 
     def _ask_delete(self) -> None:
         name = self.current_name()
         if name is None:
             return
-        answer = QtWidgets.QMessageBox.question(self, "Delete demonstration",
-                                                f"Delete '{name}'? This cannot be undone.")
-        if answer == QtWidgets.QMessageBox.StandardButton.Yes:
+        buttons = QtWidgets.QMessageBox.StandardButton
+        dialog = QtWidgets.QMessageBox(QtWidgets.QMessageBox.Icon.Question, "Delete demonstration",
+                                       f"Delete '{name}'? This cannot be undone.", buttons.Yes | buttons.No, self)
+        dialog.setDefaultButton(buttons.No)
+        self._exec(dialog)
+        if dialog.clickedButton() is dialog.button(buttons.Yes):
             self.delete_requested.emit(name)
+
+    def _exec(self, dialog: QtWidgets.QDialog) -> int:
+        """Run a modal question in which Space and Esc still stop the arm."""
+        from handteach.gui.teach_controls import install_stop_keys
+
+        install_stop_keys(dialog, self.stop_requested.emit)
+        self.active_dialog = dialog
+        try:
+            return dialog.exec()
+        finally:
+            self.active_dialog = None
+            dialog.deleteLater()

@@ -75,6 +75,7 @@ class DevicePanel(QtWidgets.QGroupBox):
         form.addRow(self.message_label)
         form.addRow(self.stop_button)
         self._capture_to_command_ms: float | None = None
+        self._description = ""
         self.connect_button.clicked.connect(self._on_connect)
         self.disconnect_button.clicked.connect(self.disconnect_requested)
         self.stop_button.clicked.connect(self.stop_requested)
@@ -108,6 +109,7 @@ class DevicePanel(QtWidgets.QGroupBox):
         self.disconnect_button.setEnabled(connected)
         self.backend_combo.setEnabled(not connected)
         self.robot_combo.setEnabled(not connected)
+        self._description = description if connected else ""
         self.status_label.setText(f"connected — {description}" if connected else "disconnected")
         if not connected:
             self.latency_label.setText("–")
@@ -123,7 +125,8 @@ class DevicePanel(QtWidgets.QGroupBox):
     def show_snapshot(self, snapshot: DeviceSnapshot) -> None:
         state = snapshot.state
         status = "error" if state.error else ("moving" if state.moving else "holding")
-        self.status_label.setText(status)
+        # the connection stays in view: which arm, which backend, and what it does now
+        self.status_label.setText(f"connected — {self._description} · {status}" if self._description else status)
         latency = snapshot.command_latency_ms
         text = "–" if latency is None else f"{latency:.1f} ms per call"
         if self._capture_to_command_ms is not None:

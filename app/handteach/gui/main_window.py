@@ -58,6 +58,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self._device_status = "disconnected"
         self._last_frame_s = 0.0
         self._q_rad: np.ndarray | None = None
+        self._stopping_trackers: list[TrackingWorker] = []   # stopped, joined at close
+        self._after_detach: list[tuple[str, str] | None] = []  # connect (backend, robot) or disconnect (None)
+        self._banner_source = False    # the banner shows a source error (a working source clears it)
 
         # -- widgets -------------------------------------------------------------------------
         self.mode_indicator = ModeIndicator()
@@ -153,6 +156,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.control_worker.status_changed.connect(self._on_control_status)
         self.control_worker.message.connect(self._on_control_message)
         self.control_worker.calibration_changed.connect(self._on_calibration_changed)
+        self.control_worker.mapping_changed.connect(self._on_worker_mapping)
+        self.control_worker.device_detached.connect(self._on_device_detached)
         self.mapping_combo.currentIndexChanged.connect(self._on_mapping_chosen)
         if self.settings.calibration:
             self.control_worker.request_calibration.emit(self.settings.calibration)
@@ -164,6 +169,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.teach_controls.install_shortcuts(self)
         self.stop_button.clicked.connect(self.stop)
         self.device_panel.stop_requested.connect(self.stop)
+        self.demos_panel.stop_requested.connect(self.stop)
         self.device_panel.connect_requested.connect(self.connect_device)
         self.device_panel.disconnect_requested.connect(self.disconnect_device)
         self.source_panel.start_requested.connect(self.start_source)
@@ -193,12 +199,31 @@ class MainWindow(QtWidgets.QMainWindow):
         self.backend, self.robot_name = backend, robot
         self.device_panel.select(backend, robot)
         self._device_status = "connecting"
-        self.device_worker.request_connect.emit(backend, robot, None)
+        if self.device_worker.device is not None:
+            # connecting replaces the device: the control loop lets go of the old one first
+            self._detach_then((backend, robot))
+        else:
+            self.device_worker.request_connect.emit(backend, robot, None)
 
     @QtCore.Slot()
     def disconnect_device(self) -> None:
+        self._detach_then(None)
+
+    def _detach_then(self, action: tuple[str, str] | None) -> None:
+        """The control worker lets go of the device (it says so), then the device worker acts:
+        no live command or playback step can reach a device that is being disconnected."""
+        self._after_detach.append(action)
         self.control_worker.request_device.emit(None)
-        self.device_worker.request_disconnect.emit()
+
+    @QtCore.Slot()
+    def _on_device_detached(self) -> None:
+        if not self._after_detach:
+            return   # a detach of the worker's own (the device went away)
+        action = self._after_detach.pop(0)
+        if action is None:
+            self.device_worker.request_disconnect.emit()
+        else:
+            self.device_worker.request_connect.emit(action[0], action[1], None)
 
     @QtCore.Slot(object, object, object)
     def _on_robot_ready(self, profile: object, meshes: object, scene: object) -> None:
@@ -211,7 +236,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.device_panel.set_connected(connected, description)
         if connected:
             self._device_status = "connected"
-            self._show_banner(None)
+            if not self._banner_source:
+                self._show_banner(None)
             device = self.device_worker.device
             self.control_worker.request_device.emit(device)
             self.device_worker.request_home.emit(2.0)
@@ -253,6 +279,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.active_source_spec = spec     # what "auto" resolved to, once it has
         self.source_panel.set_spec(spec)
         self.source_panel.set_running(True)
+        self.source_panel.show_active(spec)
         self.camera_view.set_message(f"opening {spec}…")
         worker = TrackingWorker(spec, sink=self.control_worker.submit_observation, loop_video=self.loop_videos)
         worker.frame_ready.connect(self._on_frame)
@@ -267,7 +294,10 @@ class MainWindow(QtWidgets.QMainWindow):
     def stop_source(self) -> None:
         worker, self.tracking_worker = self.tracking_worker, None
         if worker is not None:
+            # asynchronous: a camera that is slow to let go never stalls the window; from now
+            # on the old worker feeds nothing, and close joins it
             worker.stop()
+            self._stopping_trackers = [t for t in self._stopping_trackers if t.running] + [worker]
             self.control_worker.submit_observation(None, time.monotonic())
             self.camera_view.set_message("tracking stopped")
         self.source_panel.set_running(False)
@@ -279,14 +309,17 @@ class MainWindow(QtWidgets.QMainWindow):
             return  # a late frame of a source that was just stopped
         self._fps = frame.fps
         self._last_frame_s = time.monotonic()
+        if self._banner_source:
+            self._show_banner(None)   # the new source works: the old source's error is history
         self.camera_view.set_frame(frame.image, frame.observation)  # type: ignore[arg-type]
         self._update_overlay()
 
     @QtCore.Slot(str)
     def _on_source_error(self, text: str) -> None:
-        self.camera_view.set_message(f"{text}\n\nChoose another source on the right, or the demo hand.")
-        self._show_banner(f"hand source: {text}")
+        if self.tracking_worker is None or self.sender() is not self.tracking_worker:
+            return   # a source that was already replaced: its error is not the running one's
         self.stop_source()
+        self._show_banner(f"hand source: {text}", source=True)
         self.camera_view.set_message(f"{text}\n\nChoose another source on the right, or the demo hand.")
 
     @QtCore.Slot(str, str)
@@ -296,10 +329,14 @@ class MainWindow(QtWidgets.QMainWindow):
             return
         self.active_source_spec = spec
         self.control_worker.request_source_name.emit(spec)
+        # the default source stood in for a missing camera: the panel says so while it runs
+        self.source_panel.show_active(spec, "no camera found" if spec == "demo" else "")
         self.statusBar().showMessage(note, 15000)
 
     @QtCore.Slot(str)
     def _on_source_ended(self, text: str) -> None:
+        if self.tracking_worker is None or self.sender() is not self.tracking_worker:
+            return
         self.stop_source()
         self.camera_view.set_message(text)
 
@@ -366,7 +403,8 @@ class MainWindow(QtWidgets.QMainWindow):
         fresh = time.monotonic() - self._last_frame_s < 1.0
         tracking_ok = self._control.hand_found and self.tracking_worker is not None and fresh
         self.mode_indicator.set_state(IndicatorState(self._teach_state, self._control.control_active,
-                                                     self._control.mapping, tracking_ok, self._device_status))
+                                                     self._control.mapping, tracking_ok, self._device_status,
+                                                     self._control.paused, self._control.suspended))
 
     # -- calibration -----------------------------------------------------------------------
     def _calibration_text(self) -> str:
@@ -379,6 +417,17 @@ class MainWindow(QtWidgets.QMainWindow):
         self.settings.mapping = name
         self._control = ControlStatus(self._control.hand_found, False, name)
         self.control_worker.request_mapping.emit(name)
+        self._refresh_indicator()
+
+    @QtCore.Slot(str)
+    def _on_worker_mapping(self, name: str) -> None:
+        """The control worker chose another mapping (the Panda cannot use the joint one)."""
+        index = self.mapping_combo.findData(name)
+        if index >= 0 and index != self.mapping_combo.currentIndex():
+            self.mapping_combo.blockSignals(True)
+            self.mapping_combo.setCurrentIndex(index)
+            self.mapping_combo.blockSignals(False)
+        self.settings.mapping = name
         self._refresh_indicator()
 
     @QtCore.Slot(str, str)
@@ -408,6 +457,8 @@ class MainWindow(QtWidgets.QMainWindow):
         wizard.source_requested.connect(self._on_wizard_source)
         wizard.finished.connect(self._on_wizard_closed)
         self.wizard = wizard
+        # the hand in the camera is calibrating, not teaching: the arm stays still meanwhile
+        self.control_worker.request_live_enabled.emit(False)
         wizard.show()
 
     @QtCore.Slot(str)
@@ -425,9 +476,11 @@ class MainWindow(QtWidgets.QMainWindow):
     @QtCore.Slot(int)
     def _on_wizard_closed(self, _result: int) -> None:
         self.wizard = None
+        self.control_worker.request_live_enabled.emit(True)   # armed once the hand re-takes the pose
 
     # -- banner, screenshot, close ------------------------------------------------------------
-    def _show_banner(self, text: str | None) -> None:
+    def _show_banner(self, text: str | None, source: bool = False) -> None:
+        self._banner_source = bool(text) and source
         self.banner.setText(text or "")
         self.banner.setVisible(bool(text))
 
@@ -464,6 +517,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.stop_source()
         self.control_worker.shutdown()
         self.device_worker.shutdown()
+        for tracker in self._stopping_trackers:
+            tracker.join(5.0)
+        self._stopping_trackers = []
 
     def closeEvent(self, event: QtGui.QCloseEvent) -> None:
         self.shutdown()

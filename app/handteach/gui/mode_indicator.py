@@ -23,6 +23,8 @@ class IndicatorState:
     mapping: str = "joint"           # joint | cartesian
     tracking_ok: bool = False
     device: str = "disconnected"     # connected | moving | stopped | error | disconnected
+    control_paused: bool = False     # STOP (or a playback's end): the hand must leave the pose and re-take it
+    control_suspended: bool = False  # the calibration wizard is open: the hand does not drive the arm
 
 
 class _Tile(QtWidgets.QLabel):
@@ -34,13 +36,15 @@ class _Tile(QtWidgets.QLabel):
         self.setSizePolicy(QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed)
         self.value = ""
         self.color = ""
+        self.hint = ""
 
-    def show_value(self, value: str, color: str) -> None:
-        if (value, color) == (self.value, self.color):
+    def show_value(self, value: str, color: str, hint: str = "") -> None:
+        if (value, color, hint) == (self.value, self.color, self.hint):
             return
-        self.value, self.color = value, color
+        self.value, self.color, self.hint = value, color, hint
+        hint_html = f"<div style='font-size:11pt; font-weight:bold'>{hint}</div>" if hint else ""
         self.setText(f"<div style='font-size:11pt'>{self.caption}</div>"
-                     f"<div style='font-size:22pt; font-weight:bold'>{value}</div>")
+                     f"<div style='font-size:22pt; font-weight:bold'>{value}</div>{hint_html}")
         self.setStyleSheet(f"QLabel {{ background: {color}; color: white; border-radius: 8px; padding: 4px; }}")
 
 
@@ -70,7 +74,15 @@ class ModeIndicator(QtWidgets.QWidget):
             return
         self._state = state
         self.teach.show_value(state.teach.upper(), TEACH_COLORS.get(state.teach, GREY))
-        self.control.show_value("ACTIVE" if state.control_active else "OFF", GREEN if state.control_active else GREY)
+        if state.control_suspended:
+            self.control.show_value("OFF", GREY, "calibrating")
+        elif state.control_active:
+            self.control.show_value("ACTIVE", GREEN)
+        elif state.control_paused:
+            # after STOP the hand is still in the pose: say what re-arms the arm
+            self.control.show_value("PAUSED", AMBER, "lower the hand, then re-take the pose")
+        else:
+            self.control.show_value("OFF", GREY)
         self.mapping.show_value(state.mapping.upper(), PURPLE if state.mapping == "cartesian" else GREY)
         self.tracking.show_value("OK" if state.tracking_ok else "LOST", GREEN if state.tracking_ok else AMBER)
         self.device.show_value(state.device.upper(), DEVICE_COLORS.get(state.device, GREY))

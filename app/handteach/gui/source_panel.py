@@ -25,6 +25,10 @@ class SourcePanel(QtWidgets.QGroupBox):
         self.browse_button = QtWidgets.QPushButton("Browse…")
         self.start_button = QtWidgets.QPushButton("Start tracking")
         self.stop_button = QtWidgets.QPushButton("Stop tracking")
+        # what runs now: "auto" names the source it resolved to (a camera, or the demo hand)
+        self.active_label = QtWidgets.QLabel("")
+        self.active_label.setWordWrap(True)
+        self.active_label.setStyleSheet("font-weight: bold;")
         for button in (self.browse_button, self.start_button, self.stop_button):
             button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
         layout.addWidget(self.combo, 0, 0, 1, 2)
@@ -32,6 +36,7 @@ class SourcePanel(QtWidgets.QGroupBox):
         layout.addWidget(self.browse_button, 1, 1)
         layout.addWidget(self.start_button, 2, 0)
         layout.addWidget(self.stop_button, 2, 1)
+        layout.addWidget(self.active_label, 3, 0, 1, 2)
         self.combo.currentIndexChanged.connect(self._update)
         self.browse_button.clicked.connect(self._browse)
         self.start_button.clicked.connect(self._start)
@@ -56,6 +61,24 @@ class SourcePanel(QtWidgets.QGroupBox):
         self.start_button.setEnabled(not running)
         self.stop_button.setEnabled(running)
         self.combo.setEnabled(not running)
+        if not running:
+            self.active_label.setText("")
+
+    def show_active(self, spec: str, note: str = "") -> None:
+        """The source that runs (``auto`` until it has resolved), with the reason where there is one."""
+        if spec == "auto":
+            text = "running: looking for webcam 0…"
+        elif spec == "demo":
+            text = "running: the demo hand"
+        elif spec.startswith("webcam:"):
+            text = f"running: webcam {spec.split(':', 1)[1]}"
+        else:
+            text = f"running: {spec.replace(chr(92), '/').rsplit('/', 1)[-1]}"
+        self.active_label.setText(f"{text} ({note})" if note else text)
+
+    @property
+    def active_text(self) -> str:
+        return self.active_label.text()
 
     def _update(self) -> None:
         video = self.combo.currentData() == "video"

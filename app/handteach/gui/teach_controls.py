@@ -7,10 +7,31 @@ typed into keeps its letters (Qt lets it claim them first), but Esc still stops.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from PySide6 import QtCore, QtGui, QtWidgets
 
 _BUTTON_CSS = ("QPushButton {{ font-size: 15pt; font-weight: bold; padding: 8px 14px; {extra} }}"
                " QPushButton:disabled {{ color: #a0a0a0; }}")
+
+
+def install_stop_keys(dialog: QtWidgets.QDialog, on_stop: Callable[[], None]) -> list[QtGui.QShortcut]:
+    """Space and Esc stop the arm inside a modal dialog too (a modal dialog shadows the main
+    window's shortcuts); Esc then closes the dialog as it always would. A text field there
+    keeps its spaces (Qt lets it claim printable keys first)."""
+
+    def escape() -> None:
+        on_stop()
+        dialog.reject()
+
+    shortcuts = []
+    for key, slot in (("Space", on_stop), ("Esc", escape)):
+        shortcut = QtGui.QShortcut(QtGui.QKeySequence(key), dialog)
+        shortcut.setContext(QtCore.Qt.ShortcutContext.WindowShortcut)
+        shortcut.setAutoRepeat(False)
+        shortcut.activated.connect(slot)
+        shortcuts.append(shortcut)
+    return shortcuts
 
 
 class TeachControls(QtWidgets.QWidget):
@@ -45,7 +66,9 @@ class TeachControls(QtWidgets.QWidget):
         self.set_state("Idle", can_play=False, loop=False)
 
     def install_shortcuts(self, window: QtWidgets.QWidget) -> list[QtGui.QShortcut]:
-        """R, P, L, Space, Esc on the whole window (every child widget)."""
+        """R, P, L on the whole window (every child widget); Space and Esc (stop) in every window
+        of the application, the calibration wizard included (modal dialogs shadow them: those
+        install their own, see :func:`install_stop_keys`)."""
         actions = {
             "R": self.record_requested.emit,
             "P": self.play_requested.emit,
@@ -53,9 +76,11 @@ class TeachControls(QtWidgets.QWidget):
             "Space": self.stop_requested.emit,
             "Esc": self.stop_requested.emit,
         }
+        app_wide = {"Space", "Esc"}
         for key, slot in actions.items():
             shortcut = QtGui.QShortcut(QtGui.QKeySequence(key), window)
-            shortcut.setContext(QtCore.Qt.ShortcutContext.WindowShortcut)
+            shortcut.setContext(QtCore.Qt.ShortcutContext.ApplicationShortcut if key in app_wide
+                                else QtCore.Qt.ShortcutContext.WindowShortcut)
             shortcut.setAutoRepeat(False)   # a held key must not toggle recording on and off
             shortcut.activated.connect(slot)
             self._shortcuts.append(shortcut)

@@ -330,14 +330,23 @@ class TrackingWorker(QtCore.QObject):
         self._thread = threading.Thread(target=self._run, name="handteach-source", daemon=True)
         self._thread.start()
 
-    def stop(self, timeout_s: float = 5.0) -> bool:
-        """Ask the threads to end and wait for them (a camera read ends within a frame)."""
+    def stop(self) -> None:
+        """Ask the threads to end and return at once (the GUI thread never waits on a camera);
+        from now on no observation reaches ``sink``. :meth:`join` waits for the end."""
         self._stop.set()
-        thread, self._thread = self._thread, None
+
+    def join(self, timeout_s: float = 5.0) -> bool:
+        """Stop and wait for the threads (shutdown): True once they have ended."""
+        self._stop.set()
+        thread = self._thread
         if thread is None:
             return True
         thread.join(timeout_s)
         return not thread.is_alive()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
 
     @property
     def running(self) -> bool:
@@ -348,12 +357,18 @@ class TrackingWorker(QtCore.QObject):
         from handteach.tracking.sources import open_source
 
         try:
+            if self._stop.is_set():
+                return
             if self.spec == AUTO_SOURCE:
                 source = self._open_auto_source()
             else:
                 source = open_source(self.spec, paced=True, **self._source_options(self.spec))
         except Exception as exc:  # camera missing, file unreadable
-            self.error.emit(str(exc))
+            if not self._stop.is_set():
+                self.error.emit(str(exc))
+            return
+        if self._stop.is_set():   # stopped while the camera opened
+            source.close()
             return
         tracker = TrackerThread(source, on_result=self._on_result)
         try:
@@ -394,6 +409,8 @@ class TrackingWorker(QtCore.QObject):
         """On the tracking thread: feed the control loop, then (throttled) the camera view."""
         from handteach.gui.camera_view import bgr_to_qimage
 
+        if self._stop.is_set():
+            return   # a stopped source must never feed the control loop beside its successor
         frame = result.frame  # type: ignore[attr-defined]
         observation = result.observation  # type: ignore[attr-defined]
         if self._sink is not None:
@@ -423,6 +440,8 @@ class ControlStatus:
     ghost_q_rad: FloatArray | None = None                   # the commanded target's joints
     grasp_center_m: FloatArray | None = None                # recommended grasp (Cartesian mode), base frame
     capture_to_command_ms: float | None = None              # last live command, frame capture → arm
+    paused: bool = False       # disarmed (STOP, a playback's end, a new source...): the hand must re-take the pose
+    suspended: bool = False    # live control is off while the calibration wizard is open
 
 
 class ControlWorker(QtCore.QObject):
@@ -449,6 +468,9 @@ class ControlWorker(QtCore.QObject):
     request_mapping = QtCore.Signal(str)           # joint | cartesian
     request_calibration = QtCore.Signal(object)    # CalibrationProfile, a profile name, or None (defaults)
     calibration_changed = QtCore.Signal(str, str)  # name ("" = defaults), error ("" = none)
+    mapping_changed = QtCore.Signal(str)           # the worker chose another mapping (e.g. the Panda: cartesian)
+    device_detached = QtCore.Signal()              # answer to request_device(None): no more commands go out
+    request_live_enabled = QtCore.Signal(bool)     # False: live control off (the calibration wizard is open)
     _observation_waiting = QtCore.Signal()
 
     def __init__(self, robot: str = "px100", library_dir: object = None, mapping: str = "joint",
@@ -469,6 +491,9 @@ class ControlWorker(QtCore.QObject):
         self._last_status: ControlStatus | None = None
         self._hand_found = False
         self._control_active = False
+        self._paused = False
+        self._suspended = False
+        self._was_playing = False
         self._commanded_q: FloatArray | None = None
         self._last_teach_state: object = None
         self._latency_ms: float | None = None
@@ -492,6 +517,7 @@ class ControlWorker(QtCore.QObject):
         self.request_source_name.connect(self._set_source_name)
         self.request_mapping.connect(self._set_mapping)
         self.request_calibration.connect(self._set_calibration)
+        self.request_live_enabled.connect(self._set_live_enabled)
         self._observation_waiting.connect(self._drain_observation)
         self._thread.start()
 
@@ -558,6 +584,9 @@ class ControlWorker(QtCore.QObject):
         if teach is not None:
             teach.shutdown()  # type: ignore[attr-defined]
             teach.wait_playback(2.0)  # type: ignore[attr-defined]
+            # a recording ended by the close must reach the disk whole (bounded: a dead disk
+            # must not keep the window open for ever)
+            teach.wait_recorder_closed(3.0)  # type: ignore[attr-defined]
         self._device = None
 
     def _on_teach_snapshot(self, snapshot: object) -> None:
@@ -583,6 +612,24 @@ class ControlWorker(QtCore.QObject):
     @QtCore.Slot(str)
     def _set_source_name(self, name: str) -> None:
         self._source_name = name
+        self._disarm()   # a new hand (or camera) must take the activation pose before it drives the arm
+
+    def _disarm(self) -> None:
+        """Hold the arm and keep it still until the hand leaves the activation pose and takes it again."""
+        live = self._live
+        if live is not None:
+            try:
+                live.disarm()  # type: ignore[attr-defined]
+            except Exception as exc:
+                self.message.emit("error", f"live control: {exc}")
+        self._control_active = False
+        self._paused = live is not None and not bool(getattr(live, "armed", True))
+        self._publish_status(None)
+
+    @QtCore.Slot(bool)
+    def _set_live_enabled(self, enabled: bool) -> None:
+        self._suspended = not enabled
+        self._disarm()
 
     @QtCore.Slot(str)
     def _set_mapping(self, name: str) -> None:
@@ -618,8 +665,7 @@ class ControlWorker(QtCore.QObject):
             except Exception:
                 pass
         self._live = self._make_live_control(self._device) if self._device is not None else None
-        self._control_active = False
-        self._publish_status(None)
+        self._disarm()   # the new loop must not head for a hand that was already in the pose
 
     @QtCore.Slot(object)
     def _set_device(self, device: object) -> None:
@@ -629,10 +675,20 @@ class ControlWorker(QtCore.QObject):
         if teach is None:
             return
         if device is None:
+            live = self._live
+            self._live = None
+            if live is not None:
+                try:
+                    live.hold()  # type: ignore[attr-defined]
+                except Exception:
+                    pass  # the device may already be gone; nothing more is sent to it
             teach.shutdown()  # type: ignore[attr-defined]
+            teach.wait_playback(2.0)  # type: ignore[attr-defined]
             teach.player = None  # type: ignore[attr-defined]
             self._device = None
-            self._live = None
+            self._control_active = False
+            self._publish_status(None)
+            self.device_detached.emit()   # the device worker may disconnect it now
             return
         assert isinstance(device, Device)
         self._device = device
@@ -640,6 +696,7 @@ class ControlWorker(QtCore.QObject):
         teach.player = Player(device)  # type: ignore[attr-defined]
         self._model = None
         self._live = self._make_live_control(device)
+        self._disarm()
 
     def _make_live_control(self, device: Device) -> object:
         """The live loop for this arm, or None where no mapping fits it (said in a message)."""
@@ -661,11 +718,13 @@ class ControlWorker(QtCore.QObject):
 
         profile = device.profile
         if self.mapping_name == "joint":
-            if profile.dof != 4:
-                self.message.emit("info", f"the joint (Seed-B) mapping drives a 4-joint arm like the PX100; "
-                                          f"{profile.display_name} needs the Cartesian mapping")
-                return None
-            return SeedBMapping(self.seed_b_config, profile)
+            if profile.dof == 4:
+                return SeedBMapping(self.seed_b_config, profile)
+            # the Seed-B gestures drive a 4-joint arm only: any other arm gets the Cartesian mapping
+            self.mapping_name = "cartesian"
+            self.mapping_changed.emit("cartesian")
+            self.message.emit("info", f"the joint (Seed-B) mapping drives a 4-joint arm like the PX100; "
+                                      f"switched to the Cartesian mapping for the {profile.display_name}")
         if self.mapping_name == "cartesian":
             try:
                 from handteach.core.retarget.mapping import CartesianMapping
@@ -696,8 +755,11 @@ class ControlWorker(QtCore.QObject):
         if teach is None:
             return
         live = self._live
-        if live is not None and key.lower() in ("p", "stop", "space", "esc"):
-            # the hand lets go of the arm before a playback or a stop takes it
+        if key.lower() in ("stop", "space", "esc"):
+            # STOP, whatever the teach state: the arm stays still until the hand re-takes the pose
+            self._disarm()
+        elif live is not None and key.lower() == "p":
+            # the hand lets go of the arm before a playback takes it
             try:
                 live.hold()  # type: ignore[attr-defined]
             except Exception:
@@ -798,15 +860,24 @@ class ControlWorker(QtCore.QObject):
         if recommendation is not None and self._control_active:
             grasp = np.asarray(recommendation.candidate.center_m, dtype=float)
         return ControlStatus(self._hand_found, self._control_active, self.mapping_name, ghost, q, grasp,
-                             self._latency_ms)
+                             self._latency_ms, self._paused, self._suspended)
+
     def _live_step(self, observation: HandObservation | None) -> dict[str, FloatArray] | None:
         """Map the hand onto the arm and send the command; the ghost of what was commanded."""
         from handteach.core.teach import TeachState
 
         live = self._live
         teach = self._teach
-        if live is None or (teach is not None and teach.state is TeachState.PLAYING):  # type: ignore[attr-defined]
+        playing = teach is not None and teach.state is TeachState.PLAYING  # type: ignore[attr-defined]
+        if playing:
+            self._was_playing = True
+        elif self._was_playing:
+            # a playback stopped or ended: the hand, still in the pose, must not snatch the arm
+            self._was_playing = False
+            self._disarm()
+        if live is None or playing or self._suspended:
             self._control_active = False
+            self._paused = live is not None and self._suspended
             return None
         self._commanded_q = None
         try:
@@ -816,6 +887,7 @@ class ControlWorker(QtCore.QObject):
             self._control_active = False
             return None
         self._control_active = result.status == "sent"
+        self._paused = result.status == "disarmed"
         if self._commanded_q is None:
             return None
         return self._ghost_poses(self._commanded_q)
@@ -855,8 +927,10 @@ class ControlWorker(QtCore.QObject):
     def _publish_status(self, ghost: dict[str, FloatArray] | None) -> None:
         now = time.monotonic()
         status = self._status(ghost)
-        changed = self._last_status is None or (status.hand_found, status.control_active) != (
-            self._last_status.hand_found, self._last_status.control_active)
+        changed = self._last_status is None or (
+            status.hand_found, status.control_active, status.paused, status.suspended, status.mapping) != (
+            self._last_status.hand_found, self._last_status.control_active, self._last_status.paused,
+            self._last_status.suspended, self._last_status.mapping)
         if changed or now - self._last_status_s >= self._status_interval_s:
             self._last_status_s = now
             self._last_status = status
