@@ -9,14 +9,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from handteach.core.kinematics import RobotModel
+from handteach.core.kinematics import RobotModel, pitch_of
 
 FloatArray = NDArray[np.float64]
-
-
-def _pitch_of(R: FloatArray) -> float:
-    """Downward pitch of the tool's x axis [rad]: 0 horizontal, +pi/2 pointing down."""
-    return float(np.arctan2(-R[2, 0], np.hypot(R[0, 0], R[1, 0])))
 
 
 def solve_ik(
@@ -42,7 +37,7 @@ def solve_ik(
             x = T[:3, 0]
             axis = np.cross(np.array([0.0, 0.0, 1.0]), x)
             axis = axis / (np.linalg.norm(axis) + 1e-12)
-            residual.append(np.array([0.1 * (pitch_rad - _pitch_of(T[:3, :3]))]))
+            residual.append(np.array([0.1 * (pitch_rad - pitch_of(T[:3, :3]))]))
             rows.append(0.1 * (axis @ J[3:])[None, :])
         r = np.concatenate(residual)
         A = np.vstack(rows)

@@ -16,6 +16,12 @@ from handteach.core.robot_profile import RobotProfile
 FloatArray = NDArray[np.float64]
 
 
+def pitch_of(R_tool_to_base: FloatArray, axis: int = 0) -> float:
+    """Downward pitch of a tool axis [rad]: 0 horizontal, +pi/2 pointing down."""
+    x = R_tool_to_base[:, axis]
+    return float(np.arctan2(-x[2], np.hypot(x[0], x[1])))
+
+
 class RobotModel:
     """Forward kinematics, frame Jacobians and limits of one arm."""
 

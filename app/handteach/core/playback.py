@@ -192,8 +192,7 @@ class Player:
     def gripper_travel_s(self) -> float:
         if self.options.gripper_settle_s is not None:
             return self.options.gripper_settle_s
-        g = self.device.profile.gripper
-        return (g.open_width_m - g.closed_width_m) / g.width_per_joint / g.speed_m_s + 0.2
+        return self.device.profile.gripper.travel_time_s()
 
     def play(
         self,

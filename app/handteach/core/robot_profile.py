@@ -33,6 +33,10 @@ class GripperProfile:
     force_n: float
     speed_m_s: float
 
+    def travel_time_s(self) -> float:
+        """Time for a full open ↔ close stroke at the gripper's speed, plus a settling margin."""
+        return (self.open_width_m - self.closed_width_m) / self.width_per_joint / self.speed_m_s + 0.2
+
     def joint_value(self, width_m: float) -> float:
         return float(np.clip(width_m, self.closed_width_m, self.open_width_m)) / self.width_per_joint
 

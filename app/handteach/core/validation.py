@@ -25,6 +25,7 @@ import numpy as np
 
 from handteach.core.demo_store import DemoLibrary, read_demonstration
 from handteach.core.demonstration import DemoInfo, Demonstration
+from handteach.core.kinematics import pitch_of
 from handteach.core.playback import PlaybackEvent, PlaybackOptions, Player, waypoint_indices
 from handteach.core.robot_profile import RobotProfile, load_profile
 from handteach.core.scene import Scene, load_scene
@@ -142,11 +143,6 @@ class ValidationResult:
 
 
 # -- (a) the demonstration ---------------------------------------------------------------------
-def _pitch_rad(T: FloatArray) -> float:
-    """Downward pitch of the tool's x axis: 0 horizontal, +pi/2 straight down."""
-    return float(np.arctan2(-T[2, 0], np.hypot(T[0, 0], T[1, 0])))
-
-
 def pick_and_place_targets(profile: RobotProfile, scene: Scene) -> list[Any]:
     """The joint poses the demo hand acts out (JointTargets of handteach.tracking.demo_hand).
 
@@ -185,13 +181,13 @@ def pick_and_place_targets(profile: RobotProfile, scene: Scene) -> list[Any]:
     q_pre = reach(toward_base(cube_m, 0.03, 0.05), q_seed)
     q_grasp = reach(cube_m, q_pre)
     q_lift = reach(cube_m + [0, 0, 0.06], q_grasp)
-    grasp_pitch = _pitch_rad(model.frame_pose(q_grasp))
+    grasp_pitch = pitch_of(model.frame_pose(q_grasp)[:3, :3])
     # release point: iterate, since the pitch (hence the tilt) depends on where the tool is
     clearance_m = 0.002
     release_m = goal_m + np.array([0.0, 0.0, h + clearance_m])
     q_place = reach(release_m, q_lift)
     for _ in range(5):
-        tilt = _pitch_rad(model.frame_pose(q_place)) - grasp_pitch
+        tilt = pitch_of(model.frame_pose(q_place)[:3, :3]) - grasp_pitch
         shift = h * (1.0 - np.cos(tilt) + np.sin(tilt))
         height = h * (np.cos(tilt) + np.sin(tilt)) + clearance_m   # lowest edge just above the table
         release_m = goal_m + shift * radial + np.array([0.0, 0.0, height])

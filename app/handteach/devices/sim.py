@@ -354,7 +354,7 @@ class SimDevice(Device):
         with self._lock:
             self._gripper_target_value = g.joint_value(width)
         if blocking:
-            travel_s = (g.open_width_m - g.closed_width_m) / g.width_per_joint / g.speed_m_s + 0.2
+            travel_s = g.travel_time_s()
             if self.realtime:
                 time.sleep(travel_s)
             else:

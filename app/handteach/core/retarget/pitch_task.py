@@ -11,16 +11,11 @@ import math
 
 import numpy as np
 
+from handteach.core.kinematics import pitch_of
 from handteach.core.retarget.state import KinematicState
 from handteach.core.retarget.task import FloatArray, Task
 
 _Z = np.array([0.0, 0.0, 1.0])
-
-
-def pitch_of(R_tool_to_base: FloatArray, axis: int = 0) -> float:
-    """Downward pitch of a tool axis [rad]: 0 horizontal, +pi/2 pointing down."""
-    x = R_tool_to_base[:, axis]
-    return float(np.arctan2(-x[2], np.hypot(x[0], x[1])))
 
 
 class ToolPitchTask(Task):
