@@ -248,11 +248,7 @@ def calibrations_dir() -> Path:
 
 
 def seed_b_to_json(c: SeedBConfig) -> dict[str, Any]:
-    return {"image_size": list(c.image_size), "center_x_px": list(c.center_x_px), "waist_rad": list(c.waist_rad),
-            "prof_px": list(c.prof_px), "shoulder_rad": list(c.shoulder_rad), "center_y_px": list(c.center_y_px),
-            "elbow_rad": list(c.elbow_rad), "wrist_angle_rad": c.wrist_angle_rad,
-            "pinch_threshold_px": c.pinch_threshold_px, "pinch_hysteresis": c.pinch_hysteresis,
-            "pinch_threshold_ratio": c.pinch_threshold_ratio}
+    return dict(c.to_json())
 
 
 def _config_from_json(raw: dict[str, Any]) -> SeedBConfig:

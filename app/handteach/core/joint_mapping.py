@@ -49,6 +49,15 @@ class SeedBConfig:
     # then the pixel threshold is ignored and the decision holds at any distance.
     pinch_threshold_ratio: float | None = None
 
+    def to_json(self) -> dict[str, object]:
+        """The ranges as a JSON object (recordings keep the mapping they were made with)."""
+        return {"image_size": list(self.image_size), "center_x_px": list(self.center_x_px),
+                "waist_rad": list(self.waist_rad), "prof_px": list(self.prof_px),
+                "shoulder_rad": list(self.shoulder_rad), "center_y_px": list(self.center_y_px),
+                "elbow_rad": list(self.elbow_rad), "wrist_angle_rad": self.wrist_angle_rad,
+                "pinch_threshold_px": self.pinch_threshold_px, "pinch_hysteresis": self.pinch_hysteresis,
+                "pinch_threshold_ratio": self.pinch_threshold_ratio}
+
     def scaled_to(self, image_size: tuple[int, int]) -> SeedBConfig:
         """The same ranges for another resolution: x by width, y by height, lengths by width
         (a camera keeps its horizontal field of view across its modes)."""

@@ -223,14 +223,8 @@ def record_demonstration(profile: RobotProfile, scene: Scene, folder: Path, fps:
     library = DemoLibrary(folder)
 
     def make_info() -> DemoInfo:
-        c = mapping.config
         return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source="demo",
-                        mapping={"name": mapping.name, "image_size": list(c.image_size),
-                                 "center_x_px": list(c.center_x_px), "waist_rad": list(c.waist_rad),
-                                 "prof_px": list(c.prof_px), "shoulder_rad": list(c.shoulder_rad),
-                                 "center_y_px": list(c.center_y_px), "elbow_rad": list(c.elbow_rad),
-                                 "wrist_angle_rad": c.wrist_angle_rad,
-                                 "pinch_threshold_px": c.pinch_threshold_px})
+                        mapping={"name": mapping.name, **mapping.config.to_json()})
 
     teach = TeachMachine(make_info, lambda info, on_error: library.create_writer(info, stem, on_error=on_error))
     live_arm = SimDevice(profile, scene=scene)
