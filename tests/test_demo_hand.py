@@ -88,7 +88,13 @@ def test_default_targets_reach_the_seed_b_cube_and_destination():
     grasps = [t for t in targets if t.gripper_closed]
     assert model.frame_position(np.asarray(grasps[0].q_rad)) == pytest.approx(scene.get("cube").position_m, abs=1e-3)
     place = np.asarray(grasps[-1].q_rad)
-    assert model.frame_position(place)[:2] == pytest.approx(scene.target.position_m[:2], abs=1e-3)
+    # released just outward of the target, on the line from the base through it: the tilted cube
+    # tips back towards the base as it lands (the validation shows where it comes to rest)
+    target_xy = np.asarray(scene.target.position_m[:2])
+    offset = model.frame_position(place)[:2] - target_xy
+    radial = target_xy / np.linalg.norm(target_xy)
+    assert 0.0 < offset @ radial < 0.5 * scene.get("cube").size_m[0]
+    assert abs(offset @ np.array([-radial[1], radial[0]])) < 1e-3
 
 
 def test_demo_hand_does_the_pick_and_place_through_the_live_pipeline():

@@ -19,7 +19,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +29,9 @@ from handteach.core.kinematics import pitch_of
 from handteach.core.playback import PlaybackEvent, PlaybackOptions, Player, waypoint_indices
 from handteach.core.robot_profile import RobotProfile, load_profile
 from handteach.core.scene import Scene, load_scene
+
+if TYPE_CHECKING:
+    from handteach.tracking.demo_hand import JointTarget
 
 FloatArray = np.ndarray
 OUTCOMES = ("success", "not_picked", "dropped", "outside_target")
@@ -143,7 +146,7 @@ class ValidationResult:
 
 
 # -- (a) the demonstration ---------------------------------------------------------------------
-def pick_and_place_targets(profile: RobotProfile, scene: Scene) -> list[Any]:
+def pick_and_place_targets(profile: RobotProfile, scene: Scene) -> list[JointTarget]:
     """The joint poses the demo hand acts out (JointTargets of handteach.tracking.demo_hand).
 
     The Seed-B wrist is fixed, so the tool's pitch follows from the position: about 13° at
@@ -192,8 +195,7 @@ def pick_and_place_targets(profile: RobotProfile, scene: Scene) -> list[Any]:
         height = h * (np.cos(tilt) + np.sin(tilt)) + clearance_m   # lowest edge just above the table
         release_m = goal_m + shift * radial + np.array([0.0, 0.0, height])
         q_place = reach(release_m, q_place)
-    q_above = reach(release_m + [0, 0, 0.07], q_place)
-    q_retreat = reach(release_m + [0, 0, 0.07], q_place)
+    q_above = reach(release_m + [0, 0, 0.07], q_place)   # carried in over the target; left straight up
     return [
         JointTarget(tuple(q_pre), False, 1.0, 1.5),      # reach the approach pose
         JointTarget(tuple(q_grasp), False, 1.5, 0.8),    # slide the open fingers around the cube
@@ -202,8 +204,8 @@ def pick_and_place_targets(profile: RobotProfile, scene: Scene) -> list[Any]:
         JointTarget(tuple(q_above), True, 1.8, 0.3),
         JointTarget(tuple(q_place), True, 1.0, 0.8),
         JointTarget(tuple(q_place), False, 0.4, 0.8),    # release
-        JointTarget(tuple(q_retreat), False, 1.0, 0.3),  # straight up, clear of the cube
-        JointTarget(tuple(q_retreat), False, 0.4, 0.8, active=False),  # fist: control off
+        JointTarget(tuple(q_above), False, 1.0, 0.3),    # straight up, clear of the cube
+        JointTarget(tuple(q_above), False, 0.4, 0.8, active=False),  # fist: control off
     ]
 
 

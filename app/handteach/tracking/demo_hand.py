@@ -249,45 +249,13 @@ def solve_wrist_fixed(model: object, target_position_m: FloatArray, q_start_rad:
 
 
 def seed_b_pick_and_place_targets() -> list[JointTarget]:
-    """Joint poses of a pick-and-place in the Seed-B scene (cube on the platform → destination)."""
-    from handteach.core.kinematics import RobotModel
+    """Joint poses of a pick-and-place in the Seed-B scene (cube on the platform → destination),
+    the same act the validation records."""
     from handteach.core.robot_profile import load_profile
     from handteach.core.scene import load_scene
+    from handteach.core.validation import pick_and_place_targets
 
-    profile = load_profile("px100")
-    model = RobotModel(profile)
-    scene = load_scene("seed_b")
-    cube = scene.get("cube")
-    target = scene.target
-    assert target is not None
-    cube_m = np.asarray(cube.position_m, dtype=float)
-    half_m = 0.5 * float(cube.size_m[2])
-    place_m = np.array([target.position_m[0], target.position_m[1], half_m + 0.003])
-
-    def toward_base(p: FloatArray, back_m: float, up_m: float) -> FloatArray:
-        radial = np.array([p[0], p[1], 0.0]) / np.hypot(p[0], p[1])
-        return p - back_m * radial + np.array([0.0, 0.0, up_m])
-
-    q = np.array([float(np.arctan2(cube_m[1], cube_m[0])), 0.0, 0.0, 0.0])
-    poses: list[FloatArray] = []
-    for position in (toward_base(cube_m, 0.03, 0.05), cube_m, cube_m + [0, 0, 0.06],
-                     place_m + [0, 0, 0.07], place_m, place_m + [0, 0, 0.07]):
-        q, error_m = solve_wrist_fixed(model, position, q)
-        if error_m > 1e-3:
-            raise RuntimeError(f"the Seed-B arm cannot reach {position} with its wrist fixed ({error_m:.3f} m off)")
-        poses.append(q)
-    pre, grasp, lift, above, place, retreat = poses
-    return [
-        JointTarget(tuple(pre), False, 1.0, 2.0),       # reach the approach pose from wherever the arm is
-        JointTarget(tuple(grasp), False, 1.5, 1.0),     # slide the open fingers around the cube
-        JointTarget(tuple(grasp), True, 0.4, 1.0),      # pinch: the gripper closes on the cube
-        JointTarget(tuple(lift), True, 1.2, 0.5),
-        JointTarget(tuple(above), True, 2.0, 0.5),
-        JointTarget(tuple(place), True, 1.2, 1.0),
-        JointTarget(tuple(place), False, 0.4, 1.0),     # release
-        JointTarget(tuple(retreat), False, 1.0, 0.5),
-        JointTarget(tuple(retreat), False, 0.5, 1.0, active=False),  # fist: control off
-    ]
+    return pick_and_place_targets(load_profile("px100"), load_scene("seed_b"))
 
 
 def default_demo_script(image_size: tuple[int, int] = (640, 480)) -> list[DemoKeyframe]:
