@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -98,12 +97,11 @@ def run(args: argparse.Namespace) -> int:
     # with --json, stdout carries only the summary; progress goes to stderr
     status_out = sys.stderr if args.json else sys.stdout
     print(f"{started.reason}", file=status_out, flush=True)
-    stop = threading.Event()
     wall_start = time.monotonic()
     tracker.start()
     try:
         next_report = wall_start + 0.5
-        while not stop.is_set():
+        while True:
             if tracker.finished.wait(0.02):
                 break
             controller.watchdog()

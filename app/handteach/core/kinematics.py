@@ -68,9 +68,6 @@ class RobotModel:
     def frame_names(self) -> list[str]:
         return [f.name for f in self.model.frames if f.type == pin.FrameType.BODY]
 
-    def has_frame(self, name: str) -> bool:
-        return bool(self.model.existFrame(name))
-
     # -- kinematics -----------------------------------------------------------------------
     def _pin_q(self, q: FloatArray) -> FloatArray:
         q_pin = np.empty(self.model.nq)

@@ -118,10 +118,6 @@ def spawn_thread(fn: Callable[[], None]) -> None:
     threading.Thread(target=fn, name="teach-playback", daemon=True).start()
 
 
-def spawn_inline(fn: Callable[[], None]) -> None:
-    fn()
-
-
 class TeachMachine:
     """IDLE / RECORDING / PLAYING. Thread-safe: keys, live-loop observers and the playback
     thread may call in from different threads."""

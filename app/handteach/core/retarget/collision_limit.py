@@ -302,14 +302,3 @@ class CollisionLimit:
             self.row_pairs.append(k)
             row_index += 1
         return G, h
-
-    def min_distance_m(self, state: KinematicState, include_inactive: bool = False) -> float:
-        d = self._compute_distances(state)
-        mask = np.ones(len(d), bool) if include_inactive else self._active
-        return float(np.min(d[mask])) if np.any(mask) else float("inf")
-
-    def closest_pair(self, state: KinematicState) -> tuple[PairInfo, float]:
-        d = self._compute_distances(state)
-        d = np.where(self._active, d, np.inf)
-        k = int(np.argmin(d))
-        return self.pairs[k], float(d[k])

@@ -93,17 +93,6 @@ class KinematicState:
         """Jacobian of a joint frame's origin (base-aligned axes)."""
         return self._from_pin_cols(pin.getJointJacobian(self.model, self.data, joint_id, _LWA))
 
-    def point_jacobian(self, joint_id: int, point_m: FloatArray) -> FloatArray:
-        """3 x dof linear Jacobian of a point [m, base frame] rigidly attached to a joint's body."""
-        J = self.joint_jacobian(joint_id)
-        r = point_m - self.data.oMi[joint_id].translation
-        # v_point = v_origin + w x r
-        Jv = J[:3].copy()
-        Jw = J[3:]
-        Jv[0] += Jw[1] * r[2] - Jw[2] * r[1]
-        Jv[1] += Jw[2] * r[0] - Jw[0] * r[2]
-        Jv[2] += Jw[0] * r[1] - Jw[1] * r[0]
-        return Jv
 
     def point_direction_row(self, joint_id: int, point_m: FloatArray, direction: FloatArray) -> FloatArray:
         """n^T J_point: the rate of a point's motion along a direction (1 x dof), in one product.
