@@ -136,3 +136,14 @@ def test_a_damaged_profile_is_a_clear_error(tmp_path, old: str, new: str, messag
     (folder / "profile.toml").write_text(text.replace(old, new, 1))
     with pytest.raises(ProfileError, match=message):
         load_profile(folder / "profile.toml")
+
+
+def test_a_scene_with_a_malformed_box_is_refused(tmp_path) -> None:
+    from handteach.core.scene import load_scene
+
+    good = load_scene("seed_b")
+    assert good.get("cube").size_m == (0.04, 0.04, 0.04) and good.target is not None
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[objects]]\nname = "box"\nrole = "obstacle"\nsize_m = [0.1, 0.1]\nposition_m = [0, 0, 0]\n')
+    with pytest.raises(ValueError, match="three finite numbers in size_m"):
+        load_scene(bad)

@@ -78,6 +78,13 @@ def available_scenes() -> list[str]:
     return sorted(p.stem for p in scenes_dir().glob("*.toml"))
 
 
+def _triple(raw: dict, key: str, path: Path) -> tuple[float, float, float]:
+    values = tuple(float(v) for v in raw.get(key, ()))
+    if len(values) != 3 or not all(np.isfinite(values)):
+        raise ValueError(f"{path.name}: object {raw.get('name')} needs three finite numbers in {key}")
+    return values[0], values[1], values[2]
+
+
 def load_scene(name_or_path: str | Path) -> Scene:
     path = Path(name_or_path)
     if path.suffix != ".toml":
@@ -91,12 +98,15 @@ def load_scene(name_or_path: str | Path) -> Scene:
         role = o.get("role", "obstacle")
         if role not in ("obstacle", "graspable", "target"):
             raise ValueError(f"{path.name}: object {o.get('name')} has unknown role '{role}'")
+        size, position = _triple(o, "size_m", path), _triple(o, "position_m", path)
+        if min(size) <= 0:
+            raise ValueError(f"{path.name}: object {o.get('name')} needs positive sizes, has {size}")
         objects.append(
             SceneObject(
                 name=o["name"],
                 role=role,
-                size_m=tuple(float(v) for v in o["size_m"]),  # type: ignore[arg-type]
-                position_m=tuple(float(v) for v in o["position_m"]),  # type: ignore[arg-type]
+                size_m=size,
+                position_m=position,
                 yaw_rad=float(o.get("yaw_rad", 0.0)),
                 mass_kg=float(o.get("mass_kg", 0.0)),
                 friction=float(o.get("friction", 0.6)),
