@@ -270,7 +270,8 @@ class SimDevice(Device):
                     wall_start = time.perf_counter()
                     sim_start = self._sim_time_s
             else:
-                time.sleep(self.config.timestep_s / 2)
+                # sleep until the next step is due: fewer wake-ups competing with the tracker
+                time.sleep(max(self.config.timestep_s - lag, 0.0005))
 
     # -- state -----------------------------------------------------------------------------
     def _read_joints(self) -> tuple[FloatArray, FloatArray, float]:
