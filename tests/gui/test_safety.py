@@ -186,3 +186,36 @@ def test_the_status_line_keeps_the_connection_while_the_arm_reports(main_window,
     qtbot.waitUntil(lambda: "holding" in panel.status_label.text() or "moving" in panel.status_label.text(),
                     timeout=5000)
     assert "connected — sim" in panel.status_label.text()
+
+
+def test_the_end_of_a_playback_leaves_the_arm_still_under_an_active_hand(main_window, qtbot) -> None:
+    w = main_window
+    _start_driving(w, qtbot)
+    w.press_key("r")
+    qtbot.waitUntil(lambda: w._steps >= 10, timeout=10000)
+    w.press_key("r")
+    qtbot.waitUntil(lambda: w._teach_state == "Idle" and w._can_play, timeout=5000)
+    # the demo hand holds its first pose for 2 s: play from an arm at rest (still under the hand)
+    qtbot.waitUntil(lambda: _arm_motion_rad(w, qtbot, 0.15) < 0.002 and w._control.control_active, timeout=8000)
+    w.press_key("p")     # the hand stays in the pose while the arm replays
+    qtbot.waitUntil(lambda: w._teach_state == "Playing", timeout=3000)
+    qtbot.waitUntil(lambda: w._teach_state == "Idle", timeout=15000)
+    assert w._control.hand_found
+    qtbot.waitUntil(lambda: w._control.paused, timeout=3000)
+    qtbot.waitUntil(lambda: not w.device_worker.device.state().moving, timeout=3000)
+    assert _arm_motion_rad(w, qtbot, 0.8) < 0.01, "the hand snatched the arm at the playback's end"
+
+
+def test_a_stopped_tracking_worker_feeds_nothing(qtbot) -> None:
+    from handteach.gui.workers import TrackingWorker
+
+    fed: list[float] = []
+    worker = TrackingWorker("demo", sink=lambda _obs, t_s: fed.append(t_s))
+    worker.start()
+    qtbot.waitUntil(lambda: len(fed) > 5, timeout=10000)
+    worker.stop()                  # returns without waiting for the thread
+    qtbot.wait(100)                # a frame already past the check may still land
+    count = len(fed)
+    qtbot.wait(500)
+    assert len(fed) == count, "a stopped source kept feeding the control loop"
+    assert worker.join(5.0) and not worker.running
