@@ -83,6 +83,7 @@ def test_wizard_recovers_the_known_mapping_and_saves_it(wizard, qtbot) -> None:
     assert page.isComplete()
     wiz.next()
     assert wiz.currentPage() is wiz.fit_page
+    qtbot.waitUntil(lambda: not wiz.fit_page.fitting, timeout=10000)   # the fit runs off the GUI thread
     result = wiz.shared.result
     assert result is not None, wiz.fit_page.error_label.text()
     assert wiz.fit_page.table.rowCount() == len(prompts)
@@ -116,6 +117,14 @@ def test_wizard_refuses_a_hand_that_only_moves_sideways(wizard, qtbot) -> None:
         feed.show_hand((100.0 + 70.0 * i, 240.0), 110.0)
     assert wiz.capture_page.isComplete()
     wiz.next()
+    qtbot.waitUntil(lambda: not wiz.fit_page.fitting, timeout=10000)
     assert wiz.shared.result is None
     assert "hardly moved nearer and farther" in wiz.fit_page.error_label.text()
     assert not wiz.fit_page.isComplete()
+
+
+def test_wizard_draws_the_target_arm_from_meshes_read_off_the_gui_thread(wizard, qtbot) -> None:
+    wiz, _feed = wizard
+    view = wiz.capture_page.target_view
+    qtbot.waitUntil(lambda: {"base_link", "forearm_link", "gripper_link"} <= set(view.link_names), timeout=10000)
+    assert wiz.shared.meshes

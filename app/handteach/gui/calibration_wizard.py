@@ -46,13 +46,19 @@ def link_poses_for(model: RobotModel, q_rad: np.ndarray) -> dict[str, np.ndarray
     return {name: model.frame_pose(q_rad, name) for name in model.frame_names()}
 
 
+# link meshes by robot name: reading OBJ files is disk work (the Panda's take ~0.4 s), done once
+_MESH_CACHE: dict[str, list[LinkMesh]] = {}
+
+
 class _Shared:
     """State the pages share."""
 
     def __init__(self, profile: RobotProfile, source: str, meshes: list[LinkMesh] | None) -> None:
         self.profile = profile
         self.source = source
-        self.meshes = meshes
+        if meshes is not None:
+            _MESH_CACHE[profile.name] = meshes
+        self.meshes = _MESH_CACHE.get(profile.name)
         self.model = RobotModel(profile)
         self.prompts = default_prompts(profile)
         self.points: list[CalibrationPoint] = []
@@ -83,9 +89,12 @@ class SetupPage(QtWidgets.QWizardPage):
 
 
 class CapturePage(QtWidgets.QWizardPage):
+    _meshes_loaded = QtCore.Signal(str, object)   # robot name, list[LinkMesh] (from the loader thread)
+
     def __init__(self, shared: _Shared) -> None:
         super().__init__()
         self.shared = shared
+        self._meshes_loaded.connect(self._on_meshes_loaded)
         self.setTitle("Capture the points")
         self.steady = SteadyCapture(hold_s=1.0)
         layout = QtWidgets.QGridLayout(self)
@@ -116,11 +125,32 @@ class CapturePage(QtWidgets.QWizardPage):
         self.restart_button.clicked.connect(self.restart)
 
     def initializePage(self) -> None:
+        profile = self.shared.profile
         if self.shared.meshes is not None:
-            self.target_view.set_robot(self.shared.profile, self.shared.meshes)
+            self.target_view.set_robot(profile, self.shared.meshes)
         else:
-            self.target_view.set_robot(self.shared.profile)
+            # read the meshes on a thread; the target arm appears when they are there
+            def load() -> None:
+                from handteach.gui.urdf_meshes import load_link_meshes
+
+                try:
+                    meshes = load_link_meshes(profile.urdf_path, profile.package_dir)
+                except Exception:
+                    meshes = []   # no drawing of the arm; the capture itself still works
+                self._meshes_loaded.emit(profile.name, meshes)
+
+            threading.Thread(target=load, name="wizard-meshes", daemon=True).start()
         self._show_prompt()
+
+    @QtCore.Slot(str, object)
+    def _on_meshes_loaded(self, robot: str, meshes: object) -> None:
+        _MESH_CACHE[robot] = meshes  # type: ignore[assignment]
+        if robot == self.shared.profile.name:
+            self.shared.meshes = meshes  # type: ignore[assignment]
+            self.target_view.set_robot(self.shared.profile, self.shared.meshes)
+            prompts = self.shared.prompts
+            q_rad = prompts[min(self.index, len(prompts) - 1)].q_rad
+            self.target_view.set_link_poses(link_poses_for(self.shared.model, q_rad))
 
     @property
     def index(self) -> int:
@@ -202,9 +232,16 @@ class CapturePage(QtWidgets.QWizardPage):
 
 
 class FitPage(QtWidgets.QWizardPage):
+    """Runs the fit on a thread of its own (solvers are no GUI-thread work) and shows it."""
+
+    _fitted = QtCore.Signal(int, object, str)   # run, CalibrationResult or None, error
+
     def __init__(self, shared: _Shared) -> None:
         super().__init__()
         self.shared = shared
+        self._run = 0
+        self.fitting = False
+        self._fitted.connect(self._on_fitted)
         self.setTitle("The fit")
         self.setSubTitle("How far each captured point lies from the fitted mapping.")
         layout = QtWidgets.QVBoxLayout(self)
@@ -229,10 +266,31 @@ class FitPage(QtWidgets.QWizardPage):
         self.error_label.clear()
         self.overall_label.clear()
         self.cartesian_label.clear()
-        try:
-            result = fit_calibration(self.shared.points, self.shared.profile)
-        except CalibrationError as exc:
-            self.error_label.setText(f"{exc}\n\nGo Back to capture the points again.")
+        self._run += 1
+        run = self._run
+        points, profile = list(self.shared.points), self.shared.profile
+        self.fitting = True
+        self.overall_label.setText("fitting…")
+
+        def fit() -> None:
+            try:
+                self._fitted.emit(run, fit_calibration(points, profile), "")
+            except CalibrationError as exc:
+                self._fitted.emit(run, None, str(exc))
+            except Exception as exc:  # a solver failure is a message, not a dead thread
+                self._fitted.emit(run, None, f"the fit failed: {exc}")
+
+        threading.Thread(target=fit, name="calibration-fit", daemon=True).start()
+        self.completeChanged.emit()
+
+    @QtCore.Slot(int, object, str)
+    def _on_fitted(self, run: int, result: object, error: str) -> None:
+        if run != self._run:
+            return   # the operator went back and forth: an older fit
+        self.fitting = False
+        self.overall_label.clear()
+        if not isinstance(result, CalibrationResult):
+            self.error_label.setText(f"{error}\n\nGo Back to capture the points again.")
             self.completeChanged.emit()
             return
         self.shared.result = result
@@ -249,6 +307,10 @@ class FitPage(QtWidgets.QWizardPage):
         else:
             self.cartesian_label.setText(result.cartesian_note)
         self.completeChanged.emit()
+
+    def cleanupPage(self) -> None:
+        self._run += 1          # Back while fitting: that fit's answer is dropped
+        self.fitting = False
 
     def isComplete(self) -> bool:
         return self.shared.result is not None
@@ -271,6 +333,7 @@ class LiveCheckPage(QtWidgets.QWizardPage):
         self.last_ghost_q: np.ndarray | None = None
 
     def initializePage(self) -> None:
+        # the capture page has read the meshes by now (None: read here, a rare fallback)
         self.view.set_robot(self.shared.profile, self.shared.meshes)
         self.view.set_link_poses(link_poses_for(self.shared.model, self.shared.profile.home_rad))
         result = self.shared.result

@@ -144,6 +144,7 @@ class RobotView(QtWidgets.QWidget):
         self._profile: RobotProfile | None = None
         self._path_item: gl.GLLinePlotItem | None = None
         self._grasp_item: gl.GLMeshItem | None = None
+        self._grasp_radius_m = 0.0
         self.frames_drawn = 0
         grid = gl.GLGridItem()
         grid.setSize(1.0, 1.0)
@@ -256,15 +257,21 @@ class RobotView(QtWidgets.QWidget):
         self.addItem(self._path_item)
 
     def set_grasp(self, T_grasp_to_base: FloatArray | None, radius_m: float = 0.012) -> None:
-        """Highlight the recommended grasp point; None removes it."""
-        if self._grasp_item is not None:
-            self.removeItem(self._grasp_item)
-            self._grasp_item = None
+        """Highlight the recommended grasp point; None hides it. The sphere is built once (per
+        radius) and then only moved: this runs on every control status (30 Hz)."""
         if T_grasp_to_base is None:
+            if self._grasp_item is not None and self._grasp_item.visible():
+                self._grasp_item.setVisible(False)
             return
-        self._grasp_item = _mesh_item(sphere_mesh(radius_m), GRASP_RGBA, self._shader, translucent=True)
+        if self._grasp_item is None or self._grasp_radius_m != radius_m:
+            if self._grasp_item is not None:
+                self.removeItem(self._grasp_item)
+            self._grasp_item = _mesh_item(sphere_mesh(radius_m), GRASP_RGBA, self._shader, translucent=True)
+            self._grasp_radius_m = radius_m
+            self.addItem(self._grasp_item)
         self._grasp_item.setTransform(transform3d(T_grasp_to_base))
-        self.addItem(self._grasp_item)
+        if not self._grasp_item.visible():
+            self._grasp_item.setVisible(True)
 
     # -- camera ----------------------------------------------------------------------------
     def reset_view(self) -> None:
