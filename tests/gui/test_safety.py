@@ -219,3 +219,18 @@ def test_a_stopped_tracking_worker_feeds_nothing(qtbot) -> None:
     qtbot.wait(500)
     assert len(fed) == count, "a stopped source kept feeding the control loop"
     assert worker.join(5.0) and not worker.running
+
+
+def test_a_hand_lost_for_a_moment_after_stop_does_not_take_the_arm_back(main_window, qtbot) -> None:
+    w = main_window
+    _start_driving(w, qtbot)
+    w.stop()
+    qtbot.waitUntil(lambda: w._control.paused, timeout=3000)
+    # the tracker loses the hand now and then (no hand in a few frames), the hand stays in the pose
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 0.3:
+        w.control_worker.submit_observation(None, time.monotonic())
+        qtbot.wait(5)
+    qtbot.waitUntil(lambda: w._control.paused and w._control.hand_found, timeout=3000)
+    qtbot.waitUntil(lambda: not w.device_worker.device.state().moving, timeout=2000)
+    assert _arm_motion_rad(w, qtbot, 1.0) < 0.01, "a lost frame undid STOP"
