@@ -43,7 +43,7 @@ def test_space_keeps_the_arm_still_while_the_hand_stays_in_the_pose(main_window,
     assert _arm_motion_rad(w, qtbot, 1.0) < 0.01, "the hand took the arm back after STOP"
     assert w._control.hand_found and not w._control.control_active
     qtbot.waitUntil(lambda: w.mode_indicator.control.value == "PAUSED", timeout=2000)
-    assert "hand" in w.mode_indicator.control.hint
+    assert "fist" in w.mode_indicator.control.hint   # what re-arms it
 
 
 def test_a_new_calibration_does_not_send_the_arm_after_the_hand(main_window, qtbot) -> None:

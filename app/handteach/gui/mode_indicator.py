@@ -23,7 +23,7 @@ class IndicatorState:
     mapping: str = "joint"           # joint | cartesian
     tracking_ok: bool = False
     device: str = "disconnected"     # connected | moving | stopped | error | disconnected
-    control_paused: bool = False     # STOP (or a playback's end): the hand must leave the pose and re-take it
+    control_paused: bool = False     # STOP (or a playback's end): a fist, then fingers up, re-arms
     control_suspended: bool = False  # the calibration wizard is open: the hand does not drive the arm
 
 
@@ -32,7 +32,7 @@ class _Tile(QtWidgets.QLabel):
         super().__init__()
         self.caption = caption
         self.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
-        self.setMinimumSize(150, 74)
+        self.setMinimumSize(150, 82)   # room for a hint line: a tile that shows one does not jump
         self.setSizePolicy(QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed)
         self.value = ""
         self.color = ""
@@ -42,7 +42,7 @@ class _Tile(QtWidgets.QLabel):
         if (value, color, hint) == (self.value, self.color, self.hint):
             return
         self.value, self.color, self.hint = value, color, hint
-        hint_html = f"<div style='font-size:11pt; font-weight:bold'>{hint}</div>" if hint else ""
+        hint_html = f"<div style='font-size:10pt; font-weight:bold'>{hint}</div>" if hint else ""
         self.setText(f"<div style='font-size:11pt'>{self.caption}</div>"
                      f"<div style='font-size:22pt; font-weight:bold'>{value}</div>{hint_html}")
         self.setStyleSheet(f"QLabel {{ background: {color}; color: white; border-radius: 8px; padding: 4px; }}")
@@ -80,7 +80,7 @@ class ModeIndicator(QtWidgets.QWidget):
             self.control.show_value("ACTIVE", GREEN)
         elif state.control_paused:
             # after STOP the hand is still in the pose: say what re-arms the arm
-            self.control.show_value("PAUSED", AMBER, "lower the hand, then re-take the pose")
+            self.control.show_value("PAUSED", AMBER, "make a fist, then fingers up")
         else:
             self.control.show_value("OFF", GREY)
         self.mapping.show_value(state.mapping.upper(), PURPLE if state.mapping == "cartesian" else GREY)
