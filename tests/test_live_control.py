@@ -256,3 +256,19 @@ def test_disarm_keeps_the_arm_still_until_the_pose_is_taken_again(profile):
         clock.t += 1 / FPS
         controller.step(at(active, clock.t, i))
     assert len(device.moves) > moves_at_stop
+
+
+def test_a_lost_frame_after_disarm_does_not_re_arm(profile):
+    controller, device, clock = make(profile)
+    active = script_hand(active=True)
+    for i in range(3):
+        clock.t += 1 / FPS
+        controller.step(at(active, clock.t, i))
+    controller.disarm()
+    moves = len(device.moves)
+    clock.t += 1 / FPS
+    assert controller.step(None).status == "lost"            # the tracker missed one frame
+    for i in range(3, 10):
+        clock.t += 1 / FPS
+        assert controller.step(at(active, clock.t, i)).status == "disarmed"
+    assert len(device.moves) == moves

@@ -227,3 +227,38 @@ def test_a_dead_physics_thread_refuses_commands(px100, monkeypatch) -> None:
             sim.move_to(px100.home_rad, 1.0, blocking=False)
         with pytest.raises(DeviceError):
             sim.set_gripper(0.05)
+
+
+def test_a_long_move_right_after_a_stop_does_not_swing_past(sim: SimDevice, px100) -> None:
+    """STOP, then at once a slow move back (playback's approach while the arm still moves):
+    the arm brakes and goes back, instead of carrying its speed on for a second."""
+    sim.move_to(px100.home_rad, 2.0)
+    sim.move_to(np.array([2.0, 0.0, 0.0, 0.0]), 1.0, blocking=False)
+    sim.advance(0.4)
+    speed = sim.state().dq_rad_s[0]
+    assert speed > 1.5
+    sim.stop()
+    stopped_at = sim.state().q_rad[0]
+    report = sim.move_to(np.array([0.2, 0.0, 0.0, 0.0]), 3.0, blocking=False)
+    assert report.sent
+    highest = stopped_at
+    while sim.state().moving:
+        sim.advance(0.01)
+        highest = max(highest, float(sim.state().q_rad[0]))
+    # a smooth (quintic) brake within the acceleration limit a carries it on by about 0.95 v²/a
+    assert highest - stopped_at < 0.95 * speed**2 / px100.acceleration_rad_s2[0] + 0.05
+    assert abs(sim.state().q_rad[0] - 0.2) < 2e-3
+    assert report.moving_time_s < 3.0 + 1.0
+
+
+def test_streamed_targets_still_blend_without_braking(sim: SimDevice, px100) -> None:
+    """The live loop sends a target ahead of the moving arm every frame: no brake in between."""
+    sim.move_to(px100.home_rad, 2.0)
+    q = px100.home_rad.copy()
+    speeds = []
+    for _ in range(45):                      # 1.5 s of a hand moving the waist at 1 rad/s
+        q[0] += 1.0 / 30.0
+        sim.move_to(q, 0.3, blocking=False)
+        sim.advance(1.0 / 30.0)
+        speeds.append(sim.state().dq_rad_s[0])
+    assert min(speeds[15:]) > 0.8, "the waist keeps following at the hand's speed"

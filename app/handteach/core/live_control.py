@@ -13,7 +13,7 @@ Safety rules it keeps:
   after a hold, the first step starts from where the arm actually is;
 - after :meth:`disarm` (the operator's STOP, a playback that ended, a new source or mapping)
   the arm stays still even while the hand keeps its activation pose: control comes back only
-  once the hand has left the pose (or the view) and taken it again.
+  once the hand has been seen out of the pose (a fist) and takes it again.
 """
 
 from __future__ import annotations
@@ -141,8 +141,8 @@ class LiveController:
             if observation is None or not valid:
                 status = "lost" if observation is None else "invalid"
                 setattr(self.stats, status, getattr(self.stats, status) + 1)
-                self._hold()
-                self._armed = True       # a hand that comes back has to take the pose anew
+                self._hold()             # disarmed stays disarmed: a tracker that misses one
+                                         # frame of a hand still in the pose must not undo STOP
                 self.filter.reset()      # a hand coming back must not be smeared with the old one
                 return StepResult(status, presence_event=event)
             self._last_seen_s = now

@@ -19,6 +19,11 @@ _QUINTIC_PEAK_VELOCITY = 1.875
 _QUINTIC_PEAK_ACCELERATION = 10.0 / np.sqrt(3.0)
 
 
+# A move started in motion may swing past both its start and its target (the quintic keeps
+# the initial velocity for a while). Beyond this swing it brakes to rest first.
+MAX_SWING_RAD = 0.05
+
+
 def plan_within_limits(
     start_time_s: float,
     p0: FloatArray,
@@ -28,11 +33,43 @@ def plan_within_limits(
     duration_s: float,
     velocity_limit_rad_s: FloatArray,
     acceleration_limit_rad_s2: FloatArray,
-) -> QuinticSegment:
-    """A segment of at least duration_s whose velocity and acceleration stay within the limits,
-    also when it starts in motion (a replaced target): the duration grows until they fit."""
-    T = max(float(duration_s), minimum_duration_s(np.asarray(p1) - np.asarray(p0), velocity_limit_rad_s,
-                                                  acceleration_limit_rad_s2))
+    lower_rad: FloatArray | None = None,
+    upper_rad: FloatArray | None = None,
+) -> MotionPlan:
+    """A move of at least duration_s whose velocity and acceleration stay within the limits,
+    also when it starts in motion (a replaced target): the duration grows until they fit.
+
+    Where the blend from the current motion would swing far past the start/target span (a
+    long move started at speed, e.g. right after a stop) or out of the joint range, the arm
+    first brakes to rest as fast as its acceleration allows, then makes the move from rest.
+    """
+    p0, v0, a0, p1 = (np.asarray(x, dtype=float) for x in (p0, v0, a0, p1))
+    segment = _stretched(start_time_s, p0, v0, a0, p1, duration_s, velocity_limit_rad_s, acceleration_limit_rad_s2)
+    if not np.any(v0) and not np.any(a0):
+        return MotionPlan((segment,))
+    low, high = np.minimum(p0, p1) - MAX_SWING_RAD, np.maximum(p0, p1) + MAX_SWING_RAD
+    if lower_rad is not None and upper_rad is not None:
+        low, high = np.maximum(low, lower_rad), np.minimum(high, upper_rad)
+    positions = segment.positions()
+    if np.all(positions >= low) and np.all(positions <= high):
+        return MotionPlan((segment,))
+    # Brake to rest at about p0 + v0 T/2 (a quintic brake peaks at ~1.9 v0/T), within the
+    # acceleration limit: some arms (the Panda) fault when it is exceeded.
+    braking_rad_s2 = np.asarray(acceleration_limit_rad_s2)
+    T_brake = max(float(np.max(1.9 * np.abs(v0) / braking_rad_s2)), 1e-3)
+    rest = p0 + 0.5 * v0 * T_brake + a0 * T_brake**2 / 12.0
+    if lower_rad is not None and upper_rad is not None:
+        rest = np.clip(rest, lower_rad, upper_rad)
+    brake = _stretched(start_time_s, p0, v0, a0, rest, T_brake, velocity_limit_rad_s, braking_rad_s2)
+    move = _stretched(brake.end_time_s, rest, np.zeros_like(p0), np.zeros_like(p0), p1,
+                      max(float(duration_s) - brake.duration_s, 0.0), velocity_limit_rad_s, acceleration_limit_rad_s2)
+    return MotionPlan((brake, move))
+
+
+def _stretched(start_time_s: float, p0: FloatArray, v0: FloatArray, a0: FloatArray, p1: FloatArray,
+               duration_s: float, velocity_limit_rad_s: FloatArray, acceleration_limit_rad_s2: FloatArray
+               ) -> QuinticSegment:
+    T = max(float(duration_s), minimum_duration_s(p1 - p0, velocity_limit_rad_s, acceleration_limit_rad_s2))
     segment = QuinticSegment.plan(start_time_s, p0, v0, a0, p1, T)
     for _ in range(30):
         v_peak, a_peak = segment.peaks()
@@ -96,6 +133,11 @@ class QuinticSegment:
     def done(self, t_s: float) -> bool:
         return t_s >= self.end_time_s
 
+    def positions(self, samples: int = 41) -> FloatArray:
+        """(samples, n) positions over the segment."""
+        tau = np.linspace(0.0, self.duration_s, samples)[:, None]
+        return np.asarray((tau ** np.arange(6)) @ self.coefficients)
+
     def peaks(self, samples: int = 41) -> tuple[FloatArray, FloatArray]:
         """Per-joint peak |velocity| and |acceleration| over the segment (sampled)."""
         tau = np.linspace(0.0, self.duration_s, samples)[:, None]
@@ -117,3 +159,46 @@ class QuinticSegment:
         v = np.array([0, 1, 2 * tau, 3 * tau**2, 4 * tau**3, 5 * tau**4]) @ c
         a = np.array([0, 0, 2, 6 * tau, 12 * tau**2, 20 * tau**3]) @ c
         return p, v, a
+
+
+@dataclass(frozen=True)
+class MotionPlan:
+    """Quintic segments played back to back (a move, or a brake and then the move)."""
+
+    segments: tuple[QuinticSegment, ...]
+
+    @classmethod
+    def hold(cls, start_time_s: float, p: FloatArray) -> MotionPlan:
+        return cls((QuinticSegment.hold(start_time_s, p),))
+
+    @property
+    def start_time_s(self) -> float:
+        return self.segments[0].start_time_s
+
+    @property
+    def end_time_s(self) -> float:
+        return self.segments[-1].end_time_s
+
+    @property
+    def duration_s(self) -> float:
+        return float(sum(s.duration_s for s in self.segments))
+
+    @property
+    def target_rad(self) -> FloatArray:
+        return self.segments[-1].target_rad
+
+    def done(self, t_s: float) -> bool:
+        return t_s >= self.end_time_s
+
+    def sample(self, t_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        for segment in self.segments[:-1]:
+            if t_s < segment.end_time_s:
+                return segment.sample(t_s)
+        return self.segments[-1].sample(t_s)
+
+    def positions(self, samples: int = 41) -> FloatArray:
+        return np.vstack([s.positions(samples) for s in self.segments])
+
+    def peaks(self, samples: int = 41) -> tuple[FloatArray, FloatArray]:
+        peaks = [s.peaks(samples) for s in self.segments]
+        return np.max([v for v, _ in peaks], axis=0), np.max([a for _, a in peaks], axis=0)

@@ -26,7 +26,7 @@ with native_stdout_to_stderr():  # PyBullet prints its build time on import
 
 from handteach.core.robot_profile import RobotProfile
 from handteach.core.scene import Scene, SceneObject, load_scene
-from handteach.core.trajectory import QuinticSegment, plan_within_limits
+from handteach.core.trajectory import MotionPlan, QuinticSegment, plan_within_limits
 from handteach.devices.base import CommandReport, Device, DeviceError, DeviceState, FloatArray, check_target
 
 
@@ -67,7 +67,7 @@ class SimDevice(Device):
         self._arm_joint_ids: list[int] = []
         self._finger_joint_ids: list[int] = []
         self.link_ids: dict[str, int] = {}
-        self._segment: QuinticSegment | None = None
+        self._segment: MotionPlan | None = None
         self._gripper_target_value = profile.gripper.joint_value(profile.gripper.open_width_m)
         self._gripper_motor_value: float | None = None   # what the finger motors were last told
         self._error: str | None = None
@@ -192,7 +192,7 @@ class SimDevice(Device):
             c.resetJointState(self.robot_id, joint_id, float(value), 0.0)
         for joint_id in self._finger_joint_ids:
             c.resetJointState(self.robot_id, joint_id, self._gripper_target_value, 0.0)
-        self._segment = QuinticSegment.hold(self._sim_time_s, np.asarray(q, dtype=float))
+        self._segment = MotionPlan.hold(self._sim_time_s, np.asarray(q, dtype=float))
         self._integral_error = np.zeros(len(self._arm_joint_ids))
 
     # -- stepping --------------------------------------------------------------------------
@@ -310,7 +310,8 @@ class SimDevice(Device):
             t = self._sim_time_s
             p0, v0, a0 = self._segment.sample(t)
             self._segment = plan_within_limits(t, p0, v0, a0, target, moving_time_s,
-                                               self.profile.velocity_rad_s, self.profile.acceleration_rad_s2)
+                                               self.profile.velocity_rad_s, self.profile.acceleration_rad_s2,
+                                               self.profile.lower_rad, self.profile.upper_rad)
             duration = self._segment.duration_s
             if duration > moving_time_s + 1e-9:
                 notes.append(f"slowed to {duration:.2f} s to respect velocity/acceleration limits")
@@ -370,7 +371,7 @@ class SimDevice(Device):
             q, dq, _ = self._read_joints()
             T = self.config.stop_time_s
             rest = np.clip(q + 0.5 * dq * T, self.profile.lower_rad, self.profile.upper_rad)
-            self._segment = QuinticSegment.plan(self._sim_time_s, q, dq, np.zeros_like(q), rest, T)
+            self._segment = MotionPlan((QuinticSegment.plan(self._sim_time_s, q, dq, np.zeros_like(q), rest, T),))
             self._integral_error[:] = 0.0
 
     # -- scene access (validation, tests, the 3D view) ------------------------------------

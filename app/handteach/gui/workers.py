@@ -492,7 +492,6 @@ class ControlWorker(QtCore.QObject):
         self._hand_found = False
         self._control_active = False
         self._paused = False
-        self._stop_latched = False   # disarmed; released only by a frame with the hand out of the pose
         self._suspended = False
         self._was_playing = False
         self._commanded_q: FloatArray | None = None
@@ -625,7 +624,6 @@ class ControlWorker(QtCore.QObject):
                 self.message.emit("error", f"live control: {exc}")
         self._control_active = False
         self._paused = live is not None and not bool(getattr(live, "armed", True))
-        self._stop_latched = live is not None
         self._publish_status(None)
 
     @QtCore.Slot(bool)
@@ -888,14 +886,6 @@ class ControlWorker(QtCore.QObject):
             self.message.emit("error", f"live control: {exc}")
             self._control_active = False
             return None
-        if self._stop_latched:
-            features = getattr(result, "features", None)
-            if result.status in ("lost", "invalid"):
-                # the loop re-arms on a lost hand; a tracker that drops one frame of a hand still
-                # in the pose must not undo STOP: only leaving the pose does
-                live.disarm()  # type: ignore[attr-defined]
-            elif features is not None and not features.active:
-                self._stop_latched = False
         self._control_active = result.status == "sent"
         self._paused = result.status == "disarmed"
         if self._commanded_q is None:
