@@ -19,7 +19,11 @@ def test_track_demo_json(capsys):
     assert code == 0
     result = json.loads(out)
     assert {"frames", "detected", "fps", "latency_ms"} <= result.keys()
-    assert result["frames"] == result["detected"] > 500           # the demo hand is always in view
+    from handteach.tracking.demo_hand import DemoHand, default_demo_script
+
+    act_frames = int(DemoHand(default_demo_script()).duration_s * 30.0)   # the whole act at 30 fps
+    assert abs(result["frames"] - act_frames) <= 2
+    assert result["detected"] == result["frames"]                  # the demo hand is always in view
     assert result["latency_ms"]["p50"] <= result["latency_ms"]["p99"]
 
 
