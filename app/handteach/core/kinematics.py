@@ -7,6 +7,8 @@ Poses are 4x4 homogeneous transforms ``T_frame_to_base`` in the robot base frame
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
@@ -18,8 +20,8 @@ FloatArray = NDArray[np.float64]
 
 def pitch_of(R_tool_to_base: FloatArray, axis: int = 0) -> float:
     """Downward pitch of a tool axis [rad]: 0 horizontal, +pi/2 pointing down."""
-    x = R_tool_to_base[:, axis]
-    return float(np.arctan2(-x[2], np.hypot(x[0], x[1])))
+    x0, x1, x2 = (float(v) for v in R_tool_to_base[:, axis])
+    return math.atan2(-x2, math.hypot(x0, x1))   # scalar math: this runs every control step
 
 
 class RobotModel:

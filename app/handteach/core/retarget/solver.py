@@ -51,6 +51,12 @@ class StepResult:
     damping: float                # singularity damping used
 
 
+def _det3(M: FloatArray) -> float:
+    """3x3 determinant by the rule of Sarrus: a tenth of np.linalg.det's cost on this size."""
+    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
 class RetargetSolver:
     """One QP per control period; see the module docstring."""
 
@@ -147,7 +153,7 @@ class RetargetSolver:
         # geometric mean of the squared singular values, det(J J^T)^(1/m): zero exactly at
         # a singularity, cheap (one determinant) and in the units of sigma^2
         gram = J @ J.T if J.shape[0] <= J.shape[1] else J.T @ J
-        det = float(np.linalg.det(gram))
+        det = _det3(gram) if gram.shape == (3, 3) else float(np.linalg.det(gram))
         sigma2 = det ** (1.0 / gram.shape[0]) if det > 0.0 else 0.0
         s = self.singularity
         ratio = sigma2 / (s.threshold * s.threshold)
@@ -237,10 +243,9 @@ class RetargetSolver:
         q_next = self.q_rad + dq
         # the hard limits hold whatever happened above (an empty step box from a state this
         # solver did not produce settles on one of its sides, which may lie past a limit)
-        q_clamped = np.clip(q_next, self._q_lower, self._q_upper)
-        if not np.array_equal(q_clamped, q_next):
-            q_next = q_clamped
-            dq = q_next - self.q_rad
+        np.maximum(q_next, self._q_lower, out=q_next)     # in place: this runs every step
+        np.minimum(q_next, self._q_upper, out=q_next)
+        dq = q_next - self.q_rad
         self.q_rad = q_next
         self.v_rad_s = dq * (1.0 / dt)
         return StepResult(q_next.copy(), dq, solved, damping)
