@@ -59,4 +59,7 @@ def run_gui(args: argparse.Namespace) -> int:
         QtCore.QTimer.singleShot(delay_ms, finish)
     app.exec()
     window.shutdown()
+    # delete the window (and its GL view) while the application and its GL context still exist
+    window.deleteLater()
+    QtCore.QCoreApplication.sendPostedEvents(None, QtCore.QEvent.Type.DeferredDelete)
     return status["code"]
