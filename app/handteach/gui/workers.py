@@ -69,6 +69,15 @@ def make_gui_device(backend: str, robot: str, scene: str | None = None) -> Devic
     return make_device(backend, profile)
 
 
+def _end_worker_thread(worker: QtCore.QObject, thread: QtCore.QThread, timeout_ms: int) -> None:
+    """Run the worker's ``_shutdown_in_thread`` slot on its own thread, then end that thread."""
+    if not thread.isRunning():
+        return
+    QtCore.QMetaObject.invokeMethod(worker, "_shutdown_in_thread", QtCore.Qt.ConnectionType.BlockingQueuedConnection)
+    thread.quit()
+    thread.wait(timeout_ms)
+
+
 class DeviceWorker(QtCore.QObject):
     """Owns one device on a worker thread. Call its slots through queued signals only."""
 
@@ -125,11 +134,7 @@ class DeviceWorker(QtCore.QObject):
 
     def shutdown(self, timeout_ms: int = 3000) -> None:
         """Disconnect the device and end the worker thread (call from the GUI thread)."""
-        if not self._thread.isRunning():
-            return
-        QtCore.QMetaObject.invokeMethod(self, "_shutdown_in_thread", QtCore.Qt.ConnectionType.BlockingQueuedConnection)
-        self._thread.quit()
-        self._thread.wait(timeout_ms)
+        _end_worker_thread(self, self._thread, timeout_ms)
 
     # -- worker thread ---------------------------------------------------------------------
     @QtCore.Slot()
@@ -532,11 +537,7 @@ class ControlWorker(QtCore.QObject):
         return self._teach
 
     def shutdown(self, timeout_ms: int = 3000) -> None:
-        if not self._thread.isRunning():
-            return
-        QtCore.QMetaObject.invokeMethod(self, "_shutdown_in_thread", QtCore.Qt.ConnectionType.BlockingQueuedConnection)
-        self._thread.quit()
-        self._thread.wait(timeout_ms)
+        _end_worker_thread(self, self._thread, timeout_ms)
 
     # -- worker thread ---------------------------------------------------------------------
     @QtCore.Slot()

@@ -86,7 +86,22 @@ def _resize(image: BGRImage, size: tuple[int, int] | None) -> BGRImage:
     return np.asarray(cv2.resize(image, tuple(size), interpolation=cv2.INTER_AREA), dtype=np.uint8)
 
 
-class WebcamSource(FrameSource):
+class _CaptureSource(FrameSource):
+    """A source read through an OpenCV VideoCapture (``self._capture``, None when closed)."""
+
+    _capture: Any = None
+
+    def close(self) -> None:
+        if self._capture is not None:
+            self._capture.release()
+            self._capture = None
+
+    @property
+    def is_open(self) -> bool:
+        return self._capture is not None
+
+
+class WebcamSource(_CaptureSource):
     """A camera by OpenCV index."""
 
     def __init__(self, index: int = 0, size: tuple[int, int] | None = None) -> None:
@@ -123,17 +138,8 @@ class WebcamSource(FrameSource):
         self._count += 1
         return frame
 
-    def close(self) -> None:
-        if self._capture is not None:
-            self._capture.release()
-            self._capture = None
 
-    @property
-    def is_open(self) -> bool:
-        return self._capture is not None
-
-
-class VideoSource(FrameSource):
+class VideoSource(_CaptureSource):
     """A video file, paced at its own frame rate (like a camera) or as fast as it decodes."""
 
     def __init__(self, path: str | Path, paced: bool = True, size: tuple[int, int] | None = None,
@@ -189,15 +195,6 @@ class VideoSource(FrameSource):
         frame = Frame(_resize(image, self.size), time.monotonic(), self._count)
         self._count += 1
         return frame
-
-    def close(self) -> None:
-        if self._capture is not None:
-            self._capture.release()
-            self._capture = None
-
-    @property
-    def is_open(self) -> bool:
-        return self._capture is not None
 
 
 class ImageSource(FrameSource):
