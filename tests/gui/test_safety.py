@@ -185,7 +185,7 @@ def test_the_status_line_keeps_the_connection_while_the_arm_reports(main_window,
     panel = main_window.device_panel
     qtbot.waitUntil(lambda: "holding" in panel.status_label.text() or "moving" in panel.status_label.text(),
                     timeout=5000)
-    assert "connected — sim" in panel.status_label.text()
+    assert "sim: PincherX-100" in panel.status_label.text(), "the line keeps what is connected"
 
 
 def test_the_end_of_a_playback_leaves_the_arm_still_under_an_active_hand(main_window, qtbot) -> None:

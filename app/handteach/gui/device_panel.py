@@ -22,6 +22,8 @@ def make_stop_button(text: str = "STOP") -> QtWidgets.QPushButton:
     button.setStyleSheet(STOP_CSS)
     button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
     button.setToolTip("Halt the arm now (Space or Esc)")
+    # never squeezed by a crowded panel: STOP must stay readable
+    button.setMinimumHeight(button.sizeHint().height())
     return button
 
 
@@ -126,7 +128,8 @@ class DevicePanel(QtWidgets.QGroupBox):
         state = snapshot.state
         status = "error" if state.error else ("moving" if state.moving else "holding")
         # the connection stays in view: which arm, which backend, and what it does now
-        self.status_label.setText(f"connected — {self._description} · {status}" if self._description else status)
+        # the live state first, then what is connected: one line that fits the panel
+        self.status_label.setText(f"{status} — {self._description}" if self._description else status)
         latency = snapshot.command_latency_ms
         text = "–" if latency is None else f"{latency:.1f} ms per call"
         if self._capture_to_command_ms is not None:
