@@ -73,11 +73,9 @@ def run(args: argparse.Namespace) -> int:
         return library.create_writer(info, on_error=on_error)
 
     teach = TeachMachine(make_info, make_recorder)
-    try:
-        device.connect()
-    except Exception as exc:  # the camera must not stay open behind a failed arm
-        source.close()
-        print(f"handteach record: cannot connect the arm: {exc}", file=sys.stderr)
+    from handteach.commands.track import connect_or_release
+
+    if not connect_or_release(device, source, "record"):
         return 2
     controller = LiveController(device, mapping)
     controller.add_observer(teach.on_command)

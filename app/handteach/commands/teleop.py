@@ -9,9 +9,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
-from handteach.commands.track import add_source_arguments
+from handteach.commands.track import add_source_arguments, connect_or_release, run_tracker
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,11 +50,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     options = {"realtime": True} if args.device == "sim" else {}
     device = make_device(args.device, profile, **options)
-    try:
-        device.connect()
-    except Exception as exc:  # the camera must not stay open behind a failed arm
-        source.close()
-        print(f"handteach teleop: cannot connect the arm: {exc}", file=sys.stderr)
+    if not connect_or_release(device, source, "teleop"):
         return 2
     if mapping_name == "cartesian":
         from handteach.core.retarget.mapping import CartesianMapping
@@ -69,21 +64,13 @@ def run(args: argparse.Namespace) -> int:
         controller.step(result.observation)
 
     thread = TrackerThread(source, on_result=on_result, lossless=args.fast)
-    started = time.monotonic()
-    thread.start()
     try:
-        while not thread.wait(0.02):
-            controller.watchdog()      # holds the arm if frames stop coming
-            if args.duration is not None and time.monotonic() - started >= args.duration:
-                break
-    except KeyboardInterrupt:
-        pass
+        # the watchdog holds the arm if frames stop coming
+        elapsed = run_tracker(thread, args.duration, on_tick=controller.watchdog, tick_s=0.02)
     finally:
-        thread.stop()
         controller.hold()
         final_q = device.state().q_rad
         device.disconnect()
-    elapsed = max(time.monotonic() - started, 1e-9)
     s, t = controller.stats, thread.stats
     latency = {k: (round(v, 2) if v is not None else None) for k, v in s.latency_ms().items()}
     result = {

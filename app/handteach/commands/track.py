@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
+from typing import Any
 
 
 def parse_size(text: str | None) -> tuple[int, int] | None:
@@ -27,6 +29,37 @@ def add_source_arguments(parser: argparse.ArgumentParser) -> None:
                         help="read a video file as fast as it decodes (every frame) instead of at its own fps")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after this many seconds (a webcam runs until Ctrl-C otherwise)")
+
+
+def connect_or_release(device: Any, source: Any, command: str) -> bool:
+    """Connect the arm; if it fails, close the source (a camera must not stay open behind a
+    failed arm) and say why. True when connected."""
+    try:
+        device.connect()
+    except Exception as exc:
+        source.close()
+        print(f"handteach {command}: cannot connect the arm: {exc}", file=sys.stderr)
+        return False
+    return True
+
+
+def run_tracker(thread: Any, duration_s: float | None, on_tick: Callable[[], None] | None = None,
+                tick_s: float = 0.1) -> float:
+    """Run a started-by-us TrackerThread until it ends, duration_s passes or Ctrl-C; every tick
+    calls on_tick (e.g. the live loop's watchdog). Stops the thread; returns the seconds it ran."""
+    started = time.monotonic()
+    thread.start()
+    try:
+        while not thread.wait(tick_s):
+            if on_tick is not None:
+                on_tick()
+            if duration_s is not None and time.monotonic() - started >= duration_s:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        thread.stop()
+    return max(time.monotonic() - started, 1e-9)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,17 +92,7 @@ def run(args: argparse.Namespace) -> int:
         latencies.append(result.tracked_time_s - result.frame.capture_time_s)
 
     thread = TrackerThread(source, on_result=on_result, lossless=args.fast)
-    started = time.monotonic()
-    thread.start()
-    try:
-        while not thread.wait(0.1):
-            if args.duration is not None and time.monotonic() - started >= args.duration:
-                break
-    except KeyboardInterrupt:
-        pass
-    finally:
-        thread.stop()
-    elapsed = max(time.monotonic() - started, 1e-9)
+    elapsed = run_tracker(thread, args.duration)
     stats = thread.stats
     result = {
         "source": args.source,
