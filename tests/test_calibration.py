@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handteach.core.calibration import (
+from handteach.hand.features import HandFeatures
+from handteach.mapping.calibration import (
     CalibrationError,
     CalibrationPoint,
     CalibrationProfile,
@@ -18,11 +19,10 @@ from handteach.core.calibration import (
     load_profile_named,
     save_profile,
 )
-from handteach.core.features import HandFeatures
-from handteach.core.joint_mapping import SeedBConfig, SeedBMapping
-from handteach.core.kinematics import RobotModel
-from handteach.core.robot_profile import load_profile
-from handteach.core.workspace import WorkspaceTransform
+from handteach.mapping.seed_b import SeedBConfig, SeedBMapping
+from handteach.mapping.workspace import WorkspaceTransform
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import load_profile
 
 # an operator whose reach is not the paper's
 KNOWN = SeedBConfig(center_x_px=(100.0, 540.0), waist_rad=(1.6, -1.6), prof_px=(70.0, 150.0),

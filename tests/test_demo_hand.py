@@ -8,13 +8,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from handteach.core.features import compute_features
-from handteach.core.joint_mapping import SeedBMapping
-from handteach.core.kinematics import RobotModel
-from handteach.core.live_control import LiveController
-from handteach.core.robot_profile import load_profile
-from handteach.core.scene import load_scene
 from handteach.devices.sim import SimDevice
+from handteach.hand.features import compute_features
+from handteach.mapping.seed_b import SeedBMapping
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import load_profile
+from handteach.robot.scene import load_scene
+from handteach.teach.live import LiveController
 from handteach.tracking.demo_hand import (
     DemoHand,
     DemoKeyframe,

@@ -11,16 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handteach.core.demo_store import (
+from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
+from handteach.robot.profile import load_profile
+from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep, RecordedObservation
+from handteach.teach.store import (
     DemoFileError,
     DemoLibrary,
     DemoWriter,
     read_demonstration,
     write_demonstration,
 )
-from handteach.core.demonstration import DemoInfo, Demonstration, DemoStep, RecordedObservation
-from handteach.core.hand import NUM_LANDMARKS, HandObservation
-from handteach.core.robot_profile import load_profile
 
 JOINTS = ("waist", "shoulder", "elbow", "wrist_angle")
 
@@ -198,10 +198,10 @@ class FullDisk(io.BufferedIOBase):
 
 
 def test_a_full_disk_stops_the_recording_and_leaves_live_control_alone(tmp_path: Path) -> None:
-    from handteach.core.joint_mapping import SeedBMapping
-    from handteach.core.live_control import LiveController
-    from handteach.core.teach import TeachMachine, TeachState
     from handteach.devices.null import NullDevice
+    from handteach.mapping.seed_b import SeedBMapping
+    from handteach.teach.live import LiveController
+    from handteach.teach.machine import TeachMachine, TeachState
     from handteach.tracking.demo_hand import DemoHand
 
     profile = load_profile("px100")
@@ -273,7 +273,7 @@ def test_the_demos_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     import json
 
     from handteach.cli import main
-    from handteach.core.demo_store import default_library_dir
+    from handteach.teach.store import default_library_dir
 
     write_demonstration(default_library_dir() / "pick.mcap", _demo(12))
     assert main(["demos", "list"]) == 0

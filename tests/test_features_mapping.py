@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from handteach.core.features import HandPresence, compute_features
-from handteach.core.filters import LandmarkFilter, OneEuroConfig, OneEuroFilter
-from handteach.core.hand import HandObservation, Landmark
-from handteach.core.joint_mapping import SeedBConfig, SeedBMapping
-from handteach.core.robot_profile import load_profile
+from handteach.hand.features import HandPresence, compute_features
+from handteach.hand.filters import LandmarkFilter, OneEuroConfig, OneEuroFilter
+from handteach.hand.landmarks import HandObservation, Landmark
+from handteach.mapping.seed_b import SeedBConfig, SeedBMapping
+from handteach.robot.profile import load_profile
 from handteach.tracking.demo_hand import hand_skeleton_m
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handteach.core.grasp import (
+from handteach.robot.grasp import (
     GraspRecommender,
     box_candidates,
     box_signed_distance_m,
@@ -13,9 +13,9 @@ from handteach.core.grasp import (
     rank_candidates,
     robot_fingertips_m,
 )
-from handteach.core.kinematics import RobotModel
-from handteach.core.robot_profile import load_profile
-from handteach.core.scene import load_scene
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import load_profile
+from handteach.robot.scene import load_scene
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +66,7 @@ def test_feasibility_is_one_for_a_closed_grasp_on_the_cube_and_zero_beside_it(sc
     """The PX100 closes on the cube in PyBullet: with the width the simulator reports, both
     fingertips lie on the cube (F = 1); the same grasp 3 cm aside, or open, gives F = 0."""
     from handteach.devices.sim import SimDevice
-    from handteach.tracking.demo_hand import solve_wrist_fixed
+    from handteach.robot.pick_place import solve_wrist_fixed
 
     profile = load_profile("px100")
     model = RobotModel(profile)
@@ -106,8 +106,8 @@ def test_the_qp_brings_the_gripper_around_the_cube_but_keeps_the_arm_clear(scene
     """Approach stage through the retargeting QP with the Seed-B collision scene: the gripper
     may touch the graspable cube and come within 5 mm of the platform it stands on, so it
     reaches the grasp pose (F = 1 once closed); the rest of the arm keeps 2 cm."""
-    from handteach.core.retarget import RetargetConfig, Retargeter
-    from handteach.tracking.demo_hand import solve_wrist_fixed
+    from handteach.mapping.retarget import RetargetConfig, Retargeter
+    from handteach.robot.pick_place import solve_wrist_fixed
 
     profile = load_profile("px100")
     model = RobotModel(profile)

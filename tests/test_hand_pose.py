@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from handteach.core.hand import HandObservation, Landmark
-from handteach.core.hand_pose import CameraIntrinsics, HandPoseEstimator, hand_frame
+from handteach.hand.landmarks import HandObservation, Landmark
+from handteach.hand.pose import CameraIntrinsics, HandPoseEstimator, hand_frame
 
 
 def _observation(world_m: np.ndarray, R: np.ndarray, t: np.ndarray, K: CameraIntrinsics) -> HandObservation:

@@ -9,8 +9,8 @@ import pybullet
 import pytest
 from pybullet_utils.bullet_client import BulletClient
 
-from handteach.core.kinematics import RobotModel
-from handteach.core.robot_profile import ProfileError, available_robots, load_profile
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import ProfileError, available_robots, load_profile
 
 ROBOTS = ["px100", "panda"]
 
@@ -139,7 +139,7 @@ def test_a_damaged_profile_is_a_clear_error(tmp_path, old: str, new: str, messag
 
 
 def test_a_scene_with_a_malformed_box_is_refused(tmp_path) -> None:
-    from handteach.core.scene import load_scene
+    from handteach.robot.scene import load_scene
 
     good = load_scene("seed_b")
     assert good.get("cube").size_m == (0.04, 0.04, 0.04) and good.target is not None

@@ -7,12 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from handteach.core.hand import HandObservation, Landmark
-from handteach.core.joint_mapping import SeedBMapping
-from handteach.core.live_control import LiveControlConfig, LiveController
-from handteach.core.robot_profile import load_profile
 from handteach.devices.null import NullDevice
 from handteach.devices.sim import SimDevice
+from handteach.hand.landmarks import HandObservation, Landmark
+from handteach.mapping.seed_b import SeedBMapping
+from handteach.robot.profile import load_profile
+from handteach.teach.live import LiveControlConfig, LiveController
 from handteach.tracking.demo_hand import DemoHand, DemoKeyframe
 
 FPS = 30.0
@@ -213,7 +213,7 @@ class WidthMapping:
         pass
 
     def map(self, observation, q_current_rad, features=None):
-        from handteach.core.mapping import ArmCommand
+        from handteach.mapping.base import ArmCommand
 
         width = self.widths_m.pop(0)
         return ArmCommand(np.asarray(q_current_rad, dtype=float), width < 0.02, width, observation.capture_time_s)

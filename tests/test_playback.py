@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handteach.core.demo_store import DemoLibrary, read_demonstration
-from handteach.core.demonstration import DemoInfo, Demonstration, DemoStep
-from handteach.core.playback import PlaybackOptions, Player, waypoint_indices
-from handteach.core.robot_profile import load_profile
 from handteach.devices.sim import SimDevice
+from handteach.robot.profile import load_profile
+from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep
+from handteach.teach.playback import PlaybackOptions, Player, waypoint_indices
+from handteach.teach.store import DemoLibrary, read_demonstration
 
 
 @pytest.fixture(scope="module")
@@ -24,10 +24,10 @@ def px100():
 def _record_from_video(video: Path, library: DemoLibrary, profile) -> Path:
     import cv2
 
-    from handteach.core.joint_mapping import SeedBMapping
-    from handteach.core.live_control import LiveController
-    from handteach.core.teach import TeachMachine
     from handteach.devices.null import NullDevice
+    from handteach.mapping.seed_b import SeedBMapping
+    from handteach.teach.live import LiveController
+    from handteach.teach.machine import TeachMachine
     from handteach.tracking.mediapipe_tracker import MediaPipeTracker
     from handteach.tracking.sources import VideoSource
 
@@ -163,7 +163,7 @@ def test_the_play_command(tmp_path: Path, px100, capsys: pytest.CaptureFixture[s
     import json
 
     from handteach.cli import main
-    from handteach.core.demo_store import write_demonstration
+    from handteach.teach.store import write_demonstration
 
     path = write_demonstration(tmp_path / "line.mcap", _line_demo(px100, 12))
     assert main(["play", str(path), "--device", "sim", "--loop", "2", "--step-time", "0.2", "--json"]) == 0

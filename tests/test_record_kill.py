@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from handteach.core.demo_store import read_demonstration
+from handteach.teach.store import read_demonstration
 
 PROGRESS = re.compile(r"recording t=([0-9.]+) s steps=(\d+)")
 

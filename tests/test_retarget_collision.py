@@ -7,12 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handteach.core.ik import solve_ik
-from handteach.core.kinematics import RobotModel
-from handteach.core.retarget import RetargetConfig, Retargeter
-from handteach.core.robot_profile import load_profile
-from handteach.core.scene import load_scene
 from handteach.devices.sim import SimDevice
+from handteach.mapping.retarget import RetargetConfig, Retargeter
+from handteach.robot.ik import solve_ik
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import load_profile
+from handteach.robot.scene import load_scene
 
 CLEARANCE_M = 0.02
 

@@ -7,8 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from handteach.core.kinematics import RobotModel
-from handteach.core.retarget import (
+from handteach.mapping.retarget import (
     CollisionLimit,
     FrameOrientationTask,
     FramePositionTask,
@@ -18,10 +17,11 @@ from handteach.core.retarget import (
     SmoothnessTask,
     ToolPitchTask,
 )
-from handteach.core.retarget.pitch_task import pitch_of
-from handteach.core.retarget.state import KinematicState
-from handteach.core.robot_profile import load_profile
-from handteach.core.scene import load_scene
+from handteach.mapping.retarget.pitch_task import pitch_of
+from handteach.mapping.retarget.state import KinematicState
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import load_profile
+from handteach.robot.scene import load_scene
 
 ROBOTS = ["px100", "panda"]
 

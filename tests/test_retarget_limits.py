@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handteach.core.kinematics import RobotModel
-from handteach.core.retarget import AccelerationLimit, PositionLimit, RetargetConfig, Retargeter, VelocityLimit
-from handteach.core.retarget.joint_limits import FusedJointLimits
-from handteach.core.retarget.state import KinematicState
-from handteach.core.robot_profile import load_profile
-from handteach.core.scene import load_scene
+from handteach.mapping.retarget import AccelerationLimit, PositionLimit, RetargetConfig, Retargeter, VelocityLimit
+from handteach.mapping.retarget.joint_limits import FusedJointLimits
+from handteach.mapping.retarget.state import KinematicState
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import load_profile
+from handteach.robot.scene import load_scene
 
 DT_S = 1.0 / 30.0
 

@@ -7,12 +7,12 @@ import time
 import numpy as np
 import pytest
 
-from handteach.core.ik import solve_ik
-from handteach.core.kinematics import RobotModel
-from handteach.core.robot_profile import load_profile
 from handteach.devices import make_device
 from handteach.devices.base import DeviceError
 from handteach.devices.sim import SimConfig, SimDevice
+from handteach.robot.ik import solve_ik
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import load_profile
 
 
 @pytest.fixture

@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handteach.core.demonstration import DemoInfo, DemoStep, RecordedObservation
-from handteach.core.mapping import ArmCommand
-from handteach.core.playback import PlaybackOptions, Player
-from handteach.core.robot_profile import load_profile
-from handteach.core.teach import Key, TeachMachine, TeachSnapshot, TeachState
 from handteach.devices.null import NullDevice
+from handteach.mapping.base import ArmCommand
+from handteach.robot.profile import load_profile
+from handteach.teach.demonstration import DemoInfo, DemoStep, RecordedObservation
+from handteach.teach.machine import Key, TeachMachine, TeachSnapshot, TeachState
+from handteach.teach.playback import PlaybackOptions, Player
 
 
 class CountingDevice(NullDevice):
@@ -326,7 +326,7 @@ def test_l_in_the_approach_toggles_without_stopping(rig: Rig) -> None:
 
 
 def test_playback_of_a_demonstration_for_another_arm_fails_with_a_reason(rig: Rig, px100) -> None:
-    from handteach.core.demonstration import Demonstration
+    from handteach.teach.demonstration import Demonstration
 
     other = Demonstration(DemoInfo("panda", tuple(f"j{i}" for i in range(7)), "t", "now"),
                           [DemoStep(0.0, np.zeros(7), False)])
@@ -352,7 +352,7 @@ def test_overlay_text_follows_the_state(rig: Rig) -> None:
 
 
 def test_observations_are_kept_beside_the_steps(rig: Rig) -> None:
-    from handteach.core.hand import NUM_LANDMARKS, HandObservation
+    from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
 
     m = rig.machine
     good = HandObservation(np.full((NUM_LANDMARKS, 3), 100.0), np.zeros((NUM_LANDMARKS, 3)), "Right", 0.9, 5.0,

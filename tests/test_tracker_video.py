@@ -29,11 +29,11 @@ import time
 import numpy as np
 import pytest
 
-from handteach.core.features import compute_features
-from handteach.core.joint_mapping import SeedBMapping
-from handteach.core.live_control import LiveController
-from handteach.core.robot_profile import load_profile
 from handteach.devices.null import NullDevice
+from handteach.hand.features import compute_features
+from handteach.mapping.seed_b import SeedBMapping
+from handteach.robot.profile import load_profile
+from handteach.teach.live import LiveController
 from handteach.tracking.mediapipe_tracker import Mailbox, MediaPipeTracker, TrackerThread
 from handteach.tracking.sources import VideoSource, WebcamSource
 

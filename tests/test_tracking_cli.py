@@ -64,7 +64,7 @@ def test_teleop_drives_the_panda_through_the_retargeting_qp(capfd):
     assert code == 0
     result = json.loads(out)
     assert result["mapping"] == "cartesian" and result["commands"] > 50
-    from handteach.core.robot_profile import load_profile
+    from handteach.robot.profile import load_profile
 
     panda = load_profile("panda")
     final = result["final_q_rad"]

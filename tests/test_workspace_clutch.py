@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handteach.core.features import compute_features
-from handteach.core.hand import HandObservation
-from handteach.core.hand_pose import CameraIntrinsics, hand_frame
-from handteach.core.kinematics import RobotModel
-from handteach.core.retarget.mapping import CartesianMapping
-from handteach.core.robot_profile import load_profile
-from handteach.core.workspace import CalibrationError, Clutch, WorkspaceTransform, fit_similarity
+from handteach.hand.features import compute_features
+from handteach.hand.landmarks import HandObservation
+from handteach.hand.pose import CameraIntrinsics, hand_frame
+from handteach.mapping.cartesian import CartesianMapping
+from handteach.mapping.workspace import CalibrationError, Clutch, WorkspaceTransform, fit_similarity
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import load_profile
 
 K = CameraIntrinsics.from_fov((640, 480))
 # hand held up in front of the camera, palm towards it: fingers up in the image (the
@@ -148,7 +148,7 @@ def test_mapping_refuses_invalid_observations(hand: SyntheticHand) -> None:
 
 
 def test_gripper_follows_the_pinch() -> None:
-    from handteach.core.retarget.gripper import PinchConfig, PinchGripper
+    from handteach.mapping.pinch import PinchConfig, PinchGripper
 
     config = PinchConfig(closed_pinch_m=0.02, open_pinch_m=0.09, close_below_m=0.035, open_above_m=0.05)
     # the PX100: open/closed with hysteresis; jitter around one threshold does not chatter
@@ -171,8 +171,8 @@ def test_live_loop_drives_the_simulated_arm_through_the_cartesian_mapping(hand: 
     """The Cartesian mapping in the live loop, beside which the joint mapping also plugs in:
     the simulated PX100 follows the hand 5 cm to its right, holds when the clutch opens, and
     resumes from where it stands when it closes again far away."""
-    from handteach.core.live_control import LiveController
     from handteach.devices.sim import SimDevice
+    from handteach.teach.live import LiveController
 
     profile = load_profile("px100")
     model = RobotModel(profile)

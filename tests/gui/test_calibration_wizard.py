@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from PySide6 import QtCore, QtWidgets
 
-from handteach.core.calibration import calibrations_dir, load_profile_named
-from handteach.core.features import HandFeatures
-from handteach.core.joint_mapping import SeedBConfig, SeedBMapping
 from handteach.gui.calibration_wizard import CalibrationWizard
 from handteach.gui.camera_view import bgr_to_qimage
-from handteach.gui.workers import TrackedFrame
+from handteach.gui.tracking_worker import TrackedFrame
+from handteach.hand.features import HandFeatures
+from handteach.mapping.calibration import calibrations_dir, load_profile_named
+from handteach.mapping.seed_b import SeedBConfig, SeedBMapping
 from handteach.tracking.demo_hand import DemoHand, DemoKeyframe
 
 pytest.importorskip("pytestqt")

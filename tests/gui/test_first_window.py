@@ -7,8 +7,8 @@ import pytest
 
 pytest.importorskip("pytestqt")
 
-from handteach.core.robot_profile import load_profile  # noqa: E402
 from handteach.gui.main_window import MainWindow  # noqa: E402
+from handteach.robot.profile import load_profile  # noqa: E402
 
 
 def _rgb(image) -> np.ndarray:

@@ -146,10 +146,10 @@ def test_missing_camera_and_missing_video_are_messages(main_window, qtbot) -> No
 
 
 def test_default_source_falls_back_to_the_demo_hand_without_a_camera(qtbot, monkeypatch) -> None:
-    from handteach.gui import workers
+    from handteach.gui import tracking_worker
     from handteach.gui.main_window import MainWindow
 
-    monkeypatch.setattr(workers, "AUTO_CAMERA", "webcam:9")   # a camera index no machine here has
+    monkeypatch.setattr(tracking_worker, "AUTO_CAMERA", "webcam:9")   # a camera index no machine here has
     window = MainWindow(robot="px100", connect=False, start_source=True)
     qtbot.addWidget(window)
     window.show()

@@ -78,7 +78,7 @@ def test_the_wizard_holds_the_arm_and_esc_there_stops(main_window, qtbot) -> Non
 
 @pytest.mark.parametrize("button", ["rename_button", "delete_button"])
 def test_space_and_esc_in_the_rename_and_delete_dialogs_stop_the_arm(main_window, qtbot, tmp_path, button) -> None:
-    from handteach.core.demo_store import DemoEntry
+    from handteach.teach.store import DemoEntry
 
     w = main_window
     panel = w.demos_panel
@@ -126,7 +126,7 @@ def test_space_and_esc_in_the_rename_and_delete_dialogs_stop_the_arm(main_window
 def test_closing_while_recording_keeps_the_file_whole(main_window, qtbot, monkeypatch) -> None:
     from mcap.writer import Writer
 
-    from handteach.core.demo_store import read_demonstration
+    from handteach.teach.store import read_demonstration
 
     finish = Writer.finish
 
@@ -207,7 +207,7 @@ def test_the_end_of_a_playback_leaves_the_arm_still_under_an_active_hand(main_wi
 
 
 def test_a_stopped_tracking_worker_feeds_nothing(qtbot) -> None:
-    from handteach.gui.workers import TrackingWorker
+    from handteach.gui.tracking_worker import TrackingWorker
 
     fed: list[float] = []
     worker = TrackingWorker("demo", sink=lambda _obs, t_s: fed.append(t_s))

@@ -10,7 +10,7 @@ One run, both solvers fed the same end-effector targets, for both arms:
 - scripted paths: a circle and a figure of eight about the home pose, and for the PX100 the
   Seed-B arc through the platform.
 
-Ours: :class:`handteach.core.retarget.Retargeter` (PIQP dense, one solver object updated
+Ours: :class:`handteach.mapping.retarget.Retargeter` (PIQP dense, one solver object updated
 per step). Pink: pin-pink with PIQP, the same tasks (frame position + orientation, or
 position + pitch through a small pink task; posture; low acceleration), the same costs,
 gains and Levenberg-Marquardt damping, and its configuration, velocity and acceleration
@@ -45,7 +45,7 @@ MOTION_SCALE = {"px100": 0.3, "panda": 1.0}
 # -- target streams -----------------------------------------------------------------------
 def _video_wrist_poses(quick: bool) -> list[tuple[np.ndarray, np.ndarray]]:
     """(wrist position, hand rotation) in the camera frame along the reference video."""
-    from handteach.core.hand_pose import HandPoseEstimator
+    from handteach.hand.pose import HandPoseEstimator
     from handteach.paths import shared_data_path
     from handteach.tracking.mediapipe_tracker import MediaPipeTracker
     from handteach.tracking.sources import VideoSource
@@ -65,7 +65,7 @@ def _video_wrist_poses(quick: bool) -> list[tuple[np.ndarray, np.ndarray]]:
 
 def _keypoint_path(quick: bool) -> list[tuple[np.ndarray, np.ndarray]]:
     """The index fingertip's motion about the wrist, as a camera-frame path (x3 larger)."""
-    from handteach.core.hand import Landmark
+    from handteach.hand.landmarks import Landmark
     from handteach.paths import shared_data_path
 
     keypoints = np.load(shared_data_path() / KEYPOINTS)
@@ -78,7 +78,7 @@ def _keypoint_path(quick: bool) -> list[tuple[np.ndarray, np.ndarray]]:
 
 def _clutched_targets(T_home: np.ndarray, poses: list[tuple[np.ndarray, np.ndarray]],
                       scale: float) -> list[np.ndarray]:
-    from handteach.core.workspace import Clutch, WorkspaceTransform
+    from handteach.mapping.workspace import Clutch, WorkspaceTransform
 
     if not poses:
         return []
@@ -140,8 +140,8 @@ def _joined(pieces: list[list[np.ndarray]], frames: int = 30) -> list[np.ndarray
 
 
 def _streams(robot: str, quick: bool, video_poses, keypoint_poses) -> tuple[list[np.ndarray], np.ndarray]:
-    from handteach.core.kinematics import RobotModel
-    from handteach.core.robot_profile import load_profile
+    from handteach.robot.kinematics import RobotModel
+    from handteach.robot.profile import load_profile
 
     profile = load_profile(robot)
     model = RobotModel(profile)
@@ -156,10 +156,10 @@ def _streams(robot: str, quick: bool, video_poses, keypoint_poses) -> tuple[list
 
 # -- the two solvers ----------------------------------------------------------------------
 def _run_ours(robot: str, targets: list[np.ndarray], q0: np.ndarray, collision: bool) -> dict[str, Any]:
-    from handteach.core.kinematics import RobotModel
-    from handteach.core.retarget import RetargetConfig, Retargeter
-    from handteach.core.robot_profile import load_profile
-    from handteach.core.scene import load_scene
+    from handteach.mapping.retarget import RetargetConfig, Retargeter
+    from handteach.robot.kinematics import RobotModel
+    from handteach.robot.profile import load_profile
+    from handteach.robot.scene import load_scene
 
     profile = load_profile(robot)
     model = RobotModel(profile)
@@ -184,7 +184,7 @@ def _pink_pitch_task(frame: str, cost: float, gain: float, lm_damping: float):
     import pinocchio as pin
     from pink.tasks import Task
 
-    from handteach.core.retarget.pitch_task import pitch_of
+    from handteach.mapping.retarget.pitch_task import pitch_of
 
     class PinkPitchTask(Task):
         def __init__(self) -> None:
@@ -216,10 +216,10 @@ def _run_pink(robot: str, targets: list[np.ndarray], q0: np.ndarray) -> dict[str
     from pink.limits import AccelerationLimit, ConfigurationLimit, VelocityLimit
     from pink.tasks import FrameTask, LowAccelerationTask, PostureTask
 
-    from handteach.core.kinematics import RobotModel
-    from handteach.core.retarget import RetargetConfig
-    from handteach.core.retarget.pitch_task import pitch_of
-    from handteach.core.robot_profile import load_profile
+    from handteach.mapping.retarget import RetargetConfig
+    from handteach.mapping.retarget.pitch_task import pitch_of
+    from handteach.robot.kinematics import RobotModel
+    from handteach.robot.profile import load_profile
 
     profile = load_profile(robot)
     model = RobotModel(profile).model

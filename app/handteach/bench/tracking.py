@@ -55,10 +55,10 @@ def _mediapipe_alone(path: Path, max_frames: int | None) -> dict[str, Any]:
 
 
 def _pipeline(path: Path, max_frames: int | None, paced: bool) -> dict[str, Any]:
-    from handteach.core.joint_mapping import SeedBMapping
-    from handteach.core.live_control import LiveController
-    from handteach.core.robot_profile import load_profile
     from handteach.devices.sim import SimDevice
+    from handteach.mapping.seed_b import SeedBMapping
+    from handteach.robot.profile import load_profile
+    from handteach.teach.live import LiveController
     from handteach.tracking.mediapipe_tracker import MediaPipeTracker, TrackerThread, TrackResult
     from handteach.tracking.sources import VideoSource
 

@@ -23,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from handteach.core.demo_store import DemoFileError, DemoLibrary
+    from handteach.teach.store import DemoFileError, DemoLibrary
 
     library = DemoLibrary(args.dir)
     try:

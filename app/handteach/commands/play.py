@@ -25,10 +25,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from handteach.core.demo_store import DemoFileError, DemoLibrary
-    from handteach.core.playback import PlaybackOptions, Player, waypoint_indices
-    from handteach.core.robot_profile import ProfileError, load_profile
     from handteach.devices import make_device
+    from handteach.robot.profile import ProfileError, load_profile
+    from handteach.teach.playback import PlaybackOptions, Player, waypoint_indices
+    from handteach.teach.store import DemoFileError, DemoLibrary
 
     try:
         demo = DemoLibrary().load(args.file)

@@ -30,13 +30,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from handteach import __version__
-    from handteach.core.demo_store import DemoFileError, DemoLibrary, DemoWriter, now_utc_iso
-    from handteach.core.demonstration import DemoInfo
-    from handteach.core.joint_mapping import SeedBMapping
-    from handteach.core.live_control import LiveController
-    from handteach.core.robot_profile import ProfileError, load_profile
-    from handteach.core.teach import TeachMachine
     from handteach.devices import make_device
+    from handteach.mapping.seed_b import SeedBMapping
+    from handteach.robot.profile import ProfileError, load_profile
+    from handteach.teach.demonstration import DemoInfo
+    from handteach.teach.live import LiveController
+    from handteach.teach.machine import TeachMachine
+    from handteach.teach.store import DemoFileError, DemoLibrary, DemoWriter, now_utc_iso
     from handteach.tracking.mediapipe_tracker import TrackerThread, TrackResult
     from handteach.tracking.sources import SourceError, open_source
 

@@ -13,7 +13,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from handteach.core.robot_profile import available_robots, load_profile
+    from handteach.robot.profile import available_robots, load_profile
 
     rows = []
     for name in available_robots():

@@ -25,11 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from handteach.core.joint_mapping import SeedBMapping
-    from handteach.core.live_control import LiveController
-    from handteach.core.mapping import Mapping
-    from handteach.core.robot_profile import ProfileError, load_profile
     from handteach.devices import make_device
+    from handteach.mapping.base import Mapping
+    from handteach.mapping.seed_b import SeedBMapping
+    from handteach.robot.profile import ProfileError, load_profile
+    from handteach.teach.live import LiveController
     from handteach.tracking.mediapipe_tracker import TrackerThread, TrackResult
     from handteach.tracking.sources import SourceError, open_source
 
@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     if not connect_or_release(device, source, "teleop"):
         return 2
     if mapping_name == "cartesian":
-        from handteach.core.retarget.mapping import CartesianMapping
+        from handteach.mapping.cartesian import CartesianMapping
 
         mapping: Mapping = CartesianMapping(profile, scene=getattr(device, "scene", None))
     else:

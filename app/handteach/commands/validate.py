@@ -23,9 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from handteach.core.playback import PlaybackOptions
-    from handteach.core.robot_profile import ProfileError
-    from handteach.core.validation import ValidationConfig, run_validation
+    from handteach.robot.profile import ProfileError
+    from handteach.runs.validation import ValidationConfig, run_validation
+    from handteach.teach.playback import PlaybackOptions
 
     if args.cycles < 1:
         print("handteach validate: --cycles needs at least 1", file=sys.stderr)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from handteach.core.robot_profile import RobotProfile
 from handteach.devices.base import CommandReport, Device, DeviceError, DeviceState
+from handteach.robot.profile import RobotProfile
 
 DEVICE_KINDS = ("sim", "null")
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from handteach.core.robot_profile import RobotProfile
+from handteach.robot.profile import RobotProfile
 
 FloatArray = NDArray[np.float64]
 

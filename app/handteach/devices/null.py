@@ -10,8 +10,8 @@ import time
 
 import numpy as np
 
-from handteach.core.robot_profile import RobotProfile
 from handteach.devices.base import CommandReport, Device, DeviceError, DeviceState, FloatArray, check_target
+from handteach.robot.profile import RobotProfile
 
 
 class NullDevice(Device):

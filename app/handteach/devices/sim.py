@@ -5,7 +5,7 @@ Two clocks:
 - ``realtime=False``: time advances only when the caller asks (``advance``, a blocking
   ``move_to``), as fast as the machine allows (validation, tests, benchmarks).
 
-The arm's joints follow the quintic time profile of :mod:`handteach.core.trajectory`
+The arm's joints follow the quintic time profile of :mod:`handteach.robot.trajectory`
 through stiff position motors; the fingers are position motors with a force limit, so a
 closing gripper stops on an object and squeezes it with that force.
 """
@@ -24,10 +24,10 @@ with native_stdout_to_stderr():  # PyBullet prints its build time on import
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
 
-from handteach.core.robot_profile import RobotProfile
-from handteach.core.scene import Scene, SceneObject, load_scene
-from handteach.core.trajectory import MotionPlan, QuinticSegment, plan_within_limits
 from handteach.devices.base import CommandReport, Device, DeviceError, DeviceState, FloatArray, check_target
+from handteach.robot.profile import RobotProfile
+from handteach.robot.scene import Scene, SceneObject, load_scene
+from handteach.robot.trajectory import MotionPlan, QuinticSegment, plan_within_limits
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ Pages: choose camera and robot → capture the prompted points (auto-capture onc
 steady for about a second, with a countdown) → the fit with residuals per point and overall
 → a live check where the robot ghost follows the hand → save as a named profile.
 
-The fits and the refusals live in :mod:`handteach.core.calibration`; this module is only
+The fits and the refusals live in :mod:`handteach.mapping.calibration`; this module is only
 the dialogue. Frames come from the main window's tracking worker (``frame_ready`` of any
 QObject carrying :class:`TrackedFrame`), so the wizard never opens a camera itself.
 """
@@ -17,7 +17,13 @@ import threading
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from handteach.core.calibration import (
+from handteach.gui.camera_view import CameraView
+from handteach.gui.robot_view import RobotView
+from handteach.gui.tracking_worker import TrackedFrame
+from handteach.robot.meshes import LinkMesh
+from handteach.hand.features import compute_features
+from handteach.hand.landmarks import HandObservation
+from handteach.mapping.calibration import (
     CalibrationError,
     CalibrationPoint,
     CalibrationProfile,
@@ -29,15 +35,9 @@ from handteach.core.calibration import (
     fit_calibration,
     save_profile,
 )
-from handteach.core.features import compute_features
-from handteach.core.hand import HandObservation
-from handteach.core.joint_mapping import SeedBMapping
-from handteach.core.kinematics import RobotModel
-from handteach.core.robot_profile import RobotProfile, available_robots, load_profile
-from handteach.gui.camera_view import CameraView
-from handteach.gui.robot_view import RobotView
-from handteach.gui.urdf_meshes import LinkMesh
-from handteach.gui.workers import TrackedFrame
+from handteach.mapping.seed_b import SeedBMapping
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import RobotProfile, available_robots, load_profile
 
 ERROR_CSS = "color: #c62828; font-weight: bold;"
 
@@ -131,7 +131,7 @@ class CapturePage(QtWidgets.QWizardPage):
         else:
             # read the meshes on a thread; the target arm appears when they are there
             def load() -> None:
-                from handteach.gui.urdf_meshes import load_link_meshes
+                from handteach.robot.meshes import load_link_meshes
 
                 try:
                     meshes = load_link_meshes(profile.urdf_path, profile.package_dir)
@@ -223,7 +223,7 @@ class CapturePage(QtWidgets.QWizardPage):
     def _wrist(self, observation: HandObservation) -> np.ndarray | None:
         """The wrist in the camera frame, for the Cartesian fit (None when it cannot be estimated)."""
         try:
-            from handteach.core.hand_pose import HandPoseEstimator
+            from handteach.hand.pose import HandPoseEstimator
 
             pose = HandPoseEstimator().estimate(observation)
         except Exception:

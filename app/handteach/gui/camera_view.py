@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from handteach.core.hand import HAND_CONNECTIONS, HandObservation, Landmark
+from handteach.hand.landmarks import HAND_CONNECTIONS, HandObservation, Landmark
 
 BGRImage = NDArray[np.uint8]
 

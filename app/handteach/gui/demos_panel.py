@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 from PySide6 import QtCore, QtWidgets
 
 if TYPE_CHECKING:
-    from handteach.core.demo_store import DemoEntry
+    from handteach.teach.store import DemoEntry
 
 
 def entry_label(entry: DemoEntry) -> str:

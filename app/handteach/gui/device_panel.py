@@ -10,8 +10,8 @@ import importlib.util
 
 from PySide6 import QtCore, QtWidgets
 
-from handteach.core.robot_profile import available_robots, load_profile
-from handteach.gui.workers import DeviceSnapshot
+from handteach.gui.device_worker import DeviceSnapshot
+from handteach.robot.profile import available_robots, load_profile
 
 STOP_CSS = ("QPushButton { background: #d32f2f; color: white; font-size: 18pt; font-weight: bold;"
             " border-radius: 8px; padding: 10px 22px; } QPushButton:pressed { background: #8e1b1b; }")

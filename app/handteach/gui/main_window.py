@@ -13,21 +13,16 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from handteach.gui.camera_view import CameraOverlay, CameraView
+from handteach.gui.control_worker import ControlStatus, ControlWorker
 from handteach.gui.demos_panel import DemosPanel
 from handteach.gui.device_panel import DevicePanel, make_stop_button
+from handteach.gui.device_worker import DeviceSnapshot, DeviceWorker
 from handteach.gui.mode_indicator import IndicatorState, ModeIndicator
 from handteach.gui.robot_view import RobotView
 from handteach.gui.settings import GuiSettings, load_settings, save_settings
 from handteach.gui.source_panel import SourcePanel
 from handteach.gui.teach_controls import TeachControls
-from handteach.gui.workers import (
-    ControlStatus,
-    ControlWorker,
-    DeviceSnapshot,
-    DeviceWorker,
-    TrackedFrame,
-    TrackingWorker,
-)
+from handteach.gui.tracking_worker import TrackedFrame, TrackingWorker
 
 GHOST_HIDE_RAD = 0.08   # closer than this to the commanded target, the arm hides its ghost
 TEACH_LABELS = {"idle": "Idle", "recording": "Recording", "playing": "Playing"}

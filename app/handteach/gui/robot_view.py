@@ -16,9 +16,9 @@ from pyqtgraph.opengl import shaders
 from pyqtgraph.opengl.GLViewWidget import GLViewMixin
 from PySide6 import QtCore, QtGui, QtOpenGL, QtWidgets
 
-from handteach.core.robot_profile import RobotProfile
-from handteach.core.scene import Scene, SceneObject
-from handteach.gui.urdf_meshes import LinkMesh, TriMesh, box_mesh, disc_mesh, load_link_meshes, sphere_mesh
+from handteach.robot.meshes import LinkMesh, TriMesh, box_mesh, disc_mesh, load_link_meshes, sphere_mesh
+from handteach.robot.profile import RobotProfile
+from handteach.robot.scene import Scene, SceneObject
 
 FloatArray = NDArray[np.float64]
 

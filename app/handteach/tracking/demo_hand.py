@@ -17,9 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from handteach.core.features import palm_center_px
-from handteach.core.hand import HAND_CONNECTIONS, NUM_LANDMARKS, HandObservation, Landmark
-from handteach.core.joint_mapping import SeedBConfig, SeedBMapping
+from handteach.hand.features import palm_center_px
+from handteach.hand.landmarks import HAND_CONNECTIONS, NUM_LANDMARKS, HandObservation, Landmark
+from handteach.mapping.seed_b import SeedBConfig, SeedBMapping
+from handteach.robot.pick_place import JointTarget, seed_b_pick_and_place_targets
 
 FloatArray = NDArray[np.float64]
 BGRImage = NDArray[np.uint8]
@@ -34,17 +35,6 @@ class DemoKeyframe:
     visible: bool = True             # False: the hand leaves the view (tests of hand loss)
     move_s: float = 1.0              # time to get here from the previous keyframe
     hold_s: float = 0.5              # time to stay here
-
-
-@dataclass(frozen=True)
-class JointTarget:
-    """One pose of a Seed-B motion to act out: arm joints and the gripper."""
-
-    q_rad: tuple[float, ...] | FloatArray
-    gripper_closed: bool = False
-    move_s: float = 1.0
-    hold_s: float = 0.5
-    active: bool = True
 
 
 # -- the hand skeleton ----------------------------------------------------------------------
@@ -221,41 +211,6 @@ def demo_script_from_joint_targets(
         keys[1] = DemoKeyframe(first.center_px, first.prof_px, first.pinch_closed, first.active, True,
                                max(first.move_s, 0.5), first.hold_s)
     return keys
-
-
-def solve_wrist_fixed(model: object, target_position_m: FloatArray, q_start_rad: FloatArray,
-                      wrist_angle_rad: float = 0.0) -> tuple[FloatArray, float]:
-    """Joint pose with the wrist at a fixed angle that reaches a position (Seed B's wrist is 0).
-
-    Starts from solve_ik's answer, then runs damped least squares on waist, shoulder and
-    elbow alone (three joints for three coordinates) with the wrist held; returns (q, error [m]).
-    """
-    from handteach.core.ik import solve_ik
-    from handteach.core.kinematics import RobotModel
-
-    assert isinstance(model, RobotModel)
-    target = np.asarray(target_position_m, dtype=float)
-    q, _ = solve_ik(model, target, q_start_rad)
-    q = q.copy()
-    q[3] = wrist_angle_rad
-    for _ in range(200):
-        residual = target - model.frame_position(q)
-        if np.linalg.norm(residual) < 1e-7:
-            break
-        J = model.frame_jacobian(q)[:3, :3]
-        dq = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(3), residual)
-        q[:3] = np.clip(q[:3] + dq, model.lower_rad[:3], model.upper_rad[:3])
-    return q, float(np.linalg.norm(model.frame_position(q) - target))
-
-
-def seed_b_pick_and_place_targets() -> list[JointTarget]:
-    """Joint poses of a pick-and-place in the Seed-B scene (cube on the platform → destination),
-    the same act the validation records."""
-    from handteach.core.robot_profile import load_profile
-    from handteach.core.scene import load_scene
-    from handteach.core.validation import pick_and_place_targets
-
-    return pick_and_place_targets(load_profile("px100"), load_scene("seed_b"))
 
 
 def default_demo_script(image_size: tuple[int, int] = (640, 480)) -> list[DemoKeyframe]:

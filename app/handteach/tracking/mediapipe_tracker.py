@@ -17,7 +17,7 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-from handteach.core.hand import NUM_LANDMARKS, HandObservation
+from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
 from handteach.tracking.sources import Frame, FrameSource, SourceError
 
 T = TypeVar("T")

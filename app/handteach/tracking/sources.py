@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from handteach.core.hand import HandObservation
+from handteach.hand.landmarks import HandObservation
 
 BGRImage = NDArray[np.uint8]
 

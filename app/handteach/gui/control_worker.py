@@ -1,0 +1,522 @@
+"""The control worker: teach state machine, demonstration library and live control on one thread."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from PySide6 import QtCore
+
+from handteach.devices.base import Device
+from handteach.gui.worker_thread import MAX_SIGNAL_HZ, LatestValue, end_worker_thread
+from handteach.hand.landmarks import HandObservation
+
+FloatArray = NDArray[np.float64]
+
+# -- teach + live control ----------------------------------------------------------------------
+@dataclass(frozen=True)
+class ControlStatus:
+    """What the mode indicator needs from the control loop."""
+
+    hand_found: bool
+    control_active: bool
+    mapping: str
+    ghost_link_poses: dict[str, FloatArray] | None = None   # the commanded target, T_link_to_base
+    ghost_q_rad: FloatArray | None = None                   # the commanded target's joints
+    grasp_center_m: FloatArray | None = None                # recommended grasp (Cartesian mode), base frame
+    capture_to_command_ms: float | None = None              # last live command, frame capture → arm
+    paused: bool = False       # disarmed (STOP, a playback's end, a new source...): the hand must re-take the pose
+    suspended: bool = False    # live control is off while the calibration wizard is open
+
+
+class ControlWorker(QtCore.QObject):
+    """Teach state machine, demonstration library and live control on one worker thread.
+
+    Keys, selections and library changes arrive as queued signals; observations arrive from
+    the tracking thread through a one-slot mailbox, so a slow step drops old hands instead
+    of queueing them. Playback runs on the teach machine's own thread.
+    """
+
+    teach_changed = QtCore.Signal(object)         # TeachSnapshot
+    demos_listed = QtCore.Signal(object, object)   # list[DemoEntry], name to select or None
+    path_ready = QtCore.Signal(object)             # (n, 3) end-effector path [m] or None
+    status_changed = QtCore.Signal(object)         # ControlStatus
+    message = QtCore.Signal(str, str)              # level, text
+    # requests (queued onto the worker thread)
+    request_key = QtCore.Signal(str)
+    request_select = QtCore.Signal(str)
+    request_rename = QtCore.Signal(str, str)
+    request_delete = QtCore.Signal(str)
+    request_refresh = QtCore.Signal()
+    request_device = QtCore.Signal(object)         # Device or None
+    request_source_name = QtCore.Signal(str)
+    request_mapping = QtCore.Signal(str)           # joint | cartesian
+    request_calibration = QtCore.Signal(object)    # CalibrationProfile, a profile name, or None (defaults)
+    calibration_changed = QtCore.Signal(str, str)  # name ("" = defaults), error ("" = none)
+    mapping_changed = QtCore.Signal(str)           # the worker chose another mapping (e.g. the Panda: cartesian)
+    device_detached = QtCore.Signal()              # answer to request_device(None): no more commands go out
+    request_live_enabled = QtCore.Signal(bool)     # False: live control off (the calibration wizard is open)
+    _observation_waiting = QtCore.Signal()
+
+    def __init__(self, robot: str = "px100", library_dir: object = None, mapping: str = "joint",
+                 status_hz: float = 30.0) -> None:
+        super().__init__()
+        self.robot = robot
+        self.mapping_name = mapping
+        self._library_dir = library_dir
+        self._status_interval_s = 1.0 / min(status_hz, MAX_SIGNAL_HZ)
+        self._last_status_s = 0.0
+        self._mailbox = LatestValue()
+        self._device: Device | None = None
+        self._source_name = ""
+        self._teach: object = None
+        self._library: object = None
+        self._live: object = None
+        self._model: object = None
+        self._last_status: ControlStatus | None = None
+        self._hand_found = False
+        self._control_active = False
+        self._paused = False
+        self._suspended = False
+        self._was_playing = False
+        self._commanded_q: FloatArray | None = None
+        self._last_teach_state: object = None
+        self._latency_ms: float | None = None
+        self._ghost_model: object = None
+        self._last_ghost: dict[str, FloatArray] | None = None
+        self._last_ghost_s = 0.0
+        self._watchdog_timer: QtCore.QTimer | None = None
+        self.seed_b_config: object = None   # SeedBConfig from the current calibration; None: defaults
+        self.workspace: object = None       # WorkspaceTransform from the current calibration; None: defaults
+        self.calibration_name = ""
+        self._thread = QtCore.QThread()
+        self._thread.setObjectName("control-worker")
+        self.moveToThread(self._thread)
+        self._thread.started.connect(self._on_started)
+        self.request_key.connect(self._press)
+        self.request_select.connect(self._select)
+        self.request_rename.connect(self._rename)
+        self.request_delete.connect(self._delete)
+        self.request_refresh.connect(self._refresh)
+        self.request_device.connect(self._set_device)
+        self.request_source_name.connect(self._set_source_name)
+        self.request_mapping.connect(self._set_mapping)
+        self.request_calibration.connect(self._set_calibration)
+        self.request_live_enabled.connect(self._set_live_enabled)
+        self._observation_waiting.connect(self._drain_observation)
+        self._thread.start()
+
+    # -- any thread ------------------------------------------------------------------------
+    def submit_observation(self, observation: HandObservation | None, capture_time_s: float) -> None:
+        """The tracking worker's sink: keep the newest hand, wake the worker if it sleeps."""
+        if self._mailbox.put((observation, capture_time_s)):
+            self._observation_waiting.emit()
+
+    @property
+    def teach(self) -> object:
+        return self._teach
+
+    def shutdown(self, timeout_ms: int = 3000) -> None:
+        end_worker_thread(self, self._thread, timeout_ms)
+
+    # -- worker thread ---------------------------------------------------------------------
+    @QtCore.Slot()
+    def _on_started(self) -> None:
+        from handteach import __version__
+        from handteach.robot.profile import load_profile
+        from handteach.teach.demonstration import DemoInfo
+        from handteach.teach.machine import TeachMachine
+        from handteach.teach.store import DemoLibrary, now_utc_iso
+
+        self._library = DemoLibrary(self._library_dir)  # type: ignore[arg-type]
+        library = self._library
+
+        def make_info() -> DemoInfo:
+            profile = load_profile(self.robot)
+            calibration: dict[str, object] = {"name": self.calibration_name}
+            if self.seed_b_config is not None:
+                from handteach.mapping.calibration import seed_b_to_json
+
+                calibration["seed_b"] = seed_b_to_json(self.seed_b_config)  # type: ignore[arg-type]
+            if self.workspace is not None:
+                calibration["workspace"] = self.workspace.to_dict()  # type: ignore[attr-defined]
+            return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), self._source_name,
+                            {"name": self.mapping_name}, calibration)
+
+        def make_recorder(info: DemoInfo, on_error: Callable[[str], None]) -> object:
+            return library.create_writer(info, on_error=on_error)  # type: ignore[attr-defined]
+
+        self._watchdog_timer = QtCore.QTimer(self)
+        self._watchdog_timer.setInterval(40)   # with the loop's 80 ms timeout: a hold within ~120 ms
+        self._watchdog_timer.timeout.connect(self._watchdog)
+        self._watchdog_timer.start()
+        teach = TeachMachine(make_info, make_recorder)  # type: ignore[arg-type]
+        teach.add_listener(self._on_teach_snapshot)
+        self._teach = teach
+        self.teach_changed.emit(teach.snapshot())
+        self._refresh()
+
+    @QtCore.Slot()
+    def _shutdown_in_thread(self) -> None:
+        if self._watchdog_timer is not None:
+            self._watchdog_timer.stop()
+        self._live = None
+        teach = self._teach
+        if teach is not None:
+            teach.shutdown()  # type: ignore[attr-defined]
+            teach.wait_playback(2.0)  # type: ignore[attr-defined]
+            # a recording ended by the close must reach the disk whole (bounded: a dead disk
+            # must not keep the window open for ever)
+            teach.wait_recorder_closed(3.0)  # type: ignore[attr-defined]
+        self._device = None
+
+    def _on_teach_snapshot(self, snapshot: object) -> None:
+        # may come from the playback thread; a signal is safe from any thread
+        from handteach.teach.machine import TeachState
+
+        self.teach_changed.emit(snapshot)
+        state = getattr(snapshot, "state", None)
+        ended_recording = self._last_teach_state is TeachState.RECORDING and state is not TeachState.RECORDING
+        self._last_teach_state = state
+        if ended_recording:
+            teach = self._teach
+
+            def refresh_when_written() -> None:
+                # list the new file once its writer has finished it, not half-written
+                waiter = getattr(teach, "wait_recorder_closed", None)
+                if waiter is not None:
+                    waiter(10.0)
+                self.request_refresh.emit()   # queued back onto the worker thread
+
+            threading.Thread(target=refresh_when_written, name="demo-writer-wait", daemon=True).start()
+
+    @QtCore.Slot(str)
+    def _set_source_name(self, name: str) -> None:
+        self._source_name = name
+        self._disarm()   # a new hand (or camera) must take the activation pose before it drives the arm
+
+    def _disarm(self) -> None:
+        """Hold the arm and keep it still until the hand leaves the activation pose and takes it again."""
+        live = self._live
+        if live is not None:
+            try:
+                live.disarm()  # type: ignore[attr-defined]
+            except Exception as exc:
+                self.message.emit("error", f"live control: {exc}")
+        self._control_active = False
+        self._paused = live is not None and not bool(getattr(live, "armed", True))
+        self._publish_status(None)
+
+    @QtCore.Slot(bool)
+    def _set_live_enabled(self, enabled: bool) -> None:
+        self._suspended = not enabled
+        self._disarm()
+
+    @QtCore.Slot(str)
+    def _set_mapping(self, name: str) -> None:
+        if name == self.mapping_name:
+            return
+        self.mapping_name = name
+        self._rebuild_live()
+
+    @QtCore.Slot(object)
+    def _set_calibration(self, calibration: object) -> None:
+        """A calibration profile (or its name, read here: disk work) for both mappings."""
+        from handteach.mapping.calibration import CalibrationProfile, load_profile_named
+
+        name = ""
+        if isinstance(calibration, str) and calibration:
+            try:
+                calibration = load_profile_named(calibration)
+            except Exception as exc:
+                self.calibration_changed.emit("", f"calibration '{calibration}' not loaded: {exc}")
+                return
+        if isinstance(calibration, CalibrationProfile):
+            self.seed_b_config, self.workspace, name = calibration.seed_b, calibration.workspace, calibration.name
+        else:
+            self.seed_b_config, self.workspace = None, None
+        self.calibration_name = name
+        self.calibration_changed.emit(name, "")
+        self._rebuild_live()
+
+    def _rebuild_live(self) -> None:
+        if self._live is not None:
+            try:
+                self._live.hold()  # type: ignore[attr-defined]
+            except Exception:
+                pass
+        self._live = self._make_live_control(self._device) if self._device is not None else None
+        self._disarm()   # the new loop must not head for a hand that was already in the pose
+
+    @QtCore.Slot(object)
+    def _set_device(self, device: object) -> None:
+        from handteach.teach.playback import Player
+
+        teach = self._teach
+        if teach is None:
+            return
+        if device is None:
+            live = self._live
+            self._live = None
+            if live is not None:
+                try:
+                    live.hold()  # type: ignore[attr-defined]
+                except Exception:
+                    pass  # the device may already be gone; nothing more is sent to it
+            teach.shutdown()  # type: ignore[attr-defined]
+            teach.wait_playback(2.0)  # type: ignore[attr-defined]
+            teach.player = None  # type: ignore[attr-defined]
+            self._device = None
+            self._control_active = False
+            self._publish_status(None)
+            self.device_detached.emit()   # the device worker may disconnect it now
+            return
+        assert isinstance(device, Device)
+        self._device = device
+        self.robot = device.profile.name
+        teach.player = Player(device)  # type: ignore[attr-defined]
+        self._model = None
+        self._live = self._make_live_control(device)
+        self._disarm()
+
+    def _make_live_control(self, device: Device) -> object:
+        """The live loop for this arm, or None where no mapping fits it (said in a message)."""
+        from handteach.teach.live import LiveController
+
+        mapping = self._make_mapping(device)
+        if mapping is None:
+            return None
+        try:
+            live = LiveController(device, mapping)
+        except Exception as exc:
+            self.message.emit("error", f"live control unavailable: {exc}")
+            return None
+        live.add_observer(self._on_live_command)
+        return live
+
+    def _make_mapping(self, device: Device) -> object:
+        from handteach.mapping.seed_b import SeedBMapping
+
+        profile = device.profile
+        if self.mapping_name == "joint":
+            if profile.dof == 4:
+                return SeedBMapping(self.seed_b_config, profile)
+            # the Seed-B gestures drive a 4-joint arm only: any other arm gets the Cartesian mapping
+            self.mapping_name = "cartesian"
+            self.mapping_changed.emit("cartesian")
+            self.message.emit("info", f"the joint (Seed-B) mapping drives a 4-joint arm like the PX100; "
+                                      f"switched to the Cartesian mapping for the {profile.display_name}")
+        if self.mapping_name == "cartesian":
+            try:
+                from handteach.mapping.cartesian import CartesianMapping
+
+                return CartesianMapping(profile, scene=getattr(device, "scene", None),
+                                        transform=self.workspace)  # type: ignore[arg-type]
+            except Exception as exc:
+                self.message.emit("error", f"the Cartesian mapping cannot start: {exc}")
+                return None
+        self.message.emit("info", f"unknown mapping '{self.mapping_name}'")
+        return None
+
+    def _on_live_command(self, event: object) -> None:
+        """Live-loop observer (this thread): the teach machine records what was sent."""
+        from handteach.mapping.base import ArmCommand
+
+        teach = self._teach
+        q = np.asarray(event.q_rad, dtype=float)  # type: ignore[attr-defined]
+        self._commanded_q = q
+        self._latency_ms = 1000.0 * float(event.latency_s)  # type: ignore[attr-defined]
+        if teach is not None:
+            teach.on_command(ArmCommand(q, bool(event.gripper_closed), None,  # type: ignore[attr-defined]
+                                        float(event.capture_time_s)))  # type: ignore[attr-defined]
+
+    @QtCore.Slot(str)
+    def _press(self, key: str) -> None:
+        teach = self._teach
+        if teach is None:
+            return
+        live = self._live
+        if key.lower() in ("stop", "space", "esc"):
+            # STOP, whatever the teach state: the arm stays still until the hand re-takes the pose
+            self._disarm()
+        elif live is not None and key.lower() == "p":
+            # the hand lets go of the arm before a playback takes it
+            try:
+                live.hold()  # type: ignore[attr-defined]
+            except Exception:
+                pass
+        result = teach.press(key)  # type: ignore[attr-defined]
+        if not result.accepted:
+            self.message.emit("info", result.reason)
+
+    @QtCore.Slot(str)
+    def _select(self, name: str) -> None:
+        teach = self._teach
+        if teach is None:
+            return
+        if not name:
+            teach.select(None)  # type: ignore[attr-defined]
+            self.path_ready.emit(None)
+            return
+        try:
+            demo = self._library.load(name)  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", f"cannot open '{name}': {exc}")
+            return
+        result = teach.select(demo, name)  # type: ignore[attr-defined]
+        if not result.accepted:
+            self.message.emit("info", result.reason)
+        self.path_ready.emit(self._ee_path(demo))
+
+    def _ee_path(self, demo: object) -> FloatArray | None:
+        from handteach.robot.kinematics import RobotModel
+        from handteach.robot.profile import load_profile
+
+        steps = getattr(demo, "steps", [])
+        info = getattr(demo, "info", None)
+        if not steps or info is None:
+            return None
+        try:
+            if self._model is None or self._model.profile.name != info.robot:  # type: ignore[attr-defined]
+                self._model = RobotModel(load_profile(info.robot))
+            model = self._model
+            return np.array([model.frame_position(s.q_rad) for s in steps])  # type: ignore[attr-defined]
+        except Exception:
+            return None  # a demonstration of an unknown arm has no path to draw
+
+    @QtCore.Slot(str, str)
+    def _rename(self, old: str, new: str) -> None:
+        try:
+            target = self._library.rename(old, new)  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", str(exc))
+            return
+        self.message.emit("info", f"renamed '{old}' to '{target.stem}'")
+        self._refresh(select=target.stem)
+
+    @QtCore.Slot(str)
+    def _delete(self, name: str) -> None:
+        try:
+            self._library.delete(name)  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", str(exc))
+            return
+        teach = self._teach
+        if teach is not None and teach.snapshot().selected == name:  # type: ignore[attr-defined]
+            teach.select(None)  # type: ignore[attr-defined]
+            self.path_ready.emit(None)
+        self.message.emit("info", f"deleted '{name}'")
+        self._refresh()
+
+    @QtCore.Slot()
+    def _refresh(self, select: str | None = None) -> None:
+        try:
+            entries = self._library.entries()  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", f"cannot list the demonstrations: {exc}")
+            return
+        teach = self._teach
+        if select is None and teach is not None:
+            select = teach.snapshot().selected  # type: ignore[attr-defined]
+        self.demos_listed.emit(entries, select)
+
+    @QtCore.Slot()
+    def _drain_observation(self) -> None:
+        has, value = self._mailbox.take()
+        if not has:
+            return
+        observation, capture_time_s = value  # type: ignore[misc]
+        self._hand_found = observation is not None and observation.is_valid()
+        teach = self._teach
+        if self._hand_found and teach is not None:
+            teach.on_observation(observation)  # type: ignore[attr-defined]
+        ghost = self._live_step(observation)
+        self._publish_status(ghost)
+
+    def _status(self, ghost: dict[str, FloatArray] | None) -> ControlStatus:
+        q = self._commanded_q if ghost is not None else None
+        grasp = None
+        mapping = getattr(self._live, "mapping", None)
+        recommendation = getattr(mapping, "last_recommendation", None)
+        if recommendation is not None and self._control_active:
+            grasp = np.asarray(recommendation.candidate.center_m, dtype=float)
+        return ControlStatus(self._hand_found, self._control_active, self.mapping_name, ghost, q, grasp,
+                             self._latency_ms, self._paused, self._suspended)
+
+    def _live_step(self, observation: HandObservation | None) -> dict[str, FloatArray] | None:
+        """Map the hand onto the arm and send the command; the ghost of what was commanded."""
+        from handteach.teach.machine import TeachState
+
+        live = self._live
+        teach = self._teach
+        playing = teach is not None and teach.state is TeachState.PLAYING  # type: ignore[attr-defined]
+        if playing:
+            self._was_playing = True
+        elif self._was_playing:
+            # a playback stopped or ended: the hand, still in the pose, must not snatch the arm
+            self._was_playing = False
+            self._disarm()
+        if live is None or playing or self._suspended:
+            self._control_active = False
+            self._paused = live is not None and self._suspended
+            return None
+        self._commanded_q = None
+        try:
+            result = live.step(observation)  # type: ignore[attr-defined]
+        except Exception as exc:  # a device fault mid-step: report, keep the thread alive
+            self.message.emit("error", f"live control: {exc}")
+            self._control_active = False
+            return None
+        self._control_active = result.status == "sent"
+        self._paused = result.status == "disarmed"
+        if self._commanded_q is None:
+            return None
+        return self._ghost_poses(self._commanded_q)
+
+    def _ghost_poses(self, q_rad: FloatArray) -> dict[str, FloatArray] | None:
+        from handteach.robot.kinematics import RobotModel
+
+        device = self._device
+        if device is None:
+            return None
+        now = time.monotonic()
+        if now - self._last_ghost_s < self._status_interval_s:
+            return self._last_ghost
+        try:
+            if self._ghost_model is None or self._ghost_model.profile.name != device.profile.name:  # type: ignore[attr-defined]
+                self._ghost_model = RobotModel(device.profile)
+            model = self._ghost_model
+            self._last_ghost = {name: model.frame_pose(q_rad, name)  # type: ignore[attr-defined]
+                                for name in model.frame_names()}  # type: ignore[attr-defined]
+        except Exception:
+            self._last_ghost = None
+        self._last_ghost_s = now
+        return self._last_ghost
+
+    @QtCore.Slot()
+    def _watchdog(self) -> None:
+        """Hold the arm when observations stop coming (a frozen camera, a stopped source)."""
+        live = self._live
+        if live is not None:
+            try:
+                if live.watchdog():  # type: ignore[attr-defined]
+                    self._control_active = False
+                    self._publish_status(None)
+            except Exception as exc:
+                self.message.emit("error", f"live control: {exc}")
+
+    def _publish_status(self, ghost: dict[str, FloatArray] | None) -> None:
+        now = time.monotonic()
+        status = self._status(ghost)
+        changed = self._last_status is None or (
+            status.hand_found, status.control_active, status.paused, status.suspended, status.mapping) != (
+            self._last_status.hand_found, self._last_status.control_active, self._last_status.paused,
+            self._last_status.suspended, self._last_status.mapping)
+        if changed or now - self._last_status_s >= self._status_interval_s:
+            self._last_status_s = now
+            self._last_status = status
+            self.status_changed.emit(status)

@@ -1,0 +1,168 @@
+"""The tracking worker opens a frame source and runs the MediaPipe tracker off the GUI thread."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from PySide6 import QtCore
+
+from handteach.gui.worker_thread import MAX_SIGNAL_HZ
+from handteach.hand.landmarks import HandObservation
+
+FloatArray = NDArray[np.float64]
+AUTO_SOURCE = "auto"        # the default: the first webcam, or the demo hand where there is none
+AUTO_CAMERA = "webcam:0"
+
+# -- capture + tracking ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrackedFrame:
+    """One frame for the camera view (image already converted off the GUI thread)."""
+
+    image: object                     # QtGui.QImage, or None when the source draws nothing
+    observation: HandObservation | None
+    fps: float                        # tracked frames per second (smoothed)
+    frame_index: int
+    capture_time_s: float
+
+
+ObservationSink = Callable[[HandObservation | None, float], None]
+
+
+class TrackingWorker(QtCore.QObject):
+    """Opens a source and runs the tracker (handteach.tracking's TrackerThread) off the GUI thread.
+
+    Every observation (or None: no hand) goes to ``sink`` at the tracker's full rate; the
+    camera view gets frames through ``frame_ready`` at most ``max_hz`` times a second, with
+    the image already converted for Qt.
+    """
+
+    frame_ready = QtCore.Signal(object)   # TrackedFrame
+    error = QtCore.Signal(str)            # the source failed: a message for the operator
+    resolved = QtCore.Signal(str, str)    # "auto" became this source spec; a note for the operator
+    ended = QtCore.Signal(str)            # the source ran out (a video's end)
+
+    def __init__(self, spec: str, sink: ObservationSink | None = None, max_hz: float = MAX_SIGNAL_HZ,
+                 loop_demo: bool = True, loop_video: bool = False) -> None:
+        super().__init__()
+        self.spec = spec
+        self._loop_video = loop_video
+        self._sink = sink
+        self._min_emit_interval_s = 1.0 / min(max_hz, MAX_SIGNAL_HZ)
+        self._loop_demo = loop_demo
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._last_emit_s = 0.0
+        self._frame_times: deque[float] = deque(maxlen=90)
+        self.frames_tracked = 0
+        self.frames_emitted = 0
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="handteach-source", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Ask the threads to end and return at once (the GUI thread never waits on a camera);
+        from now on no observation reaches ``sink``. :meth:`join` waits for the end."""
+        self._stop.set()
+
+    def join(self, timeout_s: float = 5.0) -> bool:
+        """Stop and wait for the threads (shutdown): True once they have ended."""
+        self._stop.set()
+        thread = self._thread
+        if thread is None:
+            return True
+        thread.join(timeout_s)
+        return not thread.is_alive()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def _run(self) -> None:
+        from handteach.tracking.mediapipe_tracker import TrackerThread
+        from handteach.tracking.sources import open_source
+
+        try:
+            if self._stop.is_set():
+                return
+            if self.spec == AUTO_SOURCE:
+                source = self._open_auto_source()
+            else:
+                source = open_source(self.spec, paced=True, **self._source_options(self.spec))
+        except Exception as exc:  # camera missing, file unreadable
+            if not self._stop.is_set():
+                self.error.emit(str(exc))
+            return
+        if self._stop.is_set():   # stopped while the camera opened
+            source.close()
+            return
+        tracker = TrackerThread(source, on_result=self._on_result)
+        try:
+            tracker.start()
+            while not self._stop.is_set():
+                if tracker.finished.wait(0.05):
+                    if tracker.error:
+                        self.error.emit(tracker.error)
+                    else:
+                        self.ended.emit(f"{source.name}: end of the source")
+                    break
+        except Exception as exc:
+            self.error.emit(str(exc))
+        finally:
+            tracker.stop()
+
+    def _source_options(self, spec: str) -> dict[str, bool]:
+        is_demo = spec == "demo"
+        looped = (is_demo and self._loop_demo) or (not is_demo and self._loop_video
+                                                    and not spec.startswith("webcam"))
+        return {"loop": True} if looped else {}
+
+    def _open_auto_source(self) -> Any:
+        """The first webcam where there is one, else the demo hand (on this worker thread:
+        probing a camera can take a moment)."""
+        from handteach.tracking.sources import SourceError, open_source
+
+        try:
+            source = open_source(AUTO_CAMERA, paced=True)
+        except SourceError as exc:
+            source = open_source("demo", paced=True, **self._source_options("demo"))
+            self.resolved.emit("demo", f"no camera found ({exc}): showing the demo hand")
+            return source
+        self.resolved.emit(AUTO_CAMERA, "tracking webcam 0")
+        return source
+
+    def _on_result(self, result: object) -> None:
+        """On the tracking thread: feed the control loop, then (throttled) the camera view."""
+        from handteach.gui.camera_view import bgr_to_qimage
+
+        if self._stop.is_set():
+            return   # a stopped source must never feed the control loop beside its successor
+        frame = result.frame  # type: ignore[attr-defined]
+        observation = result.observation  # type: ignore[attr-defined]
+        if self._sink is not None:
+            self._sink(observation, frame.capture_time_s)
+        self.frames_tracked += 1
+        self._frame_times.append(frame.capture_time_s)
+        now = time.monotonic()
+        if now - self._last_emit_s < self._min_emit_interval_s:
+            return
+        self._last_emit_s = now
+        times = self._frame_times
+        fps = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] else 0.0
+        self.frames_emitted += 1
+        self.frame_ready.emit(TrackedFrame(bgr_to_qimage(frame.image), observation, fps, frame.index,
+                                           frame.capture_time_s))

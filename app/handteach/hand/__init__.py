@@ -1,0 +1,1 @@
+"""The operator's hand, pure: landmarks by name and the observation, filters, features, wrist pose."""

@@ -1,0 +1,133 @@
+"""The default retargeting problem of an arm: which tasks and limits, with which weights."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from handteach.mapping.retarget.collision_limit import CollisionLimit
+from handteach.mapping.retarget.joint_limits import AccelerationLimit, PositionLimit, VelocityLimit
+from handteach.mapping.retarget.limit import Limit
+from handteach.mapping.retarget.orientation_task import FrameOrientationTask
+from handteach.mapping.retarget.pitch_task import ToolPitchTask, pitch_of
+from handteach.mapping.retarget.position_task import FramePositionTask
+from handteach.mapping.retarget.posture_task import PostureTask
+from handteach.mapping.retarget.smoothness_task import SmoothnessTask
+from handteach.mapping.retarget.solver import RetargetSolver, SingularityDamping, StepResult
+from handteach.mapping.retarget.task import FloatArray, Task
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.scene import Scene
+
+_EYE3 = np.eye(3)
+
+
+def _det3(R: FloatArray) -> float:
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
+@dataclass(frozen=True)
+class RetargetConfig:
+    position_cost: float = 1.0          # [1/m]: the tracked quantity
+    orientation_cost: float = 0.2       # [1/rad]: 1 rad weighs like 20 cm; the hand's angle is noisier
+    pitch_cost: float = 0.2             # [1/rad]: the 4-joint arm's single angle
+    posture_cost: float = 1e-3          # [1/rad]: only settles redundancy (the Panda's 7th joint)
+    smoothness_cost: float = 0.05       # [1/rad]: damps step-to-step changes of velocity
+    # Levenberg-Marquardt, mu = lm |W r|^2: far targets (unreachable, a large residual) take
+    # cautious steps; without it Gauss-Newton rings between conflicting tasks out there
+    lm_damping: float = 0.05
+    # [1/s] fraction of the pose error removed per second; below a_max / v_max (about 3.2 for
+    # both arms) the arm brakes into a target within its acceleration limits instead of ringing
+    task_rate_per_s: float = 3.0
+    margin_rad: float = 0.02            # kept from every joint limit
+    dt_s: float = 1.0 / 30.0            # control period: one camera frame
+    collision: bool = True
+    clearance_m: float = 0.02           # delta between links and scene objects
+    # delta between the gripper and the obstacles (None: clearance_m); picking an object off
+    # a platform brings the fingers closer to it than the rest of the arm may come
+    gripper_clearance_m: float | None = None
+    influence_m: float = 0.08           # pairs farther apart than this add no row
+    collision_damping_per_s: float = 6.0
+    singularity: SingularityDamping = SingularityDamping()
+
+
+class Retargeter:
+    """End-effector pose targets in, joint commands within limits out, one QP per period.
+
+    Arms with at least 6 joints track all 6 pose coordinates; smaller arms (the 4-joint
+    PX100) track position and the tool's pitch.
+    """
+
+    def __init__(self, robot: RobotModel, scene: Scene | None = None,
+                 config: RetargetConfig | None = None) -> None:
+        self.robot = robot
+        self.config = cfg = config or RetargetConfig()
+        profile = robot.profile
+        self.full_pose = robot.dof >= 6
+        ee = profile.ee_frame
+        self.position_task = FramePositionTask(ee, cfg.position_cost, lm_damping=cfg.lm_damping)
+        self.orientation_task: FrameOrientationTask | None = None
+        self.pitch_task: ToolPitchTask | None = None
+        primary: list[Task] = [self.position_task]
+        if self.full_pose:
+            self.orientation_task = FrameOrientationTask(ee, cfg.orientation_cost, lm_damping=cfg.lm_damping)
+            primary.append(self.orientation_task)
+        else:
+            self.pitch_task = ToolPitchTask(ee, approach_axis=self.approach_axis, cost=cfg.pitch_cost,
+                                            lm_damping=cfg.lm_damping)
+            primary.append(self.pitch_task)
+        self.posture_task = PostureTask(profile.home_rad, cfg.posture_cost)
+        self.smoothness_task = SmoothnessTask(cfg.smoothness_cost)
+        tasks: list[Task] = [*primary, self.posture_task, self.smoothness_task]
+        limits: list[Limit] = [
+            PositionLimit(profile.lower_rad, profile.upper_rad, cfg.margin_rad,
+                          braking_rad_s2=profile.acceleration_rad_s2),
+            VelocityLimit(profile.velocity_rad_s),
+            AccelerationLimit(profile.acceleration_rad_s2),
+        ]
+        self.collision: CollisionLimit | None = None
+        if cfg.collision:
+            self.collision = CollisionLimit(robot, scene, cfg.clearance_m, cfg.influence_m,
+                                            cfg.collision_damping_per_s)
+            if cfg.gripper_clearance_m is not None and scene is not None:
+                for obj in scene.obstacles:
+                    self.collision.set_clearance(self.collision.gripper_links, obj.name, cfg.gripper_clearance_m)
+        self.solver = RetargetSolver(robot, tasks, limits, self.collision, primary, cfg.singularity, cfg.dt_s,
+                                     cfg.task_rate_per_s)
+        self.reset(profile.sleep_rad)
+
+    @property
+    def approach_axis(self) -> int:
+        """The end-effector axis that points out of the gripper: z (Panda) or x (Interbotix)."""
+        return 2 if self.full_pose else 0
+
+    @property
+    def q_rad(self) -> FloatArray:
+        return self.solver.q_rad
+
+    def reset(self, q_rad: FloatArray) -> None:
+        """Start the command stream at q (at rest) and aim at where the arm already is."""
+        self.solver.reset(q_rad)
+        self.set_target(self.robot.frame_pose(self.solver.q_rad))
+
+    def ee_pose(self, q_rad: FloatArray | None = None) -> FloatArray:
+        return self.robot.frame_pose(self.solver.q_rad if q_rad is None else q_rad)
+
+    def set_target(self, T_target_to_base: FloatArray) -> None:
+        """A 4x4 end-effector pose target; NaN/inf raise ValueError and change nothing."""
+        T = np.asarray(T_target_to_base, dtype=float)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise ValueError(f"target pose must be a finite 4x4 matrix, got {T.tolist()}")
+        R = T[:3, :3]
+        if np.abs(R @ R.T - _EYE3).max() > 1e-3 or _det3(R) < 0.0:
+            raise ValueError("target pose rotation must be a rotation matrix")
+        # validated once here; the tasks take the values as they are (the per-frame path)
+        self.position_task.target_m = T[:3, 3].copy()
+        if self.orientation_task is not None:
+            self.orientation_task.R_target_to_base = R.copy()
+        if self.pitch_task is not None:
+            self.pitch_task.target_rad = float(np.clip(pitch_of(R, self.approach_axis), -0.5 * np.pi, 0.5 * np.pi))
+
+    def step(self, dt_s: float | None = None) -> StepResult:
+        return self.solver.step(dt_s)

@@ -1,0 +1,251 @@
+"""The retargeting QP, built from tasks and limits and solved by PIQP (dense) each step.
+
+    min_dq  1/2 dq^T H dq + c^T dq     (sum of the tasks' pieces + singularity damping)
+    s.t.    lower <= dq <= upper        (position with margin + braking, velocity, acceleration)
+            G dq <= h                   (collision dampers, when a CollisionLimit is given)
+
+The solver keeps the command stream's own state (q, v): every step it outputs lies within
+the joint limits, and differs from the last by at most the velocity and acceleration
+limits; targets with NaN/inf are refused before they reach any task.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import piqp
+from numpy.typing import NDArray
+
+from handteach.mapping.retarget.collision_limit import CollisionLimit
+from handteach.mapping.retarget.joint_limits import FusedJointLimits
+from handteach.mapping.retarget.limit import Limit
+from handteach.mapping.retarget.smoothness_task import SmoothnessTask
+from handteach.mapping.retarget.state import KinematicState
+from handteach.mapping.retarget.task import Task
+from handteach.robot.kinematics import RobotModel
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SingularityDamping:
+    """Extra damping as the primary tasks' Jacobian loses rank (Nakamura & Hanafusa).
+
+    With sigma the smallest singular value of the stacked, weighted primary Jacobian,
+    ``lambda = max_damping (1 - (sigma / threshold)^2)`` below ``threshold``: the arm slows
+    down along the lost direction instead of jumping.
+    """
+
+    threshold: float = 0.04
+    max_damping: float = 0.02
+
+
+@dataclass(slots=True)
+class StepResult:
+    q_rad: FloatArray             # the next command
+    dq_rad: FloatArray            # the step taken
+    solved: bool                  # False: PIQP failed, the arm brakes as hard as allowed
+    damping: float                # singularity damping used
+
+
+def _det3(M: FloatArray) -> float:
+    """3x3 determinant by the rule of Sarrus: a tenth of np.linalg.det's cost on this size."""
+    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
+class RetargetSolver:
+    """One QP per control period; see the module docstring."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        tasks: Sequence[Task],
+        limits: Sequence[Limit],
+        collision: CollisionLimit | None = None,
+        primary_tasks: Sequence[Task] = (),
+        singularity: SingularityDamping | None = None,
+        dt_s: float = 1.0 / 30.0,
+        task_rate_per_s: float | None = None,
+    ) -> None:
+        self.robot = robot
+        self.state = KinematicState(robot)
+        self.tasks = list(tasks)
+        self.limits = list(limits)
+        self.collision = collision
+        self.primary_tasks = list(primary_tasks)
+        self.singularity = singularity or SingularityDamping()
+        self.dt_s = float(dt_s)
+        # Task gains as a rate: each step removes the fraction min(1, rate dt) of the error.
+        # A greedy full step (gain 1) asks for more than the acceleration limit gives and
+        # then overshoots; a rate below a_max / v_max brakes within the limits (no ringing).
+        self.task_rate_per_s = task_rate_per_s
+        n = robot.dof
+        self.n = n
+        self.H = np.zeros((n, n), order="F")
+        self.c = np.zeros(n)
+        self.lower = np.zeros(n)
+        self.upper = np.zeros(n)
+        self._q_lower = robot.profile.lower_rad
+        self._q_upper = robot.profile.upper_rad
+        self.q_rad = np.asarray(robot.profile.clip(robot.profile.home_rad), dtype=float)
+        self.v_rad_s = np.zeros(n)
+        self._solver = piqp.DenseSolver()
+        self._solver.settings.verbose = False
+        self._solver.settings.compute_timings = False
+        self._solver.settings.eps_abs = 1e-7
+        self._solver.settings.eps_rel = 1e-7
+        self._set_up = False
+        self._smoothness = [t for t in self.tasks if isinstance(t, SmoothnessTask)]
+        self._prepare_rows()
+        self._fused = FusedJointLimits.from_limits(self.limits)
+
+    def reset(self, q_rad: FloatArray, v_rad_s: FloatArray | None = None) -> None:
+        q = np.asarray(q_rad, dtype=float).reshape(-1)
+        if q.size != self.n or not np.all(np.isfinite(q)):
+            raise ValueError(f"reset needs {self.n} finite joint values")
+        self.q_rad = self.robot.profile.clip(q)
+        self.v_rad_s = np.zeros(self.n) if v_rad_s is None else np.asarray(v_rad_s, dtype=float).copy()
+
+    # -- QP assembly ------------------------------------------------------------------------
+    def _prepare_rows(self) -> None:
+        """Preallocate the stacked weighted Jacobian: one row block per non-identity task."""
+        n = self.n
+        self._row_tasks = [t for t in self.tasks if not t.identity_jacobian]
+        self._diag_tasks = [t for t in self.tasks if t.identity_jacobian]
+        dims = [t.dim or n for t in self._row_tasks]
+        m = int(sum(dims))
+        self.A = np.zeros((m, n))
+        self.b = np.zeros(m)
+        self._blocks: list[tuple[Task, FloatArray, FloatArray, float, float]] = []
+        self._row_gain = np.ones(m)
+        primary = {id(t) for t in self.primary_tasks}
+        primary_rows: list[int] = []
+        start = 0
+        for task, dim in zip(self._row_tasks, dims, strict=True):
+            sl = slice(start, start + dim)
+            self._blocks.append((task, self.A[sl], self.b[sl], task.gain, task.lm_damping))
+            self._row_gain[sl] = task.gain
+            if id(task) in primary:
+                primary_rows.extend(range(start, start + dim))
+            start += dim
+        self._primary_rows = np.array(primary_rows, dtype=int)
+        self._primary_contiguous = bool(primary_rows) and primary_rows == list(
+            range(primary_rows[0], primary_rows[0] + len(primary_rows)))
+        self._Ab = np.zeros(m)
+        self._H_diag = np.einsum("ii->i", self.H)   # a writable view of H's diagonal
+        self._diag_w2 = float(sum(float(t.cost[0]) ** 2 for t in self._diag_tasks))
+        # identity-Jacobian tasks keep their own gain (the rate applies to the pose tasks)
+        self._diag_gain_w2 = [(t, t.gain * float(t.cost[0]) ** 2) for t in self._diag_tasks]
+        smooths = [t for t in self._diag_tasks if isinstance(t, SmoothnessTask)]
+        self._smooth_fast = smooths[0] if len(smooths) == 1 else None
+
+    def _singularity_damping(self) -> float:
+        if self._primary_rows.size == 0:
+            return 0.0
+        if self._primary_contiguous:
+            J = self.A[self._primary_rows[0]: self._primary_rows[-1] + 1]
+        else:
+            J = self.A[self._primary_rows]
+        # geometric mean of the squared singular values, det(J J^T)^(1/m): zero exactly at
+        # a singularity, cheap (one determinant) and in the units of sigma^2
+        gram = J @ J.T if J.shape[0] <= J.shape[1] else J.T @ J
+        det = _det3(gram) if gram.shape == (3, 3) else float(np.linalg.det(gram))
+        sigma2 = det ** (1.0 / gram.shape[0]) if det > 0.0 else 0.0
+        s = self.singularity
+        ratio = sigma2 / (s.threshold * s.threshold)
+        return s.max_damping * (1.0 - ratio) if ratio < 1.0 else 0.0
+
+    def build(self, dt_s: float) -> tuple[float, FloatArray | None, FloatArray | None]:
+        """Fill H, c and the step box from the current state; returns (damping, G, h)."""
+        state = self.state
+        state.update(self.q_rad)
+        for t in self._smoothness:
+            t.dq_prev_rad = self.v_rad_s * dt_s       # for anyone reading the task's residual
+        H, c = self.H, self.c
+        mu = 1e-9
+        for task, WJ, Wr, _gain, lm in self._blocks:
+            task.fill(state, WJ, Wr)
+            if lm > 0.0:
+                mu += lm * float(Wr @ Wr)
+        np.matmul(self.A.T, self.A, out=H)
+        rate = self.task_rate_per_s
+        if rate is None:
+            np.multiply(self.b, self._row_gain, out=self._Ab)
+            np.matmul(self.A.T, self._Ab, out=c)
+        else:
+            np.matmul(self.A.T, self.b, out=c)
+            c *= min(1.0, rate * dt_s)
+        for task, gain_w2 in self._diag_gain_w2:
+            if task is self._smooth_fast:
+                c -= (gain_w2 * dt_s) * self.v_rad_s     # r = -dq_prev = -v dt
+            else:
+                c += gain_w2 * task.residual(state)
+        damping = self._singularity_damping()
+        self._H_diag += self._diag_w2 + (damping + mu)
+        lower, upper = self.lower, self.upper
+        if self._fused is not None:
+            self._fused.bounds(self.q_rad, self.v_rad_s, dt_s, lower, upper)
+        else:
+            lower.fill(-np.inf)
+            upper.fill(np.inf)
+            for limit in self.limits:
+                lo, up = limit.step_bounds(state, self.v_rad_s, dt_s)
+                np.maximum(lower, lo, out=lower)
+                np.minimum(upper, up, out=upper)
+        empty = lower > upper
+        if empty.any():
+            # only from a state this solver did not produce: brake, as the acceleration allows
+            mid = np.clip(0.0, lower, upper)
+            lower[empty] = upper[empty] = mid[empty]
+        G = h = None
+        if self.collision is not None:
+            G, h = self.collision.compute_qp_inequalities(state, dt_s)
+            if G.shape[0] == 0:
+                G = h = None
+        return damping, G, h
+
+    def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
+        s = self._solver
+        if not self._set_up:
+            if G is None:
+                s.setup(self.H, self.c, x_l=self.lower, x_u=self.upper)
+            else:
+                s.setup(self.H, self.c, G=np.asfortranarray(G), h_u=h, x_l=self.lower, x_u=self.upper)
+            self._set_up = True
+        elif G is None:
+            s.update(P=self.H, c=self.c, x_l=self.lower, x_u=self.upper)
+        else:
+            s.update(P=self.H, c=self.c, G=G, h_u=h, x_l=self.lower, x_u=self.upper)
+        status = s.solve()
+        if status != piqp.PIQP_SOLVED:
+            return None
+        x = np.array(s.result.x)
+        return x if np.isfinite(x).all() else None
+
+    # -- one step -----------------------------------------------------------------------------
+    def step(self, dt_s: float | None = None) -> StepResult:
+        """Solve one period towards the tasks' current targets and advance the command state."""
+        dt = self.dt_s if dt_s is None else float(dt_s)
+        if not math.isfinite(dt) or dt <= 0:
+            raise ValueError("dt must be a positive number of seconds")
+        damping, G, h = self.build(dt)
+        dq = self._solve_qp(G, h)
+        solved = dq is not None
+        if dq is None:
+            dq = np.clip(np.zeros(self.n), self.lower, self.upper)
+        # PIQP meets bounds to its tolerance; the command meets them exactly
+        np.maximum(dq, self.lower, out=dq)
+        np.minimum(dq, self.upper, out=dq)
+        q_next = self.q_rad + dq
+        # the hard limits hold whatever happened above (an empty step box from a state this
+        # solver did not produce settles on one of its sides, which may lie past a limit)
+        np.maximum(q_next, self._q_lower, out=q_next)     # in place: this runs every step
+        np.minimum(q_next, self._q_upper, out=q_next)
+        dq = q_next - self.q_rad
+        self.q_rad = q_next
+        self.v_rad_s = dq * (1.0 / dt)
+        return StepResult(q_next.copy(), dq, solved, damping)

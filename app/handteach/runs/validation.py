@@ -1,0 +1,312 @@
+"""Seed B's validation, in simulation: teach one pick-and-place, replay it N times, judge each.
+
+(a) Record: the demo hand acts out a pick-and-place; each of its frames goes through the live
+    loop (One Euro filter → features → Seed-B mapping → rate limit → the live sim arm) and the
+    teach state machine (R … R), which writes the MCAP demonstration.
+(b) Replay: the file is read back and played for N cycles on a fresh Seed-B scene on the
+    simulator's fast clock; before each cycle the cube is put back on the platform, jittered
+    by up to ``placement_noise_m``.
+(c) Judge each cycle as Seed B did: success when the cube rests within the target tolerance
+    (±1 cm) of the destination and was not dropped; otherwise not_picked, dropped or
+    outside_target.
+(d) Table 2: trials, successes, failures, success rate, cycle time mean and std (from the
+    start of the pick motion to the end of the release, on the sim clock).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from handteach.robot.pick_place import pick_and_place_targets
+from handteach.robot.profile import RobotProfile, load_profile
+from handteach.robot.scene import Scene, load_scene
+from handteach.teach.demonstration import DemoInfo, Demonstration
+from handteach.teach.playback import PlaybackEvent, PlaybackOptions, Player, waypoint_indices
+from handteach.teach.store import DemoLibrary, read_demonstration
+
+FloatArray = np.ndarray
+OUTCOMES = ("success", "not_picked", "dropped", "outside_target")
+FAILURES = OUTCOMES[1:]
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    robot: str = "px100"
+    cycles: int = 50
+    seed: int = 0
+    placement_noise_m: float = 0.0      # cube reset jitter: uniform in a disc of this radius
+    fps: float = 30.0                   # the demo hand's frame rate while teaching
+    # Seed B's replay: every step 0.6 s; the 30 Hz recording is thinned to waypoints 0.1 rad apart
+    playback: PlaybackOptions = field(default_factory=lambda: PlaybackOptions(
+        approach_time_s=3.0, step_time_s=0.6, waypoint_spacing_rad=0.1))
+    settle_s: float = 0.5               # after each cycle, before the cube is judged
+    demo_dir: Path | None = None        # where the taught demonstration is saved (default: temp)
+
+
+@dataclass(frozen=True)
+class CycleResult:
+    index: int
+    outcome: str
+    placement_error_mm: float           # cube centre to target centre, in the table plane
+    cycle_time_s: float | None          # start of the pick motion → end of the release (sim)
+    cube_start_m: tuple[float, float, float]
+    lifted_m: float                     # highest rise of the cube above its start
+    grasp_contacts: int                 # finger links touching the cube once the gripper closed
+    grasp_offset_mm: float | None       # cube centre from the tool centre along the closing axis
+
+    def to_json(self) -> dict[str, Any]:
+        return {"index": self.index, "outcome": self.outcome, "grasp_contacts": self.grasp_contacts,
+                "grasp_offset_mm": None if self.grasp_offset_mm is None else round(self.grasp_offset_mm, 2),
+                "placement_error_mm": round(self.placement_error_mm, 3),
+                "cycle_time_s": None if self.cycle_time_s is None else round(self.cycle_time_s, 4),
+                "cube_start_m": [round(v, 4) for v in self.cube_start_m], "lifted_m": round(self.lifted_m, 4)}
+
+
+@dataclass
+class ValidationResult:
+    config: ValidationConfig
+    cycles: list[CycleResult]
+    demo_path: Path
+    demo_steps: int
+    waypoints: int
+    record_sim_s: float
+    sim_s: float
+    wall_s: float
+
+    @property
+    def successes(self) -> int:
+        return sum(1 for c in self.cycles if c.outcome == "success")
+
+    def failures(self) -> dict[str, int]:
+        return {k: sum(1 for c in self.cycles if c.outcome == k) for k in FAILURES}
+
+    def cycle_times(self) -> list[float]:
+        return [c.cycle_time_s for c in self.cycles if c.cycle_time_s is not None]
+
+    def to_json(self) -> dict[str, Any]:
+        times = np.array(self.cycle_times())
+        errors = np.array([c.placement_error_mm for c in self.cycles])
+        total = len(self.cycles)
+        return {
+            "total": total,
+            "successes": self.successes,
+            "failures": self.failures(),
+            "success_rate": self.successes / total if total else 0.0,
+            "cycle_time_mean_s": float(times.mean()) if times.size else None,
+            "cycle_time_std_s": float(times.std(ddof=1)) if times.size > 1 else 0.0,
+            "placement_error_mm": {"mean": float(errors.mean()) if errors.size else None,
+                                   "max": float(errors.max()) if errors.size else None},
+            "sim_s": self.sim_s,
+            "wall_s": self.wall_s,
+            "sim_per_wall": self.sim_s / self.wall_s if self.wall_s > 0 else None,
+            "placement_noise_m": self.config.placement_noise_m,
+            "seed": self.config.seed,
+            "robot": self.config.robot,
+            "demonstration": {"path": str(self.demo_path), "steps": self.demo_steps,
+                              "waypoints": self.waypoints, "record_sim_s": self.record_sim_s},
+            "cycles": [c.to_json() for c in self.cycles],
+        }
+
+    def table(self) -> str:
+        j = self.to_json()
+        fail = ", ".join(f"{k} {v}" for k, v in j["failures"].items())
+        mean = j["cycle_time_mean_s"]
+        lines = [
+            "Table 2 — pick-and-place validation (simulated PX100, Seed-B scene)",
+            f"  placement noise        {self.config.placement_noise_m * 1000:.1f} mm",
+            f"  total trials           {j['total']}",
+            f"  successful trials      {j['successes']}",
+            f"  failures               {j['total'] - j['successes']} ({fail})",
+            f"  success rate           {100 * j['success_rate']:.1f} %",
+            f"  mean cycle time        {mean:.3f} s" if mean is not None else "  mean cycle time        -",
+            f"  cycle time std         {j['cycle_time_std_s']:.4f} s",
+            f"  placement error        mean {j['placement_error_mm']['mean']:.2f} mm, "
+            f"max {j['placement_error_mm']['max']:.2f} mm",
+            f"  demonstration          {self.demo_steps} steps recorded, {self.waypoints} replayed "
+            f"({self.demo_path.name})",
+            f"  sim time / wall time   {self.sim_s:.1f} s / {self.wall_s:.1f} s = "
+            f"{j['sim_per_wall']:.1f}x",
+        ]
+        failed = [c for c in self.cycles if c.outcome != "success"]
+        for c in failed[:10]:
+            lines.append(f"  cycle {c.index:3d} {c.outcome:15s} error {c.placement_error_mm:.1f} mm, "
+                         f"lifted {c.lifted_m * 1000:.0f} mm, cube start {np.round(c.cube_start_m, 4).tolist()}")
+        if len(failed) > 10:
+            lines.append(f"  ... and {len(failed) - 10} more failed cycles (see --json)")
+        return "\n".join(lines)
+
+
+# -- (a) the demonstration ---------------------------------------------------------------------
+def record_demonstration(profile: RobotProfile, scene: Scene, folder: Path, fps: float = 30.0,
+                         stem: str = "validation-pick-and-place") -> tuple[Path, float]:
+    """Teach the pick-and-place through the whole hand pipeline; returns (file, sim seconds)."""
+    from handteach import __version__
+    from handteach.devices.sim import SimDevice
+    from handteach.mapping.seed_b import SeedBMapping
+    from handteach.teach.live import LiveController
+    from handteach.teach.machine import TeachMachine, TeachState
+    from handteach.teach.store import now_utc_iso
+    from handteach.tracking.demo_hand import DemoHand, demo_script_from_joint_targets
+
+    mapping = SeedBMapping(profile=profile)
+    hand = DemoHand(demo_script_from_joint_targets(pick_and_place_targets(profile, scene)))
+    library = DemoLibrary(folder)
+
+    def make_info() -> DemoInfo:
+        return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source="demo",
+                        mapping={"name": mapping.name, **mapping.config.to_json()})
+
+    teach = TeachMachine(make_info, lambda info, on_error: library.create_writer(info, stem, on_error=on_error))
+    live_arm = SimDevice(profile, scene=scene)
+    live_arm.connect()
+    try:
+        controller = LiveController(live_arm, mapping, clock=lambda: live_arm.sim_time_s)
+        controller.add_observer(teach.on_command)
+        if not teach.press("R").accepted:
+            raise RuntimeError(teach.snapshot().message)
+        frames = int(hand.duration_s * fps) + 1
+        start_s = live_arm.sim_time_s
+        for i in range(frames):
+            t = start_s + i / fps
+            observation = hand.observation_at(i / fps, t, i)
+            if observation is not None:
+                teach.on_observation(observation)
+            controller.step(observation)
+            live_arm.advance(1.0 / fps)
+        teach.press("R")
+        sim_s = live_arm.sim_time_s
+    finally:
+        live_arm.disconnect()
+    if teach.state is not TeachState.IDLE or teach.last_path is None:
+        raise RuntimeError("the recording did not end")
+    if not teach.wait_recorder_closed(10.0):
+        raise RuntimeError("the demonstration file was not finished in time")
+    return teach.last_path, sim_s
+
+
+# -- (b, c) replay and judge ---------------------------------------------------------------------
+class _CycleJudge:
+    """Follows one cycle through the playback events and the cube's pose."""
+
+    def __init__(self, device: Any, scene: Scene) -> None:
+        self.device = device
+        self.scene = scene
+        self.cube = scene.get("cube")
+        target = scene.target
+        assert target is not None
+        self.target_xy = np.asarray(target.position_m[:2], dtype=float)
+        self.reset(np.asarray(self.cube.position_m, dtype=float))
+
+    def reset(self, start_m: FloatArray) -> None:
+        self.start_m = start_m
+        self.max_rise_m = 0.0
+        self.t_start: float | None = None
+        self.t_release_end: float | None = None
+        self.held_at_release: bool | None = None
+        self.grasp_contacts = 0
+        self.grasp_offset_mm: float | None = None
+
+    def on_event(self, event: PlaybackEvent) -> None:
+        if event.kind == "cycle_start":
+            self.t_start = event.time_s
+            return
+        pos, _ = self.device.object_pose("cube")
+        self.max_rise_m = max(self.max_rise_m, float(pos[2] - self.start_m[2]))
+        if event.kind == "gripper_done" and event.gripper_closed is True and self.grasp_offset_mm is None:
+            # centred grasp: the cube's centre on the tool centre point between the finger pads
+            T_tcp_to_base = self.device.link_poses()[self.device.profile.ee_frame]
+            offset = T_tcp_to_base[:3, :3].T @ (pos - T_tcp_to_base[:3, 3])
+            self.grasp_offset_mm = abs(float(offset[1])) * 1000.0
+            self.grasp_contacts = self.device.finger_contacts("cube")
+        elif event.kind == "gripper" and event.gripper_closed is False and self.held_at_release is None:
+            self.held_at_release = self.device.finger_contacts("cube") == 2
+        elif event.kind == "gripper_done" and event.gripper_closed is False and self.t_release_end is None:
+            self.t_release_end = event.time_s
+
+    def result(self, index: int) -> CycleResult:
+        pos, quat = self.device.object_pose("cube")
+        error_m = float(np.linalg.norm(pos[:2] - self.target_xy))
+        half = 0.5 * float(self.cube.size_m[2])
+        # resting flat on the table: centre at half the edge, top face up
+        upright = abs(float(pos[2]) - half) < 0.005
+        lifted = self.max_rise_m >= 0.01
+        if not lifted:
+            outcome = "not_picked"
+        elif not self.held_at_release:
+            outcome = "dropped"
+        elif error_m > self.scene.target_tolerance_m or not upright:
+            outcome = "outside_target"
+        else:
+            outcome = "success"
+        cycle_time = (self.t_release_end - self.t_start
+                      if self.t_start is not None and self.t_release_end is not None else None)
+        return CycleResult(index, outcome, error_m * 1000.0, cycle_time,
+                           tuple(float(v) for v in self.start_m), self.max_rise_m,  # type: ignore[arg-type]
+                           self.grasp_contacts, self.grasp_offset_mm)
+
+
+def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, cycles: int,
+                     options: PlaybackOptions, placement_noise_m: float = 0.0, seed: int = 0,
+                     settle_s: float = 0.5) -> tuple[list[CycleResult], float]:
+    """Play the demonstration for N cycles on a fresh Seed-B sim; returns (cycles, sim seconds)."""
+    from handteach.devices.sim import SimDevice
+
+    rng = np.random.default_rng(seed)
+    cube = scene.get("cube")
+    home_m = np.asarray(cube.position_m, dtype=float)
+    results: list[CycleResult] = []
+    arm = SimDevice(profile, scene=scene)
+    arm.connect()
+    try:
+        judge = _CycleJudge(arm, scene)
+        player = Player(arm, options)
+
+        def before_cycle(index: int) -> None:
+            offset = np.zeros(3)
+            if placement_noise_m > 0:
+                r = placement_noise_m * np.sqrt(rng.uniform())
+                phi = rng.uniform(0.0, 2.0 * np.pi)
+                offset[:2] = r * np.cos(phi), r * np.sin(phi)
+            start = home_m + offset
+            arm.reset_object("cube", start, cube.yaw_rad)
+            arm.advance(0.1)   # let it settle on the platform
+            judge.reset(arm.object_pose("cube")[0])
+
+        def on_event(event: PlaybackEvent) -> None:
+            judge.on_event(event)
+            if event.kind == "cycle_done":
+                arm.advance(settle_s)
+                results.append(judge.result(event.cycle))
+
+        outcome = player.play(demo, cycles=cycles, on_event=on_event, before_cycle=before_cycle)
+        if outcome.failed:
+            raise RuntimeError(f"playback failed: {outcome.failed}")
+        sim_s = arm.sim_time_s
+    finally:
+        arm.disconnect()
+    return results, sim_s
+
+
+def run_validation(config: ValidationConfig) -> ValidationResult:
+    wall_start = time.perf_counter()
+    profile = load_profile(config.robot)
+    if profile.dof != 4:
+        # the demonstration is acted out through the joint (Seed B) mapping of a 4-joint arm
+        raise ValueError(f"the Seed-B validation needs a 4-joint arm like the px100, not {profile.display_name}")
+    scene = load_scene("seed_b")
+    with tempfile.TemporaryDirectory(prefix="handteach-validate-") as tmp:
+        folder = config.demo_dir if config.demo_dir is not None else Path(tmp)
+        path, record_sim_s = record_demonstration(profile, scene, folder, config.fps)
+        demo = read_demonstration(path)
+        cycles, replay_sim_s = replay_and_judge(demo, profile, scene, config.cycles, config.playback,
+                                                config.placement_noise_m, config.seed, config.settle_s)
+    wall_s = time.perf_counter() - wall_start
+    return ValidationResult(config, cycles, path, len(demo.steps),
+                            len(waypoint_indices(demo, config.playback.waypoint_spacing_rad)),
+                            record_sim_s, record_sim_s + replay_sim_s, wall_s)

@@ -1,0 +1,155 @@
+"""What a recorded demonstration holds.
+
+Each step is what Seed B records: the joint command of the arm group and whether the
+gripper is closed, with its time since the recording started. Beside the steps a
+recording keeps the raw hand observations it was made from and the context needed to
+trust it later: robot, joint names, the mapping and calibration in use, app version,
+creation time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
+
+FloatArray = NDArray[np.float64]
+
+
+class DemonstrationError(ValueError):
+    """A demonstration's content is inconsistent (wrong joint count, NaN, time going back)."""
+
+
+@dataclass(frozen=True)
+class DemoStep:
+    """One recorded arm command."""
+
+    t_s: float                  # since the recording started [s]
+    q_rad: FloatArray           # arm group, profile joint order
+    gripper_closed: bool
+
+    def to_json(self) -> dict[str, Any]:
+        return {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
+                "gripper_closed": bool(self.gripper_closed)}
+
+    @classmethod
+    def from_json(cls, raw: dict[str, Any]) -> DemoStep:
+        q = np.asarray(raw["q_rad"], dtype=float)
+        closed = raw["gripper_closed"]
+        if not isinstance(closed, bool):
+            raise DemonstrationError("gripper_closed must be true or false")
+        return cls(float(raw["t_s"]), q, closed)
+
+
+@dataclass(frozen=True)
+class RecordedObservation:
+    """A raw hand observation, timed like the steps."""
+
+    t_s: float
+    observation: HandObservation
+
+    def to_json(self) -> dict[str, Any]:
+        o = self.observation
+        return {
+            "t_s": float(self.t_s),
+            "image_px": np.asarray(o.image_px, dtype=float).round(3).tolist(),
+            "world_m": np.asarray(o.world_m, dtype=float).round(6).tolist(),
+            "handedness": o.handedness,
+            "score": float(o.score),
+            "capture_time_s": float(o.capture_time_s),
+            "image_size": [int(o.image_size[0]), int(o.image_size[1])],
+            "frame_index": int(o.frame_index),
+        }
+
+    @classmethod
+    def from_json(cls, raw: dict[str, Any]) -> RecordedObservation:
+        image_px = np.asarray(raw["image_px"], dtype=float)
+        world_m = np.asarray(raw["world_m"], dtype=float)
+        if image_px.shape != (NUM_LANDMARKS, 3) or world_m.shape != (NUM_LANDMARKS, 3):
+            raise DemonstrationError("a hand observation needs 21 landmarks")
+        w, h = raw["image_size"]
+        obs = HandObservation(
+            image_px=image_px, world_m=world_m, handedness=str(raw["handedness"]),
+            score=float(raw["score"]), capture_time_s=float(raw["capture_time_s"]),
+            image_size=(int(w), int(h)), frame_index=int(raw.get("frame_index", -1)),
+        )
+        return cls(float(raw["t_s"]), obs)
+
+
+@dataclass(frozen=True)
+class DemoInfo:
+    """Context of a recording, written before its first step."""
+
+    robot: str
+    joint_names: tuple[str, ...]
+    app_version: str
+    created_utc: str                          # ISO 8601
+    source: str = ""                          # what the hand came from: webcam:0, a video, demo
+    mapping: dict[str, Any] = field(default_factory=dict)       # name and parameters
+    calibration: dict[str, Any] = field(default_factory=dict)   # camera → workspace, if any
+
+    def to_json(self) -> dict[str, Any]:
+        return {"robot": self.robot, "joint_names": list(self.joint_names), "app_version": self.app_version,
+                "created_utc": self.created_utc, "source": self.source, "mapping": self.mapping,
+                "calibration": self.calibration}
+
+    @classmethod
+    def from_json(cls, raw: dict[str, Any]) -> DemoInfo:
+        names = raw["joint_names"]
+        if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+            raise DemonstrationError("joint_names must be a list of names")
+        mapping = raw.get("mapping", {})
+        calibration = raw.get("calibration", {})
+        if not isinstance(mapping, dict) or not isinstance(calibration, dict):
+            raise DemonstrationError("mapping and calibration must be objects")
+        return cls(
+            robot=str(raw["robot"]), joint_names=tuple(names), app_version=str(raw["app_version"]),
+            created_utc=str(raw["created_utc"]), source=str(raw.get("source", "")),
+            mapping=mapping, calibration=calibration,
+        )
+
+
+@dataclass
+class Demonstration:
+    """A recording: context, steps and the observations they came from."""
+
+    info: DemoInfo
+    steps: list[DemoStep] = field(default_factory=list)
+    observations: list[RecordedObservation] = field(default_factory=list)
+    # set by the reader: the file had no proper end and was read up to its damage
+    recovered: bool = False
+    damage: str | None = None
+
+    @property
+    def dof(self) -> int:
+        return len(self.info.joint_names)
+
+    @property
+    def duration_s(self) -> float:
+        return self.steps[-1].t_s - self.steps[0].t_s if self.steps else 0.0
+
+    @property
+    def gripper_events(self) -> int:
+        """How many times the gripper state changes between steps."""
+        return sum(1 for a, b in zip(self.steps, self.steps[1:], strict=False) if a.gripper_closed != b.gripper_closed)
+
+    def q_array(self) -> FloatArray:
+        return np.array([s.q_rad for s in self.steps], dtype=float).reshape(len(self.steps), self.dof)
+
+    def check_step(self, step: DemoStep) -> None:
+        """Raise DemonstrationError unless the step can follow the ones already held."""
+        if step.q_rad.shape != (self.dof,):
+            raise DemonstrationError(f"step has {step.q_rad.size} joints, the robot {self.dof}")
+        if not np.all(np.isfinite(step.q_rad)) or not math.isfinite(step.t_s):
+            raise DemonstrationError("step holds a non-finite value")
+        if self.steps and step.t_s < self.steps[-1].t_s:
+            raise DemonstrationError("step time goes backwards")
+
+    def append(self, step: DemoStep) -> None:
+        self.check_step(step)
+        self.steps.append(step)

@@ -1,0 +1,445 @@
+"""Demonstrations on disk: one MCAP file each, in a library folder.
+
+Crash safety comes from how the file is written, not from a summary at its end:
+
+- records are written unchunked, one MCAP record per message, and the file is flushed
+  at least every ``flush_interval_s`` (0.2 s), so a process killed with SIGKILL loses at
+  most the messages of the last interval (the OS keeps what was flushed);
+- every message body carries a CRC-32 and a sequence number, so a reader walking the
+  records from the start (ignoring the summary, which a killed writer never wrote) stops
+  at the first damaged or missing record and returns the steps before it.
+
+Writing runs on its own thread behind a queue: ``DemoWriter.add_step`` never blocks the
+control loop, and a full disk ends the recording with a message instead of an exception
+in the caller.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import errno
+import json
+import os
+import queue
+import re
+import threading
+import time
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+from handteach.paths import user_data_path
+from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep, RecordedObservation
+
+MCAP_PROFILE = "handteach-demo"      # MCAP header profile: tells our files from foreign ones
+FORMAT_VERSION = 1
+SUFFIX = ".mcap"
+_MAGIC = b"\x89MCAP0\r\n"
+
+TOPIC_INFO = "/handteach/info"
+TOPIC_STEP = "/handteach/step"
+TOPIC_OBSERVATION = "/handteach/observation"
+_TOPICS = (TOPIC_INFO, TOPIC_STEP, TOPIC_OBSERVATION)
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9 ._+-]{0,99}$")
+
+
+class DemoFileError(Exception):
+    """A demonstration file cannot be used; the message says why, for the operator."""
+
+
+def default_library_dir() -> Path:
+    return user_data_path() / "demonstrations"
+
+
+# -- message bodies ----------------------------------------------------------------------
+def _canonical(body: dict[str, Any]) -> bytes:
+    return json.dumps(body, separators=(",", ":"), sort_keys=True, allow_nan=False).encode()
+
+
+def encode_message(body: dict[str, Any], seq: int) -> bytes:
+    """JSON with a sequence number and a CRC-32 of the canonical body."""
+    framed = {"seq": seq, "body": body}
+    return json.dumps({"crc32": zlib.crc32(_canonical(framed)), **framed}, separators=(",", ":"),
+                      sort_keys=True, allow_nan=False).encode()
+
+
+def decode_message(data: bytes, expected_seq: int) -> dict[str, Any]:
+    raw = json.loads(data)
+    if not isinstance(raw, dict) or set(raw) != {"crc32", "seq", "body"}:
+        raise ValueError("not a handteach message")
+    framed = {"seq": raw["seq"], "body": raw["body"]}
+    if zlib.crc32(_canonical(framed)) != raw["crc32"]:
+        raise ValueError("checksum mismatch")
+    if raw["seq"] != expected_seq:
+        raise ValueError(f"message {expected_seq} is missing")
+    if not isinstance(raw["body"], dict):
+        raise ValueError("message body is not an object")
+    return raw["body"]
+
+
+def _schema_json(title: str) -> bytes:
+    return json.dumps({"title": title, "type": "object",
+                       "properties": {"crc32": {"type": "integer"}, "seq": {"type": "integer"},
+                                      "body": {"type": "object"}}}).encode()
+
+
+# -- writing ------------------------------------------------------------------------------
+class DemoWriter:
+    """Writes one demonstration file on a background thread.
+
+    The file is created exclusively (an existing file is never overwritten) when the
+    writer is built; steps and observations are queued and written by the thread. After a
+    write error (e.g. ENOSPC) the writer stops, keeps what reached the disk, reports
+    through ``on_error`` and ignores further steps.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        info: DemoInfo,
+        flush_interval_s: float = 0.2,
+        on_error: Callable[[str], None] | None = None,
+        open_file: Callable[[Path], IO[bytes]] | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.info = info
+        self.flush_interval_s = flush_interval_s
+        self._on_error = on_error
+        self._queue: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self._error: str | None = None
+        self._closed = threading.Event()
+        self._closing = False
+        self.steps_written = 0
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        # "xb": never overwrite an older recording, even under a race
+        self._file = open_file(self.path) if open_file else open(self.path, "xb")  # noqa: SIM115
+        self._epoch_ns = time.time_ns()
+        self._thread = threading.Thread(target=self._run, name="demo-writer", daemon=True)
+        self._thread.start()
+
+    @property
+    def error(self) -> str | None:
+        return self._error
+
+    @property
+    def ok(self) -> bool:
+        return self._error is None
+
+    def add_step(self, step: DemoStep) -> None:
+        """Queue a step; never blocks. Ignored after an error or close."""
+        if self._error is None and not self._closing:
+            self._queue.put(("step", step))
+
+    def add_observation(self, record: RecordedObservation) -> None:
+        if self._error is None and not self._closing:
+            self._queue.put(("obs", record))
+
+    def close(self, wait: bool = True, timeout_s: float = 10.0) -> str | None:
+        """Finish the file (summary and footer); returns the error, if any."""
+        if not self._closing:
+            self._closing = True
+            self._queue.put(("close", None))
+        if wait:
+            self._closed.wait(timeout_s)
+        return self._error
+
+    def wait_closed(self, timeout_s: float = 10.0) -> bool:
+        return self._closed.wait(timeout_s)
+
+    # -- thread ------------------------------------------------------------------------
+    def _run(self) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        try:
+            writer = Writer(self._file, use_chunking=False, compression=CompressionType.NONE)
+            writer.start(profile=MCAP_PROFILE, library=f"handteach {self.info.app_version}")
+            channels = {}
+            for topic in _TOPICS:
+                schema_id = writer.register_schema(name=topic.rsplit("/", 1)[-1], encoding="jsonschema",
+                                                   data=_schema_json(topic))
+                channels[topic] = writer.register_channel(topic=topic, message_encoding="json",
+                                                          schema_id=schema_id,
+                                                          metadata={"format_version": str(FORMAT_VERSION)})
+            seqs = dict.fromkeys(_TOPICS, 0)
+
+            def write(topic: str, body: dict[str, Any], t_s: float) -> None:
+                log_ns = self._epoch_ns + int(max(t_s, 0.0) * 1e9)
+                writer.add_message(channels[topic], log_time=log_ns, publish_time=log_ns,
+                                   data=encode_message(body, seqs[topic]), sequence=seqs[topic])
+                seqs[topic] += 1
+
+            write(TOPIC_INFO, {"format_version": FORMAT_VERSION, **self.info.to_json()}, 0.0)
+            self._file.flush()
+            last_flush = time.monotonic()
+            while True:
+                try:
+                    kind, item = self._queue.get(timeout=self.flush_interval_s / 2)
+                except queue.Empty:
+                    kind, item = "idle", None
+                if kind == "step":
+                    write(TOPIC_STEP, item.to_json(), item.t_s)
+                    self.steps_written += 1
+                elif kind == "obs":
+                    write(TOPIC_OBSERVATION, item.to_json(), item.t_s)
+                elif kind == "close":
+                    writer.finish()
+                    self._file.flush()
+                    self._fsync()
+                    break
+                if time.monotonic() - last_flush >= self.flush_interval_s:
+                    self._file.flush()
+                    last_flush = time.monotonic()
+        except OSError as exc:
+            self._fail(exc)
+        except Exception as exc:  # the recording must end with a message, not a dead thread
+            self._fail(exc)
+        finally:
+            try:
+                self._file.close()
+            except OSError:
+                pass
+            self._closed.set()
+
+    def _fsync(self) -> None:
+        try:
+            os.fsync(self._file.fileno())
+        except (OSError, AttributeError, ValueError):
+            pass  # not a real file (tests) or a file system without fsync
+
+    def _fail(self, exc: BaseException) -> None:
+        if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
+            message = f"disk full while writing {self.path.name}; recording stopped, {self.steps_written} steps kept"
+        else:
+            message = f"cannot write {self.path.name}: {exc}; recording stopped, {self.steps_written} steps kept"
+        self._error = message
+        if self._on_error is not None:
+            try:
+                self._on_error(message)
+            except Exception:
+                pass
+
+
+def write_demonstration(path: Path, demo: Demonstration) -> Path:
+    """Write a whole demonstration at once (tests, conversions); never overwrites."""
+    writer = DemoWriter(path, demo.info)
+    for record in demo.observations:
+        writer.add_observation(record)
+    for step in demo.steps:
+        writer.add_step(step)
+    error = writer.close()
+    if error:
+        raise DemoFileError(error)
+    return Path(path)
+
+
+# -- reading ------------------------------------------------------------------------------
+def read_demonstration(path: Path) -> Demonstration:
+    """Read a demonstration, recovering files that end without a summary or are damaged.
+
+    Records are read from the start until the first damage; what came before is kept.
+    Raises DemoFileError when nothing usable is left (foreign, empty, damaged header).
+    """
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Channel, DataEnd, Footer, Header, Message
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    label = path.name
+    try:
+        size = path.stat().st_size
+        f = path.open("rb")
+    except FileNotFoundError:
+        raise DemoFileError(f"{label}: no such file") from None
+    except OSError as exc:
+        raise DemoFileError(f"{label}: cannot open ({exc.strerror or exc})") from None
+    with f:
+        head = f.read(len(_MAGIC))
+        if head != _MAGIC:
+            raise DemoFileError(f"{label}: not an MCAP file (a handteach demonstration is MCAP)")
+        f.seek(0)
+        info: DemoInfo | None = None
+        demo: Demonstration | None = None
+        topics: dict[int, str] = {}
+        seqs = dict.fromkeys(_TOPICS, 0)
+        complete = False
+        damage: str | None = None
+        header_seen = False
+        try:
+            for record in StreamReader(f, record_size_limit=max(size, 1)).records:
+                if isinstance(record, Header):
+                    if record.profile != MCAP_PROFILE:
+                        raise _ForeignFileError(record.profile)
+                    header_seen = True
+                elif not header_seen:
+                    raise ValueError("file does not start with an MCAP header")
+                elif isinstance(record, Channel):
+                    if record.topic in _TOPICS:
+                        topics[record.id] = record.topic
+                elif isinstance(record, Message):
+                    topic = topics.get(record.channel_id)
+                    if topic is None:
+                        raise ValueError(f"message on unknown channel {record.channel_id}")
+                    body = decode_message(record.data, seqs[topic])
+                    seqs[topic] += 1
+                    if topic == TOPIC_INFO:
+                        if info is not None:
+                            raise ValueError("second info record")
+                        if body.get("format_version") != FORMAT_VERSION:
+                            raise _ForeignFileError(f"handteach format {body.get('format_version')}")
+                        info = DemoInfo.from_json(body)
+                        demo = Demonstration(info)
+                    elif demo is None:
+                        raise ValueError("data before the recording's info")
+                    elif topic == TOPIC_STEP:
+                        demo.append(DemoStep.from_json(body))
+                    else:
+                        demo.observations.append(RecordedObservation.from_json(body))
+                elif isinstance(record, DataEnd):
+                    complete = True      # the summary after it is not needed
+                    break
+                elif isinstance(record, Footer):
+                    complete = True
+                    break
+        except _ForeignFileError as exc:
+            raise DemoFileError(f"{label}: not a handteach demonstration (MCAP profile '{exc}')") from None
+        except EndOfFile:
+            damage = _NO_SUMMARY
+        except Exception as exc:  # damaged bytes can fail anywhere in the parser
+            damage = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+    if not header_seen or info is None or demo is None:
+        raise DemoFileError(f"{label}: damaged before its recording info ({damage or 'no info record'})")
+    if not demo.steps:
+        why = f"damaged before the first step ({damage})" if damage else "holds no steps"
+        raise DemoFileError(f"{label}: {why}")
+    if not complete:
+        demo.recovered = True
+        demo.damage = damage or _NO_SUMMARY
+    return demo
+
+
+_NO_SUMMARY = "the file ends without a summary (the recording was interrupted)"
+
+
+class _ForeignFileError(Exception):
+    pass
+
+
+# -- the library ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DemoEntry:
+    """One file in the library, as the list shows it."""
+
+    name: str
+    path: Path
+    size_bytes: int
+    steps: int | None                 # None: unreadable (see error)
+    duration_s: float | None
+    robot: str | None
+    created_utc: str | None
+    recovered: bool = False
+    error: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"name": self.name, "path": str(self.path), "size_bytes": self.size_bytes, "steps": self.steps,
+                "duration_s": self.duration_s, "robot": self.robot, "created_utc": self.created_utc,
+                "recovered": self.recovered, "error": self.error}
+
+
+class DemoLibrary:
+    """The folder of demonstration files: list, load, rename, delete; names are file stems."""
+
+    def __init__(self, folder: Path | None = None) -> None:
+        self.folder = Path(folder) if folder is not None else default_library_dir()
+
+    @staticmethod
+    def check_name(name: str) -> str:
+        name = name.removesuffix(SUFFIX)
+        if not _NAME_RE.match(name) or name in (".", ".."):
+            raise DemoFileError(
+                f"'{name}' is not a usable name (letters, digits, space . _ + -; at most 100 characters)")
+        return name
+
+    def path_of(self, name: str) -> Path:
+        return self.folder / f"{self.check_name(name)}{SUFFIX}"
+
+    def resolve(self, name_or_path: str | Path) -> Path:
+        """A library name, or a path to any file."""
+        candidate = Path(name_or_path)
+        if candidate.suffix == SUFFIX and (candidate.is_file() or len(candidate.parts) > 1):
+            return candidate
+        return self.path_of(str(name_or_path))
+
+    def names(self) -> list[str]:
+        if not self.folder.is_dir():
+            return []
+        return sorted(p.stem for p in self.folder.glob(f"*{SUFFIX}") if p.is_file())
+
+    def entries(self) -> list[DemoEntry]:
+        return [self.entry(name) for name in self.names()]
+
+    def entry(self, name: str) -> DemoEntry:
+        path = self.path_of(name)
+        try:
+            size = path.stat().st_size
+        except OSError:
+            raise DemoFileError(f"no demonstration named '{name}' in {self.folder}") from None
+        try:
+            demo = read_demonstration(path)
+        except DemoFileError as exc:
+            return DemoEntry(path.stem, path, size, None, None, None, None, error=str(exc))
+        return DemoEntry(path.stem, path, size, len(demo.steps), demo.duration_s, demo.info.robot,
+                         demo.info.created_utc, demo.recovered, demo.damage if demo.recovered else None)
+
+    def load(self, name_or_path: str | Path) -> Demonstration:
+        path = self.resolve(name_or_path)
+        if not path.exists():
+            raise DemoFileError(f"no demonstration '{name_or_path}' (library: {self.folder})")
+        return read_demonstration(path)
+
+    def new_path(self, stem: str | None = None) -> Path:
+        """A path that does not exist yet: the given stem, or a time stamp, with -2, -3 ... if taken."""
+        base = self.check_name(stem) if stem else "demo-" + dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        candidate = self.folder / f"{base}{SUFFIX}"
+        n = 2
+        while candidate.exists():
+            candidate = self.folder / f"{base}-{n}{SUFFIX}"
+            n += 1
+        return candidate
+
+    def create_writer(self, info: DemoInfo, stem: str | None = None, **options: Any) -> DemoWriter:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        for _ in range(100):
+            path = self.new_path(stem)
+            try:
+                return DemoWriter(path, info, **options)
+            except FileExistsError:
+                continue  # taken between the check and the exclusive create
+        raise DemoFileError(f"cannot find a free file name in {self.folder}")
+
+    def rename(self, old: str, new: str) -> Path:
+        source = self.path_of(old)
+        target = self.path_of(new)
+        if not source.is_file():
+            raise DemoFileError(f"no demonstration named '{old}'")
+        if target.exists():
+            raise DemoFileError(f"a demonstration named '{self.check_name(new)}' exists already; not overwritten")
+        try:
+            os.link(source, target)   # fails if the target appeared meanwhile: never clobbers
+            source.unlink()
+        except FileExistsError:
+            raise DemoFileError(f"a demonstration named '{self.check_name(new)}' exists already") from None
+        except OSError:
+            source.rename(target)     # file systems without hard links
+        return target
+
+    def delete(self, name: str) -> None:
+        path = self.path_of(name)
+        if not path.is_file():
+            raise DemoFileError(f"no demonstration named '{name}'")
+        path.unlink()
+
+
+def now_utc_iso() -> str:
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
