@@ -34,11 +34,14 @@ from handteach.robot.trajectory import MotionPlan, QuinticSegment, plan_within_l
 class SimConfig:
     timestep_s: float = 1.0 / 240.0     # PyBullet's default; contacts stay stable for small cubes
     solver_iterations: int = 50        # PyBullet's default; with coupled fingers a held cube does not creep
-    arm_torque_nm: float = 20.0         # stiff enough to follow the profile under load
+    arm_torque_nm: float | None = None  # None: each joint's URDF effort limit (87/12 N m Panda, 1-2 N m PX100)
     start_pose: str = "sleep"           # where a real arm is when its driver starts
     settle_tolerance_rad: float = 1e-3  # "arrived" for blocking moves
     servo_bandwidth_rad_s: float = 100.0  # stiffness of the joint servo loop (~16 Hz)
     integral_gain: float = 0.2          # removes the steady offset of a held load
+    integral_zone_rad: float = 0.05     # integrate only this close to the reference (no wind-up when blocked)
+    torque_headroom: float = 1.5        # torque limit >= this x the model's need for the profile
+    limit_braking_factor: float = 2.0   # the joint-limit guard brakes at this multiple of the profile acceleration
     stop_time_s: float = 0.025          # braking time of stop(); a servo's emergency deceleration
     with_ground: bool = True            # False: the arm in free space (limit tests, no table)
 
@@ -158,6 +161,19 @@ class SimDevice(Device):
         self._num_dof = len(movable)
         self._arm_dof = np.array([movable.index(j) for j in self._arm_joint_ids])
         self._finger_dof = np.array([movable.index(j) for j in self._finger_joint_ids])
+        # Torque limits come from the model: the URDF's effort limit of each arm joint
+        effort = np.array([c.getJointInfo(self.robot_id, j)[10] for j in self._arm_joint_ids], dtype=float)
+        cap = self.config.arm_torque_nm
+        if cap is not None:
+            effort = np.where(effort > 0, np.minimum(effort, cap), cap)
+        if np.any(effort <= 0):
+            raise DeviceError(f"{self.profile.name} URDF gives no effort limit for some arm joints; set arm_torque_nm")
+        # ... but never below what the arm's own model needs to run the profile: gravity plus
+        # every joint at its acceleration limit, with headroom for the servo's corrections.
+        # (pybullet_data's panda.urdf gives every link a placeholder inertia of 0.1 kg m^2,
+        # which puts 0.6 kg m^2 on joint 7: its 12 N m would not even reach 20 rad/s^2.)
+        self._torque_limit = np.maximum(effort, self.config.torque_headroom * self._profile_torque_need())
+        self._saturated = False
         for link in self._finger_joint_ids:
             c.changeDynamics(self.robot_id, link, lateralFriction=1.0, spinningFriction=0.03,
                              frictionAnchor=True)
@@ -168,6 +184,21 @@ class SimDevice(Device):
             gear = c.createConstraint(self.robot_id, left, self.robot_id, right, pybullet.JOINT_GEAR,
                                       [1, 0, 0], [0, 0, 0], [0, 0, 0])
             c.changeConstraint(gear, gearRatio=-1, erp=0.2, maxForce=4 * self.profile.gripper.force_n)
+
+    def _profile_torque_need(self, samples: int = 200) -> FloatArray:
+        """Per arm joint, max over sampled poses of |gravity| + |M| @ acceleration limits [N m]."""
+        c = self.client
+        rng = np.random.default_rng(0)
+        q_all = np.zeros(self._num_dof)
+        q_all[self._finger_dof] = self._gripper_target_value
+        zeros = [0.0] * self._num_dof
+        need = np.zeros(len(self._arm_joint_ids))
+        for _ in range(samples):
+            q_all[self._arm_dof] = rng.uniform(self.profile.lower_rad, self.profile.upper_rad)
+            g = np.asarray(c.calculateInverseDynamics(self.robot_id, q_all.tolist(), zeros, zeros))[self._arm_dof]
+            M = np.asarray(c.calculateMassMatrix(self.robot_id, q_all.tolist()))[np.ix_(self._arm_dof, self._arm_dof)]
+            need = np.maximum(need, np.abs(g) + np.abs(M) @ self.profile.acceleration_rad_s2)
+        return need
 
     def _load_object(self, obj: SceneObject) -> int:
         c = self.client
@@ -194,6 +225,7 @@ class SimDevice(Device):
             c.resetJointState(self.robot_id, joint_id, self._gripper_target_value, 0.0)
         self._segment = MotionPlan.hold(self._sim_time_s, np.asarray(q, dtype=float))
         self._integral_error = np.zeros(len(self._arm_joint_ids))
+        self._saturated = False
 
     # -- stepping --------------------------------------------------------------------------
     def _step_once(self) -> None:
@@ -208,14 +240,30 @@ class SimDevice(Device):
             v = np.where(at_limit, 0.0, v)
             a = np.where(at_limit, 0.0, a)
         # Computed-torque control: PyBullet's position motors sag under gravity, which
-        # would put the arm millimetres off its commanded poses.
+        # would put the arm millimetres off its commanded poses. All gains act in joint
+        # acceleration and are mapped to torque by the arm's own model (inverse dynamics and
+        # mass matrix), so one law fits every arm.
+        cfg = self.config
+        dt = cfg.timestep_s
         arm = c.getJointStates(self.robot_id, self._arm_joint_ids)
         q = np.array([s[0] for s in arm])
         dq = np.array([s[1] for s in arm])
         error = p - q
-        self._integral_error = np.clip(self._integral_error + error * self.config.timestep_s, -0.05, 0.05)
-        w = self.config.servo_bandwidth_rad_s
-        a_cmd = a + w * w * error + 2.0 * w * (v - dq) + self.config.integral_gain * w**3 * self._integral_error
+        w = cfg.servo_bandwidth_rad_s
+        # Far from the reference (blocked, after a collision, a teleport) the servo returns at
+        # no more than the joint speed limit; close to it this is the plain PD w^2 e + 2w (v - dq).
+        v_des = v + np.clip(0.5 * w * error, -self.profile.velocity_rad_s, self.profile.velocity_rad_s)
+        # Integral only near the reference and while the torques are not saturated: no wind-up.
+        i_max = cfg.integral_zone_rad / max(cfg.integral_gain * w, 1e-9)
+        integrate = (np.abs(error) < cfg.integral_zone_rad) & (not self._saturated)
+        self._integral_error = np.clip(self._integral_error + np.where(integrate, error * dt, 0.0), -i_max, i_max)
+        a_cmd = a + 2.0 * w * (v_des - dq) + cfg.integral_gain * w**3 * self._integral_error
+        # Joint-limit guard (PyBullet's URDF limits are soft and wider than the profile's): keep
+        # every joint able to stop inside its range at limit_braking_factor x its acceleration limit.
+        A = cfg.limit_braking_factor * self.profile.acceleration_rad_s2
+        v_hi = self._stoppable_speed(self.profile.upper_rad - q, A, dt)
+        v_lo = -self._stoppable_speed(q - self.profile.lower_rad, A, dt)
+        a_cmd = np.clip(a_cmd, (v_lo - dq) / dt, (v_hi - dq) / dt)
         fingers = c.getJointStates(self.robot_id, self._finger_joint_ids)
         q_all = np.zeros(self._num_dof)
         dq_all = np.zeros(self._num_dof)
@@ -224,7 +272,18 @@ class SimDevice(Device):
         q_all[self._finger_dof] = [s[0] for s in fingers]
         dq_all[self._finger_dof] = [s[1] for s in fingers]
         tau = np.asarray(c.calculateInverseDynamics(self.robot_id, q_all.tolist(), dq_all.tolist(), a_all.tolist()))
-        tau_arm = np.clip(tau[self._arm_dof], -self.config.arm_torque_nm, self.config.arm_torque_nm)
+        tau_arm = tau[self._arm_dof]
+        limit = self._torque_limit
+        self._saturated = bool(np.any(np.abs(tau_arm) > limit))
+        if self._saturated:
+            # Scale the commanded acceleration as a whole (not each torque on its own, which
+            # turns the arm's motion sideways through the inertia coupling and can wedge it
+            # against its limits), keeping gravity and Coriolis compensation.
+            M = np.asarray(c.calculateMassMatrix(self.robot_id, q_all.tolist()))
+            Ma = M[np.ix_(self._arm_dof, self._arm_dof)] @ a_cmd
+            h = tau_arm - Ma
+            tau_arm = h + self._feasible_scale(h, Ma, limit) * Ma
+        tau_arm = np.clip(tau_arm, -limit, limit)
         c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.TORQUE_CONTROL,
                                     forces=tau_arm.tolist())
         if self._gripper_motor_value != self._gripper_target_value:
@@ -240,6 +299,27 @@ class SimDevice(Device):
             self._gripper_motor_value = self._gripper_target_value
         c.stepSimulation()
         self._sim_time_s += self.config.timestep_s
+
+    @staticmethod
+    def _stoppable_speed(distance: FloatArray, decel: FloatArray, dt: float) -> FloatArray:
+        """Highest speed towards a limit `distance` away from which the joint still stops
+        before it at `decel`, counting the travel of the coming step; pushes back past it."""
+        d = np.maximum(distance, 0.0)
+        inside = -decel * dt + np.sqrt((decel * dt) ** 2 + 2.0 * decel * d)
+        return np.where(distance >= 0.0, inside, distance / (2.0 * dt))
+
+    @staticmethod
+    def _feasible_scale(h: FloatArray, Ma: FloatArray, limit: FloatArray) -> float:
+        """Largest s in [0, 1] with |h + s Ma| <= limit for every joint (0 if h alone exceeds it)."""
+        s = 1.0
+        for hj, mj, tj in zip(h, Ma, limit, strict=True):
+            if abs(hj) >= tj:
+                return 0.0
+            if mj > 0:
+                s = min(s, (tj - hj) / mj)
+            elif mj < 0:
+                s = min(s, (-tj - hj) / mj)
+        return max(s, 0.0)
 
     def advance(self, seconds: float) -> None:
         """Run the physics for a span of sim time (fast clock only)."""
