@@ -36,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
     from handteach.teach.demonstration import DemoInfo
     from handteach.teach.live import LiveController
     from handteach.teach.machine import TeachMachine
+    from handteach.teach.step_probe import device_probe
     from handteach.teach.store import DemoFileError, DemoLibrary, DemoWriter, now_utc_iso
     from handteach.tracking.mediapipe_tracker import TrackerThread, TrackResult
     from handteach.tracking.sources import SourceError, open_source
@@ -65,14 +66,14 @@ def run(args: argparse.Namespace) -> int:
 
     def make_info() -> DemoInfo:
         return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source=args.source,
-                        mapping={"name": mapping.name, **mapping.config.to_json()})
+                        mapping={"name": mapping.name, **mapping.config.to_json()}, scene=device.scene_name)
 
     def make_recorder(info: DemoInfo, on_error):  # type: ignore[no-untyped-def]
         if out is not None:
             return DemoWriter(out, info, on_error=on_error)
         return library.create_writer(info, on_error=on_error)
 
-    teach = TeachMachine(make_info, make_recorder)
+    teach = TeachMachine(make_info, make_recorder, probe=device_probe(device))
     from handteach.commands.track import connect_or_release
 
     if not connect_or_release(device, source, "record"):

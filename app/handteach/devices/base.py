@@ -119,6 +119,16 @@ class Device(ABC):
     def close_gripper(self, blocking: bool = False) -> float:
         return self.set_gripper(self.profile.gripper.closed_width_m, blocking)
 
+    @property
+    def scene_name(self) -> str:
+        """The scene the arm works in, where the backend knows it (the sim); "" otherwise."""
+        return ""
+
+    def movable_object_poses(self) -> dict[str, tuple[FloatArray, FloatArray]]:
+        """Position [m] and quaternion (x, y, z, w) of each object the arm can move; empty where the
+        backend cannot see the objects (a real arm)."""
+        return {}
+
     def go_home(self, moving_time_s: float = 2.0, blocking: bool = True) -> CommandReport:
         return self.move_to(self.profile.home_rad, moving_time_s, blocking)
 

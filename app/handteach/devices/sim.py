@@ -461,6 +461,16 @@ class SimDevice(Device):
             pos, quat = self.client.getBasePositionAndOrientation(self.object_ids[name])
         return np.array(pos), np.array(quat)
 
+    @property
+    def scene_name(self) -> str:
+        return self.scene.name
+
+    def movable_object_poses(self) -> dict[str, tuple[FloatArray, FloatArray]]:
+        with self._lock:
+            if self._client is None:
+                return {}
+            return {obj.name: self.object_pose(obj.name) for obj in self.scene.objects if obj.mass_kg > 0}
+
     def reset_object(self, name: str, position_m: FloatArray, yaw_rad: float = 0.0) -> None:
         with self._lock:
             c = self.client
@@ -493,6 +503,25 @@ class SimDevice(Device):
             raise ValueError(refused)
         with self._lock:
             self._reset_arm(target)
+
+    def show_state(self, q_rad: FloatArray, gripper_width_m: float,
+                   objects: dict[str, tuple[FloatArray, FloatArray]]) -> None:
+        """Put arm, fingers and objects where a recording says they were, without stepping the
+        physics (rendering recorded states). The arm's joints are clipped to the limits."""
+        target, _, refused = check_target(self.profile, q_rad)
+        if target is None:
+            raise ValueError(refused)
+        with self._lock:
+            c = self.client
+            for joint_id, value in zip(self._arm_joint_ids, target, strict=True):
+                c.resetJointState(self.robot_id, joint_id, float(value), 0.0)
+            finger = self.profile.gripper.joint_value(float(gripper_width_m))
+            for joint_id in self._finger_joint_ids:
+                c.resetJointState(self.robot_id, joint_id, finger, 0.0)
+            for name, (pos, quat) in objects.items():
+                body = self.object_ids.get(name)
+                if body is not None:
+                    c.resetBasePositionAndOrientation(body, [float(v) for v in pos], [float(v) for v in quat])
 
     def finger_contacts(self, object_name: str) -> int:
         """How many finger links touch a scene object."""

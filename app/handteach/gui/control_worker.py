@@ -144,8 +144,9 @@ class ControlWorker(QtCore.QObject):
                 calibration["seed_b"] = seed_b_to_json(self.seed_b_config)  # type: ignore[arg-type]
             if self.workspace is not None:
                 calibration["workspace"] = self.workspace.to_dict()  # type: ignore[attr-defined]
+            scene = self._device.scene_name if isinstance(self._device, Device) else ""
             return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), self._source_name,
-                            {"name": self.mapping_name}, calibration)
+                            {"name": self.mapping_name}, calibration, scene)
 
         def make_recorder(info: DemoInfo, on_error: Callable[[str], None]) -> object:
             return library.create_writer(info, on_error=on_error)  # type: ignore[attr-defined]
@@ -255,6 +256,7 @@ class ControlWorker(QtCore.QObject):
     @QtCore.Slot(object)
     def _set_device(self, device: object) -> None:
         from handteach.teach.playback import Player
+        from handteach.teach.step_probe import device_probe
 
         teach = self._teach
         if teach is None:
@@ -270,6 +272,7 @@ class ControlWorker(QtCore.QObject):
             teach.shutdown()  # type: ignore[attr-defined]
             teach.wait_playback(2.0)  # type: ignore[attr-defined]
             teach.player = None  # type: ignore[attr-defined]
+            teach.probe = None  # type: ignore[attr-defined]
             self._device = None
             self._control_active = False
             self._publish_status(None)
@@ -279,6 +282,7 @@ class ControlWorker(QtCore.QObject):
         self._device = device
         self.robot = device.profile.name
         teach.player = Player(device)  # type: ignore[attr-defined]
+        teach.probe = device_probe(device)  # type: ignore[attr-defined]
         self._model = None
         self._live = self._make_live_control(device)
         self._disarm()

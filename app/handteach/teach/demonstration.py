@@ -26,16 +26,45 @@ class DemonstrationError(ValueError):
 
 
 @dataclass(frozen=True)
+class ObjectPose:
+    """Where a movable scene object was: position [m] and quaternion (x, y, z, w), arm base frame."""
+
+    position_m: FloatArray
+    quaternion_xyzw: FloatArray
+
+    def to_json(self) -> list[float]:
+        return [round(float(v), 6) for v in (*self.position_m, *self.quaternion_xyzw)]
+
+    @classmethod
+    def from_json(cls, raw: Any) -> ObjectPose:
+        values = np.asarray(raw, dtype=float).reshape(-1)
+        if values.shape != (7,) or not np.all(np.isfinite(values)):
+            raise DemonstrationError("an object pose needs 7 finite numbers (x y z qx qy qz qw)")
+        return cls(values[:3], values[3:])
+
+
+@dataclass(frozen=True)
 class DemoStep:
-    """One recorded arm command."""
+    """One recorded arm command, and (optionally) what the arm and scene were doing then."""
 
     t_s: float                  # since the recording started [s]
     q_rad: FloatArray           # arm group, profile joint order
     gripper_closed: bool
+    # optional, written when the device could tell (the sim always can); older files lack them
+    measured_q_rad: FloatArray | None = None     # the arm's joint positions when the command left
+    gripper_width_m: float | None = None         # measured finger opening
+    objects: dict[str, ObjectPose] = field(default_factory=dict)   # movable objects' poses
 
     def to_json(self) -> dict[str, Any]:
-        return {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
-                "gripper_closed": bool(self.gripper_closed)}
+        out: dict[str, Any] = {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
+                               "gripper_closed": bool(self.gripper_closed)}
+        if self.measured_q_rad is not None:
+            out["measured_q_rad"] = [float(v) for v in self.measured_q_rad]
+        if self.gripper_width_m is not None:
+            out["gripper_width_m"] = float(self.gripper_width_m)
+        if self.objects:
+            out["objects"] = {name: pose.to_json() for name, pose in self.objects.items()}
+        return out
 
     @classmethod
     def from_json(cls, raw: dict[str, Any]) -> DemoStep:
@@ -43,7 +72,15 @@ class DemoStep:
         closed = raw["gripper_closed"]
         if not isinstance(closed, bool):
             raise DemonstrationError("gripper_closed must be true or false")
-        return cls(float(raw["t_s"]), q, closed)
+        measured = raw.get("measured_q_rad")
+        width = raw.get("gripper_width_m")
+        objects = raw.get("objects", {})
+        if not isinstance(objects, dict):
+            raise DemonstrationError("objects must map names to poses")
+        return cls(float(raw["t_s"]), q, closed,
+                   None if measured is None else np.asarray(measured, dtype=float),
+                   None if width is None else float(width),
+                   {str(name): ObjectPose.from_json(pose) for name, pose in objects.items()})
 
 
 @dataclass(frozen=True)
@@ -92,11 +129,15 @@ class DemoInfo:
     source: str = ""                          # what the hand came from: webcam:0, a video, demo
     mapping: dict[str, Any] = field(default_factory=dict)       # name and parameters
     calibration: dict[str, Any] = field(default_factory=dict)   # camera → workspace, if any
+    scene: str = ""                           # the sim's scene (objects' sizes, colours); "" unknown
 
     def to_json(self) -> dict[str, Any]:
-        return {"robot": self.robot, "joint_names": list(self.joint_names), "app_version": self.app_version,
-                "created_utc": self.created_utc, "source": self.source, "mapping": self.mapping,
-                "calibration": self.calibration}
+        out = {"robot": self.robot, "joint_names": list(self.joint_names), "app_version": self.app_version,
+               "created_utc": self.created_utc, "source": self.source, "mapping": self.mapping,
+               "calibration": self.calibration}
+        if self.scene:
+            out["scene"] = self.scene
+        return out
 
     @classmethod
     def from_json(cls, raw: dict[str, Any]) -> DemoInfo:
@@ -110,7 +151,7 @@ class DemoInfo:
         return cls(
             robot=str(raw["robot"]), joint_names=tuple(names), app_version=str(raw["app_version"]),
             created_utc=str(raw["created_utc"]), source=str(raw.get("source", "")),
-            mapping=mapping, calibration=calibration,
+            mapping=mapping, calibration=calibration, scene=str(raw.get("scene", "")),
         )
 
 
@@ -147,6 +188,11 @@ class Demonstration:
             raise DemonstrationError(f"step has {step.q_rad.size} joints, the robot {self.dof}")
         if not np.all(np.isfinite(step.q_rad)) or not math.isfinite(step.t_s):
             raise DemonstrationError("step holds a non-finite value")
+        if step.measured_q_rad is not None and (step.measured_q_rad.shape != (self.dof,)
+                                                or not np.all(np.isfinite(step.measured_q_rad))):
+            raise DemonstrationError(f"step's measured joints are not {self.dof} finite values")
+        if step.gripper_width_m is not None and not math.isfinite(step.gripper_width_m):
+            raise DemonstrationError("step's gripper width is not finite")
         if self.steps and step.t_s < self.steps[-1].t_s:
             raise DemonstrationError("step time goes backwards")
 

@@ -39,6 +39,7 @@ from handteach.hand.landmarks import HandObservation
 from handteach.mapping.base import FloatArray
 from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep, RecordedObservation
 from handteach.teach.playback import PlaybackEvent, PlaybackResult, Player
+from handteach.teach.step_probe import StepContext, StepProbe
 
 
 class TeachState(Enum):
@@ -129,8 +130,10 @@ class TeachMachine:
         player: Player | None = None,
         spawn: Spawn = spawn_thread,
         keep_observations: bool = True,
+        probe: StepProbe | None = None,
     ) -> None:
         self._make_info = make_info
+        self.probe = probe          # measured state + object poses beside each step; None: commands only
         self._make_recorder = make_recorder
         self.player = player
         self._spawn = spawn
@@ -353,8 +356,10 @@ class TeachMachine:
                 return
             if self._t0_s is None:
                 self._t0_s = command.capture_time_s
+            context = self._probe_context()
             step = DemoStep(max(command.capture_time_s - self._t0_s, 0.0), np.array(command.q_rad, dtype=float),
-                            bool(command.gripper_closed))
+                            bool(command.gripper_closed), context.measured_q_rad, context.gripper_width_m,
+                            context.objects)
             try:
                 self._recording.append(step)
             except ValueError:
@@ -365,6 +370,14 @@ class TeachMachine:
         # the overlay needs the count; at most every 5th step to keep listeners cheap
         if count == 1 or count % 5 == 0:
             self._notify()
+
+    def _probe_context(self) -> StepContext:
+        if self.probe is None:
+            return StepContext()
+        try:
+            return self.probe()
+        except Exception:  # a device that cannot answer leaves the step with its command only
+            return StepContext()
 
     def on_observation(self, observation: HandObservation) -> None:
         """Live-loop observer: a hand was seen (whether or not control is active)."""

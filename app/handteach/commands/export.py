@@ -1,0 +1,84 @@
+"""``handteach export``: demonstrations as a robot-learning data set (LeRobot v3.0)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not WIDTHxHEIGHT (e.g. 320x240)") from None
+    return w, h
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("demos", nargs="+", metavar="NAME|FILE", help="library names or .mcap files")
+    parser.add_argument("--format", default="lerobot", choices=["lerobot"],
+                        help="data set format: lerobot (LeRobotDataset v3.0)")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="new folder for the data set")
+    parser.add_argument("--fps", type=int, default=30, help="frame rate the recordings are resampled to (default 30)")
+    parser.add_argument("--task", default=None, metavar="TEXT",
+                        help="what the demonstrations do, in words (default: pick and place)")
+    parser.add_argument("--camera", default="scene", choices=["scene", "none"],
+                        help="scene: a video of the arm and objects rendered from the recorded states (default)")
+    parser.add_argument("--camera-size", type=_size, default=(320, 240), metavar="WxH",
+                        help="scene camera size in pixels, both even (default 320x240)")
+    parser.add_argument("--include-recovered", action="store_true",
+                        help="also export recordings that ended without a proper close (what was read)")
+    parser.add_argument("--dir", type=Path, default=None, help="library folder (default: the user's data folder)")
+    parser.add_argument("--json", action="store_true", help="print a JSON summary")
+
+
+def run(args: argparse.Namespace) -> int:
+    from handteach.robot.profile import ProfileError, load_profile
+    from handteach.teach.export.lerobot import DEFAULT_TASK, ExportError, ExportOptions, LeRobotExporter, NamedDemo
+    from handteach.teach.store import DemoFileError, DemoLibrary
+
+    library = DemoLibrary(args.dir)
+    demos = []
+    try:
+        for name in args.demos:
+            demos.append(NamedDemo(name, library.load(name)))
+    except DemoFileError as exc:
+        print(f"error: {exc}; nothing was written")
+        return 2
+    robot = demos[0].demo.info.robot
+    try:
+        profile = load_profile(robot)
+    except (ProfileError, FileNotFoundError, ValueError) as exc:
+        print(f"error: {demos[0].name}: its robot '{robot}' is unknown here ({exc}); nothing was written")
+        return 2
+    options = ExportOptions(fps=args.fps, task=args.task if args.task is not None else DEFAULT_TASK,
+                            camera=args.camera, camera_size_px=args.camera_size)
+
+    def make_renderer(scene: str):  # type: ignore[no-untyped-def]
+        from handteach.devices.sim_render import SceneRenderer
+
+        w, h = options.camera_size_px
+        return SceneRenderer(profile, scene, w, h)
+
+    try:
+        exporter = LeRobotExporter(profile, options, make_renderer)
+        summary = exporter.export(demos, args.out, allow_recovered=args.include_recovered)
+    except (ExportError, ValueError) as exc:
+        print(f"error: {exc}; nothing was written")
+        return 2
+    except OSError as exc:
+        print(f"error: cannot write {args.out}: {exc.strerror or exc}; nothing was left behind")
+        return 2
+    result = {"out": str(summary.out_dir), "format": "LeRobotDataset v3.0", "episodes": summary.episodes,
+              "frames": summary.frames, "fps": options.fps, "tasks": summary.tasks, "videos": summary.video_keys,
+              "notes": summary.notes}
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"wrote LeRobotDataset v3.0 to {summary.out_dir}: {summary.episodes} episode(s), "
+              f"{summary.frames} frames at {options.fps} fps"
+              + (f", video {', '.join(summary.video_keys)}" if summary.video_keys else ""))
+        for note in summary.notes:
+            print(f"note: {note}")
+    return 0

@@ -1,0 +1,1 @@
+"""Demonstrations as robot-learning data sets (LeRobot v3.0)."""

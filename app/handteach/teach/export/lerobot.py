@@ -1,0 +1,360 @@
+"""Demonstrations → a LeRobotDataset, format v3.0, written with pyarrow, pandas and PyAV.
+
+Layout (what lerobot's reader expects)::
+
+    meta/info.json  meta/stats.json  meta/tasks.parquet
+    meta/episodes/chunk-000/file-000.parquet
+    data/chunk-000/file-000.parquet
+    videos/observation.images.scene/chunk-000/file-000.mp4   (with the scene camera)
+
+``observation.*`` columns are what a policy sees at run time (arm state, scene camera);
+``action`` is the commanded target; the operator's hand is under ``teleop.`` (a policy has
+no operator at run time). Everything is written into a
+temporary folder beside the output and moved into place at the end, so a failed export
+leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handteach.hand.landmarks import NUM_LANDMARKS
+from handteach.robot.profile import RobotProfile
+from handteach.teach.demonstration import Demonstration
+from handteach.teach.export.frames import EpisodeFrames, resample
+
+CODEBASE_VERSION = "v3.0"
+CHUNKS_SIZE = 1000
+DATA_FILES_SIZE_MB = 100
+VIDEO_FILES_SIZE_MB = 200
+SCENE_KEY = "observation.images.scene"
+DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
+STAT_QUANTILES = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
+DEFAULT_TASK = "pick the cube and place it on the target"
+VIDEO_CODEC = "libx264"      # H.264 yuv420p: decoded by torchcodec and PyAV alike
+
+FloatArray = NDArray[np.float64]
+
+
+class Renderer(Protocol):
+    """Draws the arm and objects at recorded states (devices.sim_render.SceneRenderer)."""
+
+    def render(self, q_rad: FloatArray, gripper_width_m: float,
+               objects: dict[str, tuple[FloatArray, FloatArray]] | None = None) -> NDArray[np.uint8]: ...
+
+    def close(self) -> None: ...
+
+
+class ExportError(Exception):
+    """The set cannot be exported; the message names the demonstration and why."""
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    fps: int = 30
+    task: str = DEFAULT_TASK
+    camera: str = "scene"                 # "scene" or "none"
+    camera_size_px: tuple[int, int] = (320, 240)   # width, height of the scene camera
+    repo_id: str = "handteach/demonstrations"
+
+
+@dataclass(frozen=True)
+class NamedDemo:
+    name: str                             # how the operator knows it (file stem or path)
+    demo: Demonstration
+    task: str | None = None               # None: the options' task
+
+
+@dataclass
+class ExportSummary:
+    out_dir: Path
+    episodes: int
+    frames: int
+    tasks: list[str]
+    video_keys: list[str]
+    notes: list[str] = field(default_factory=list)
+
+
+# -- checks before anything is written ------------------------------------------------------
+def check_set(demos: Sequence[NamedDemo], allow_recovered: bool = False) -> str:
+    """Raise ExportError naming the first demonstration that cannot join the set; return the robot."""
+    if not demos:
+        raise ExportError("no demonstrations to export")
+    first = demos[0]
+    for item in demos:
+        demo = item.demo
+        if not demo.steps:
+            raise ExportError(f"{item.name}: holds no steps; nothing to export")
+        if demo.recovered and not allow_recovered:
+            raise ExportError(f"{item.name}: damaged ({demo.damage}); export refuses a partial recording "
+                              "(--include-recovered takes what was read)")
+        if demo.info.robot != first.demo.info.robot:
+            raise ExportError(f"{item.name}: recorded on '{demo.info.robot}', the others on "
+                              f"'{first.demo.info.robot}'; one data set holds one robot")
+        if demo.info.joint_names != first.demo.info.joint_names:
+            raise ExportError(f"{item.name}: joints {list(demo.info.joint_names)} differ from "
+                              f"{first.name}'s {list(first.demo.info.joint_names)}")
+        q = demo.q_array()
+        if q.shape[1] != len(demo.info.joint_names) or not np.all(np.isfinite(q)):
+            raise ExportError(f"{item.name}: joint values are not finite")
+    return first.demo.info.robot
+
+
+# -- features -----------------------------------------------------------------------------
+def build_features(profile: RobotProfile, camera: bool, size_px: tuple[int, int], fps: int) -> dict[str, Any]:
+    names = [*profile.arm_joints, "gripper_width_m"]
+    hand_names = [f"{lm}_{axis}" for lm in range(NUM_LANDMARKS) for axis in "xyz"]
+    features: dict[str, Any] = {
+        "observation.state": {"dtype": "float32", "shape": [len(names)], "names": names},
+        "action": {"dtype": "float32", "shape": [len(names)], "names": names},
+        "teleop.hand_world_m": {"dtype": "float32", "shape": [len(hand_names)], "names": hand_names},
+        "teleop.hand_seen": {"dtype": "float32", "shape": [1], "names": None},
+        "teleop.step_time_s": {"dtype": "float32", "shape": [1], "names": None},
+    }
+    if camera:
+        w, h = size_px
+        features[SCENE_KEY] = {
+            "dtype": "video", "shape": [h, w, 3], "names": ["height", "width", "channels"],
+            "info": {"video.height": h, "video.width": w, "video.codec": "h264", "video.pix_fmt": "yuv420p",
+                     "video.is_depth_map": False, "video.fps": fps, "video.channels": 3, "has_audio": False},
+        }
+    for key, dtype in (("timestamp", "float32"), ("frame_index", "int64"), ("episode_index", "int64"),
+                       ("index", "int64"), ("task_index", "int64")):
+        features[key] = {"dtype": dtype, "shape": [1], "names": None}
+    return features
+
+
+# -- statistics ---------------------------------------------------------------------------
+def feature_stats(values: NDArray[Any]) -> dict[str, NDArray[Any]]:
+    """min max mean std count q01 q10 q50 q90 q99 over the first axis."""
+    x = np.asarray(values, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    out = {"min": x.min(axis=0), "max": x.max(axis=0), "mean": x.mean(axis=0), "std": x.std(axis=0),
+           "count": np.array([x.shape[0]], dtype=np.int64)}
+    for key, q in STAT_QUANTILES.items():
+        out[key] = np.quantile(x, q, axis=0)
+    return out
+
+
+def image_stats(frames: NDArray[np.uint8]) -> dict[str, NDArray[Any]]:
+    """Per channel, scaled to 0..1, shaped (3, 1, 1) like lerobot's image statistics."""
+    pixels = frames.reshape(-1, 3).astype(np.float64) / 255.0
+    stats = feature_stats(pixels)
+    return {k: (v if k == "count" else v.reshape(3, 1, 1)) for k, v in stats.items()} | {
+        "count": np.array([frames.shape[0]], dtype=np.int64)}
+
+
+def _jsonable(stats: dict[str, dict[str, NDArray[Any]]]) -> dict[str, dict[str, Any]]:
+    return {key: {stat: np.asarray(v).tolist() for stat, v in s.items()} for key, s in stats.items()}
+
+
+# -- writing ------------------------------------------------------------------------------
+class LeRobotExporter:
+    """Writes one data set from a checked set of demonstrations."""
+
+    def __init__(self, profile: RobotProfile, options: ExportOptions,
+                 make_renderer: Callable[[str], Renderer] | None = None) -> None:
+        if options.fps < 1 or options.fps > 1000:
+            raise ExportError(f"--fps {options.fps}: give a whole number of frames per second, 1 to 1000")
+        if options.camera not in ("scene", "none"):
+            raise ExportError(f"--camera {options.camera!r}: choose scene or none")
+        if not options.task.strip():
+            raise ExportError("--task is empty: describe what the demonstrations do")
+        self.profile = profile
+        self.options = options
+        self._make_renderer = make_renderer
+
+    @property
+    def camera(self) -> bool:
+        return self.options.camera == "scene"
+
+    def export(self, demos: Sequence[NamedDemo], out_dir: Path, allow_recovered: bool = False) -> ExportSummary:
+        out_dir = Path(out_dir)
+        robot = check_set(demos, allow_recovered)
+        if robot != self.profile.name:
+            raise ExportError(f"the set was recorded on '{robot}', the exporter was given '{self.profile.name}'")
+        if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
+            raise ExportError(f"{out_dir} exists and is not empty; an export never overwrites (choose a new --out)")
+        episodes: list[EpisodeFrames] = []
+        for item in demos:
+            try:
+                episodes.append(resample(item.demo, self.profile, self.options.fps))
+            except ValueError as exc:
+                raise ExportError(f"{item.name}: {exc}") from None
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
+        try:
+            summary = self._write(staging, demos, episodes)
+            if out_dir.exists():
+                out_dir.rmdir()          # empty (checked above)
+            staging.rename(out_dir)
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+        summary.out_dir = out_dir
+        return summary
+
+    def _write(self, root: Path, demos: Sequence[NamedDemo], episodes: list[EpisodeFrames]) -> ExportSummary:
+        import pandas as pd
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        fps = self.options.fps
+        features = build_features(self.profile, self.camera, self.options.camera_size_px, fps)
+        tasks: list[str] = []
+        for item in demos:
+            task = item.task or self.options.task
+            if task not in tasks:
+                tasks.append(task)
+        lengths = [e.length for e in episodes]
+        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+        total = int(sum(lengths))
+
+        columns: dict[str, NDArray[Any]] = {
+            "observation.state": np.concatenate([e.state for e in episodes]).astype(np.float32),
+            "action": np.concatenate([e.action for e in episodes]).astype(np.float32),
+            "teleop.hand_world_m": np.concatenate([e.hand_world_m for e in episodes]).astype(np.float32),
+            "teleop.hand_seen": np.concatenate([e.hand_seen for e in episodes]).astype(np.float32),
+            "teleop.step_time_s": np.concatenate([e.step_time_s for e in episodes]).astype(np.float32),
+            "timestamp": np.concatenate([e.timestamp_s for e in episodes]).astype(np.float32),
+            "frame_index": np.concatenate([np.arange(n) for n in lengths]).astype(np.int64),
+            "episode_index": np.concatenate([np.full(n, i) for i, n in enumerate(lengths)]).astype(np.int64),
+            "index": np.arange(total, dtype=np.int64),
+            "task_index": np.concatenate([np.full(n, tasks.index(item.task or self.options.task))
+                                          for item, n in zip(demos, lengths, strict=True)]).astype(np.int64),
+        }
+        arrays = {}
+        for key, values in columns.items():
+            if values.ndim == 2:
+                flat = pa.array(values.reshape(-1))
+                arrays[key] = pa.FixedSizeListArray.from_arrays(flat, values.shape[1])
+            else:
+                arrays[key] = pa.array(values)
+        data_path = root / DATA_PATH.format(chunk_index=0, file_index=0)
+        data_path.parent.mkdir(parents=True)
+        pq.write_table(pa.table(arrays), data_path)
+
+        stats: dict[str, dict[str, NDArray[Any]]] = {k: feature_stats(v) for k, v in columns.items()}
+        episode_stats: list[dict[str, dict[str, NDArray[Any]]]] = []
+        for i, n in enumerate(lengths):
+            sl = slice(int(starts[i]), int(starts[i]) + n)
+            episode_stats.append({k: feature_stats(v[sl]) for k, v in columns.items()})
+
+        video_keys: list[str] = []
+        notes: list[str] = []
+        if self.camera:
+            video_keys.append(SCENE_KEY)
+            frames_per_episode = self._write_video(root, demos, episodes)
+            all_frames = np.concatenate(frames_per_episode)
+            stats[SCENE_KEY] = image_stats(all_frames)
+            for i, frames in enumerate(frames_per_episode):
+                episode_stats[i][SCENE_KEY] = image_stats(frames)
+        for item, e in zip(demos, episodes, strict=True):
+            if not e.state_measured:
+                notes.append(f"{item.name}: no measured arm state recorded; observation.state holds the commands")
+            if self.camera and not e.objects[-1]:
+                notes.append(f"{item.name}: no object poses recorded; the video shows the objects where the "
+                             "scene starts them")
+
+        # meta/tasks.parquet: a pandas frame whose index holds the task texts
+        (root / "meta").mkdir()
+        pd.DataFrame({"task_index": np.arange(len(tasks), dtype=np.int64)},
+                     index=pd.Index(tasks, name="task")).to_parquet(root / "meta" / "tasks.parquet")
+
+        rows: dict[str, list[Any]] = {
+            "episode_index": list(range(len(episodes))),
+            "tasks": [[item.task or self.options.task] for item in demos],
+            "length": lengths,
+            "data/chunk_index": [0] * len(episodes),
+            "data/file_index": [0] * len(episodes),
+            "dataset_from_index": [int(s) for s in starts],
+            "dataset_to_index": [int(s) + n for s, n in zip(starts, lengths, strict=True)],
+            "meta/episodes/chunk_index": [0] * len(episodes),
+            "meta/episodes/file_index": [0] * len(episodes),
+        }
+        for key in video_keys:
+            rows[f"videos/{key}/chunk_index"] = [0] * len(episodes)
+            rows[f"videos/{key}/file_index"] = [0] * len(episodes)
+            rows[f"videos/{key}/from_timestamp"] = [float(s) / fps for s in starts]
+            rows[f"videos/{key}/to_timestamp"] = [float(s + n) / fps for s, n in zip(starts, lengths, strict=True)]
+        for key in stats:
+            for stat in stats[key]:
+                rows[f"stats/{key}/{stat}"] = [np.asarray(es[key][stat]).tolist() for es in episode_stats]
+        episodes_path = root / EPISODES_PATH
+        episodes_path.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(pa.table(rows), episodes_path)
+
+        (root / "meta" / "stats.json").write_text(json.dumps(_jsonable(stats), indent=2))
+        info = {
+            "codebase_version": CODEBASE_VERSION,
+            "robot_type": self.profile.name,
+            "total_episodes": len(episodes),
+            "total_frames": total,
+            "total_tasks": len(tasks),
+            "chunks_size": CHUNKS_SIZE,
+            "data_files_size_in_mb": DATA_FILES_SIZE_MB,
+            "video_files_size_in_mb": VIDEO_FILES_SIZE_MB,
+            "fps": int(fps),
+            "splits": {"train": f"0:{len(episodes)}"},
+            "data_path": DATA_PATH,
+            "video_path": VIDEO_PATH if video_keys else None,
+            "features": features,
+        }
+        (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
+        return ExportSummary(root, len(episodes), total, tasks, video_keys, notes)
+
+    def _write_video(self, root: Path, demos: Sequence[NamedDemo],
+                     episodes: list[EpisodeFrames]) -> list[NDArray[np.uint8]]:
+        """All episodes in one file, back to back; frame k of the file at k / fps exactly."""
+        import av
+        from av.video.stream import VideoStream
+
+        if self._make_renderer is None:
+            raise ExportError("no scene renderer for --camera scene")
+        w, h = self.options.camera_size_px
+        path = root / VIDEO_PATH.format(video_key=SCENE_KEY, chunk_index=0, file_index=0)
+        path.parent.mkdir(parents=True)
+        renderers: dict[str, Renderer] = {}
+        kept: list[NDArray[np.uint8]] = []
+        with av.open(str(path), mode="w") as container:
+            stream = container.add_stream(VIDEO_CODEC, rate=self.options.fps)
+            assert isinstance(stream, VideoStream)
+            stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
+            # a key frame every 2 frames and no B-frames: random access for training loaders
+            stream.options = {"g": "2", "bf": "0", "crf": "20"}
+            pts = 0
+            for item, e in zip(demos, episodes, strict=True):
+                scene = item.demo.info.scene or self.profile.default_scene
+                if scene not in renderers:
+                    try:
+                        renderers[scene] = self._make_renderer(scene)
+                    except (FileNotFoundError, ValueError) as exc:
+                        raise ExportError(f"{item.name}: cannot render its scene: {exc}") from None
+                renderer = renderers[scene]
+                frames = np.empty((e.length, h, w, 3), dtype=np.uint8)
+                for k in range(e.length):
+                    image = renderer.render(e.state[k, :-1], float(e.state[k, -1]), e.objects[k])
+                    frames[k] = image
+                    frame = av.VideoFrame.from_ndarray(image, format="rgb24")
+                    frame.pts = pts      # in the codec's time base, 1 / fps
+                    pts += 1
+                    for packet in stream.encode(frame):
+                        container.mux(packet)
+                kept.append(frames)
+            for packet in stream.encode(None):
+                container.mux(packet)
+        for renderer in renderers.values():
+            renderer.close()
+        return kept
