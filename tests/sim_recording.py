@@ -28,14 +28,16 @@ def random_targets(rng: np.random.Generator, count: int) -> list[JointTarget]:
                         float(rng.uniform(0.4, 0.9)), float(rng.uniform(0.1, 0.4))) for _ in range(count)]
 
 
-def record_on_sim(path: Path, seed: int, targets: int = 3, fps: float = 30.0, source: str = "demo") -> Path:
-    """Record one demonstration of random targets into ``path``; returns the path."""
+def record_on_sim(path: Path, seed: int, targets: int | list[JointTarget] = 3, fps: float = 30.0,
+                  source: str = "demo") -> Path:
+    """Record one demonstration into ``path`` (random targets, or the given ones); returns the path."""
     rng = np.random.default_rng(seed)
     profile = load_profile("px100")
     device = SimDevice(profile, realtime=False)
     device.connect()
     mapping = SeedBMapping(profile=profile)
-    hand = DemoHand(demo_script_from_joint_targets(random_targets(rng, targets), lead_in_s=0.3))
+    acted = random_targets(rng, targets) if isinstance(targets, int) else targets
+    hand = DemoHand(demo_script_from_joint_targets(acted, lead_in_s=0.3))
     now = [0.0]
     controller = LiveController(device, mapping, clock=lambda: now[0])
     info = DemoInfo(profile.name, profile.arm_joints, "test", now_utc_iso(), source=source,

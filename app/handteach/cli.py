@@ -21,6 +21,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "record": ("handteach.commands.record", "record a demonstration without a window"),
     "play": ("handteach.commands.play", "replay a demonstration on an arm"),
     "export": ("handteach.commands.export", "export demonstrations as a LeRobot v3.0 data set"),
+    "report": ("handteach.commands.report", "an HTML report with figures and plots of demonstrations"),
     "validate": ("handteach.commands.validate", "Seed B's pick-and-place validation in simulation"),
     "track": ("handteach.commands.track", "track a hand in a camera, video, image or the demo hand"),
     "teleop": ("handteach.commands.teleop", "move the arm live with a tracked hand, no window"),
