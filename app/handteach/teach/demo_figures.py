@@ -89,7 +89,7 @@ def compute_figures(name: str, demo: Demonstration, model: RobotModel, scene: Sc
     ee = np.array([model.frame_position(qi) for qi in q])
     duration = float(t_steps[-1])
     n = max(int(np.floor(duration / GRID_DT_S)) + 1, 1)
-    grid = np.arange(n) * GRID_DT_S
+    grid: FloatArray = np.arange(n, dtype=np.float64) * GRID_DT_S
     path = np.column_stack([np.interp(grid, t_steps, ee[:, i]) for i in range(3)])
     if n >= 2:
         velocity = np.diff(path, axis=0) / GRID_DT_S
