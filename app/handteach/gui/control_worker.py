@@ -44,6 +44,7 @@ class ControlWorker(QtCore.QObject):
     teach_changed = QtCore.Signal(object)         # TeachSnapshot
     demos_listed = QtCore.Signal(object, object)   # list[DemoEntry], name to select or None
     path_ready = QtCore.Signal(object)             # (n, 3) end-effector path [m] or None
+    figures_ready = QtCore.Signal(object)          # DemoFigures of the selected demonstration, or None
     status_changed = QtCore.Signal(object)         # ControlStatus
     message = QtCore.Signal(str, str)              # level, text
     # requests (queued onto the worker thread)
@@ -365,6 +366,7 @@ class ControlWorker(QtCore.QObject):
         if not name:
             teach.select(None)  # type: ignore[attr-defined]
             self.path_ready.emit(None)
+            self.figures_ready.emit(None)
             return
         try:
             demo = self._library.load(name)  # type: ignore[attr-defined]
@@ -375,6 +377,25 @@ class ControlWorker(QtCore.QObject):
         if not result.accepted:
             self.message.emit("info", result.reason)
         self.path_ready.emit(self._ee_path(demo))
+        self.figures_ready.emit(self._figures(name, demo))
+
+    def _figures(self, name: str, demo: object) -> object:
+        """The panel's figures, computed here (forward kinematics of every step is no GUI work)."""
+        from handteach.robot.scene import load_scene
+        from handteach.teach.demo_figures import compute_figures
+
+        if self._model is None:
+            return None   # _ee_path could not make a model of this arm
+        info = getattr(demo, "info", None)
+        try:
+            scene_name = getattr(info, "scene", "") or self._model.profile.default_scene  # type: ignore[attr-defined]
+            try:
+                scene = load_scene(scene_name)
+            except (FileNotFoundError, ValueError):
+                scene = None
+            return compute_figures(name, demo, self._model, scene)  # type: ignore[arg-type]
+        except Exception:
+            return None
 
     def _ee_path(self, demo: object) -> FloatArray | None:
         from handteach.robot.kinematics import RobotModel
@@ -413,6 +434,7 @@ class ControlWorker(QtCore.QObject):
         if teach is not None and teach.snapshot().selected == name:  # type: ignore[attr-defined]
             teach.select(None)  # type: ignore[attr-defined]
             self.path_ready.emit(None)
+            self.figures_ready.emit(None)
         self.message.emit("info", f"deleted '{name}'")
         self._refresh()
 

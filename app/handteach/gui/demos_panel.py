@@ -1,7 +1,9 @@
-"""The demonstrations panel: list, rename, delete, select for playback.
+"""The demonstrations panel: list, rename, delete, select for playback; the selected one's
+figures (duration, path, speed, jerk, holds, gripper events, success) and a small speed plot.
 
 The panel only shows entries and asks for changes; the control worker does the disk work
-(listing, loading, renaming, deleting) on its own thread and sends the new list back.
+(listing, loading, renaming, deleting) and computes the figures on its own thread and
+sends them back.
 """
 
 from __future__ import annotations
@@ -9,10 +11,20 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
 if TYPE_CHECKING:
+    from handteach.teach.demo_figures import DemoFigures
     from handteach.teach.store import DemoEntry
+
+
+def figures_text(f: DemoFigures) -> str:
+    success = "—" if f.success is None else ("placed" if f.success else "missed")
+    error = "" if f.placement_error_m is None else f" ({1000 * f.placement_error_m:.0f} mm)"
+    return (f"{f.modality}, {f.duration_s:.1f} s, path {f.path_length_m:.2f} m, mean {f.mean_speed_m_s:.2f} m/s, "
+            f"jerk {f.rms_jerk_m_s3:.0f} m/s³, {f.holds} hold(s), {f.gripper_events} gripper event(s), "
+            f"success: {success}{error}")
 
 
 def entry_label(entry: DemoEntry) -> str:
@@ -46,6 +58,17 @@ class DemosPanel(QtWidgets.QGroupBox):
             button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
             buttons.addWidget(button)
         layout.addLayout(buttons)
+        self.figures_label = QtWidgets.QLabel("")
+        self.figures_label.setWordWrap(True)
+        layout.addWidget(self.figures_label)
+        self.speed_plot = pg.PlotWidget()
+        self.speed_plot.setFixedHeight(90)
+        self.speed_plot.setLabel("left", "m/s")
+        self.speed_plot.setLabel("bottom", "s")
+        self.speed_plot.setMouseEnabled(x=False, y=False)
+        self.speed_plot.hideButtons()
+        self._speed_curve = self.speed_plot.plot([], [], pen=pg.mkPen("#6a1b9a", width=1.5))
+        layout.addWidget(self.speed_plot)
         self.message_label = QtWidgets.QLabel("")
         self.message_label.setWordWrap(True)
         layout.addWidget(self.message_label)
@@ -62,8 +85,19 @@ class DemosPanel(QtWidgets.QGroupBox):
         self.delete_button.clicked.connect(self._ask_delete)
         self.refresh_button.clicked.connect(self.refresh_requested)
         self._update_buttons()
+        self.set_figures(None)
 
     # -- inputs ----------------------------------------------------------------------------
+    def set_figures(self, figures: DemoFigures | None) -> None:
+        """The selected demonstration's figures (from the control worker), or None to clear."""
+        self.figures = figures
+        self.figures_label.setText(figures_text(figures) if figures is not None else "")
+        self.speed_plot.setVisible(figures is not None)
+        if figures is not None:
+            self._speed_curve.setData(figures.time_s, figures.speed_m_s)
+        else:
+            self._speed_curve.setData([], [])
+
     def set_entries(self, entries: Sequence[DemoEntry], select: str | None = None) -> None:
         keep = select if select is not None else self.current_name()
         self.list.blockSignals(True)

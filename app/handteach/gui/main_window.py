@@ -148,6 +148,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.control_worker.teach_changed.connect(self._on_teach)
         self.control_worker.demos_listed.connect(self.demos_panel.set_entries)
         self.control_worker.path_ready.connect(self.robot_view.set_path)
+        self.control_worker.figures_ready.connect(self.demos_panel.set_figures)
         self.control_worker.status_changed.connect(self._on_control_status)
         self.control_worker.message.connect(self._on_control_message)
         self.control_worker.calibration_changed.connect(self._on_calibration_changed)
