@@ -12,9 +12,9 @@ from dataset_checks import check_dataset
 from handteach.cli import main
 from handteach.devices.sim_render import SceneRenderer
 from handteach.robot.profile import load_profile
+from handteach.runs.sim_recording import record_on_sim
 from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep
 from handteach.teach.store import read_demonstration, write_demonstration
-from sim_recording import record_on_sim
 
 SIZE = (96, 72)
 

@@ -18,7 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from handteach.cli import main
-from sim_recording import record_on_sim
+from handteach.runs.sim_recording import record_on_sim
 
 LEROBOT_PYTHON = os.environ.get("HANDTEACH_LEROBOT_PYTHON", "")
 LOADER = Path(__file__).with_name("lerobot_loader.py")

@@ -14,7 +14,7 @@ import pytest
 
 from handteach.cli import main
 from handteach.robot.pick_place import seed_b_pick_and_place_targets
-from sim_recording import record_on_sim
+from handteach.runs.sim_recording import record_on_sim
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

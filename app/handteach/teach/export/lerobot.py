@@ -143,17 +143,26 @@ def feature_stats(values: NDArray[Any]) -> dict[str, NDArray[Any]]:
         x = x[:, None]
     out = {"min": x.min(axis=0), "max": x.max(axis=0), "mean": x.mean(axis=0), "std": x.std(axis=0),
            "count": np.array([x.shape[0]], dtype=np.int64)}
-    for key, q in STAT_QUANTILES.items():
-        out[key] = np.quantile(x, q, axis=0)
+    quantiles = np.quantile(x, list(STAT_QUANTILES.values()), axis=0)
+    for key, q in zip(STAT_QUANTILES, quantiles, strict=True):
+        out[key] = q
     return out
 
 
+IMAGE_STATS_FRAMES = 100     # like lerobot, image statistics are estimated from a sample ...
+IMAGE_STATS_SIDE_PX = 150    # ... of frames, each thinned to about this many pixels a side
+
+
 def image_stats(frames: NDArray[np.uint8]) -> dict[str, NDArray[Any]]:
-    """Per channel, scaled to 0..1, shaped (3, 1, 1) like lerobot's image statistics."""
-    pixels = frames.reshape(-1, 3).astype(np.float64) / 255.0
+    """Per channel, scaled to 0..1, shaped (3, 1, 1) like lerobot's image statistics; count is
+    the number of frames."""
+    picks = np.unique(np.linspace(0, len(frames) - 1, min(len(frames), IMAGE_STATS_FRAMES)).round().astype(int))
+    stride = max(1, int(np.ceil(max(frames.shape[1:3]) / IMAGE_STATS_SIDE_PX)))
+    pixels = frames[picks, ::stride, ::stride].reshape(-1, 3).astype(np.float64) / 255.0
     stats = feature_stats(pixels)
-    return {k: (v if k == "count" else v.reshape(3, 1, 1)) for k, v in stats.items()} | {
-        "count": np.array([frames.shape[0]], dtype=np.int64)}
+    out = {k: v.reshape(3, 1, 1) for k, v in stats.items() if k != "count"}
+    out["count"] = np.array([frames.shape[0]], dtype=np.int64)
+    return out
 
 
 def _jsonable(stats: dict[str, dict[str, NDArray[Any]]]) -> dict[str, dict[str, Any]]:

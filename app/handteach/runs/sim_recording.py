@@ -1,6 +1,7 @@
-"""Recordings made the way the app makes them, on the fast clock: the demo hand acts out
-random joint targets, the live loop drives the simulated arm, the teach machine records
-through the real writer (with measured state and object poses)."""
+"""Recordings made the way the app makes them, on the sim's fast clock: the demo hand acts out
+joint targets (given, or random ones), the live loop drives the simulated arm, the teach
+machine records through the real writer, with measured state and object poses. For tests,
+benchmarks and sample data sets; no camera or window needed."""
 
 from __future__ import annotations
 
@@ -45,7 +46,10 @@ def record_on_sim(path: Path, seed: int, targets: int | list[JointTarget] = 3, f
     teach = TeachMachine(lambda: info, lambda i, on_error: DemoWriter(path, i, on_error=on_error),
                          probe=device_probe(device))
     controller.add_observer(teach.on_command)
-    assert teach.press("R").accepted
+    started = teach.press("R")
+    if not started.accepted:
+        device.disconnect()
+        raise RuntimeError(f"cannot record: {started.reason}")
     for i in range(int(hand.duration_s * fps)):
         now[0] = i / fps
         observation = hand.observation_at(now[0], now[0], i)
@@ -54,6 +58,8 @@ def record_on_sim(path: Path, seed: int, targets: int | list[JointTarget] = 3, f
         controller.step(observation)
         device.advance(1.0 / fps)
     teach.press("R")
-    assert teach.wait_recorder_closed(10.0)
+    closed = teach.wait_recorder_closed(10.0)
     device.disconnect()
+    if not closed:
+        raise RuntimeError(f"{path.name}: the recording did not close within 10 s")
     return path
