@@ -17,6 +17,12 @@ from typing import Any
 
 
 def run(options: argparse.Namespace) -> dict[str, Any]:
+    # imported before the clocks start: the figures are the work, not first imports
+    import av  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+    import pandas  # noqa: F401
+    import pyarrow.parquet  # noqa: F401
+
     from handteach.devices.sim_render import SceneRenderer
     from handteach.robot.kinematics import RobotModel
     from handteach.robot.pick_place import seed_b_pick_and_place_targets
@@ -27,12 +33,6 @@ def run(options: argparse.Namespace) -> dict[str, Any]:
     from handteach.teach.export.lerobot import ExportOptions, LeRobotExporter, NamedDemo
     from handteach.teach.report import build_report
     from handteach.teach.store import read_demonstration
-
-    # imported before the clocks start: the figures are the work, not first imports
-    import av  # noqa: F401
-    import matplotlib.figure  # noqa: F401
-    import pandas  # noqa: F401
-    import pyarrow.parquet  # noqa: F401
 
     profile = load_profile("px100")
     targets = seed_b_pick_and_place_targets()
