@@ -37,7 +37,10 @@ class ObjectPose:
 
     @classmethod
     def from_json(cls, raw: Any) -> ObjectPose:
-        values = np.asarray(raw, dtype=float).reshape(-1)
+        try:
+            values = np.asarray(raw, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            values = np.zeros(0)
         if values.shape != (7,) or not np.all(np.isfinite(values)):
             raise DemonstrationError("an object pose needs 7 finite numbers (x y z qx qy qz qw)")
         return cls(values[:3], values[3:])
