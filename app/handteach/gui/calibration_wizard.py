@@ -20,7 +20,6 @@ from PySide6 import QtCore, QtGui, QtWidgets
 from handteach.gui.camera_view import CameraView
 from handteach.gui.robot_view import RobotView
 from handteach.gui.tracking_worker import TrackedFrame
-from handteach.robot.meshes import LinkMesh
 from handteach.hand.features import compute_features
 from handteach.hand.landmarks import HandObservation
 from handteach.mapping.calibration import (
@@ -37,6 +36,7 @@ from handteach.mapping.calibration import (
 )
 from handteach.mapping.seed_b import SeedBMapping
 from handteach.robot.kinematics import RobotModel
+from handteach.robot.meshes import LinkMesh
 from handteach.robot.profile import RobotProfile, available_robots, load_profile
 
 ERROR_CSS = "color: #c62828; font-weight: bold;"
