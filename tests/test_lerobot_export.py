@@ -134,7 +134,8 @@ def test_export_never_overwrites(recordings: list[Path], tmp_path: Path, capsys:
     assert (out / "keep.txt").read_text() == "mine" and sorted(p.name for p in out.iterdir()) == ["keep.txt"]
 
 
-@pytest.mark.parametrize("args", [["--fps", "0"], ["--task", "  "], ["--camera-size", "95x72"]])
+@pytest.mark.parametrize("args", [["--fps", "0"], ["--task", "  "], ["--camera-size", "95x72"],
+                                  ["--camera-size", "8x8"]])
 def test_bad_options_are_clear_errors(recordings: list[Path], tmp_path: Path, args: list[str],
                                       capsys: pytest.CaptureFixture[str]) -> None:
     code = main(["export", str(recordings[0]), "--out", str(tmp_path / "o"), *args])
@@ -152,3 +153,16 @@ def test_export_a_copy_without_poses_still_renders(recordings: list[Path], tmp_p
     assert main(["export", str(path), "--out", str(out), "--fps", "10", "--camera-size", "64x48"]) == 0
     check_dataset(out, [stripped], 10, camera=True, gripper_widths_m=_widths())
     shutil.rmtree(out)
+
+
+def test_record_command_then_export(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The headless recorder stores the sim's state and object poses; the export picks them up."""
+    recording = tmp_path / "cli.mcap"
+    assert main(["record", "--source", "demo", "--duration", "4", "--out", str(recording)]) == 0
+    demo = read_demonstration(recording)
+    assert demo.info.scene == "seed_b" and all("cube" in s.objects for s in demo.steps)
+    assert all(s.measured_q_rad is not None for s in demo.steps)
+    out = tmp_path / "cli-ds"
+    assert main(["export", str(recording), "--out", str(out), "--camera", "none", "--fps", "20"]) == 0
+    assert "note:" not in capsys.readouterr().out     # nothing stood in for a missing recorded state
+    check_dataset(out, [demo], 20, camera=False, gripper_widths_m=_widths())

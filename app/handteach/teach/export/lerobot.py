@@ -179,6 +179,9 @@ class LeRobotExporter:
             raise ExportError(f"--fps {options.fps}: give a whole number of frames per second, 1 to 1000")
         if options.camera not in ("scene", "none"):
             raise ExportError(f"--camera {options.camera!r}: choose scene or none")
+        w, h = options.camera_size_px
+        if options.camera == "scene" and (w < 16 or h < 16 or w % 2 or h % 2 or w > 3840 or h > 2160):
+            raise ExportError(f"--camera-size {w}x{h}: both even, 16 to 3840x2160 (H.264 yuv420p halves them)")
         if not options.task.strip():
             raise ExportError("--task is empty: describe what the demonstrations do")
         self.profile = profile
