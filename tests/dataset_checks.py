@@ -104,6 +104,15 @@ def check_dataset(root: Path, demos: list[Demonstration], fps: int, camera: bool
         expected = expected_action(demo, fps, *gripper_widths_m)
         assert expected.shape[0] == e["length"]
         assert np.allclose(data["action"][rows], expected, atol=1e-5)
+        # the operator's hand at a frame is the newest observation at or before it (when fresh)
+        t0 = demo.steps[0].t_s
+        for k in range(0, e["length"], 7):
+            seen = [o for o in demo.observations if o.t_s - t0 <= k / fps + 1e-9]
+            hand = data["teleop.hand_world_m"][start + k]
+            if data["teleop.hand_seen"][start + k] == 1.0:
+                assert seen and np.allclose(hand, np.asarray(seen[-1].observation.world_m).reshape(-1), atol=1e-6)
+            else:
+                assert not np.any(hand) and (not seen or k / fps - (seen[-1].t_s - t0) > 0.1 - 1e-9)
         first = demo.steps[0]
         if first.measured_q_rad is not None:
             assert np.allclose(data["observation.state"][start, :dof], first.measured_q_rad, atol=1e-5)

@@ -55,6 +55,7 @@ def test_export_with_scene_camera(recordings: list[Path], tmp_path: Path, capsys
     read = check_dataset(out, demos, fps, camera=True, gripper_widths_m=_widths())
     video = read["video"]["observation.images.scene"]
     data, episodes = read["data"], read["episodes"]
+    assert data["teleop.hand_seen"].mean() > 0.5    # the demo hand is in view nearly all the time
     # the video shows what happened: re-rendering a recorded state gives the decoded frame
     rng = np.random.default_rng()
     renderer = SceneRenderer(load_profile("px100"), "seed_b", *SIZE)

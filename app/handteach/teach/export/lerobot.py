@@ -27,7 +27,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from handteach.hand.landmarks import NUM_LANDMARKS
+from handteach.hand.landmarks import NUM_LANDMARKS, Landmark
 from handteach.robot.profile import RobotProfile
 from handteach.teach.demonstration import Demonstration
 from handteach.teach.export.frames import EpisodeFrames, resample
@@ -114,7 +114,7 @@ def check_set(demos: Sequence[NamedDemo], allow_recovered: bool = False) -> str:
 # -- features -----------------------------------------------------------------------------
 def build_features(profile: RobotProfile, camera: bool, size_px: tuple[int, int], fps: int) -> dict[str, Any]:
     names = [*profile.arm_joints, "gripper_width_m"]
-    hand_names = [f"{lm}_{axis}" for lm in range(NUM_LANDMARKS) for axis in "xyz"]
+    hand_names = [f"{Landmark(i).name.lower()}_{axis}_m" for i in range(NUM_LANDMARKS) for axis in "xyz"]
     features: dict[str, Any] = {
         "observation.state": {"dtype": "float32", "shape": [len(names)], "names": names},
         "action": {"dtype": "float32", "shape": [len(names)], "names": names},
