@@ -96,3 +96,15 @@ def test_report_refuses_to_replace_and_names_unreadable(recorded_set: list[Path]
     assert "Not included" in page and "broken" in page and "take-0" in page
     assert main(["report", str(broken), "--out", str(tmp_path / "none.html")]) == 2
     assert not (tmp_path / "none.html").exists()
+
+
+def test_report_replays_the_pick_and_place(recorded_set: list[Path], tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "replayed.html"
+    assert main(["report", str(recorded_set[0]), "--out", str(out), "--replay", "1", "--json"]) == 0
+    printed = capsys.readouterr().out
+    (figures,) = json.loads(printed[printed.index("["): printed.rindex("]") + 1])
+    assert figures["replay_cycles"] == 1 and figures["replay_successes"] == 1
+    assert figures["replay_error_m"] < 0.01
+    assert "1/1" in out.read_text()
+    assert main(["report", str(recorded_set[0]), "--out", str(tmp_path / "x.html"), "--replay", "-1"]) == 2

@@ -14,6 +14,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="library names or .mcap files (default: the whole library)")
     parser.add_argument("--out", type=Path, required=True, metavar="FILE", help="the HTML file to write")
     parser.add_argument("--force", action="store_true", help="replace an existing report file")
+    parser.add_argument("--replay", type=int, default=0, metavar="N",
+                        help="replay each Seed-B demonstration N times on the simulated arm and report its "
+                             "success and placement error (default 0: no replay)")
     parser.add_argument("--dir", type=Path, default=None, help="library folder (default: the user's data folder)")
     parser.add_argument("--json", action="store_true", help="also print the figures as JSON")
 
@@ -27,6 +30,9 @@ def run(args: argparse.Namespace) -> int:
     from handteach.teach.store import DemoFileError, DemoLibrary
 
     out: Path = args.out
+    if not 0 <= args.replay <= 100:
+        print(f"error: --replay {args.replay}: give 0 to 100 cycles")
+        return 2
     if out.exists() and not args.force:
         print(f"error: {out} exists; not replaced (--force replaces it)")
         return 2
@@ -48,7 +54,10 @@ def run(args: argparse.Namespace) -> int:
                 scene = load_scene(scene_name)
             except (FileNotFoundError, ValueError):
                 scene = None
-            figures.append(compute_figures(Path(name).stem, demo, models[robot], scene))
+            figures_of = compute_figures(Path(name).stem, demo, models[robot], scene)
+            if args.replay and scene is not None:
+                figures_of = _replayed(figures_of, demo, models[robot].profile, scene, args.replay)
+            figures.append(figures_of)
         except (DemoFileError, ValueError, FileNotFoundError) as exc:
             unreadable.append(Unreadable(Path(name).stem, str(exc)))
             print(f"warning: {name}: left out ({exc})")
@@ -71,3 +80,24 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps([f.to_json() for f in figures], indent=2))
     print(f"wrote {out}: {len(figures)} demonstration(s)" + (f", {len(unreadable)} left out" if unreadable else ""))
     return 0
+
+
+def _replayed(figures, demo, profile, scene, cycles: int):  # type: ignore[no-untyped-def]
+    """The figures with the outcome of replaying the demonstration on the sim (Seed-B scenes only:
+    the judge follows the cube to the target)."""
+    import dataclasses
+
+    from handteach.runs.validation import ValidationConfig, replay_and_judge
+
+    if scene.target is None or "cube" not in {o.name for o in scene.objects}:
+        return figures
+    try:
+        results, _ = replay_and_judge(demo, profile, scene, cycles, ValidationConfig().playback)
+    except (RuntimeError, ValueError) as exc:
+        print(f"warning: {figures.name}: not replayed ({exc})")
+        return figures
+    if not results:
+        return figures
+    return dataclasses.replace(
+        figures, replay_cycles=len(results), replay_successes=sum(r.outcome == "success" for r in results),
+        replay_error_m=sum(r.placement_error_mm for r in results) / len(results) / 1000.0)

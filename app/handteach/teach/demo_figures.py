@@ -57,11 +57,16 @@ class DemoFigures:
     time_s: FloatArray               # the even grid
     speed_m_s: FloatArray            # end-effector speed on the grid
     path_m: FloatArray               # (n, 3) end-effector path on the grid, base frame
+    # replayed on the sim and judged like the validation (set by whoever replayed it; 0: not replayed)
+    replay_cycles: int = 0
+    replay_successes: int = 0
+    replay_error_m: float | None = None     # mean placement error of the replayed cycles
 
     def to_json(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("name", "modality", "robot", "steps", "duration_s", "path_length_m",
                                               "mean_speed_m_s", "peak_speed_m_s", "rms_jerk_m_s3", "holds",
-                                              "hold_time_s", "gripper_events", "success", "placement_error_m")}
+                                              "hold_time_s", "gripper_events", "success", "placement_error_m",
+                                              "replay_cycles", "replay_successes", "replay_error_m")}
 
 
 def _placement(demo: Demonstration, scene: Scene | None) -> tuple[bool | None, float | None]:

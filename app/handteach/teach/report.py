@@ -88,11 +88,13 @@ def build_report(figures: Sequence[DemoFigures], unreadable: Sequence[Unreadable
              f"</head><body><h1>{html.escape(title)}</h1>",
              f"<p>{len(figures)} demonstration(s). Path, speed and jerk of the end effector from the arm's joint "
              "positions; holds are gaps of more than 0.25 s between recorded steps (hand lost or control pose let "
-             "go); success and placement error from the recorded object poses (sim recordings).</p>"]
+             "go); success and placement error from the recorded object poses (sim recordings); replayed: played "
+             "back on the simulated arm and judged like the validation (handteach report --replay N).</p>"]
     if figures:
         parts.append("<h2>By modality</h2><table><tr><th>modality</th><th>demos</th>"
                      + "".join(f"<th>{html.escape(t)} (mean ± sd)</th>" for _, t, _ in COMPARED)
-                     + "<th>success</th><th>placement error [mm] (mean)</th></tr>")
+                     + "<th>success</th><th>placement error [mm] (mean)</th><th>replayed: successes</th>"
+                     "<th>replayed: placement error [mm] (mean)</th></tr>")
         for m in MODALITIES:
             group = [f for f in figures if f.modality == m]
             if not group:
@@ -105,21 +107,30 @@ def build_report(figures: Sequence[DemoFigures], unreadable: Sequence[Unreadable
             success = f"{sum(bool(f.success) for f in known)}/{len(known)}" if known else "—"
             errors = [f.placement_error_m for f in group if f.placement_error_m is not None]
             error = f"{1000 * float(np.mean(errors)):.1f}" if errors else "—"
-            parts.append(f"<tr><td>{m}</td><td>{len(group)}</td>{''.join(cells)}<td>{success}</td><td>{error}</td></tr>")
+            cycles = sum(f.replay_cycles for f in group)
+            replayed = f"{sum(f.replay_successes for f in group)}/{cycles}" if cycles else "—"
+            replay_errors = [f.replay_error_m for f in group if f.replay_error_m is not None]
+            replay_error = f"{1000 * float(np.mean(replay_errors)):.1f}" if replay_errors else "—"
+            parts.append(f"<tr><td>{m}</td><td>{len(group)}</td>{''.join(cells)}<td>{success}</td><td>{error}</td>"
+                         f"<td>{replayed}</td><td>{replay_error}</td></tr>")
         parts.append("</table>")
         parts.append(f"<img class='plot' alt='comparison by modality' src='data:image/png;base64,"
                      f"{comparison_png(figures)}'>")
         parts.append("<h2>Demonstrations</h2><table><tr><th>name</th><th>modality</th><th>robot</th><th>steps</th>"
                      "<th>duration [s]</th><th>path [m]</th><th>mean speed [m/s]</th><th>peak speed [m/s]</th>"
                      "<th>RMS jerk [m/s³]</th><th>holds</th><th>hold time [s]</th><th>gripper events</th>"
-                     "<th>success</th><th>placement error [mm]</th></tr>")
+                     "<th>success</th><th>placement error [mm]</th><th>replayed: successes</th>"
+                     "<th>replayed: placement error [mm]</th></tr>")
         for f in figures:
             error_mm = None if f.placement_error_m is None else 1000 * f.placement_error_m
+            replayed_cell: str | None = f"{f.replay_successes}/{f.replay_cycles}" if f.replay_cycles else None
+            replay_mm = None if f.replay_error_m is None else 1000 * f.replay_error_m
             parts.append("<tr>" + _cell(f.name) + _cell(f.modality) + _cell(f.robot) + _cell(f.steps)
                          + _cell(f.duration_s, "{:.2f}") + _cell(f.path_length_m, "{:.3f}")
                          + _cell(f.mean_speed_m_s, "{:.3f}") + _cell(f.peak_speed_m_s, "{:.3f}")
                          + _cell(f.rms_jerk_m_s3, "{:.1f}") + _cell(f.holds) + _cell(f.hold_time_s, "{:.2f}")
-                         + _cell(f.gripper_events) + _cell(f.success) + _cell(error_mm, "{:.1f}") + "</tr>")
+                         + _cell(f.gripper_events) + _cell(f.success) + _cell(error_mm, "{:.1f}")
+                         + _cell(replayed_cell) + _cell(replay_mm, "{:.1f}") + "</tr>")
         parts.append("</table>")
         for f in figures:
             parts.append(f"<h3>{html.escape(f.name)}</h3><img class='plot' alt='path and speed of "
