@@ -167,3 +167,14 @@ def test_record_command_then_export(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert main(["export", str(recording), "--out", str(out), "--camera", "none", "--fps", "20"]) == 0
     assert "note:" not in capsys.readouterr().out     # nothing stood in for a missing recorded state
     check_dataset(out, [demo], 20, camera=False, gripper_widths_m=_widths())
+
+
+def test_bench_export_section_reports_its_table() -> None:
+    import argparse
+
+    from handteach.bench import export as bench
+
+    result = bench.run(argparse.Namespace(quick=True))
+    assert result["frames"] > 10 and result["export_scene_s"] > 0 and result["render_ms_per_frame"] > 0
+    table = bench.table(result)
+    assert "frames/s" in table and "96x72" in table

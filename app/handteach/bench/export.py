@@ -4,7 +4,7 @@ The Seed-B pick-and-place is recorded through the live loop on the sim's fast cl
 exported at 30 fps without the camera and with the 320x240 scene camera (TinyRenderer on
 the CPU, H.264), and reported as HTML. Keys: record_s, demo_s, frames, export_nocam_s,
 export_scene_s, render_ms_per_frame, scene_frames_per_s, report_s, success,
-placement_error_mm.
+placement_error_mm, camera_px (``--quick``: the first three poses, a 96x72 camera).
 """
 
 from __future__ import annotations
@@ -36,8 +36,9 @@ def run(options: argparse.Namespace) -> dict[str, Any]:
 
     profile = load_profile("px100")
     targets = seed_b_pick_and_place_targets()
+    width_px, height_px = 320, 240
     if getattr(options, "quick", False):
-        targets = targets[:3]
+        targets, width_px, height_px = targets[:3], 96, 72
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t = time.perf_counter()
@@ -51,10 +52,11 @@ def run(options: argparse.Namespace) -> dict[str, Any]:
         export_nocam_s = time.perf_counter() - t
 
         def make_renderer(scene: str) -> SceneRenderer:
-            return SceneRenderer(profile, scene, 320, 240)
+            return SceneRenderer(profile, scene, width_px, height_px)
 
         t = time.perf_counter()
-        LeRobotExporter(profile, ExportOptions(camera="scene"), make_renderer).export(demos, folder / "scene")
+        scene_options = ExportOptions(camera="scene", camera_size_px=(width_px, height_px))
+        LeRobotExporter(profile, scene_options, make_renderer).export(demos, folder / "scene")
         export_scene_s = time.perf_counter() - t
 
         renderer = make_renderer("seed_b")
@@ -72,7 +74,7 @@ def run(options: argparse.Namespace) -> dict[str, Any]:
     return {"record_s": record_s, "demo_s": demo.duration_s, "frames": summary.frames,
             "export_nocam_s": export_nocam_s, "export_scene_s": export_scene_s,
             "render_ms_per_frame": render_ms, "scene_frames_per_s": summary.frames / export_scene_s,
-            "report_s": report_s, "success": figures.success,
+            "report_s": report_s, "success": figures.success, "camera_px": f"{width_px}x{height_px}",
             "placement_error_mm": None if figures.placement_error_m is None else 1000 * figures.placement_error_m}
 
 
@@ -82,7 +84,7 @@ def table(result: dict[str, Any]) -> str:
         ("recording (Seed-B pick-and-place, fast clock)", f"{result['record_s']:.2f} s for {result['demo_s']:.1f} s"),
         ("frames at 30 fps", f"{result['frames']}"),
         ("export, no camera", f"{result['export_nocam_s']:.2f} s"),
-        ("export, scene camera 320x240", f"{result['export_scene_s']:.2f} s"
+        (f"export, scene camera {result['camera_px']}", f"{result['export_scene_s']:.2f} s"
                                          f" ({result['scene_frames_per_s']:.1f} frames/s)"),
         ("scene render (TinyRenderer)", f"{result['render_ms_per_frame']:.1f} ms/frame"),
         ("figures + HTML report", f"{result['report_s']:.2f} s"),
