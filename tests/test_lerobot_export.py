@@ -178,3 +178,32 @@ def test_bench_export_section_reports_its_table() -> None:
     assert result["frames"] > 10 and result["export_scene_s"] > 0 and result["render_ms_per_frame"] > 0
     table = bench.table(result)
     assert "frames/s" in table and "96x72" in table
+
+
+def test_a_failure_while_writing_leaves_nothing(recordings: list[Path], tmp_path: Path) -> None:
+    """The scene camera fails at a random frame: the export is an error naming the recording, and
+    neither the output folder nor a staging folder is left behind."""
+    from handteach.teach.export.lerobot import ExportError, ExportOptions, LeRobotExporter, NamedDemo
+
+    profile = load_profile("px100")
+    fail_at = int(np.random.default_rng().integers(1, 60))
+
+    class FailingRenderer:
+        def __init__(self) -> None:
+            self.frames = 0
+
+        def render(self, q_rad, gripper_width_m, objects=None):  # type: ignore[no-untyped-def]
+            self.frames += 1
+            if self.frames > fail_at:
+                raise RuntimeError("renderer lost")
+            return np.zeros((48, 64, 3), dtype=np.uint8)
+
+        def close(self) -> None:
+            pass
+
+    demos = [NamedDemo(p.stem, read_demonstration(p)) for p in recordings]
+    exporter = LeRobotExporter(profile, ExportOptions(fps=30, camera_size_px=(64, 48)), lambda scene: FailingRenderer())
+    with pytest.raises(ExportError, match="cannot draw frame") as caught:
+        exporter.export(demos, tmp_path / "out")
+    assert any(d.name in str(caught.value) for d in demos)
+    assert _leftovers(tmp_path) == []

@@ -357,7 +357,12 @@ class LeRobotExporter:
                 renderer = renderers[scene]
                 frames = np.empty((e.length, h, w, 3), dtype=np.uint8)
                 for k in range(e.length):
-                    image = renderer.render(e.state[k, :-1], float(e.state[k, -1]), e.objects[k])
+                    try:
+                        image = renderer.render(e.state[k, :-1], float(e.state[k, -1]), e.objects[k])
+                    except Exception as exc:  # a renderer fault ends the export, named, not half-written
+                        raise ExportError(f"{item.name}: cannot draw frame {k} of the scene camera: {exc}") from None
+                    if image.shape != (h, w, 3):
+                        raise ExportError(f"{item.name}: the scene camera drew {image.shape}, not {(h, w, 3)}")
                     frames[k] = image
                     frame = av.VideoFrame.from_ndarray(image, format="rgb24")
                     frame.pts = pts      # in the codec's time base, 1 / fps
