@@ -20,7 +20,6 @@ from PySide6 import QtCore, QtGui, QtWidgets
 from handteach.gui.camera_view import CameraView
 from handteach.gui.robot_view import RobotView
 from handteach.gui.tracking_worker import TrackedFrame
-from handteach.robot.meshes import LinkMesh
 from handteach.hand.features import compute_features
 from handteach.hand.landmarks import HandObservation
 from handteach.mapping.calibration import (
@@ -37,6 +36,7 @@ from handteach.mapping.calibration import (
 )
 from handteach.mapping.seed_b import SeedBMapping
 from handteach.robot.kinematics import RobotModel
+from handteach.robot.meshes import LinkMesh
 from handteach.robot.profile import RobotProfile, available_robots, load_profile
 
 ERROR_CSS = "color: #c62828; font-weight: bold;"
@@ -131,10 +131,10 @@ class CapturePage(QtWidgets.QWizardPage):
         else:
             # read the meshes on a thread; the target arm appears when they are there
             def load() -> None:
-                from handteach.robot.meshes import load_link_meshes
+                from handteach.robot.meshes import VIEW_FACES_PER_LINK, load_link_meshes
 
                 try:
-                    meshes = load_link_meshes(profile.urdf_path, profile.package_dir)
+                    meshes = load_link_meshes(profile.urdf_path, profile.package_dir, VIEW_FACES_PER_LINK)
                 except Exception:
                     meshes = []   # no drawing of the arm; the capture itself still works
                 self._meshes_loaded.emit(profile.name, meshes)

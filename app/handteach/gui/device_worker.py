@@ -150,12 +150,12 @@ class DeviceWorker(QtCore.QObject):
 
     def _emit_robot(self, profile: object, scene: object) -> None:
         """Link meshes for the 3D view, read here: OBJ files are disk work."""
-        from handteach.robot.meshes import load_link_meshes
+        from handteach.robot.meshes import VIEW_FACES_PER_LINK, load_link_meshes
 
         name = getattr(profile, "name", "")
         if name not in self._meshes:
             try:
-                self._meshes[name] = load_link_meshes(profile.urdf_path, profile.package_dir)  # type: ignore[attr-defined]
+                self._meshes[name] = load_link_meshes(profile.urdf_path, profile.package_dir, VIEW_FACES_PER_LINK)  # type: ignore[attr-defined]
             except Exception as exc:
                 self.message.emit("error", f"cannot draw the arm: {exc}")
                 self._meshes[name] = []

@@ -16,7 +16,15 @@ from pyqtgraph.opengl import shaders
 from pyqtgraph.opengl.GLViewWidget import GLViewMixin
 from PySide6 import QtCore, QtGui, QtOpenGL, QtWidgets
 
-from handteach.robot.meshes import LinkMesh, TriMesh, box_mesh, disc_mesh, load_link_meshes, sphere_mesh
+from handteach.robot.meshes import (
+    VIEW_FACES_PER_LINK,
+    LinkMesh,
+    TriMesh,
+    box_mesh,
+    disc_mesh,
+    load_link_meshes,
+    sphere_mesh,
+)
 from handteach.robot.profile import RobotProfile
 from handteach.robot.scene import Scene, SceneObject
 
@@ -174,7 +182,8 @@ class RobotView(QtWidgets.QWidget):
         self._ghost.clear()
         self._last_poses.clear()
         self._profile = profile
-        meshes = meshes if meshes is not None else load_link_meshes(profile.urdf_path, profile.package_dir)
+        if meshes is None:
+            meshes = load_link_meshes(profile.urdf_path, profile.package_dir, VIEW_FACES_PER_LINK)
         for link_mesh in meshes:
             # pure white meshes (the Panda) would vanish against the background; tone them down
             rgba = tuple(min(max(c, MIN_LINK_RGB), 0.8) for c in link_mesh.rgba[:3]) + (1.0,)

@@ -20,6 +20,9 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int32]
 
 DEFAULT_RGBA = (0.7, 0.7, 0.72, 1.0)
+# Triangles a link keeps in the 3D view: the Panda's visual meshes (~6000 a link) cost a software
+# renderer ~100 ms a frame; at 1500 its links still read as themselves.
+VIEW_FACES_PER_LINK = 1500
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,36 @@ class TriMesh:
         v = np.concatenate([m.vertices_m for m in meshes])
         f = np.concatenate([m.faces + o for m, o in zip(meshes, offsets, strict=True)]).astype(np.int32)
         return TriMesh(v, f)
+
+
+def simplified(mesh: TriMesh, max_faces: int) -> TriMesh:
+    """The mesh with at most ``max_faces`` triangles, by vertex clustering.
+
+    Vertices are snapped to a grid and each cell's vertices merged into their mean; triangles
+    that collapse are dropped. The cell starts at 1/128 of the mesh's extent and doubles until
+    the count fits. Good enough for a shaded view (a software renderer draws every triangle on
+    the GUI thread: the Panda's visual meshes have ~6000 a link), never used for collision.
+    """
+    if len(mesh.faces) <= max_faces or len(mesh.vertices_m) == 0:
+        return mesh
+    lo, hi = mesh.vertices_m.min(axis=0), mesh.vertices_m.max(axis=0)
+    cell_m = float(np.max(hi - lo)) / 128.0
+    result = mesh
+    while len(result.faces) > max_faces and cell_m > 0.0:
+        keys = np.floor((mesh.vertices_m - lo) / cell_m).astype(np.int64)
+        _, cluster, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        cluster = cluster.reshape(-1)
+        centres = np.zeros((len(counts), 3))
+        np.add.at(centres, cluster, mesh.vertices_m)
+        centres /= counts[:, None]
+        faces = cluster[mesh.faces]
+        keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+        faces = faces[keep]
+        # the same triangle from several collapsed ones: keep one (orientation preserved)
+        _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+        result = TriMesh(centres, faces[np.sort(first)].astype(np.int32))
+        cell_m *= 2.0
+    return result
 
 
 @dataclass(frozen=True)
@@ -114,8 +147,11 @@ def _geometry_mesh(geometry: object) -> TriMesh | None:
     return None
 
 
-def load_link_meshes(urdf_path: Path, package_dir: Path | None = None) -> list[LinkMesh]:
+def load_link_meshes(urdf_path: Path, package_dir: Path | None = None,
+                     max_faces_per_link: int | None = None) -> list[LinkMesh]:
     """One merged mesh per URDF link that has visuals, in that link's frame.
+
+    ``max_faces_per_link`` simplifies detailed meshes for drawing (see ``simplified``).
 
     ``package://name/...`` mesh paths are looked up in ``package_dir`` and its parent (an arm
     folder may be the package itself or hold it); plain paths are relative to the URDF.
@@ -138,4 +174,10 @@ def load_link_meshes(urdf_path: Path, package_dir: Path | None = None) -> list[L
         parts.setdefault(frame.name, []).append(mesh.transformed(T_visual_to_link.homogeneous))
         if frame.name not in colours and obj.overrideMaterial:
             colours[frame.name] = tuple(float(c) for c in obj.meshColor)  # type: ignore[assignment]
-    return [LinkMesh(link, TriMesh.merge(meshes), colours.get(link, DEFAULT_RGBA)) for link, meshes in parts.items()]
+    result = []
+    for link, meshes in parts.items():
+        merged = TriMesh.merge(meshes)
+        if max_faces_per_link is not None:
+            merged = simplified(merged, max_faces_per_link)
+        result.append(LinkMesh(link, merged, colours.get(link, DEFAULT_RGBA)))
+    return result
