@@ -89,3 +89,29 @@ def test_an_arm_folder_with_stl_meshes_shows(tmp_path, monkeypatch: pytest.Monke
     # the model still drives: the arm's kinematics are unchanged by the visuals
     model = RobotModel(profile)
     assert np.allclose(model.frame_position(np.zeros(4)), reference.frame_position(np.zeros(4)))
+
+
+def test_simplified_meshes_keep_their_shape_with_fewer_triangles() -> None:
+    from handteach.robot.meshes import VIEW_FACES_PER_LINK, simplified
+
+    profile = load_profile("panda")
+    full = {m.link: m.mesh for m in load_link_meshes(profile.urdf_path, profile.package_dir)}
+    drawn = {m.link: m.mesh for m in load_link_meshes(profile.urdf_path, profile.package_dir, VIEW_FACES_PER_LINK)}
+    assert full.keys() == drawn.keys()
+    assert max(len(m.faces) for m in full.values()) > 3 * VIEW_FACES_PER_LINK   # there was something to simplify
+    for link, mesh in drawn.items():
+        original = full[link]
+        assert 0 < len(mesh.faces) <= VIEW_FACES_PER_LINK
+        assert mesh.faces.max() < len(mesh.vertices_m)
+        # the outline stays: the same bounding box within 5 % of the link's size
+        extent_m = float(np.max(np.ptp(original.vertices_m, axis=0)))
+        assert np.allclose(mesh.vertices_m.min(axis=0), original.vertices_m.min(axis=0), atol=0.05 * extent_m), link
+        assert np.allclose(mesh.vertices_m.max(axis=0), original.vertices_m.max(axis=0), atol=0.05 * extent_m), link
+        # every kept vertex lies near the original surface's vertices
+        rng = np.random.default_rng(0)
+        sample = mesh.vertices_m[rng.choice(len(mesh.vertices_m), min(200, len(mesh.vertices_m)), replace=False)]
+        nearest = np.min(np.linalg.norm(sample[:, None, :] - original.vertices_m[None, :, :], axis=2), axis=1)
+        assert nearest.max() < 0.01, link
+    small = full["panda_link0"] if len(full["panda_link0"].faces) < 10_000 else None
+    if small is not None:
+        assert simplified(small, 10**9) is small   # under the budget: untouched

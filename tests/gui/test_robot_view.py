@@ -57,3 +57,45 @@ def test_an_arm_with_stl_meshes_is_drawn(qtbot, tmp_path, monkeypatch) -> None:
     item = view._links["upper_arm_link"]
     assert len(item.opts["meshdata"].faces()) == 4
     assert item.visible() and item in view.gl.items
+
+
+def test_the_view_redraws_only_when_something_moved_and_at_a_capped_rate(qtbot) -> None:
+    import time
+
+    from handteach.gui.robot_view import MAX_REDRAW_HZ, RobotView
+    from handteach.robot.profile import load_profile
+
+    view = RobotView()
+    qtbot.addWidget(view)
+    view.resize(400, 300)
+    view.show()
+    qtbot.waitExposed(view)
+    view.set_robot(load_profile("px100"))
+    painted: list[float] = []
+    original = view.gl.paintGL
+    view.gl.paintGL = lambda: (painted.append(time.monotonic()), original())
+    T = np.eye(4)
+    view.set_link_poses({name: T for name in view.link_names})
+    qtbot.wait(300)
+    painted.clear()
+    # a still arm: the same poses 30 times cost no frame
+    for _ in range(30):
+        view.set_link_poses({name: T for name in view.link_names})
+        qtbot.wait(5)
+    view.set_link_poses({name: T for name in view.link_names})
+    qtbot.wait(100)
+    still_frames = len(painted)
+    # a moving arm updated at 200 Hz for 1 s, ghost too: at most MAX_REDRAW_HZ frames a second
+    painted.clear()
+    start = time.monotonic()
+    i = 0
+    while time.monotonic() - start < 1.0:
+        i += 1
+        T = np.eye(4)
+        T[0, 3] = 1e-3 * i
+        view.set_link_poses({name: T for name in view.link_names})
+        view.set_ghost_poses({name: T for name in view.link_names})
+        qtbot.wait(5)
+    qtbot.wait(100)
+    assert still_frames <= 1
+    assert 5 <= len(painted) <= MAX_REDRAW_HZ * 1.1 + 2, f"{len(painted)} frames for {i} updates"

@@ -7,6 +7,8 @@ recommended grasp and the recorded path of a demonstration are optional overlays
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pyqtgraph as pg
 import pyqtgraph.opengl as gl
@@ -37,6 +39,9 @@ BACKGROUND = (206, 211, 218)
 # No multisampling: with a software renderer (no GPU, Xvfb) 4x MSAA costs the GUI thread
 # ~10 ms a frame; jagged edges are the cheaper price.
 GL_SAMPLES = 0
+# The view redraws at most this often, and only when something moved: every frame is drawn
+# on the GUI thread (by the CPU where there is no GPU), and an arm needs no more.
+MAX_REDRAW_HZ = 30.0
 # the PX100 is black: lift dark links off the floor so their shading stays readable
 MIN_LINK_RGB = 0.2
 
@@ -125,6 +130,33 @@ class _GLWindow(GLViewMixin, QtOpenGL.QOpenGLWindow):
         self.setFormat(surface)
         # never take the keyboard: R/P/L/Space/Esc must reach the main window's shortcuts
         self.setFlag(QtCore.Qt.WindowType.WindowDoesNotAcceptFocus, True)
+        # items call update() on every change (a link, the ghost, the grasp marker…); the
+        # changes of one interval are drawn together in one frame
+        self._redraw_pending = False
+        self._redraw_timer = QtCore.QTimer(self)
+        self._redraw_timer.setSingleShot(True)
+        self._redraw_timer.setInterval(int(1000.0 / MAX_REDRAW_HZ))
+        self._redraw_timer.timeout.connect(self._redraw_due)
+        self._last_redraw_s = 0.0
+
+    def update(self) -> None:  # type: ignore[override]
+        """Ask for a redraw: now if the last one is an interval ago, else at the interval's end."""
+        if not hasattr(self, "_redraw_timer"):   # called while the base classes set up
+            super().update()
+            return
+        if self._redraw_pending:
+            return
+        wait_s = self._last_redraw_s + 1.0 / MAX_REDRAW_HZ - time.monotonic()
+        if wait_s <= 0.0:
+            self._redraw_due()
+        else:
+            self._redraw_pending = True
+            self._redraw_timer.start(max(1, int(wait_s * 1000.0)))
+
+    def _redraw_due(self) -> None:
+        self._redraw_pending = False
+        self._last_redraw_s = time.monotonic()
+        super().update()
 
     def devicePixelRatioF(self) -> float:
         return float(self.devicePixelRatio())
@@ -147,6 +179,8 @@ class RobotView(QtWidgets.QWidget):
         self._shader = lit_shader()
         self._links: dict[str, gl.GLMeshItem] = {}
         self._last_poses: dict[str, FloatArray] = {}
+        self._last_ghost_poses: dict[str, FloatArray] = {}
+        self._last_object_poses: dict[str, FloatArray] = {}
         self._ghost: dict[str, gl.GLMeshItem] = {}
         self._objects: dict[str, gl.GLMeshItem] = {}
         self._profile: RobotProfile | None = None
@@ -181,6 +215,7 @@ class RobotView(QtWidgets.QWidget):
         self._links.clear()
         self._ghost.clear()
         self._last_poses.clear()
+        self._last_ghost_poses.clear()
         self._profile = profile
         if meshes is None:
             meshes = load_link_meshes(profile.urdf_path, profile.package_dir, VIEW_FACES_PER_LINK)
@@ -201,6 +236,7 @@ class RobotView(QtWidgets.QWidget):
         for item in self._objects.values():
             self.removeItem(item)
         self._objects.clear()
+        self._last_object_poses.clear()
         if scene is None:
             return
         for obj in scene.objects:
@@ -229,8 +265,7 @@ class RobotView(QtWidgets.QWidget):
             item = self._links.get(name)
             if item is None:
                 continue
-            last = self._last_poses.get(name)
-            if last is not None and np.allclose(last, T, atol=1e-5):
+            if _same_pose(self._last_poses.get(name), T):
                 continue
             item.setTransform(transform3d(T))
             self._last_poses[name] = np.array(T, copy=True)
@@ -242,16 +277,21 @@ class RobotView(QtWidgets.QWidget):
         """T_object_to_base of movable scene objects (the cube while it is carried)."""
         for name, T in poses.items():
             item = self._objects.get(name)
-            if item is not None:
+            if item is not None and not _same_pose(self._last_object_poses.get(name), T):
                 item.setTransform(transform3d(T))
+                self._last_object_poses[name] = np.array(T, copy=True)
 
     def set_ghost_poses(self, poses: dict[str, FloatArray] | None) -> None:
         """The commanded target as a translucent arm; None hides it."""
         for name, item in self._ghost.items():
             if poses is None or name not in poses:
-                item.setVisible(False)
-            else:
+                if item.visible():
+                    item.setVisible(False)
+                continue
+            if not _same_pose(self._last_ghost_poses.get(name), poses[name]):
                 item.setTransform(transform3d(poses[name]))
+                self._last_ghost_poses[name] = np.array(poses[name], copy=True)
+            if not item.visible():
                 item.setVisible(True)
 
     def set_path(self, points_m: FloatArray | None) -> None:
@@ -296,6 +336,11 @@ class RobotView(QtWidgets.QWidget):
     def grab_image(self) -> QtGui.QImage:
         """The rendered view (QWidget.grab may leave GL areas black)."""
         return self.gl.grabFramebuffer()
+
+
+def _same_pose(last: FloatArray | None, T: FloatArray) -> bool:
+    """Moved by less than 10 µm / 10 µrad: not worth a frame."""
+    return last is not None and bool(np.max(np.abs(last - T)) < 1e-5)
 
 
 def _translation(xyz: tuple[float, float, float]) -> FloatArray:

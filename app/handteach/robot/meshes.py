@@ -48,7 +48,7 @@ def simplified(mesh: TriMesh, max_faces: int) -> TriMesh:
     """The mesh with at most ``max_faces`` triangles, by vertex clustering.
 
     Vertices are snapped to a grid and each cell's vertices merged into their mean; triangles
-    that collapse are dropped. The cell starts at 1/128 of the mesh's extent and doubles until
+    that collapse are dropped. The cell starts at 1/128 of the mesh's extent and grows by a quarter until
     the count fits. Good enough for a shaded view (a software renderer draws every triangle on
     the GUI thread: the Panda's visual meshes have ~6000 a link), never used for collision.
     """
@@ -70,7 +70,7 @@ def simplified(mesh: TriMesh, max_faces: int) -> TriMesh:
         # the same triangle from several collapsed ones: keep one (orientation preserved)
         _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
         result = TriMesh(centres, faces[np.sort(first)].astype(np.int32))
-        cell_m *= 2.0
+        cell_m *= 1.25
     return result
 
 
