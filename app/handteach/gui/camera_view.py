@@ -35,6 +35,27 @@ class CameraOverlay:
     control_active: bool = False   # activation pose held: the hand drives the arm
 
 
+def display_image(frame: BGRImage, fit_size_px: tuple[int, int] | None) -> QtGui.QImage:
+    """The frame scaled to fit ``fit_size_px`` (width, height) and in the format the painter
+    blits without converting (32-bit RGB). Called on the tracking thread, so the GUI thread's
+    work per frame does not grow with the camera's resolution."""
+    import cv2
+
+    image = np.asarray(frame)
+    if fit_size_px is not None:
+        h, w = image.shape[:2]
+        scale = min(fit_size_px[0] / w, fit_size_px[1] / h)
+        if scale > 0 and abs(scale - 1.0) > 1e-3:
+            size = (max(1, round(w * scale)), max(1, round(h * scale)))
+            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+    if image.ndim == 2:
+        image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGRA)
+    else:
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2BGRA)   # B, G, R, A in memory: Qt's RGB32
+    h, w = image.shape[:2]
+    return QtGui.QImage(image.data, w, h, image.strides[0], QtGui.QImage.Format.Format_RGB32).copy()
+
+
 def bgr_to_qimage(frame: BGRImage) -> QtGui.QImage:
     """A deep copy as QImage (the numpy buffer may be reused by the source)."""
     frame = np.ascontiguousarray(frame)
@@ -55,6 +76,9 @@ class CameraView(QtWidgets.QWidget):
         self._message: str | None = "no source: choose a camera, a video or the demo hand"
         self.frames_shown = 0
         self.show_overlay = True       # False: frames and skeleton only (the calibration wizard)
+        # the size frames should arrive in [device px]; read by the tracking thread (a tuple is
+        # replaced whole, never mutated, so reading it there needs no lock)
+        self.image_fit_size_px: tuple[int, int] = (self.width(), self.height())
 
     # -- inputs ----------------------------------------------------------------------------
     def set_frame(self, frame: BGRImage | QtGui.QImage | None, observation: HandObservation | None) -> None:
@@ -86,12 +110,20 @@ class CameraView(QtWidgets.QWidget):
     def message(self) -> str | None:
         return self._message
 
+    def resizeEvent(self, event: QtGui.QResizeEvent) -> None:
+        ratio = self.devicePixelRatioF()
+        self.image_fit_size_px = (max(1, round(self.width() * ratio)), max(1, round(self.height() * ratio)))
+        super().resizeEvent(event)
+
     # -- drawing ---------------------------------------------------------------------------
     def _image_rect(self) -> QtCore.QRectF:
         if self._image is None:
             return QtCore.QRectF(self.rect())
         iw, ih = self._image.width(), self._image.height()
         scale = min(self.width() / iw, self.height() / ih)
+        if abs(scale - 1.0) < 0.02:
+            # already scaled by the tracking thread: whole pixels, so the painter only copies
+            return QtCore.QRectF((self.width() - iw) // 2, (self.height() - ih) // 2, iw, ih)
         w, h = iw * scale, ih * scale
         return QtCore.QRectF((self.width() - w) / 2, (self.height() - h) / 2, w, h)
 

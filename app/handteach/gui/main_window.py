@@ -276,7 +276,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_panel.set_running(True)
         self.source_panel.show_active(spec)
         self.camera_view.set_message(f"opening {spec}…")
-        worker = TrackingWorker(spec, sink=self.control_worker.submit_observation, loop_video=self.loop_videos)
+        view = self.camera_view
+        worker = TrackingWorker(spec, sink=self.control_worker.submit_observation, loop_video=self.loop_videos,
+                                fit_size=lambda: view.image_fit_size_px)
         worker.frame_ready.connect(self._on_frame)
         worker.error.connect(self._on_source_error)
         worker.ended.connect(self._on_source_ended)

@@ -49,8 +49,11 @@ class TrackingWorker(QtCore.QObject):
     ended = QtCore.Signal(str)            # the source ran out (a video's end)
 
     def __init__(self, spec: str, sink: ObservationSink | None = None, max_hz: float = MAX_SIGNAL_HZ,
-                 loop_demo: bool = True, loop_video: bool = False) -> None:
+                 loop_demo: bool = True, loop_video: bool = False,
+                 fit_size: Callable[[], tuple[int, int] | None] | None = None) -> None:
         super().__init__()
+        # the camera pane's size in pixels: frames are scaled to it here, not on the GUI thread
+        self._fit_size = fit_size
         self.spec = spec
         self._loop_video = loop_video
         self._sink = sink
@@ -147,7 +150,7 @@ class TrackingWorker(QtCore.QObject):
 
     def _on_result(self, result: object) -> None:
         """On the tracking thread: feed the control loop, then (throttled) the camera view."""
-        from handteach.gui.camera_view import bgr_to_qimage
+        from handteach.gui.camera_view import display_image
 
         if self._stop.is_set():
             return   # a stopped source must never feed the control loop beside its successor
@@ -164,5 +167,6 @@ class TrackingWorker(QtCore.QObject):
         times = self._frame_times
         fps = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] else 0.0
         self.frames_emitted += 1
-        self.frame_ready.emit(TrackedFrame(bgr_to_qimage(frame.image), observation, fps, frame.index,
+        fit = self._fit_size() if self._fit_size is not None else None
+        self.frame_ready.emit(TrackedFrame(display_image(frame.image, fit), observation, fps, frame.index,
                                            frame.capture_time_s))
