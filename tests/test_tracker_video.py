@@ -191,7 +191,8 @@ def test_thread_tracks_the_newest_frame_and_counts_the_dropped(shared_data):
     s = thread.stats
     # a 40 ms tracker behind a decoder that runs as fast as it can: most frames are stale
     assert s.captured == 202 and s.dropped > s.tracked
-    assert s.tracked + s.dropped == s.captured                    # one slot: nothing else is held
+    assert s.tracked + s.dropped + s.dropped_at_start == s.captured   # one slot: nothing else is held
+    assert s.dropped_at_start <= s.captured - s.tracked
     assert tracker.seen == sorted(tracker.seen) and tracker.seen[-1] == 201   # the last frame is tracked
     assert not thread.running and not source.is_open and tracker.closed
 

@@ -79,6 +79,11 @@ def test_tracking_bench_section_reports_its_keys(shared_data):
     assert {"mediapipe_fps", "pipeline_fps", "ratio", "latency_ms"} <= result.keys()
     assert result["frames"] == tracking.QUICK_FRAMES == result["detected"]
     assert 0.0 < result["ratio"] <= 1.5
-    assert abs(result["ratio"] - result["pipeline_fps"] / result["mediapipe_fps"]) < 2e-3   # fps are rounded
+    # the ratio is the median of interleaved pairs' ratios (one pair in a quick run)
+    assert len(result["ratio_runs"]) == result["rounds"] == 1
+    assert abs(result["ratio"] - result["ratio_runs"][0]) < 1e-3
+    assert abs(result["ratio"] - result["pipeline_fps"] / result["mediapipe_fps"]) < 5e-3   # fps are rounded
+    paced = result["paced_720p"]
+    assert paced["tracked"] + paced["dropped"] + paced["dropped_at_start"] == paced["captured"] == tracking.QUICK_FRAMES
     assert set(result["latency_ms"]) == {"p50", "p99"}
     assert "ratio" in tracking.table(result)

@@ -24,8 +24,10 @@ import numpy as np
 
 TICK_MS = 10
 VIDEO = "dexretargeting_human_hand.mp4"
-RUN_S = (20.0, 3.0)          # measurement, warm-up [s]
-QUICK_RUN_S = (5.0, 1.5)
+RUN_S = (20.0, 2.0)          # measurement, warm-up once the source is tracked [s]
+QUICK_RUN_S = (5.0, 1.0)
+WARMUP_FRAMES = 15           # frames tracked before the warm-up time starts
+WARMUP_LIMIT_S = 60.0
 
 
 def _spin(app: Any, seconds: float) -> None:
@@ -49,6 +51,16 @@ def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
     window.start_source(spec)
     window.resize(1500, 900)
     window.show()
+    # Warm-up ends when the source has been tracked for a while, not after a fixed time: on a
+    # slow machine the model may still be loading after seconds, and its loading would be
+    # measured as the window's stalls.
+    started_s = time.perf_counter()
+    while time.perf_counter() - started_s < WARMUP_LIMIT_S:
+        worker = window.tracking_worker
+        if worker is not None and worker.frames_tracked >= WARMUP_FRAMES:
+            break
+        _spin(app, 0.1)
+    tracking_after_s = time.perf_counter() - started_s
     _spin(app, warmup_s)
     frames_before = window.camera_view.frames_shown
     robot_before = window.robot_view.frames_drawn
@@ -80,6 +92,7 @@ def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
         "robot_view_fps": round(robot_frames / seconds, 1),
         "frames_tracked_total": int(tracked),
         "source_message": error,
+        "tracking_after_s": round(tracking_after_s, 2),
     }
 
 
@@ -101,7 +114,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         runs = [_measure("demo", seconds, warmup_s)]
         video = shared_data_path() / VIDEO
         if video.is_file():
-            runs.append(_measure(str(video), seconds, warmup_s + 2.0))  # the model loads during warm-up
+            runs.append(_measure(str(video), seconds, warmup_s))
     worst = max(runs, key=lambda r: r["stall_ms_p99"])
     return {
         "stall_ms_p50": worst["stall_ms_p50"],
@@ -121,7 +134,8 @@ def table(result: dict[str, Any]) -> str:
     for r in result["runs"]:
         rows.append((f"  {r['source']}, {r['seconds']:.0f} s",
                      f"stall p50 {r['stall_ms_p50']} / p99 {r['stall_ms_p99']} / max {r['stall_ms_max']} ms; "
-                     f"camera {r['camera_fps_shown']} fps, 3D {r['robot_view_fps']} fps"))
+                     f"camera {r['camera_fps_shown']} fps, 3D {r['robot_view_fps']} fps; "
+                     f"tracking after {r['tracking_after_s']} s"))
         if r["source_message"]:
             rows.append(("    source", str(r["source_message"])))
     width = max(len(k) for k, _ in rows)

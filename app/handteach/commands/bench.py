@@ -26,13 +26,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
 
 
+def machine() -> dict[str, object]:
+    """What the figures were measured on: they differ several times between machines."""
+    import os
+    import platform
+
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    load = [round(x, 2) for x in os.getloadavg()] if hasattr(os, "getloadavg") else []
+    return {"cpu": model, "cores": os.cpu_count(), "load_average": load}
+
+
 def run(args: argparse.Namespace) -> int:
     sections = dict(SECTIONS)
     if args.gui:
         sections[GUI_SECTION[0]] = GUI_SECTION[1]
     if args.only:
         sections = {k: v for k, v in sections.items() if k in args.only}
-    results: dict[str, dict] = {}
+    results: dict[str, dict] = {"machine": machine()}
+    if not args.json:
+        m = results["machine"]
+        print(f"machine: {m['cpu']}, {m['cores']} cores, load average {m['load_average']} (1/5/15 min)")
+        print()
     for name, module_name in sections.items():
         module = importlib.import_module(module_name)
         results[name] = module.run(args)

@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     latency = {k: (round(v, 2) if v is not None else None) for k, v in s.latency_ms().items()}
     result = {
         "source": args.source, "robot": profile.name, "device": args.device, "mapping": mapping_name,
-        "frames": t.tracked, "detected": t.detected, "dropped": t.dropped,
+        "frames": t.tracked, "detected": t.detected, "dropped": t.dropped, "dropped_at_start": t.dropped_at_start,
         "commands": s.commands, "holds": s.holds, "inactive_frames": s.inactive,
         "rate_limited": s.rate_limited, "fps": round(t.tracked / elapsed, 2),
         "latency_ms": latency, "final_q_rad": [round(float(v), 4) for v in final_q],

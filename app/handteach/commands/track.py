@@ -99,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         "frames": stats.tracked,
         "detected": stats.detected,
         "dropped": stats.dropped,
+        "dropped_at_start": stats.dropped_at_start,
         "fps": round(stats.tracked / elapsed, 2),
         "latency_ms": _percentiles_ms(latencies),
     }
@@ -109,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         lat = result["latency_ms"]
         print(f"source    {args.source}")
-        print(f"frames    {stats.tracked} ({stats.dropped} dropped before tracking)")
+        print(f"frames    {stats.tracked} tracked; dropped before tracking: {stats.dropped} in steady state, "
+              f"{stats.dropped_at_start} while the tracker started")
         print(f"with hand {stats.detected}")
         print(f"fps       {result['fps']:.1f}")
         print(f"latency   capture→landmarks p50 {lat['p50']} ms, p99 {lat['p99']} ms")

@@ -21,6 +21,7 @@ from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
 from handteach.tracking.sources import Frame, FrameSource, SourceError
 
 T = TypeVar("T")
+STARTUP_FRAMES = 3     # drops before the tracker has finished this many frames count as start-up
 
 
 @dataclass(frozen=True)
@@ -54,10 +55,20 @@ class MediaPipeTracker:
             )
         return self._hands
 
-    def load(self) -> None:
-        """Load the model now (it takes up to a few seconds), not on the first frame."""
+    def load(self, warm_up_size: tuple[int, int] | None = (640, 480)) -> None:
+        """Load the model now (it takes up to a few seconds), not on the first frame.
+
+        Then two blank frames go through it: the graph's first run costs a quarter of a second
+        more than the others, which a paced source would pay in dropped frames. (The
+        landmark model's own first run, tens of ms, comes with the first hand.)"""
         with self._lock:
-            self._ensure_model()
+            hands = self._ensure_model()
+            if warm_up_size is not None:
+                blank = np.zeros((warm_up_size[1], warm_up_size[0], 3), dtype=np.uint8)
+                blank.flags.writeable = False
+                for _ in range(2):
+                    hands.process(blank)
+                hands.reset()    # the blank frames must leave no tracking state behind
 
     def track(self, frame: Frame) -> HandObservation | None:
         """The hand in this frame, or None. Frames carrying landmarks are passed through."""
@@ -165,7 +176,10 @@ class TrackerStats:
     captured: int = 0
     tracked: int = 0
     detected: int = 0
-    dropped: int = 0                     # frames replaced in the mailbox before tracking
+    dropped: int = 0                     # frames replaced in the mailbox before tracking, steady state
+    # frames replaced while the tracker ran its first frames (each model's first run is slow):
+    # a start-up cost, counted apart from the drops of a tracker too slow for its source
+    dropped_at_start: int = 0
 
 
 class TrackerThread:
@@ -254,7 +268,10 @@ class TrackerThread:
                         if self._mailbox.closed:
                             break
                 elif self._mailbox.put(frame):
-                    self.stats.dropped += 1
+                    if self.stats.tracked < STARTUP_FRAMES:
+                        self.stats.dropped_at_start += 1
+                    else:
+                        self.stats.dropped += 1
         except SourceError as exc:
             self.error = str(exc)
         except Exception as exc:  # a broken source must report, not vanish
