@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -10,7 +11,7 @@ from handteach.mapping.retarget.collision_limit import CollisionLimit
 from handteach.mapping.retarget.joint_limits import AccelerationLimit, PositionLimit, VelocityLimit
 from handteach.mapping.retarget.limit import Limit
 from handteach.mapping.retarget.orientation_task import FrameOrientationTask
-from handteach.mapping.retarget.pitch_task import ToolPitchTask, pitch_of
+from handteach.mapping.retarget.pitch_task import ToolPitchTask
 from handteach.mapping.retarget.position_task import FramePositionTask
 from handteach.mapping.retarget.posture_task import PostureTask
 from handteach.mapping.retarget.smoothness_task import SmoothnessTask
@@ -19,12 +20,17 @@ from handteach.mapping.retarget.task import FloatArray, Task
 from handteach.robot.kinematics import RobotModel
 from handteach.robot.scene import Scene
 
-_EYE3 = np.eye(3)
 
-
-def _det3(R: FloatArray) -> float:
-    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+def _is_rotation(r0: list[float], r1: list[float], r2: list[float], tol: float = 1e-3) -> bool:
+    """Rows of an orthonormal, right-handed 3x3 matrix (to ``tol``)."""
+    rows = (r0, r1, r2)
+    for m in range(3):
+        for k in range(m, 3):
+            dot = rows[m][0] * rows[k][0] + rows[m][1] * rows[k][1] + rows[m][2] * rows[k][2]
+            if abs(dot - (1.0 if m == k else 0.0)) > tol:
+                return False
+    (a, b, c), (d, e, f), (g, h, i) = rows
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0.0
 
 
 @dataclass(frozen=True)
@@ -117,17 +123,22 @@ class Retargeter:
     def set_target(self, T_target_to_base: FloatArray) -> None:
         """A 4x4 end-effector pose target; NaN/inf raise ValueError and change nothing."""
         T = np.asarray(T_target_to_base, dtype=float)
-        if T.shape != (4, 4) or not np.isfinite(T).all():
+        # checked with scalar math on one list: numpy's per-call overhead on 3x3 blocks would
+        # cost more than the QP's own build (this runs every control step)
+        rows = T.tolist() if T.shape == (4, 4) else None
+        if rows is None or not math.isfinite(sum(rows[0]) + sum(rows[1]) + sum(rows[2]) + sum(rows[3])):
             raise ValueError(f"target pose must be a finite 4x4 matrix, got {T.tolist()}")
-        R = T[:3, :3]
-        if np.abs(R @ R.T - _EYE3).max() > 1e-3 or _det3(R) < 0.0:
+        r0, r1, r2 = rows[0][:3], rows[1][:3], rows[2][:3]
+        if not _is_rotation(r0, r1, r2):
             raise ValueError("target pose rotation must be a rotation matrix")
         # validated once here; the tasks take the values as they are (the per-frame path)
-        self.position_task.target_m = T[:3, 3].copy()
+        self.position_task.target_m = np.array((rows[0][3], rows[1][3], rows[2][3]))
         if self.orientation_task is not None:
-            self.orientation_task.R_target_to_base = R.copy()
+            self.orientation_task.R_target_to_base = np.array((r0, r1, r2))
         if self.pitch_task is not None:
-            self.pitch_task.target_rad = float(np.clip(pitch_of(R, self.approach_axis), -0.5 * np.pi, 0.5 * np.pi))
+            a = self.approach_axis
+            pitch = math.atan2(-r2[a], math.hypot(r0[a], r1[a]))   # = kinematics.pitch_of
+            self.pitch_task.target_rad = min(max(pitch, -0.5 * math.pi), 0.5 * math.pi)
 
     def step(self, dt_s: float | None = None) -> StepResult:
         return self.solver.step(dt_s)
