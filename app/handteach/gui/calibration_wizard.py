@@ -131,10 +131,10 @@ class CapturePage(QtWidgets.QWizardPage):
         else:
             # read the meshes on a thread; the target arm appears when they are there
             def load() -> None:
-                from handteach.robot.meshes import load_link_meshes
+                from handteach.robot.meshes import VIEW_FACES_PER_LINK, load_link_meshes
 
                 try:
-                    meshes = load_link_meshes(profile.urdf_path, profile.package_dir)
+                    meshes = load_link_meshes(profile.urdf_path, profile.package_dir, VIEW_FACES_PER_LINK)
                 except Exception:
                     meshes = []   # no drawing of the arm; the capture itself still works
                 self._meshes_loaded.emit(profile.name, meshes)
