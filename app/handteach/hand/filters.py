@@ -80,14 +80,18 @@ class LandmarkFilter:
         self.config = config or OneEuroConfig()
         self._image = OneEuroFilter(self.config)
         self._world = OneEuroFilter(self.config, speed_scale=self.WORLD_PX_PER_M)
+        self._camera = OneEuroFilter(self.config, speed_scale=self.WORLD_PX_PER_M)
 
     def reset(self) -> None:
         self._image.reset()
         self._world.reset()
+        self._camera.reset()
 
     def __call__(self, observation: HandObservation) -> HandObservation:
         # beta is given for a 640 px wide image: rescale speeds so any resolution behaves alike
         self._image.speed_scale = self.REFERENCE_WIDTH_PX / max(1.0, float(observation.image_size[0]))
         t = observation.capture_time_s
+        camera_m = observation.camera_m
         return replace(observation, image_px=self._image(observation.image_px, t),
-                       world_m=self._world(observation.world_m, t))
+                       world_m=self._world(observation.world_m, t),
+                       camera_m=None if camera_m is None else self._camera(camera_m, t))

@@ -71,6 +71,9 @@ class HandObservation:
     image_size: tuple[int, int]     # (width, height) [px] of the frame
     frame_index: int = -1
     extras: dict[str, float] = field(default_factory=dict)
+    # (21, 3) landmarks in the camera frame [m] where the source measures them (a VR headset
+    # through its virtual camera): the wrist's pose is then read, not fitted
+    camera_m: FloatArray | None = None
 
     def point_px(self, landmark: Landmark) -> FloatArray:
         return self.image_px[int(landmark), :2]
@@ -83,6 +86,9 @@ class HandObservation:
         if self.image_px.shape != (NUM_LANDMARKS, 3) or self.world_m.shape != (NUM_LANDMARKS, 3):
             return False
         if not (np.all(np.isfinite(self.image_px)) and np.all(np.isfinite(self.world_m))):
+            return False
+        if self.camera_m is not None and (self.camera_m.shape != (NUM_LANDMARKS, 3)
+                                          or not np.all(np.isfinite(self.camera_m))):
             return False
         w, h = self.image_size
         xy = self.image_px[:, :2]

@@ -117,6 +117,8 @@ class HandPoseEstimator:
         """The hand's pose, or None where the landmarks do not allow a trustworthy fit."""
         if not observation.is_valid():
             return None
+        if observation.camera_m is not None:
+            return self._measured(observation, observation.camera_m)
         K_intr = (self.intrinsics.scaled_to(observation.image_size) if self.intrinsics is not None
                   else CameraIntrinsics.from_fov(observation.image_size))
         K = K_intr.matrix
@@ -152,6 +154,16 @@ class HandPoseEstimator:
             reprojection_px=rms,
             capture_time_s=observation.capture_time_s,
         )
+
+    @staticmethod
+    def _measured(observation: HandObservation, points_cam: FloatArray) -> HandPose | None:
+        """The source measured the landmarks in the camera frame: nothing to fit."""
+        points = np.asarray(points_cam, dtype=float)
+        if np.ptp(points, axis=0).max() < 1e-3:
+            return None
+        return HandPose(wrist_cam_m=points[Landmark.WRIST].copy(), R_hand_to_cam=hand_frame(points),
+                        landmarks_cam_m=points.copy(), reprojection_px=0.0,
+                        capture_time_s=observation.capture_time_s)
 
     @staticmethod
     def _initial_guess(object_points: FloatArray, image_points: FloatArray,

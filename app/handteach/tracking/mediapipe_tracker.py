@@ -61,7 +61,7 @@ class MediaPipeTracker:
 
     def track(self, frame: Frame) -> HandObservation | None:
         """The hand in this frame, or None. Frames carrying landmarks are passed through."""
-        if frame.observation is not None:
+        if frame.observation is not None or frame.tracked:
             return frame.observation
         return self.track_image(frame.image, frame.capture_time_s, frame.index)
 
@@ -219,6 +219,7 @@ class TrackerThread:
         """Stop both threads, release the source (and the tracker if it owns it)."""
         self._stop.set()
         self._mailbox.close()
+        self.source.interrupt()     # a source waiting for the network returns now
         for thread in (self._capture_thread, self._track_thread):
             # stop() may come from on_result, i.e. from the tracking thread itself
             if thread is not None and thread is not threading.current_thread():

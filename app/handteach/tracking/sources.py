@@ -1,4 +1,4 @@
-"""Frame sources: a webcam, a video file, a still image, or the built-in demo hand.
+"""Frame sources: a webcam, a video file, a still image, the built-in demo hand, or a VR headset.
 
 Every source is opened explicitly (never at import), reads one frame at a time from the
 thread that owns it, and closes cleanly. A camera that is missing or unplugged raises
@@ -35,6 +35,8 @@ class Frame:
     index: int                       # 0, 1, 2, ... within its source
     # Landmarks known without tracking (the demo hand): the tracker passes them on as they are.
     observation: HandObservation | None = None
+    # True: the source has tracked this frame itself; ``observation`` is the answer (None: no hand)
+    tracked: bool = False
 
     @property
     def size(self) -> tuple[int, int]:
@@ -62,6 +64,10 @@ class FrameSource(ABC):
     @property
     @abstractmethod
     def is_open(self) -> bool: ...
+
+    def interrupt(self) -> None:
+        """Wake a read() that waits for input (a network source) so that it returns None."""
+        return None
 
     def __enter__(self) -> FrameSource:
         self.open()
@@ -305,9 +311,14 @@ class DemoSource(FrameSource):
 
 
 def open_source(spec: str, paced: bool = True, size: tuple[int, int] | None = None, **options: Any) -> FrameSource:
-    """Build (and open) a source: ``webcam:N``, ``demo``, or a video or image path."""
-    if spec == "demo":
-        source: FrameSource = DemoSource(paced=paced, image_size=size or (640, 480), **options)
+    """Build (and open) a source: ``webcam:N``, ``demo``, ``vr[:PORT][:lan]``, or a video or image path."""
+    if spec == "vr" or spec.startswith("vr:"):
+        from handteach.tracking.vr_source import VrSource, parse_vr_spec
+
+        port, lan = parse_vr_spec(spec)
+        source: FrameSource = VrSource(port, lan=lan, **options)
+    elif spec == "demo":
+        source = DemoSource(paced=paced, image_size=size or (640, 480), **options)
     elif spec.startswith("webcam:") or spec == "webcam":
         index_text = spec.partition(":")[2] or "0"
         if not index_text.isdigit():
@@ -316,7 +327,7 @@ def open_source(spec: str, paced: bool = True, size: tuple[int, int] | None = No
     else:
         path = Path(spec)
         if not path.exists():
-            raise SourceError(f"no such file: {spec} (a source is webcam:N, demo, or a video/image path)")
+            raise SourceError(f"no such file: {spec} (a source is webcam:N, demo, vr:PORT, or a video/image path)")
         if path.suffix.lower() in IMAGE_SUFFIXES:
             source = ImageSource(path, size=size, **options)
         else:
