@@ -57,7 +57,8 @@ def _list(library, as_json: bool) -> int:  # type: ignore[no-untyped-def]
             print(f"  {e.name:32s} unreadable: {e.error}")
             continue
         note = "  (recovered: ended without a summary)" if e.recovered else ""
-        print(f"  {e.name:32s} {e.robot:8s} {e.steps:6d} steps {e.duration_s:7.1f} s  {e.created_utc}{note}")
+        print(f"  {e.name:32s} {e.robot:8s} {e.modality or '-':6s} {e.steps:6d} steps {e.duration_s:7.1f} s  "
+              f"{e.created_utc}{note}")
     return 0
 
 
@@ -77,6 +78,7 @@ def _show(library, name: str, as_json: bool) -> int:  # type: ignore[no-untyped-
         "app_version": info.app_version,
         "created_utc": info.created_utc,
         "source": info.source,
+        "modality": info.modality,
         "mapping": info.mapping,
         "calibration": info.calibration,
         "recovered": demo.recovered,
@@ -86,7 +88,7 @@ def _show(library, name: str, as_json: bool) -> int:  # type: ignore[no-untyped-
         print(json.dumps(out, indent=2))
         return 0
     for key in ("name", "path", "robot", "steps", "duration_s", "gripper_events", "observations", "app_version",
-                "created_utc", "source"):
+                "created_utc", "source", "modality"):
         value = out[key]
         print(f"{key:15s} {value:.2f}" if isinstance(value, float) else f"{key:15s} {value}")
     print(f"{'mapping':15s} {out['mapping'].get('name', '-')}")

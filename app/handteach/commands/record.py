@@ -16,7 +16,8 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, or demo (default)")
+    parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, vr[:PORT][:lan] (a VR headset), "
+                                                          "or demo (default)")
     parser.add_argument("--robot", default="px100", help="arm profile (default px100)")
     parser.add_argument("--device", default="sim", help="sim or null (default sim)")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
@@ -73,10 +74,11 @@ def run(args: argparse.Namespace) -> int:
         return library.create_writer(info, on_error=on_error)
 
     teach = TeachMachine(make_info, make_recorder)
-    from handteach.commands.track import connect_or_release
+    from handteach.commands.track import announce_vr, connect_or_release
 
     if not connect_or_release(device, source, "record"):
         return 2
+    announce_vr(source, "record")
     controller = LiveController(device, mapping)
     controller.add_observer(teach.on_command)
 

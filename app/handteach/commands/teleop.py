@@ -10,11 +10,12 @@ import argparse
 import json
 import sys
 
-from handteach.commands.track import add_source_arguments, connect_or_release, run_tracker
+from handteach.commands.track import add_source_arguments, announce_vr, connect_or_release, run_tracker, vr_counts
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, or demo (default)")
+    parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, vr[:PORT][:lan] (a VR headset), "
+                                                          "or demo (default)")
     parser.add_argument("--robot", default="px100", help="arm profile (px100, panda, …)")
     parser.add_argument("--mapping", default=None, choices=("joint", "cartesian"),
                         help="joint: Seed B's gestures (4-joint arms); cartesian: the retargeting QP "
@@ -52,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
     device = make_device(args.device, profile, **options)
     if not connect_or_release(device, source, "teleop"):
         return 2
+    announce_vr(source, "teleop")
     if mapping_name == "cartesian":
         from handteach.mapping.cartesian import CartesianMapping
 
@@ -80,6 +82,9 @@ def run(args: argparse.Namespace) -> int:
         "rate_limited": s.rate_limited, "fps": round(t.tracked / elapsed, 2),
         "latency_ms": latency, "final_q_rad": [round(float(v), 4) for v in final_q],
     }
+    vr = vr_counts(source)
+    if vr is not None:
+        result["vr"] = vr
     if thread.error:
         result["error"] = thread.error
     if args.json:

@@ -62,8 +62,26 @@ def run_tracker(thread: Any, duration_s: float | None, on_tick: Callable[[], Non
     return max(time.monotonic() - started, 1e-9)
 
 
+def announce_vr(source: Any, command: str) -> None:
+    """A VR source: say where the headset's browser must go (stderr: stdout may carry JSON)."""
+    url = getattr(source, "url", None)
+    if url:
+        print(f"handteach {command}: open {url} in the headset's browser", file=sys.stderr, flush=True)
+
+
+def vr_counts(source: Any) -> dict[str, Any] | None:
+    """The VR server's message counts (None for other sources)."""
+    server = getattr(source, "server", None)
+    if server is None:
+        return None
+    s = server.stats
+    return {"messages": s.messages, "accepted": s.accepted, "detected": s.detected, "invalid": s.invalid,
+            "dropped": s.dropped, "connections": s.connections, "last_refusal": s.last_refusal}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("source", metavar="SOURCE", help="webcam:N, a video or image path, or demo")
+    parser.add_argument("source", metavar="SOURCE",
+                        help="webcam:N, a video or image path, demo, or vr[:PORT][:lan] (a VR headset)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     add_source_arguments(parser)
 
@@ -86,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
     except SourceError as exc:
         print(f"handteach track: {exc}", file=sys.stderr)
         return 2
+    announce_vr(source, "track")
     latencies: list[float] = []
 
     def on_result(result: TrackResult) -> None:
@@ -102,6 +121,14 @@ def run(args: argparse.Namespace) -> int:
         "fps": round(stats.tracked / elapsed, 2),
         "latency_ms": _percentiles_ms(latencies),
     }
+    vr = vr_counts(source)
+    if vr is not None:
+        # a headset: frames are the page's messages (the reader may skip to the newest one)
+        result.update(frames=vr["accepted"], detected=vr["detected"], invalid=vr["invalid"],
+                      dropped=vr["dropped"], fps=round(vr["accepted"] / elapsed, 2),
+                      connections=vr["connections"])
+        if vr["last_refusal"]:
+            result["last_refusal"] = vr["last_refusal"]
     if thread.error:
         result["error"] = thread.error
     if args.json:
@@ -109,10 +136,13 @@ def run(args: argparse.Namespace) -> int:
     else:
         lat = result["latency_ms"]
         print(f"source    {args.source}")
-        print(f"frames    {stats.tracked} ({stats.dropped} dropped before tracking)")
-        print(f"with hand {stats.detected}")
+        print(f"frames    {result['frames']} ({result['dropped']} dropped before tracking)")
+        print(f"with hand {result['detected']}")
+        if vr is not None:
+            print(f"refused   {vr['invalid']} messages" + (f" (last: {vr['last_refusal']})" if vr["invalid"] else ""))
         print(f"fps       {result['fps']:.1f}")
-        print(f"latency   capture→landmarks p50 {lat['p50']} ms, p99 {lat['p99']} ms")
+        start = "arrival" if vr is not None else "capture"
+        print(f"latency   {start}→landmarks p50 {lat['p50']} ms, p99 {lat['p99']} ms")
         if thread.error:
             print(f"error     {thread.error}")
     return 1 if thread.error else 0

@@ -21,6 +21,7 @@ def entry_label(entry: DemoEntry) -> str:
     steps = f"{entry.steps} steps" if entry.steps is not None else "?"
     duration = f", {entry.duration_s:.1f} s" if entry.duration_s is not None else ""
     robot = f", {entry.robot}" if entry.robot else ""
+    robot += f", {entry.modality}" if entry.modality else ""
     recovered = " (recovered)" if entry.recovered else ""
     return f"{entry.name}  — {steps}{duration}{robot}{recovered}"
 

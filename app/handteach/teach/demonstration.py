@@ -81,6 +81,21 @@ class RecordedObservation:
         return cls(float(raw["t_s"]), obs)
 
 
+MODALITIES = ("camera", "vr", "demo")
+
+
+def source_modality(source: str) -> str:
+    """How the hand was tracked, from a source spec: ``demo``, ``vr`` (a headset) or ``camera``
+    (a webcam, video or image through MediaPipe); "" when the source is not known."""
+    if not source:
+        return ""
+    if source == "demo":
+        return "demo"
+    if source == "vr" or source.startswith("vr:"):
+        return "vr"
+    return "camera"
+
+
 @dataclass(frozen=True)
 class DemoInfo:
     """Context of a recording, written before its first step."""
@@ -92,11 +107,20 @@ class DemoInfo:
     source: str = ""                          # what the hand came from: webcam:0, a video, demo
     mapping: dict[str, Any] = field(default_factory=dict)       # name and parameters
     calibration: dict[str, Any] = field(default_factory=dict)   # camera → workspace, if any
+    # camera, vr or demo: which way of tracking the hand made it, so modalities can be compared;
+    # derived from source when not given (and for files written before it existed)
+    modality: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.modality:
+            object.__setattr__(self, "modality", source_modality(self.source))
+        elif self.modality not in MODALITIES:
+            raise DemonstrationError(f"modality must be one of {', '.join(MODALITIES)}, not {self.modality!r}")
 
     def to_json(self) -> dict[str, Any]:
         return {"robot": self.robot, "joint_names": list(self.joint_names), "app_version": self.app_version,
                 "created_utc": self.created_utc, "source": self.source, "mapping": self.mapping,
-                "calibration": self.calibration}
+                "calibration": self.calibration, "modality": self.modality}
 
     @classmethod
     def from_json(cls, raw: dict[str, Any]) -> DemoInfo:
@@ -110,7 +134,7 @@ class DemoInfo:
         return cls(
             robot=str(raw["robot"]), joint_names=tuple(names), app_version=str(raw["app_version"]),
             created_utc=str(raw["created_utc"]), source=str(raw.get("source", "")),
-            mapping=mapping, calibration=calibration,
+            mapping=mapping, calibration=calibration, modality=str(raw.get("modality", "")),
         )
 
 

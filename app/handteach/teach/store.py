@@ -340,11 +340,12 @@ class DemoEntry:
     created_utc: str | None
     recovered: bool = False
     error: str | None = None
+    modality: str | None = None       # camera, vr or demo ("" for a recording that did not say)
 
     def to_json(self) -> dict[str, Any]:
         return {"name": self.name, "path": str(self.path), "size_bytes": self.size_bytes, "steps": self.steps,
                 "duration_s": self.duration_s, "robot": self.robot, "created_utc": self.created_utc,
-                "recovered": self.recovered, "error": self.error}
+                "recovered": self.recovered, "error": self.error, "modality": self.modality}
 
 
 class DemoLibrary:
@@ -390,7 +391,8 @@ class DemoLibrary:
         except DemoFileError as exc:
             return DemoEntry(path.stem, path, size, None, None, None, None, error=str(exc))
         return DemoEntry(path.stem, path, size, len(demo.steps), demo.duration_s, demo.info.robot,
-                         demo.info.created_utc, demo.recovered, demo.damage if demo.recovered else None)
+                         demo.info.created_utc, demo.recovered, demo.damage if demo.recovered else None,
+                         demo.info.modality)
 
     def load(self, name_or_path: str | Path) -> Demonstration:
         path = self.resolve(name_or_path)

@@ -183,7 +183,7 @@ class VrServer:
         app.router.add_get("/", self._page)
         app.router.add_get("/index.html", self._page)
         app.router.add_get("/ws", self._websocket)
-        app.router.add_get("/favicon.ico", lambda request: web.Response(status=204))
+        app.router.add_get("/favicon.ico", self._no_icon)
         app.router.add_static("/", self.page_folder, show_index=False, follow_symlinks=False)
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False)
         await self._runner.setup()
@@ -203,6 +203,11 @@ class VrServer:
         from aiohttp import web
 
         return web.FileResponse(self.page_folder / "index.html", headers={"Cache-Control": "no-store"})
+
+    async def _no_icon(self, request: Any) -> Any:
+        from aiohttp import web
+
+        return web.Response(status=204)
 
     async def _websocket(self, request: Any) -> Any:
         from aiohttp import WSMsgType, web
