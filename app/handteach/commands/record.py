@@ -16,8 +16,8 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, vr[:PORT][:lan] (a VR headset), "
-                                                          "or demo (default)")
+    parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, "
+                        "vr[:PORT][:lan] (a VR headset), or demo (default)")
     parser.add_argument("--robot", default="px100", help="arm profile (default px100)")
     parser.add_argument("--device", default="sim", help="sim or null (default sim)")
     parser.add_argument("--duration", type=float, default=None, metavar="S",

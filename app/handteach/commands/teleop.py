@@ -14,8 +14,8 @@ from handteach.commands.track import add_source_arguments, announce_vr, connect_
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, vr[:PORT][:lan] (a VR headset), "
-                                                          "or demo (default)")
+    parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, "
+                        "vr[:PORT][:lan] (a VR headset), or demo (default)")
     parser.add_argument("--robot", default="px100", help="arm profile (px100, panda, …)")
     parser.add_argument("--mapping", default=None, choices=("joint", "cartesian"),
                         help="joint: Seed B's gestures (4-joint arms); cartesian: the retargeting QP "
