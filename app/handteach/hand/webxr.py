@@ -51,12 +51,12 @@ class VirtualCamera:
     """A pinhole camera in ``local-floor`` space, in front of the operator, facing them.
 
     The defaults put a 640x480 image's Seed-B ranges (hand size 60–170 px, the image's width
-    and height) over a comfortable reach: a hand 0.2–0.6 m in front of a standing operator's
-    eyes, ±0.3 m sideways, 0.9–1.5 m above the floor.
+    and height) over a comfortable reach: a hand 0.3–0.75 m in front of a standing operator's
+    eyes (0.25–0.7 m from the lens), ±0.3 m sideways, 0.95–1.45 m above the floor.
     """
 
     position_m: tuple[float, float, float] = (0.0, 1.2, -1.0)   # in front of the operator (−z)
-    focal_px: float = 600.0
+    focal_px: float = 450.0                                        # a 71° wide view
     image_size: tuple[int, int] = (640, 480)                      # (width, height) [px]
 
     def __post_init__(self) -> None:
