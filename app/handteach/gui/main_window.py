@@ -281,6 +281,7 @@ class MainWindow(QtWidgets.QMainWindow):
         worker.error.connect(self._on_source_error)
         worker.ended.connect(self._on_source_ended)
         worker.resolved.connect(self._on_source_resolved)
+        worker.vr_status.connect(self._on_vr_status)
         self.control_worker.request_source_name.emit(spec)
         self.tracking_worker = worker
         worker.start()
@@ -327,6 +328,11 @@ class MainWindow(QtWidgets.QMainWindow):
         # the default source stood in for a missing camera: the panel says so while it runs
         self.source_panel.show_active(spec, "no camera found" if spec == "demo" else "")
         self.statusBar().showMessage(note, 15000)
+
+    @QtCore.Slot(object)
+    def _on_vr_status(self, status: object) -> None:
+        if self.tracking_worker is not None and self.sender() is self.tracking_worker:
+            self.source_panel.show_vr_status(status)
 
     @QtCore.Slot(str)
     def _on_source_ended(self, text: str) -> None:

@@ -1,10 +1,25 @@
-"""Source selection: the demo hand, a webcam by index, or a video file."""
+"""Source selection: the demo hand, a webcam by index, a video file, or a VR headset.
+
+For a headset the panel shows the address to open in its browser, as text and as a QR code,
+and whether a headset is connected and at what rate.
+"""
 
 from __future__ import annotations
 
-from PySide6 import QtCore, QtWidgets
+from typing import Any
+
+from PySide6 import QtCore, QtGui, QtWidgets
 
 WEBCAM_CHOICES = 4
+VR_PORT = 8765
+VR_CHOICES = (
+    ("VR headset: this machine or a tethered one (http://localhost)", f"vr:{VR_PORT}"),
+    ("VR headset on the network (HTTPS, self-signed)", f"vr:{VR_PORT}:lan"),
+)
+
+
+def is_vr_spec(spec: str) -> bool:
+    return spec == "vr" or spec.startswith("vr:")
 
 
 class SourcePanel(QtWidgets.QGroupBox):
@@ -20,6 +35,8 @@ class SourcePanel(QtWidgets.QGroupBox):
         for index in range(WEBCAM_CHOICES):
             self.combo.addItem(f"Webcam {index}", f"webcam:{index}")
         self.combo.addItem("Video file…", "video")
+        for label, spec in VR_CHOICES:
+            self.combo.addItem(label, spec)
         self.path_edit = QtWidgets.QLineEdit()
         self.path_edit.setPlaceholderText("video file")
         self.browse_button = QtWidgets.QPushButton("Browse…")
@@ -37,6 +54,22 @@ class SourcePanel(QtWidgets.QGroupBox):
         layout.addWidget(self.start_button, 2, 0)
         layout.addWidget(self.stop_button, 2, 1)
         layout.addWidget(self.active_label, 3, 0, 1, 2)
+        # the VR headset: where to point its browser, and whether it is there
+        self.vr_box = QtWidgets.QWidget()
+        vr_layout = QtWidgets.QVBoxLayout(self.vr_box)
+        vr_layout.setContentsMargins(0, 0, 0, 0)
+        self.vr_url_label = QtWidgets.QLabel("")
+        self.vr_url_label.setTextInteractionFlags(QtCore.Qt.TextInteractionFlag.TextSelectableByMouse)
+        self.vr_url_label.setWordWrap(True)
+        self.vr_qr_label = QtWidgets.QLabel()
+        self.vr_qr_label.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
+        self.vr_status_label = QtWidgets.QLabel("")
+        self.vr_status_label.setWordWrap(True)
+        for widget in (self.vr_url_label, self.vr_qr_label, self.vr_status_label):
+            vr_layout.addWidget(widget)
+        layout.addWidget(self.vr_box, 4, 0, 1, 2)
+        self.vr_connected = False
+        self.vr_rate_hz = 0.0
         self.combo.currentIndexChanged.connect(self._update)
         self.browse_button.clicked.connect(self._browse)
         self.start_button.clicked.connect(self._start)
@@ -52,6 +85,9 @@ class SourcePanel(QtWidgets.QGroupBox):
         index = self.combo.findData(spec)
         if index >= 0:
             self.combo.setCurrentIndex(index)
+        elif is_vr_spec(spec):      # a headset on another port
+            self.combo.addItem(f"VR headset ({spec})", spec)
+            self.combo.setCurrentIndex(self.combo.count() - 1)
         elif spec:
             self.combo.setCurrentIndex(self.combo.findData("video"))
             self.path_edit.setText(spec)
@@ -63,6 +99,27 @@ class SourcePanel(QtWidgets.QGroupBox):
         self.combo.setEnabled(not running)
         if not running:
             self.active_label.setText("")
+            self.vr_connected, self.vr_rate_hz = False, 0.0
+            self.vr_url_label.setText("")
+            self.vr_qr_label.clear()
+            self.vr_status_label.setText("")
+        self._update()
+
+    def show_vr_status(self, status: Any) -> None:
+        """A VR source's report (gui.tracking_worker.VrStatus): URL, QR code, connection, rate."""
+        self.vr_url_label.setText(f"Open in the headset's browser:\n{status.url}")
+        if status.qr_png:
+            pixmap = QtGui.QPixmap()
+            if pixmap.loadFromData(status.qr_png, "PNG"):
+                self.vr_qr_label.setPixmap(pixmap)
+        self.vr_connected, self.vr_rate_hz = status.connected > 0, float(status.rate_hz)
+        if self.vr_connected:
+            text = f"headset connected, {status.rate_hz:.0f} messages/s"
+        else:
+            text = "waiting for the headset…"
+        if status.invalid:
+            text += f" ({status.invalid} refused)"
+        self.vr_status_label.setText(text)
 
     def show_active(self, spec: str, note: str = "") -> None:
         """The source that runs (``auto`` until it has resolved), with the reason where there is one."""
@@ -72,6 +129,8 @@ class SourcePanel(QtWidgets.QGroupBox):
             text = "running: the demo hand"
         elif spec.startswith("webcam:"):
             text = f"running: webcam {spec.split(':', 1)[1]}"
+        elif is_vr_spec(spec):
+            text = "running: VR headset" + (" on the network" if spec.endswith(":lan") else "")
         else:
             text = f"running: {spec.replace(chr(92), '/').rsplit('/', 1)[-1]}"
         self.active_label.setText(f"{text} ({note})" if note else text)
@@ -84,6 +143,7 @@ class SourcePanel(QtWidgets.QGroupBox):
         video = self.combo.currentData() == "video"
         self.path_edit.setVisible(video)
         self.browse_button.setVisible(video)
+        self.vr_box.setVisible(is_vr_spec(str(self.combo.currentData())))
 
     def _browse(self) -> None:
         path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Choose a video", "",

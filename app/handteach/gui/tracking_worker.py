@@ -32,6 +32,19 @@ class TrackedFrame:
     capture_time_s: float
 
 
+@dataclass(frozen=True)
+class VrStatus:
+    """A VR source's state for the source panel, reported twice a second."""
+
+    url: str                          # what to open in the headset's browser
+    connected: int                    # pages connected now
+    rate_hz: float                    # messages accepted per second
+    invalid: int                      # messages refused so far
+    qr_png: bytes | None = None       # the URL as a QR code (first report only; made off the GUI thread)
+
+
+VR_STATUS_PERIOD_S = 0.5
+
 ObservationSink = Callable[[HandObservation | None, float], None]
 
 
@@ -47,6 +60,7 @@ class TrackingWorker(QtCore.QObject):
     error = QtCore.Signal(str)            # the source failed: a message for the operator
     resolved = QtCore.Signal(str, str)    # "auto" became this source spec; a note for the operator
     ended = QtCore.Signal(str)            # the source ran out (a video's end)
+    vr_status = QtCore.Signal(object)     # VrStatus, for a VR headset source
 
     def __init__(self, spec: str, sink: ObservationSink | None = None, max_hz: float = MAX_SIGNAL_HZ,
                  loop_demo: bool = True, loop_video: bool = False) -> None:
@@ -111,9 +125,14 @@ class TrackingWorker(QtCore.QObject):
             source.close()
             return
         tracker = TrackerThread(source, on_result=self._on_result)
+        server = getattr(source, "server", None)
+        next_status_s = 0.0
         try:
             tracker.start()
             while not self._stop.is_set():
+                if server is not None and time.monotonic() >= next_status_s:
+                    self._report_vr(server, first=next_status_s == 0.0)
+                    next_status_s = time.monotonic() + VR_STATUS_PERIOD_S
                 if tracker.finished.wait(0.05):
                     if tracker.error:
                         self.error.emit(tracker.error)
@@ -125,7 +144,16 @@ class TrackingWorker(QtCore.QObject):
         finally:
             tracker.stop()
 
+    def _report_vr(self, server: Any, first: bool) -> None:
+        from handteach.tracking.vr_source import url_qr_png
+
+        url = server.url
+        self.vr_status.emit(VrStatus(url, server.stats.connected, server.rate_hz(), server.stats.invalid,
+                                     url_qr_png(url) if first else None))
+
     def _source_options(self, spec: str) -> dict[str, bool]:
+        if spec == "vr" or spec.startswith("vr:"):
+            return {"render": True}     # the camera view shows the headset's hand
         is_demo = spec == "demo"
         looped = (is_demo and self._loop_demo) or (not is_demo and self._loop_video
                                                     and not spec.startswith("webcam"))

@@ -105,6 +105,17 @@ class VrSource(FrameSource):
         return self._open
 
 
+def url_qr_png(url: str, scale: int = 5) -> bytes:
+    """The URL as a QR code (PNG), for the headset's camera or a phone to open."""
+    import io
+
+    import segno
+
+    buffer = io.BytesIO()
+    segno.make(url, error="m").save(buffer, kind="png", scale=scale, border=2)
+    return buffer.getvalue()
+
+
 def _draw(image: np.ndarray, observation: HandObservation) -> None:
     import cv2
 
