@@ -366,3 +366,48 @@ def test_recordings_store_their_modality_and_old_files_still_open():
 
     with pytest.raises(DemonstrationError, match="modality"):
         DemoInfo.from_json({**old, "modality": "telepathy"})
+
+
+def _stream(port: int, frames: int, joints_for) -> threading.Thread:
+    """A client like the page: waits for the server, then sends ``frames`` messages at 60 Hz."""
+
+    async def headset() -> None:
+        import aiohttp
+
+        for _ in range(200):
+            try:
+                async with aiohttp.ClientSession() as session, session.ws_connect(
+                        f"http://127.0.0.1:{port}/ws") as ws:
+                    for i in range(frames):
+                        await ws.send_str(hands_message(i, joints_for(i)))
+                        await asyncio.sleep(1 / 60)
+                    return
+            except aiohttp.ClientConnectionError:
+                await asyncio.sleep(0.05)
+
+    thread = threading.Thread(target=lambda: asyncio.run(headset()))
+    thread.start()
+    return thread
+
+
+def test_record_from_the_headset_stores_modality_vr(capsys, tmp_path):
+    from handteach import cli
+    from handteach.teach.store import DemoLibrary
+
+    port = free_port()
+    out = tmp_path / "from-vr.mcap"
+    # a fist, then the activation pose sweeping right: the arm follows and the steps are recorded
+    sender = _stream(port, 150, lambda i: hand_joints_m((-0.1 + 0.002 * i, 1.2, -0.45),
+                                                        activation=0.0 if i < 20 else 1.0))
+    code = cli.main(["record", "--source", f"vr:{port}", "--duration", "4", "--out", str(out), "--json"])
+    sender.join(10)
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0, summary
+    assert summary["steps"] > 50
+    demo = DemoLibrary(tmp_path).load(out)
+    assert demo.info.modality == "vr" and demo.info.source == f"vr:{port}"
+    waist = demo.q_array()[:, 0]
+    assert waist[-1] < waist[0] - 0.3          # the hand went right: the waist turned to negative angles
+    assert cli.main(["demos", "--dir", str(tmp_path), "list"]) == 0
+    listing = capsys.readouterr().out
+    assert "from-vr" in listing and " vr " in listing
