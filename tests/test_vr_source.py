@@ -411,3 +411,40 @@ def test_record_from_the_headset_stores_modality_vr(capsys, tmp_path):
     assert cli.main(["demos", "--dir", str(tmp_path), "list"]) == 0
     listing = capsys.readouterr().out
     assert "from-vr" in listing and " vr " in listing
+
+
+def test_a_message_past_the_hard_limit_is_counted_and_the_server_goes_on():
+    from handteach.tracking.vr_server import HARD_MESSAGE_LIMIT_BYTES
+
+    server = VrServer(0)
+    server.start()
+    try:
+        asyncio.run(_send_all(server.port, ["w" * (HARD_MESSAGE_LIMIT_BYTES + 10)]))
+        deadline = time.monotonic() + 5.0
+        while server.stats.invalid < 1 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert server.stats.invalid == 1 and "connection" in server.stats.last_refusal
+        asyncio.run(_send_all(server.port, [hands_message(0, random_joints())]))   # a new page is served
+        assert server.stats.accepted == 1
+    finally:
+        server.stop()
+
+
+def test_teleop_cartesian_from_the_headset_reads_the_wrist_directly(capsys):
+    """The Panda through the retargeting QP: the headset's 3D wrist, no pose fit, moves the arm."""
+    from handteach import cli
+
+    port = free_port()
+    sender = _stream(port, 150, lambda i: hand_joints_m((0.002 * i, 1.2 + 0.001 * i, -0.45),
+                                                        activation=0.0 if i < 20 else 1.0))
+    code = cli.main(["teleop", "--source", f"vr:{port}", "--robot", "panda", "--mapping", "cartesian",
+                     "--duration", "4", "--json"])
+    sender.join(10)
+    result = json.loads(capsys.readouterr().out)
+    assert code == 0, result
+    assert result["vr"]["accepted"] == 150 and result["vr"]["invalid"] == 0
+    assert result["commands"] > 50
+    from handteach.robot.profile import load_profile
+
+    home = np.asarray(load_profile("panda").home_rad)
+    assert np.abs(np.asarray(result["final_q_rad"]) - home).max() > 0.02
