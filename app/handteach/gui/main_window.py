@@ -333,6 +333,8 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_vr_status(self, status: object) -> None:
         if self.tracking_worker is not None and self.sender() is self.tracking_worker:
             self.source_panel.show_vr_status(status)
+            if not getattr(status, "connected", 0):
+                self.camera_view.set_message(f"waiting for the VR headset:\nopen {getattr(status, 'url', '')}")
 
     @QtCore.Slot(str)
     def _on_source_ended(self, text: str) -> None:

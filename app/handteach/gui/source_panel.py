@@ -56,17 +56,21 @@ class SourcePanel(QtWidgets.QGroupBox):
         layout.addWidget(self.active_label, 3, 0, 1, 2)
         # the VR headset: where to point its browser, and whether it is there
         self.vr_box = QtWidgets.QWidget()
-        vr_layout = QtWidgets.QVBoxLayout(self.vr_box)
+        vr_layout = QtWidgets.QHBoxLayout(self.vr_box)   # QR code beside the text: the side column is short
         vr_layout.setContentsMargins(0, 0, 0, 0)
+        self.vr_qr_label = QtWidgets.QLabel()
+        self.vr_qr_label.setAlignment(QtCore.Qt.AlignmentFlag.AlignTop)
         self.vr_url_label = QtWidgets.QLabel("")
         self.vr_url_label.setTextInteractionFlags(QtCore.Qt.TextInteractionFlag.TextSelectableByMouse)
         self.vr_url_label.setWordWrap(True)
-        self.vr_qr_label = QtWidgets.QLabel()
-        self.vr_qr_label.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
         self.vr_status_label = QtWidgets.QLabel("")
         self.vr_status_label.setWordWrap(True)
-        for widget in (self.vr_url_label, self.vr_qr_label, self.vr_status_label):
-            vr_layout.addWidget(widget)
+        text_column = QtWidgets.QVBoxLayout()
+        text_column.addWidget(self.vr_url_label)
+        text_column.addWidget(self.vr_status_label)
+        text_column.addStretch(1)
+        vr_layout.addWidget(self.vr_qr_label)
+        vr_layout.addLayout(text_column, 1)
         layout.addWidget(self.vr_box, 4, 0, 1, 2)
         self.vr_connected = False
         self.vr_rate_hz = 0.0
@@ -102,6 +106,7 @@ class SourcePanel(QtWidgets.QGroupBox):
             self.vr_connected, self.vr_rate_hz = False, 0.0
             self.vr_url_label.setText("")
             self.vr_qr_label.clear()
+            self.vr_qr_label.setMinimumSize(0, 0)
             self.vr_status_label.setText("")
         self._update()
 
@@ -112,6 +117,7 @@ class SourcePanel(QtWidgets.QGroupBox):
             pixmap = QtGui.QPixmap()
             if pixmap.loadFromData(status.qr_png, "PNG"):
                 self.vr_qr_label.setPixmap(pixmap)
+                self.vr_qr_label.setMinimumSize(pixmap.size())   # a clipped QR code does not scan
         self.vr_connected, self.vr_rate_hz = status.connected > 0, float(status.rate_hz)
         if self.vr_connected:
             text = f"headset connected, {status.rate_hz:.0f} messages/s"

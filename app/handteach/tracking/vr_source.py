@@ -105,7 +105,7 @@ class VrSource(FrameSource):
         return self._open
 
 
-def url_qr_png(url: str, scale: int = 5) -> bytes:
+def url_qr_png(url: str, scale: int = 4) -> bytes:
     """The URL as a QR code (PNG), for the headset's camera or a phone to open."""
     import io
 
