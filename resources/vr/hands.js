@@ -77,7 +77,8 @@ async function startSession(mode) {
     const onFrame = (time, frame) => {
       session.requestAnimationFrame(onFrame);
       gl.bindFramebuffer(gl.FRAMEBUFFER, layer.framebuffer);
-      gl.clearColor(0.12, 0.13, 0.15, 1.0);
+      // passthrough (AR) shows through a transparent frame; VR gets a dim room
+      if (mode === 'immersive-ar') gl.clearColor(0, 0, 0, 0); else gl.clearColor(0.12, 0.13, 0.15, 1.0);
       gl.clear(gl.COLOR_BUFFER_BIT);
       const hands = handsOf(frame, refSpace);
       if (hands.length) page.framesWithHands += 1;

@@ -92,13 +92,20 @@ def _capacity(count: int) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    from handteach.bench.emulated_headset import HeadsetError
+
     quick = getattr(args, "quick", False)
-    live = _live(QUICK_LIVE_S if quick else LIVE_S)
+    try:
+        live = _live(QUICK_LIVE_S if quick else LIVE_S)
+    except HeadsetError as exc:      # no chromium or no playwright here: say so, run the rest
+        return {"error": str(exc)}
     capacity = _capacity(CAPACITY_MESSAGES // 3 if quick else CAPACITY_MESSAGES)
     return {"live": live, "capacity": capacity, "load_average_1min": round(os.getloadavg()[0], 2)}
 
 
 def table(result: dict[str, Any]) -> str:
+    if "error" in result:
+        return f"not measured: {result['error']}"
     live, cap = result["live"], result["capacity"]
     lat = live["latency_ms"]
     rows = [
