@@ -184,3 +184,17 @@ def test_disconnect_holds_within_100_ms_and_reconnect_resumes_without_a_jump(rig
     max_step = run.profile.velocity_rad_s * 0.1 + 1e-6       # the live loop's limit for the longest frame gap
     assert np.all(np.abs(steps) <= max_step)
     assert np.abs(run.q_rad() - expected_q((-0.15, 1.25, -0.45))).max() < 0.1
+
+
+def test_passthrough_ar_session_streams_too(rig):
+    run, headset = rig
+    page = headset.page.context.new_page()
+    try:
+        page.goto(run.url + "?emulate=1&mode=immersive-ar")
+        page.wait_for_function("window.handteachPage && window.handteachPage.sent > 10", timeout=20000)
+        status = json.loads(page.evaluate("JSON.stringify(window.handteachPage)"))
+        assert status["sessionMode"] == "immersive-ar" and status["error"] is None
+        assert status["framesWithHands"] > 0
+        assert page.evaluate("!document.getElementById('enter-ar').hidden")   # offered where supported
+    finally:
+        page.close()
