@@ -69,7 +69,7 @@ def test_joint_names_and_index_map():
 def test_virtual_camera_is_a_pinhole_seen_as_a_selfie():
     camera = VirtualCamera()
     for _ in range(200):
-        centre = (RNG.uniform(-0.2, 0.2), RNG.uniform(1.05, 1.3), RNG.uniform(-0.6, -0.3))
+        centre = (RNG.uniform(-0.12, 0.12), RNG.uniform(1.1, 1.25), RNG.uniform(-0.55, -0.35))
         obs = hand_observation(hand_joints_m(centre), "right", 1.0, camera)
         assert obs.is_valid() and obs.handedness == "Right"
         depth = centre[2] - camera.position_m[2]
@@ -118,7 +118,7 @@ def test_vr_hand_drives_seed_b_the_way_the_camera_hand_does():
 def test_cartesian_pose_is_read_not_fitted():
     estimator = HandPoseEstimator(CameraIntrinsics(450.0, 450.0, 320.0, 240.0, (640, 480)))
     for _ in range(30):
-        centre = (RNG.uniform(-0.2, 0.2), RNG.uniform(1.05, 1.3), RNG.uniform(-0.6, -0.3))
+        centre = (RNG.uniform(-0.12, 0.12), RNG.uniform(1.1, 1.25), RNG.uniform(-0.55, -0.35))
         obs = hand_observation(hand_joints_m(centre, pinch=RNG.uniform()), "right", 0.0)
         pose = estimator.estimate(obs)
         assert pose is not None and pose.reprojection_px == 0.0

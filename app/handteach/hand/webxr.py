@@ -51,11 +51,12 @@ class VirtualCamera:
     """A pinhole camera in ``local-floor`` space, in front of the operator, facing them.
 
     The defaults put a 640x480 image's Seed-B ranges (hand size 60–170 px, the image's width
-    and height) over a comfortable reach: a hand 0.3–0.75 m in front of a standing operator's
-    eyes (0.25–0.7 m from the lens), ±0.3 m sideways, 0.95–1.45 m above the floor.
+    and height) over a comfortable reach: a hand 0.15–0.6 m in front of a standing operator's
+    eyes (0.7–0.25 m from the lens; 0.45 m in front leans the arm's shoulder a little back),
+    ±0.28 m sideways and 1.0–1.4 m above the floor at 0.45 m.
     """
 
-    position_m: tuple[float, float, float] = (0.0, 1.2, -1.0)   # in front of the operator (−z)
+    position_m: tuple[float, float, float] = (0.0, 1.2, -0.85)  # in front of the operator (−z)
     focal_px: float = 450.0                                        # a 71° wide view
     image_size: tuple[int, int] = (640, 480)                      # (width, height) [px]
 
