@@ -18,6 +18,7 @@ def test_vr_bench_section_measures_the_page_and_the_server(chromium_path, monkey
     assert live["accepted"] >= live["page_sent"] - 2        # loopback loses nothing
     assert live["commands"] > 0.8 * live["accepted"] - live["dropped"]
     assert 0 < live["latency_ms"]["p50"] <= live["latency_ms"]["p99"]
+    assert live["disconnect_to_hold_ms"] is not None       # the arm was held after the page left
     assert capacity["accepted"] == capacity["messages"] == 200
     assert capacity["messages_per_s"] > live["messages_per_s"]
     text = bench.table(result)

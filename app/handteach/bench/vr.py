@@ -44,6 +44,14 @@ def _live(duration_s: float) -> dict[str, Any]:
             headset.wait(min(SWEEP_PERIOD_S, max(0.0, duration_s - (time.monotonic() - t0))))
         elapsed = time.monotonic() - t0
         commands = run.log.commands_since(t0)
+        # the page goes away mid-motion: how long until the arm is told to hold
+        headset.set_hand("right", (0.12 * side, 1.2, -0.45))
+        headset.wait(0.2)
+        holds_before = len(run.log.hold_times_s)
+        t_gone = time.monotonic()
+        headset.disconnect()
+        headset.wait(0.5)
+        holds = [t for t in run.log.hold_times_s[holds_before:] if t >= t_gone]
         latencies_ms = np.array([c.latency_s for c in commands]) * 1000.0
         return {
             "seconds": round(elapsed, 2),
@@ -52,6 +60,7 @@ def _live(duration_s: float) -> dict[str, Any]:
             "dropped": stats.dropped - dropped0,
             "messages_per_s": round((stats.accepted - accepted0) / elapsed, 1),
             "commands": len(commands),
+            "disconnect_to_hold_ms": round((holds[0] - t_gone) * 1000.0, 1) if holds else None,
             "latency_ms": {"p50": round(float(np.percentile(latencies_ms, 50)), 2) if commands else None,
                            "p99": round(float(np.percentile(latencies_ms, 99)), 2) if commands else None},
         }
@@ -114,6 +123,7 @@ def table(result: dict[str, Any]) -> str:
                                      f"({live['page_sent']} sent, {live['accepted']} accepted)"),
         ("  newest-only: skipped", f"{live['dropped']} (a command per message otherwise)"),
         ("arrival→command", f"p50 {lat['p50']} ms, p99 {lat['p99']} ms over {live['commands']} commands"),
+        ("page disconnects → arm holds", f"{live['disconnect_to_hold_ms']} ms (goal ≤ 100)"),
         ("server capacity", f"{cap['messages_per_s']:.0f} messages/s ({cap['accepted']}/{cap['messages']} "
                             "from a local client)"),
         ("machine load (1 min)", f"{result['load_average_1min']} on {os.cpu_count()} cores"),
