@@ -333,11 +333,12 @@ def test_track_vr_json_counts_messages_and_refusals(capsys):
             try:
                 async with aiohttp.ClientSession() as session, session.ws_connect(
                         f"http://127.0.0.1:{port}/ws") as ws:
+                    t0 = time.monotonic()
                     for i in range(90):
                         await ws.send_str(hands_message(i, random_joints() if i % 3 else None))
                         if i % 10 == 0:
                             await ws.send_str(hands_message(i, np.full((25, 3), math.nan)))
-                        await asyncio.sleep(1 / 60)
+                        await asyncio.sleep(max(0.0, t0 + (i + 1) / 60 - time.monotonic()))   # 60 Hz on the clock
                     return
             except aiohttp.ClientConnectionError:
                 await asyncio.sleep(0.05)
@@ -351,7 +352,8 @@ def test_track_vr_json_counts_messages_and_refusals(capsys):
     assert code == 0
     assert f"http://localhost:{port}/" in out.err
     assert result["frames"] == 90 and result["detected"] == 60 and result["invalid"] == 9
-    assert result["fps"] > 20 and result["latency_ms"]["p50"] is not None
+    assert 40 < result["fps"] < 70                 # the 60 Hz the client streamed at, not per run time
+    assert result["latency_ms"]["p50"] is not None
 
 
 def test_recordings_store_their_modality_and_old_files_still_open():

@@ -75,7 +75,7 @@ def vr_counts(source: Any) -> dict[str, Any] | None:
     if server is None:
         return None
     s = server.stats
-    return {"messages": s.messages, "accepted": s.accepted, "detected": s.detected, "invalid": s.invalid,
+    return {"rate_hz": server.streamed_rate_hz(), "messages": s.messages, "accepted": s.accepted, "detected": s.detected, "invalid": s.invalid,
             "dropped": s.dropped, "connections": s.connections, "last_refusal": s.last_refusal}
 
 
@@ -123,9 +123,10 @@ def run(args: argparse.Namespace) -> int:
     }
     vr = vr_counts(source)
     if vr is not None:
-        # a headset: frames are the page's messages (the reader may skip to the newest one)
+        # a headset: frames are the page's messages (the reader may skip to the newest one), at
+        # the rate they streamed (the time before the headset connected does not count)
         result.update(frames=vr["accepted"], detected=vr["detected"], invalid=vr["invalid"],
-                      dropped=vr["dropped"], fps=round(vr["accepted"] / elapsed, 2),
+                      dropped=vr["dropped"], fps=round(vr["rate_hz"], 2),
                       connections=vr["connections"])
         if vr["last_refusal"]:
             result["last_refusal"] = vr["last_refusal"]

@@ -52,6 +52,8 @@ class VrServerStats:
     connections: int = 0              # pages connected so far
     connected: int = 0                # pages connected now
     last_refusal: str = ""
+    first_arrival_s: float | None = None   # of the first accepted message (time.monotonic())
+    last_arrival_s: float | None = None
     arrivals_s: deque[float] = field(default_factory=lambda: deque(maxlen=512))
 
 
@@ -155,6 +157,13 @@ class VrServer:
             self._interrupted = True
             self._cond.notify_all()
 
+    def streamed_rate_hz(self) -> float:
+        """Accepted messages per second between the first and the last (0 with fewer than two)."""
+        s = self.stats
+        if s.first_arrival_s is None or s.last_arrival_s is None or s.last_arrival_s <= s.first_arrival_s:
+            return 0.0
+        return (s.accepted - 1) / (s.last_arrival_s - s.first_arrival_s)
+
     def rate_hz(self, window_s: float = 1.0) -> float:
         """Accepted messages per second over the last window."""
         now = time.monotonic()
@@ -246,6 +255,9 @@ class VrServer:
             if message.hands:
                 self.stats.detected += 1
             self.stats.arrivals_s.append(arrival)
+            if self.stats.first_arrival_s is None:
+                self.stats.first_arrival_s = arrival
+            self.stats.last_arrival_s = arrival
             self._put(Delivery(message, arrival))
 
     def _refuse(self, reason: str) -> None:
