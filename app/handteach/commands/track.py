@@ -75,7 +75,8 @@ def vr_counts(source: Any) -> dict[str, Any] | None:
     if server is None:
         return None
     s = server.stats
-    return {"rate_hz": server.streamed_rate_hz(), "messages": s.messages, "accepted": s.accepted, "detected": s.detected, "invalid": s.invalid,
+    return {"rate_hz": server.streamed_rate_hz(),
+            "messages": s.messages, "accepted": s.accepted, "detected": s.detected, "invalid": s.invalid,
             "dropped": s.dropped, "connections": s.connections, "last_refusal": s.last_refusal}
 
 
