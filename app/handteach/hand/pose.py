@@ -5,6 +5,9 @@ the hand's own centre (no position in the room). Fitting the world landmarks to 
 landmarks with the camera intrinsics (a PnP problem) gives the rigid transform that places
 the metric hand in front of the camera, and with it the wrist's position and orientation.
 
+A source that measures the landmarks in 3D (a VR headset, through its virtual camera) puts them
+in ``HandObservation.camera_m``; the pose is then read from them, not fitted.
+
 Camera frame: x right, y down, z out of the lens (OpenCV). Intrinsics default to a pinhole
 with a typical webcam field of view; a calibration replaces them.
 """

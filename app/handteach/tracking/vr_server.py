@@ -198,9 +198,8 @@ class VrServer:
         await self._runner.setup()
         site = web.TCPSite(self._runner, self.host, self.requested_port, ssl_context=ssl_context)
         await site.start()
-        server = site._server
-        sockets = getattr(server, "sockets", None) or []
-        self.port = int(sockets[0].getsockname()[1]) if sockets else self.requested_port
+        addresses = self._runner.addresses      # the bound (host, port): port 0 picks a free one
+        self.port = int(addresses[0][1]) if addresses else self.requested_port
 
     async def _shutdown(self) -> None:
         for ws in list(self._sockets):
