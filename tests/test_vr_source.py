@@ -317,6 +317,27 @@ def test_https_with_a_self_signed_certificate(tmp_path):
         with urllib.request.urlopen(f"https://127.0.0.1:{server.port}/hands.js", context=context,
                                     timeout=5) as reply:
             assert b"local-floor" in reply.read()
+        # on the network the socket wants the key the URL (and its QR code) carries
+        key = server.url.split("?key=", 1)[1]
+        assert len(key) >= 16
+
+        async def connect(query: str) -> int:
+            import aiohttp
+
+            async with aiohttp.ClientSession() as session:
+                try:
+                    async with session.ws_connect(f"wss://localhost:{server.port}/ws{query}", ssl=context) as ws:
+                        await ws.send_str(hands_message(0, random_joints()))
+                        await asyncio.sleep(0.2)
+                        return 101
+                except aiohttp.WSServerHandshakeError as exc:
+                    return exc.status
+
+        assert asyncio.run(connect("")) == 403
+        assert asyncio.run(connect("?key=" + key[::-1])) == 403
+        assert server.stats.invalid == 2 and server.stats.accepted == 0
+        assert asyncio.run(connect("?key=" + key)) == 101
+        assert server.stats.accepted == 1
     finally:
         server.stop()
 

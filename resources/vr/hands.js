@@ -31,7 +31,9 @@ function show() {
 function connect() {
   if (page.paused) return;
   const scheme = location.protocol === 'https:' ? 'wss' : 'ws';
-  socket = new WebSocket(`${scheme}://${location.host}/ws`);
+  // on the network the address carries a key; the socket must show it
+  const key = params.get('key');
+  socket = new WebSocket(`${scheme}://${location.host}/ws` + (key ? `?key=${encodeURIComponent(key)}` : ''));
   socket.onopen = () => { page.connected = true; page.connects += 1; show(); };
   socket.onclose = () => {
     page.connected = false; show();

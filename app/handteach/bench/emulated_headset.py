@@ -37,9 +37,11 @@ def find_chromium() -> str:
 
 
 class EmulatedHeadset:
-    def __init__(self, page_url: str, chromium: str | None = None) -> None:
-        self.page_url = page_url.rstrip("/") + "/?emulate=1"
+    def __init__(self, page_url: str, chromium: str | None = None, trust_any_certificate: bool = False) -> None:
+        self.page_url = page_url + ("&" if "?" in page_url else "?") + "emulate=1"
         self.chromium = chromium or find_chromium()
+        # a self-signed certificate, as a headset's user accepts it once
+        self.trust_any_certificate = trust_any_certificate
         self._playwright: Any = None
         self._context: Any = None
         self._profile_dir: tempfile.TemporaryDirectory[str] | None = None
@@ -55,7 +57,8 @@ class EmulatedHeadset:
         self._playwright = sync_playwright().start()
         try:
             self._context = self._playwright.chromium.launch_persistent_context(
-                self._profile_dir.name, executable_path=self.chromium, headless=True, args=list(CHROMIUM_FLAGS))
+                self._profile_dir.name, executable_path=self.chromium, headless=True, args=list(CHROMIUM_FLAGS),
+                ignore_https_errors=self.trust_any_certificate)
             self.page = self._context.new_page()
             self.page.on("console", lambda m: self.console.append(m.text))
             self.page.goto(self.page_url)

@@ -8,12 +8,15 @@ When the last page disconnects, the reader is told at once, so the arm holds.
 
 Two ways to reach it: plain ``http://localhost:PORT`` (a browser on this machine, or a headset
 tethered with ``adb reverse tcp:PORT tcp:PORT``), or HTTPS on every interface with a self-signed
-certificate (``lan=True``: a headset on the network; WebXR needs a secure context).
+certificate (``lan=True``: a headset on the network; WebXR needs a secure context). On the
+network anyone could reach the socket, so there the URL carries a key made at start, and a
+WebSocket without it is turned away (and counted).
 """
 
 from __future__ import annotations
 
 import asyncio
+import secrets
 import threading
 import time
 from collections import deque
@@ -71,6 +74,8 @@ class VrServer:
         self.page_folder = page_folder or resources_dir() / "vr"
         self.stats = VrServerStats()
         self.port: int | None = None
+        # the network's page must show it knows the URL (the QR code carries it)
+        self.key: str | None = secrets.token_urlsafe(12) if lan else None
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
         self._slot: Delivery | None = None
@@ -137,7 +142,7 @@ class VrServer:
         from handteach.tracking.vr_certificate import lan_addresses
 
         addresses = lan_addresses()
-        return f"https://{addresses[0] if addresses else 'localhost'}:{port}/"
+        return f"https://{addresses[0] if addresses else 'localhost'}:{port}/?key={self.key}"
 
     # -- the reader's side ----------------------------------------------------------------
     def take(self, timeout_s: float | None = None) -> Delivery | None:
@@ -220,6 +225,9 @@ class VrServer:
     async def _websocket(self, request: Any) -> Any:
         from aiohttp import WSMsgType, web
 
+        if self.key is not None and not secrets.compare_digest(request.query.get("key", ""), self.key):
+            self._refuse("a connection without the page's key")
+            return web.Response(status=403, text="open the address the application shows (it carries a key)")
         ws = web.WebSocketResponse(max_msg_size=HARD_MESSAGE_LIMIT_BYTES, heartbeat=5.0)
         await ws.prepare(request)
         self._sockets.add(ws)
