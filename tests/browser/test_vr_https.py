@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import pytest
-
-from handteach.bench.emulated_headset import EmulatedHeadset, HeadsetError
+from handteach.bench.emulated_headset import EmulatedHeadset
 from handteach.tracking.vr_server import VrServer
 
 
@@ -20,13 +18,17 @@ def test_the_page_streams_over_https_with_its_key_and_not_without(chromium_path,
             status = headset.status()
             assert status["sessionMode"] == "immersive-vr" and status["connected"]
             assert server.stats.accepted >= 20 and server.stats.invalid == 0
-        # the same page without the key is turned away: nothing it sends is taken
-        accepted = server.stats.accepted
-        bare = EmulatedHeadset(f"https://localhost:{server.port}/", chromium_path, trust_any_certificate=True)
-        with pytest.raises(HeadsetError, match="did not start streaming"):
-            bare.start(timeout_s=3.0)      # it never gets connected
-        bare.close()
-        assert server.stats.accepted == accepted
-        assert server.stats.invalid >= 1 and "key" in server.stats.last_refusal
+            bare = headset.page.context.new_page()
+            headset.page.close()                 # the keyed page leaves
+            bare.wait_for_timeout(300)
+            # the same page without the key is turned away: nothing it sends is taken
+            accepted = server.stats.accepted
+            bare.goto(f"https://localhost:{server.port}/?emulate=1")
+            bare.wait_for_function("window.handteachPage && window.handteachPage.state.startsWith('in ')",
+                                   timeout=15000)
+            bare.wait_for_timeout(1000)
+            assert not bare.evaluate("window.handteachPage.connected")
+            assert server.stats.accepted == accepted
+            assert server.stats.invalid >= 1 and "key" in server.stats.last_refusal
     finally:
         server.stop()
