@@ -15,6 +15,7 @@ SECTIONS: dict[str, str] = {
     "tracking": "handteach.bench.tracking",
     "retarget": "handteach.bench.retarget",
     "export": "handteach.bench.export",
+    "vr": "handteach.bench.vr",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 
