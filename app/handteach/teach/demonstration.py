@@ -21,6 +21,10 @@ from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
 FloatArray = NDArray[np.float64]
 
 
+# the grasp modes a step may carry (teach.modes.Mode values; kept here so reading needs no machine)
+STEP_MODES = ("approach", "grasp", "transport", "release")
+
+
 class DemonstrationError(ValueError):
     """A demonstration's content is inconsistent (wrong joint count, NaN, time going back)."""
 
@@ -32,10 +36,20 @@ class DemoStep:
     t_s: float                  # since the recording started [s]
     q_rad: FloatArray           # arm group, profile joint order
     gripper_closed: bool
+    # the grasp mode (approach | grasp | transport | release) when recorded through the mode
+    # machine; None in recordings without it (older files, the joint mapping without a scene)
+    mode: str | None = None
+    grasp_margin: float | None = None   # the GWS margin during transport, where known
 
     def to_json(self) -> dict[str, Any]:
-        return {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
-                "gripper_closed": bool(self.gripper_closed)}
+        body: dict[str, Any] = {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
+                                "gripper_closed": bool(self.gripper_closed)}
+        # written only when present: a step without them is byte-for-byte the old format
+        if self.mode is not None:
+            body["mode"] = self.mode
+        if self.grasp_margin is not None and math.isfinite(self.grasp_margin):
+            body["grasp_margin"] = float(self.grasp_margin)
+        return body
 
     @classmethod
     def from_json(cls, raw: dict[str, Any]) -> DemoStep:
@@ -43,7 +57,13 @@ class DemoStep:
         closed = raw["gripper_closed"]
         if not isinstance(closed, bool):
             raise DemonstrationError("gripper_closed must be true or false")
-        return cls(float(raw["t_s"]), q, closed)
+        mode = raw.get("mode")
+        if mode is not None and mode not in STEP_MODES:
+            raise DemonstrationError(f"unknown grasp mode {mode!r} (known: {', '.join(STEP_MODES)})")
+        margin = raw.get("grasp_margin")
+        if margin is not None and not isinstance(margin, int | float):
+            raise DemonstrationError(f"grasp_margin must be a number, not {margin!r}")
+        return cls(float(raw["t_s"]), q, closed, mode, None if margin is None else float(margin))
 
 
 @dataclass(frozen=True)
@@ -137,6 +157,14 @@ class Demonstration:
     def gripper_events(self) -> int:
         """How many times the gripper state changes between steps."""
         return sum(1 for a, b in zip(self.steps, self.steps[1:], strict=False) if a.gripper_closed != b.gripper_closed)
+
+    def mode_sequence(self) -> list[str]:
+        """The grasp modes in the order the steps went through them (repeats collapsed)."""
+        sequence: list[str] = []
+        for step in self.steps:
+            if step.mode is not None and (not sequence or sequence[-1] != step.mode):
+                sequence.append(step.mode)
+        return sequence
 
     def q_array(self) -> FloatArray:
         return np.array([s.q_rad for s in self.steps], dtype=float).reshape(len(self.steps), self.dof)

@@ -69,6 +69,7 @@ class TeachSnapshot:
     selected: str | None           # name of the demonstration P would play
     cycle: int                     # PLAYING: cycles completed
     message: str                   # the last thing that happened, or why a key was ignored
+    grasp_mode: str | None = None  # PLAYING: the recorded grasp mode the replay is in
 
     def overlay_text(self) -> str:
         state = self.state.value.capitalize()
@@ -109,6 +110,8 @@ class Recorder(Protocol):
     def close(self, wait: bool = True, timeout_s: float = 10.0) -> str | None: ...
 
 
+# the grasp mode and margin to store with each step (the mode machine's snapshot), or None
+ModeSource = Callable[[], "tuple[str | None, float | None]"]
 # make_recorder(info, on_error) -> Recorder; raises OSError/DemoFileError when no file can be made
 RecorderFactory = Callable[[DemoInfo, Callable[[str], None]], Recorder]
 Spawn = Callable[[Callable[[], None]], None]
@@ -129,8 +132,10 @@ class TeachMachine:
         player: Player | None = None,
         spawn: Spawn = spawn_thread,
         keep_observations: bool = True,
+        mode_source: ModeSource | None = None,
     ) -> None:
         self._make_info = make_info
+        self.mode_source = mode_source
         self._make_recorder = make_recorder
         self.player = player
         self._spawn = spawn
@@ -139,6 +144,7 @@ class TeachMachine:
         self._listeners: list[Callable[[TeachSnapshot], None]] = []
         self._state = TeachState.IDLE
         self._phase: str | None = None
+        self._grasp_mode: str | None = None
         self._loop = False
         self._cycle = 0
         self._message = "ready: R records, P plays, L loops"
@@ -168,7 +174,8 @@ class TeachMachine:
             else:
                 steps = len(self._selected.steps) if self._selected is not None else 0
             return TeachSnapshot(self._state, self._phase, steps, self._loop, self._selected_name,
-                                 self._cycle, self._message)
+                                 self._cycle, self._message,
+                                 self._grasp_mode if self._state is TeachState.PLAYING else None)
 
     @property
     def state(self) -> TeachState:
@@ -353,8 +360,9 @@ class TeachMachine:
                 return
             if self._t0_s is None:
                 self._t0_s = command.capture_time_s
+            mode, margin = self.mode_source() if self.mode_source is not None else (None, None)
             step = DemoStep(max(command.capture_time_s - self._t0_s, 0.0), np.array(command.q_rad, dtype=float),
-                            bool(command.gripper_closed))
+                            bool(command.gripper_closed), mode, margin)
             try:
                 self._recording.append(step)
             except ValueError:
@@ -424,9 +432,12 @@ class TeachMachine:
                 self._message = f"approaching the first pose{'' if event.cycle == 0 else ' (loop)'}"
             elif event.kind == "cycle_start":
                 self._phase = "steps"
+                self._grasp_mode = None
                 self._message = f"playing cycle {event.cycle + 1}"
             elif event.kind == "cycle_done":
                 self._cycle = event.cycle + 1
+            elif event.kind == "mode":
+                self._grasp_mode = event.mode
             else:
                 return
         self._notify()

@@ -323,8 +323,8 @@ class ModeMachine:
         obj = self._objects[name]
         R = T_object_to_base[:3, :3]
         yaw = float(np.arctan2(R[1, 0], R[0, 0]))
-        self._objects[name] = dataclasses.replace(
-            obj, position_m=tuple(float(v) for v in T_object_to_base[:3, 3]), yaw_rad=yaw)
+        x, y, z = (float(v) for v in T_object_to_base[:3, 3])
+        self._objects[name] = dataclasses.replace(obj, position_m=(x, y, z), yaw_rad=yaw)
         collision = getattr(self.retargeter, "collision", None)
         if collision is not None:
             # scene boxes stand upright: the collision model keeps position and yaw

@@ -69,7 +69,8 @@ def waypoint_indices(demo: Demonstration, spacing_rad: float | None) -> list[int
     for i in range(1, len(steps)):
         last = steps[kept[-1]]
         step = steps[i]
-        if (step.gripper_closed != last.gripper_closed or i == len(steps) - 1
+        # a grasp mode change is kept as well, so the replay passes through every recorded mode
+        if (step.gripper_closed != last.gripper_closed or step.mode != steps[i - 1].mode or i == len(steps) - 1
                 or float(np.max(np.abs(step.q_rad - last.q_rad))) >= spacing_rad):
             kept.append(i)
     return kept
@@ -125,7 +126,7 @@ def clock_for(device: Device) -> PlaybackClock:
 
 # -- events and results -------------------------------------------------------------------
 EventKind = Literal["approach", "approach_done", "cycle_start", "step", "gripper", "gripper_done",
-                    "cycle_done", "stopped", "failed", "done"]
+                    "cycle_done", "stopped", "failed", "done", "mode"]
 
 
 @dataclass(frozen=True)
@@ -136,6 +137,7 @@ class PlaybackEvent:
     time_s: float              # on the playback clock
     gripper_closed: bool | None = None
     message: str = ""
+    mode: str | None = None    # "mode" events: the recorded grasp mode the replay enters
 
 
 @dataclass
@@ -145,6 +147,8 @@ class PlaybackResult:
     failed: str | None = None
     max_step_error_rad: float = 0.0      # worst |q - recorded| when each step's time ran out
     step_errors_rad: list[float] = field(default_factory=list)
+    # per cycle: the grasp modes the replay went through (empty for recordings without modes)
+    mode_sequences: list[list[str]] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -315,6 +319,17 @@ class Player:
         steps = demo.steps
         emit(PlaybackEvent("cycle_start", cycle, 0, self.clock.now_s(), steps[0].gripper_closed))
         gripper_closed = steps[0].gripper_closed
+        modes: list[str] = []
+        result.mode_sequences.append(modes)
+
+        def enter_mode(index: int) -> None:
+            mode = steps[index].mode
+            if mode is not None and (not modes or modes[-1] != mode):
+                modes.append(mode)
+                emit(PlaybackEvent("mode", cycle, index, self.clock.now_s(), steps[index].gripper_closed,
+                                   message=mode, mode=mode))
+
+        enter_mode(0)
         path = waypoint_indices(demo, self.options.waypoint_spacing_rad)
         for previous, i in zip(path, path[1:], strict=False):
             step = steps[i]
@@ -337,6 +352,8 @@ class Player:
                 emit(PlaybackEvent("gripper_done", cycle, i, self.clock.now_s(), step.gripper_closed))
             else:
                 error = self._error_to(step.q_rad)
+            # the mode is entered where the recording entered it: after the step's gripper change
+            enter_mode(i)
             result.step_errors_rad.append(error)
             result.max_step_error_rad = max(result.max_step_error_rad, error)
 
