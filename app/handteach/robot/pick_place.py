@@ -115,3 +115,49 @@ def seed_b_pick_and_place_targets() -> list[JointTarget]:
     """Joint poses of a pick-and-place in the Seed-B scene (cube on the platform → destination),
     the same act the validation records."""
     return pick_and_place_targets(load_profile("px100"), load_scene("seed_b"))
+
+
+@dataclass(frozen=True)
+class CartesianTarget:
+    """One tool pose of a Cartesian pick-and-place: the tool centre in the base frame, gripper
+    pointing down as it starts (the demo hand keeps its orientation)."""
+
+    position_m: tuple[float, float, float]
+    gripper_closed: bool = False
+    move_s: float = 1.0
+    hold_s: float = 0.5
+    active: bool = True
+
+
+def cartesian_pick_and_place_targets(scene: Scene, object_name: str = "cube", approach_up_m: float = 0.10,
+                                     carry_up_m: float = 0.10, release_gap_m: float = 0.003) -> list[CartesianTarget]:
+    """Seed B's pick-and-place for a top-down parallel gripper, in Cartesian space.
+
+    Above the object, straight down until the tool centre is at the object's centre (the pads
+    close on two side faces), pinch, straight up, across to above the target, down until the
+    object's lower face is ``release_gap_m`` above the table, release, straight up.
+    """
+    obj = scene.get(object_name)
+    target = scene.target
+    if target is None:
+        raise ValueError(f"scene '{scene.name}' has no target")
+    c = np.asarray(obj.position_m, dtype=float)
+    h = 0.5 * float(obj.size_m[2])
+    goal = np.array([target.position_m[0], target.position_m[1], h + release_gap_m])
+
+    def p(v: FloatArray) -> tuple[float, float, float]:
+        return float(v[0]), float(v[1]), float(v[2])
+
+    up_obj = c + [0.0, 0.0, approach_up_m]
+    up_goal = goal + [0.0, 0.0, carry_up_m]
+    return [
+        CartesianTarget(p(up_obj), False, 2.0, 1.0),     # over the object, fingers open
+        CartesianTarget(p(c), False, 1.5, 1.5),          # straight down around it; settle
+        CartesianTarget(p(c), True, 0.4, 1.0),           # pinch: the gripper closes on it
+        CartesianTarget(p(up_obj), True, 1.2, 0.3),      # lift
+        CartesianTarget(p(up_goal), True, 2.0, 0.5),     # across, over the target
+        CartesianTarget(p(goal), True, 1.2, 1.2),        # set it down; settle
+        CartesianTarget(p(goal), False, 0.4, 1.0),       # release
+        CartesianTarget(p(up_goal), False, 1.0, 0.5),    # straight up, clear of it
+        CartesianTarget(p(up_goal), False, 0.4, 0.8, active=False),   # fist: control off
+    ]

@@ -11,6 +11,12 @@
     outside_target.
 (d) Table 2: trials, successes, failures, success rate, cycle time mean and std (from the
     start of the pick motion to the end of the release, on the sim clock).
+
+A 4-joint arm (the PX100) is taught through Seed B's joint mapping in the Seed-B scene. An arm
+with 6 or more joints (the Panda) is taught through the Cartesian retargeting and the grasp
+mode machine: a demo hand moves its wrist along a Cartesian pick-and-place (top-down, in the
+Seed-B layout moved in front of the arm), the recording stores the grasp modes, and every
+replayed cycle must go through the recorded mode sequence.
 """
 
 from __future__ import annotations
@@ -47,6 +53,7 @@ class ValidationConfig:
         approach_time_s=3.0, step_time_s=0.6, waypoint_spacing_rad=0.1))
     settle_s: float = 0.5               # after each cycle, before the cube is judged
     demo_dir: Path | None = None        # where the taught demonstration is saved (default: temp)
+    scene: str | None = None            # None: seed_b for the joint mapping, seed_b_panda for Cartesian
 
 
 @dataclass(frozen=True)
@@ -59,9 +66,11 @@ class CycleResult:
     lifted_m: float                     # highest rise of the cube above its start
     grasp_contacts: int                 # finger links touching the cube once the gripper closed
     grasp_offset_mm: float | None       # cube centre from the tool centre along the closing axis
+    mode_sequence: tuple[str, ...] = ()  # the grasp modes the replay went through
 
     def to_json(self) -> dict[str, Any]:
         return {"index": self.index, "outcome": self.outcome, "grasp_contacts": self.grasp_contacts,
+                "mode_sequence": list(self.mode_sequence),
                 "grasp_offset_mm": None if self.grasp_offset_mm is None else round(self.grasp_offset_mm, 2),
                 "placement_error_mm": round(self.placement_error_mm, 3),
                 "cycle_time_s": None if self.cycle_time_s is None else round(self.cycle_time_s, 4),
@@ -78,6 +87,15 @@ class ValidationResult:
     record_sim_s: float
     sim_s: float
     wall_s: float
+    scene: str = "seed_b"
+    mapping: str = "joint"
+    demo_modes: tuple[str, ...] = ()     # the grasp mode sequence of the recording
+    record_failed_grasps: tuple[str, ...] = ()   # reasons of failed grasps while teaching
+
+    @property
+    def modes_reproduced(self) -> int:
+        """Cycles whose replay went through the recorded mode sequence."""
+        return sum(1 for c in self.cycles if c.mode_sequence == self.demo_modes)
 
     @property
     def successes(self) -> int:
@@ -108,8 +126,13 @@ class ValidationResult:
             "placement_noise_m": self.config.placement_noise_m,
             "seed": self.config.seed,
             "robot": self.config.robot,
+            "scene": self.scene,
+            "mapping": self.mapping,
+            "modes_reproduced": self.modes_reproduced if self.demo_modes else None,
             "demonstration": {"path": str(self.demo_path), "steps": self.demo_steps,
-                              "waypoints": self.waypoints, "record_sim_s": self.record_sim_s},
+                              "waypoints": self.waypoints, "record_sim_s": self.record_sim_s,
+                              "mode_sequence": list(self.demo_modes),
+                              "failed_grasps": list(self.record_failed_grasps)},
             "cycles": [c.to_json() for c in self.cycles],
         }
 
@@ -117,8 +140,9 @@ class ValidationResult:
         j = self.to_json()
         fail = ", ".join(f"{k} {v}" for k, v in j["failures"].items())
         mean = j["cycle_time_mean_s"]
+        how = "Cartesian retargeting + grasp modes" if self.mapping == "cartesian" else "Seed-B joint mapping"
         lines = [
-            "Table 2 — pick-and-place validation (simulated PX100, Seed-B scene)",
+            f"Table 2 — pick-and-place validation (simulated {self.config.robot}, scene {self.scene}, {how})",
             f"  placement noise        {self.config.placement_noise_m * 1000:.1f} mm",
             f"  total trials           {j['total']}",
             f"  successful trials      {j['successes']}",
@@ -133,6 +157,9 @@ class ValidationResult:
             f"  sim time / wall time   {self.sim_s:.1f} s / {self.wall_s:.1f} s = "
             f"{j['sim_per_wall']:.1f}x",
         ]
+        if self.demo_modes:
+            lines.insert(-1, f"  grasp modes            {' → '.join(self.demo_modes)}; reproduced in "
+                             f"{self.modes_reproduced}/{j['total']} cycles")
         failed = [c for c in self.cycles if c.outcome != "success"]
         for c in failed[:10]:
             lines.append(f"  cycle {c.index:3d} {c.outcome:15s} error {c.placement_error_mm:.1f} mm, "
@@ -190,6 +217,92 @@ def record_demonstration(profile: RobotProfile, scene: Scene, folder: Path, fps:
     return teach.last_path, sim_s
 
 
+CARTESIAN_SCENE = "seed_b_panda"
+# robot metres per hand metre: the hand's 18 cm of travel covers the 46 cm from the start pose
+# down to the table, with the whole hand in the camera's view
+CARTESIAN_MOTION_SCALE = 2.5
+# the gripper sets the cube down on the table: its fingers may come this close to it
+TABLE_GRIPPER_CLEARANCE_M = 0.005
+
+
+def record_cartesian_demonstration(profile: RobotProfile, scene: Scene, folder: Path, fps: float = 30.0,
+                                   stem: str = "validation-pick-and-place"
+                                   ) -> tuple[Path, float, list[str]]:
+    """Teach the pick-and-place through the Cartesian retargeting and the grasp modes.
+
+    Returns (file, sim seconds, reasons of failed grasps while teaching).
+    """
+    from handteach import __version__
+    from handteach.devices.sim import SimDevice
+    from handteach.mapping.cartesian import CartesianMapping
+    from handteach.mapping.retarget.collision_limit import TABLE
+    from handteach.mapping.workspace import WorkspaceTransform
+    from handteach.robot.pick_place import cartesian_pick_and_place_targets
+    from handteach.teach.live import CommandEvent, LiveController
+    from handteach.teach.machine import TeachMachine, TeachState
+    from handteach.teach.modes import Mode, ModeMachine, ModeTransition
+    from handteach.teach.store import now_utc_iso
+    from handteach.tracking.cartesian_demo_hand import CartesianDemoHand
+
+    transform = WorkspaceTransform(scale=CARTESIAN_MOTION_SCALE)
+    mapping = CartesianMapping(profile, scene, transform)
+    collision = mapping.retargeter.collision
+    if collision is not None:
+        collision.set_clearance(collision.gripper_links, TABLE, TABLE_GRIPPER_CLEARANCE_M)
+    library = DemoLibrary(folder)
+    failed: list[str] = []
+
+    def make_info() -> DemoInfo:
+        return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source="demo",
+                        mapping={"name": mapping.name, "scene": scene.name, "motion_scale": transform.scale},
+                        calibration=transform.to_dict())
+
+    live_arm = SimDevice(profile, scene=scene)
+    live_arm.connect()
+    try:
+        def on_transition(transition: ModeTransition) -> None:
+            if transition.after is Mode.APPROACH and transition.before in (Mode.GRASP, Mode.TRANSPORT):
+                failed.append(transition.reason)
+
+        modes = ModeMachine(mapping.robot, scene, mapping.retargeter, live_arm, on_transition=on_transition)
+
+        def mode_now() -> tuple[str | None, float | None]:
+            snap = modes.snapshot()
+            return snap.mode.value, snap.grasp_margin
+
+        teach = TeachMachine(make_info, lambda info, on_error: library.create_writer(info, stem, on_error=on_error),
+                             mode_source=mode_now)
+        controller = LiveController(live_arm, mapping, clock=lambda: live_arm.sim_time_s)
+
+        def update_modes(event: CommandEvent) -> None:
+            modes.update(event.q_rad, event.gripper_closed, live_arm.sim_time_s, mapping.last_recommendation)
+
+        controller.add_observer(update_modes)        # before the recorder: the step gets this mode
+        controller.add_observer(teach.on_command)
+        tool_start = mapping.robot.frame_pose(live_arm.state().q_rad)[:3, 3]
+        hand = CartesianDemoHand(cartesian_pick_and_place_targets(scene), tool_start, transform)
+        if not teach.press("R").accepted:
+            raise RuntimeError(teach.snapshot().message)
+        frames = int(hand.duration_s * fps) + 1
+        start_s = live_arm.sim_time_s
+        for i in range(frames):
+            observation = hand.observation_at(i / fps, start_s + i / fps, i)
+            teach.on_observation(observation)
+            controller.step(observation)
+            live_arm.advance(1.0 / fps)
+        teach.press("R")
+        sim_s = live_arm.sim_time_s
+        if controller.stats.observer_errors:
+            raise RuntimeError(f"{controller.stats.observer_errors} mode or recorder updates failed while teaching")
+    finally:
+        live_arm.disconnect()
+    if teach.state is not TeachState.IDLE or teach.last_path is None:
+        raise RuntimeError("the recording did not end")
+    if not teach.wait_recorder_closed(10.0):
+        raise RuntimeError("the demonstration file was not finished in time")
+    return teach.last_path, sim_s, failed
+
+
 # -- (b, c) replay and judge ---------------------------------------------------------------------
 class _CycleJudge:
     """Follows one cycle through the playback events and the cube's pose."""
@@ -211,11 +324,14 @@ class _CycleJudge:
         self.held_at_release: bool | None = None
         self.grasp_contacts = 0
         self.grasp_offset_mm: float | None = None
+        self.modes: list[str] = []
 
     def on_event(self, event: PlaybackEvent) -> None:
         if event.kind == "cycle_start":
             self.t_start = event.time_s
             return
+        if event.kind == "mode" and event.mode is not None:
+            self.modes.append(event.mode)
         pos, _ = self.device.object_pose("cube")
         self.max_rise_m = max(self.max_rise_m, float(pos[2] - self.start_m[2]))
         if event.kind == "gripper_done" and event.gripper_closed is True and self.grasp_offset_mm is None:
@@ -248,7 +364,7 @@ class _CycleJudge:
                       if self.t_start is not None and self.t_release_end is not None else None)
         return CycleResult(index, outcome, error_m * 1000.0, cycle_time,
                            tuple(float(v) for v in self.start_m), self.max_rise_m,  # type: ignore[arg-type]
-                           self.grasp_contacts, self.grasp_offset_mm)
+                           self.grasp_contacts, self.grasp_offset_mm, tuple(self.modes))
 
 
 def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, cycles: int,
@@ -296,17 +412,25 @@ def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, c
 def run_validation(config: ValidationConfig) -> ValidationResult:
     wall_start = time.perf_counter()
     profile = load_profile(config.robot)
-    if profile.dof != 4:
-        # the demonstration is acted out through the joint (Seed B) mapping of a 4-joint arm
-        raise ValueError(f"the Seed-B validation needs a 4-joint arm like the px100, not {profile.display_name}")
-    scene = load_scene("seed_b")
+    cartesian = profile.dof >= 6
+    if profile.dof != 4 and not cartesian:
+        # taught through the joint (Seed B) mapping of a 4-joint arm, or Cartesian on 6+ joints
+        raise ValueError(f"the validation needs a 4-joint arm like the px100 or a 6+ joint arm like the panda, "
+                         f"not {profile.display_name} ({profile.dof} joints)")
+    scene = load_scene(config.scene or (CARTESIAN_SCENE if cartesian else "seed_b"))
+    failed_grasps: list[str] = []
     with tempfile.TemporaryDirectory(prefix="handteach-validate-") as tmp:
         folder = config.demo_dir if config.demo_dir is not None else Path(tmp)
-        path, record_sim_s = record_demonstration(profile, scene, folder, config.fps)
+        if cartesian:
+            path, record_sim_s, failed_grasps = record_cartesian_demonstration(profile, scene, folder, config.fps)
+        else:
+            path, record_sim_s = record_demonstration(profile, scene, folder, config.fps)
         demo = read_demonstration(path)
         cycles, replay_sim_s = replay_and_judge(demo, profile, scene, config.cycles, config.playback,
                                                 config.placement_noise_m, config.seed, config.settle_s)
     wall_s = time.perf_counter() - wall_start
     return ValidationResult(config, cycles, path, len(demo.steps),
                             len(waypoint_indices(demo, config.playback.waypoint_spacing_rad)),
-                            record_sim_s, record_sim_s + replay_sim_s, wall_s)
+                            record_sim_s, record_sim_s + replay_sim_s, wall_s, scene.name,
+                            "cartesian" if cartesian else "joint", tuple(demo.mode_sequence()),
+                            tuple(failed_grasps))
