@@ -238,7 +238,7 @@ def record_cartesian_demonstration(profile: RobotProfile, scene: Scene, folder: 
     from handteach.mapping.retarget.collision_limit import TABLE
     from handteach.mapping.workspace import WorkspaceTransform
     from handteach.robot.pick_place import cartesian_pick_and_place_targets
-    from handteach.teach.live import CommandEvent, LiveController
+    from handteach.teach.live import CommandEvent, LiveControlConfig, LiveController
     from handteach.teach.machine import TeachMachine, TeachState
     from handteach.teach.modes import Mode, ModeMachine, ModeTransition
     from handteach.teach.store import now_utc_iso
@@ -272,7 +272,10 @@ def record_cartesian_demonstration(profile: RobotProfile, scene: Scene, folder: 
 
         teach = TeachMachine(make_info, lambda info, on_error: library.create_writer(info, stem, on_error=on_error),
                              mode_source=mode_now)
-        controller = LiveController(live_arm, mapping, clock=lambda: live_arm.sim_time_s)
+        # the demo hand has no tracking noise to smooth; the filter's lag while the fingers come up
+        # would anchor the clutch on a wrist estimate some mm off (2.5x that at the tool)
+        controller = LiveController(live_arm, mapping, LiveControlConfig(filter_landmarks=False),
+                                    clock=lambda: live_arm.sim_time_s)
 
         def update_modes(event: CommandEvent) -> None:
             modes.update(event.q_rad, event.gripper_closed, live_arm.sim_time_s, mapping.last_recommendation)
