@@ -31,6 +31,10 @@ class ControlStatus:
     capture_to_command_ms: float | None = None              # last live command, frame capture → arm
     paused: bool = False       # disarmed (STOP, a playback's end, a new source...): the hand must re-take the pose
     suspended: bool = False    # live control is off while the calibration wizard is open
+    grasp_mode: str | None = None      # approach | grasp | transport | release (Cartesian mapping in a scene)
+    grasp_margin: float | None = None  # the GWS margin during transport, where the retargeter has one
+    grasp_object: str | None = None    # the object the operator goes for, or holds
+    grasp_reason: str = ""             # why the mode last changed (a failed grasp says why)
 
 
 class ControlWorker(QtCore.QObject):
@@ -76,6 +80,7 @@ class ControlWorker(QtCore.QObject):
         self._teach: object = None
         self._library: object = None
         self._live: object = None
+        self._modes: object = None           # the grasp mode machine (Cartesian mapping in a scene)
         self._model: object = None
         self._last_status: ControlStatus | None = None
         self._hand_found = False
@@ -154,7 +159,7 @@ class ControlWorker(QtCore.QObject):
         self._watchdog_timer.setInterval(40)   # with the loop's 80 ms timeout: a hold within ~120 ms
         self._watchdog_timer.timeout.connect(self._watchdog)
         self._watchdog_timer.start()
-        teach = TeachMachine(make_info, make_recorder)  # type: ignore[arg-type]
+        teach = TeachMachine(make_info, make_recorder, mode_source=self._grasp_mode_now)  # type: ignore[arg-type]
         teach.add_listener(self._on_teach_snapshot)
         self._teach = teach
         self.teach_changed.emit(teach.snapshot())
@@ -262,6 +267,7 @@ class ControlWorker(QtCore.QObject):
         if device is None:
             live = self._live
             self._live = None
+            self._modes = None
             if live is not None:
                 try:
                     live.hold()  # type: ignore[attr-defined]
@@ -295,8 +301,28 @@ class ControlWorker(QtCore.QObject):
         except Exception as exc:
             self.message.emit("error", f"live control unavailable: {exc}")
             return None
+        self._modes = self._make_modes(device, mapping)
         live.add_observer(self._on_live_command)
         return live
+
+    def _make_modes(self, device: Device, mapping: object) -> object:
+        """The grasp mode machine where the Cartesian mapping works in a scene with objects."""
+        from handteach.teach.modes import ModeMachine
+
+        scene = getattr(mapping, "scene", None)
+        if scene is None or not scene.graspables or getattr(mapping, "retargeter", None) is None:
+            return None
+        # a simulator tells whether the fingers hold the object; a real arm cannot
+        sensor = device if hasattr(device, "finger_contacts") and hasattr(device, "object_pose") else None
+        return ModeMachine(mapping.robot, scene, mapping.retargeter, sensor)  # type: ignore[attr-defined]
+
+    def _grasp_mode_now(self) -> tuple[str | None, float | None]:
+        """For each recorded step: the grasp mode and margin (this thread, after the update)."""
+        modes = self._modes
+        if modes is None:
+            return None, None
+        snap = modes.snapshot()  # type: ignore[attr-defined]
+        return snap.mode.value, snap.grasp_margin
 
     def _make_mapping(self, device: Device) -> object:
         from handteach.mapping.seed_b import SeedBMapping
@@ -329,6 +355,13 @@ class ControlWorker(QtCore.QObject):
         teach = self._teach
         q = np.asarray(event.q_rad, dtype=float)  # type: ignore[attr-defined]
         self._commanded_q = q
+        modes = self._modes
+        if modes is not None:
+            try:
+                modes.update(q, bool(event.gripper_closed), float(event.capture_time_s),  # type: ignore[attr-defined]
+                             getattr(getattr(self._live, "mapping", None), "last_recommendation", None))
+            except Exception as exc:  # the grasp modes must not stop the arm's control
+                self.message.emit("error", f"grasp modes: {exc}")
         self._latency_ms = 1000.0 * float(event.latency_s)  # type: ignore[attr-defined]
         if teach is not None:
             teach.on_command(ArmCommand(q, bool(event.gripper_closed), None,  # type: ignore[attr-defined]
@@ -444,8 +477,11 @@ class ControlWorker(QtCore.QObject):
         recommendation = getattr(mapping, "last_recommendation", None)
         if recommendation is not None and self._control_active:
             grasp = np.asarray(recommendation.candidate.center_m, dtype=float)
+        mode = self._modes.snapshot() if self._modes is not None else None  # type: ignore[attr-defined]
         return ControlStatus(self._hand_found, self._control_active, self.mapping_name, ghost, q, grasp,
-                             self._latency_ms, self._paused, self._suspended)
+                             self._latency_ms, self._paused, self._suspended,
+                             None if mode is None else mode.mode.value, None if mode is None else mode.grasp_margin,
+                             None if mode is None else mode.target_object, "" if mode is None else mode.reason)
 
     def _live_step(self, observation: HandObservation | None) -> dict[str, FloatArray] | None:
         """Map the hand onto the arm and send the command; the ghost of what was commanded."""
@@ -513,9 +549,10 @@ class ControlWorker(QtCore.QObject):
         now = time.monotonic()
         status = self._status(ghost)
         changed = self._last_status is None or (
-            status.hand_found, status.control_active, status.paused, status.suspended, status.mapping) != (
+            status.hand_found, status.control_active, status.paused, status.suspended, status.mapping,
+            status.grasp_mode) != (
             self._last_status.hand_found, self._last_status.control_active, self._last_status.paused,
-            self._last_status.suspended, self._last_status.mapping)
+            self._last_status.suspended, self._last_status.mapping, self._last_status.grasp_mode)
         if changed or now - self._last_status_s >= self._status_interval_s:
             self._last_status_s = now
             self._last_status = status

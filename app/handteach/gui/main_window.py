@@ -45,6 +45,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._stopped_at: float | None = None
         self._teach_state = "Idle"
         self._teach_phase: str | None = None
+        self._teach_grasp_mode: str | None = None
         self._steps = 0
         self._loop = False
         self._can_play = False
@@ -351,6 +352,7 @@ class MainWindow(QtWidgets.QMainWindow):
         state = getattr(snapshot, "state", None)
         self._teach_state = TEACH_LABELS.get(getattr(state, "value", "idle"), "Idle")
         self._teach_phase = getattr(snapshot, "phase", None)
+        self._teach_grasp_mode = getattr(snapshot, "grasp_mode", None)   # replayed from the recording
         self._steps = int(getattr(snapshot, "steps_recorded", 0))
         self._loop = bool(getattr(snapshot, "loop", False))
         self._can_play = getattr(snapshot, "selected", None) is not None and self._steps > 0
@@ -397,9 +399,14 @@ class MainWindow(QtWidgets.QMainWindow):
         # a camera that froze (no frame for a second) is as good as a lost hand
         fresh = time.monotonic() - self._last_frame_s < 1.0
         tracking_ok = self._control.hand_found and self.tracking_worker is not None and fresh
-        self.mode_indicator.set_state(IndicatorState(self._teach_state, self._control.control_active,
-                                                     self._control.mapping, tracking_ok, self._device_status,
-                                                     self._control.paused, self._control.suspended))
+        control = self._control
+        playing = self._teach_state.startswith("Playing") or self._teach_state == "Looping"
+        # while a recording plays, the tile shows the recorded mode; else the live one
+        grasp_mode = self._teach_grasp_mode if playing else control.grasp_mode
+        self.mode_indicator.set_state(IndicatorState(
+            self._teach_state, control.control_active, control.mapping, tracking_ok, self._device_status,
+            control.paused, control.suspended, grasp_mode, None if playing else control.grasp_margin,
+            None if playing else control.grasp_object))
 
     # -- calibration -----------------------------------------------------------------------
     def _calibration_text(self) -> str:

@@ -1,6 +1,7 @@
 """Big coloured tiles that say what the system is doing, readable from across a bench.
 
-Teach state, control active (activation pose) or not, mapping mode, tracking, device.
+Teach state, control active (activation pose) or not, mapping mode, the grasp mode
+(approach / grasp / transport with its grasp margin / release), tracking, device.
 Colour carries the meaning at a distance; the word confirms it up close.
 """
 
@@ -13,6 +14,7 @@ from PySide6 import QtCore, QtWidgets
 GREEN, RED, BLUE, AMBER, GREY, PURPLE = "#2e9e4f", "#d63a3a", "#2f7de0", "#e09a1f", "#6d737d", "#8e5bd6"
 
 TEACH_COLORS = {"Idle": GREY, "Recording": RED, "Playing": BLUE, "Looping": BLUE}
+GRASP_COLORS = {"approach": GREY, "grasp": AMBER, "transport": GREEN, "release": PURPLE}
 DEVICE_COLORS = {"connected": GREEN, "moving": BLUE, "stopped": AMBER, "error": RED, "disconnected": GREY}
 
 
@@ -25,6 +27,9 @@ class IndicatorState:
     device: str = "disconnected"     # connected | moving | stopped | error | disconnected
     control_paused: bool = False     # STOP (or a playback's end): a fist, then fingers up, re-arms
     control_suspended: bool = False  # the calibration wizard is open: the hand does not drive the arm
+    grasp_mode: str | None = None    # approach | grasp | transport | release; None: no grasp modes
+    grasp_margin: float | None = None  # during transport: how far the required wrench is inside the GWS
+    grasp_object: str | None = None  # what the operator goes for, or holds
 
 
 class _Tile(QtWidgets.QLabel):
@@ -57,9 +62,10 @@ class ModeIndicator(QtWidgets.QWidget):
         self.teach = _Tile("TEACH")
         self.control = _Tile("CONTROL")
         self.mapping = _Tile("MAPPING")
+        self.grasp = _Tile("GRASP")
         self.tracking = _Tile("TRACKING")
         self.device = _Tile("ARM")
-        for tile in (self.teach, self.control, self.mapping, self.tracking, self.device):
+        for tile in (self.teach, self.control, self.mapping, self.grasp, self.tracking, self.device):
             layout.addWidget(tile)
         self._state: IndicatorState | None = None
         self.set_state(IndicatorState())
@@ -84,5 +90,14 @@ class ModeIndicator(QtWidgets.QWidget):
         else:
             self.control.show_value("OFF", GREY)
         self.mapping.show_value(state.mapping.upper(), PURPLE if state.mapping == "cartesian" else GREY)
+        mode = state.grasp_mode
+        if mode is None:
+            self.grasp.show_value("—", GREY)
+        else:
+            if mode == "transport" and state.grasp_margin is not None:
+                hint = f"margin {state.grasp_margin:.2f}"
+            else:
+                hint = state.grasp_object or ""
+            self.grasp.show_value(mode.upper(), GRASP_COLORS.get(mode, GREY), hint)
         self.tracking.show_value("OK" if state.tracking_ok else "LOST", GREEN if state.tracking_ok else AMBER)
         self.device.show_value(state.device.upper(), DEVICE_COLORS.get(state.device, GREY))
