@@ -37,6 +37,31 @@ def test_validate_rejects_bad_arguments(capsys: pytest.CaptureFixture[str]) -> N
     assert "--cycles needs at least 1" in err and "--placement-noise is 0" in err
 
 
-def test_validate_refuses_an_arm_its_mapping_cannot_drive(capsys) -> None:
-    assert main(["validate", "--robot", "panda", "--cycles", "1"]) == 2
-    assert "4-joint" in capsys.readouterr().err
+def test_validate_refuses_an_unknown_arm(capsys) -> None:
+    assert main(["validate", "--robot", "no-such-arm", "--cycles", "1"]) == 2
+    assert "no-such-arm" in capsys.readouterr().err
+
+
+def test_validate_panda_through_cartesian_retargeting_and_modes(capsys: pytest.CaptureFixture[str],
+                                                                tmp_path) -> None:
+    from handteach.teach.store import read_demonstration
+
+    assert main(["validate", "--robot", "panda", "--cycles", "2", "--json", "--keep-demo", str(tmp_path)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["mapping"] == "cartesian" and result["scene"] == "seed_b_panda"
+    assert result["successes"] == 2, result["cycles"]
+    assert result["placement_error_mm"]["max"] <= 10.0
+    assert all(c["lifted_m"] >= 0.05 and c["grasp_contacts"] == 2 for c in result["cycles"])
+    expected = ["approach", "grasp", "transport", "release", "approach"]
+    assert result["demonstration"]["mode_sequence"] == expected
+    assert result["demonstration"]["failed_grasps"] == []
+    # each replayed cycle went through the recorded modes
+    assert result["modes_reproduced"] == 2
+    assert all(c["mode_sequence"] == expected for c in result["cycles"])
+    demo = read_demonstration(tmp_path / "validation-pick-and-place.mcap")
+    assert demo.info.robot == "panda" and demo.info.mapping["name"] == "cartesian"
+    # the modes go with the gripper: closed from the grasp to the release
+    for step in demo.steps:
+        assert step.mode is not None
+        if step.mode == "transport":
+            assert step.gripper_closed
