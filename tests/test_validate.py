@@ -57,6 +57,9 @@ def test_validate_panda_through_cartesian_retargeting_and_modes(capsys: pytest.C
     assert result["demonstration"]["failed_grasps"] == []
     # each replayed cycle went through the recorded modes
     assert result["modes_reproduced"] == 2
+    # and the mode machine watching the replay (finger contacts, the cube moving with the gripper) agrees
+    assert result["modes_judged_alike"] == 2
+    assert all(c["judged_modes"] == expected for c in result["cycles"])
     assert all(c["mode_sequence"] == expected for c in result["cycles"])
     demo = read_demonstration(tmp_path / "validation-pick-and-place.mcap")
     assert demo.info.robot == "panda" and demo.info.mapping["name"] == "cartesian"

@@ -66,11 +66,12 @@ class CycleResult:
     lifted_m: float                     # highest rise of the cube above its start
     grasp_contacts: int                 # finger links touching the cube once the gripper closed
     grasp_offset_mm: float | None       # cube centre from the tool centre along the closing axis
-    mode_sequence: tuple[str, ...] = ()  # the grasp modes the replay went through
+    mode_sequence: tuple[str, ...] = ()  # the recorded grasp modes the replay went through
+    judged_modes: tuple[str, ...] = ()   # the modes the mode machine saw in the replay (sim-judged)
 
     def to_json(self) -> dict[str, Any]:
         return {"index": self.index, "outcome": self.outcome, "grasp_contacts": self.grasp_contacts,
-                "mode_sequence": list(self.mode_sequence),
+                "mode_sequence": list(self.mode_sequence), "judged_modes": list(self.judged_modes),
                 "grasp_offset_mm": None if self.grasp_offset_mm is None else round(self.grasp_offset_mm, 2),
                 "placement_error_mm": round(self.placement_error_mm, 3),
                 "cycle_time_s": None if self.cycle_time_s is None else round(self.cycle_time_s, 4),
@@ -96,6 +97,11 @@ class ValidationResult:
     def modes_reproduced(self) -> int:
         """Cycles whose replay went through the recorded mode sequence."""
         return sum(1 for c in self.cycles if c.mode_sequence == self.demo_modes)
+
+    @property
+    def modes_judged_alike(self) -> int:
+        """Cycles in which the mode machine, watching the replay, saw the recorded modes."""
+        return sum(1 for c in self.cycles if c.judged_modes == self.demo_modes)
 
     @property
     def successes(self) -> int:
@@ -129,6 +135,7 @@ class ValidationResult:
             "scene": self.scene,
             "mapping": self.mapping,
             "modes_reproduced": self.modes_reproduced if self.demo_modes else None,
+            "modes_judged_alike": self.modes_judged_alike if self.demo_modes else None,
             "demonstration": {"path": str(self.demo_path), "steps": self.demo_steps,
                               "waypoints": self.waypoints, "record_sim_s": self.record_sim_s,
                               "mode_sequence": list(self.demo_modes),
@@ -159,7 +166,8 @@ class ValidationResult:
         ]
         if self.demo_modes:
             lines.insert(-1, f"  grasp modes            {' → '.join(self.demo_modes)}; reproduced in "
-                             f"{self.modes_reproduced}/{j['total']} cycles")
+                             f"{self.modes_reproduced}/{j['total']} cycles, seen alike by the mode machine "
+                             f"in {self.modes_judged_alike}/{j['total']}")
         failed = [c for c in self.cycles if c.outcome != "success"]
         for c in failed[:10]:
             lines.append(f"  cycle {c.index:3d} {c.outcome:15s} error {c.placement_error_mm:.1f} mm, "
@@ -310,10 +318,16 @@ def record_cartesian_demonstration(profile: RobotProfile, scene: Scene, folder: 
 class _CycleJudge:
     """Follows one cycle through the playback events and the cube's pose."""
 
-    def __init__(self, device: Any, scene: Scene) -> None:
+    def __init__(self, device: Any, scene: Scene, judge_modes: bool = False) -> None:
+        from handteach.robot.kinematics import RobotModel
+
         self.device = device
         self.scene = scene
         self.cube = scene.get("cube")
+        # the mode machine run on the replay itself, judged from the sim (finger contacts, the
+        # cube moving with the gripper): do the replayed grasps really go as the recorded modes say?
+        self._model = RobotModel(device.profile) if judge_modes else None
+        self.mode_machine: Any = None
         target = scene.target
         assert target is not None
         self.target_xy = np.asarray(target.position_m[:2], dtype=float)
@@ -328,6 +342,16 @@ class _CycleJudge:
         self.grasp_contacts = 0
         self.grasp_offset_mm: float | None = None
         self.modes: list[str] = []
+        self._gripper_closed = False
+        if self._model is not None:
+            from handteach.teach.modes import ModeMachine
+
+            self.mode_machine = ModeMachine(self._model, self.scene, None, self.device)
+
+    def judged_modes(self) -> tuple[str, ...]:
+        if self.mode_machine is None:
+            return ()
+        return ("approach", *(t.after.value for t in self.mode_machine.transitions))
 
     def on_event(self, event: PlaybackEvent) -> None:
         if event.kind == "cycle_start":
@@ -335,6 +359,10 @@ class _CycleJudge:
             return
         if event.kind == "mode" and event.mode is not None:
             self.modes.append(event.mode)
+        if self.mode_machine is not None and event.kind in ("step", "gripper", "gripper_done", "cycle_done"):
+            if event.kind == "gripper" and event.gripper_closed is not None:
+                self._gripper_closed = event.gripper_closed
+            self.mode_machine.update(self.device.state().q_rad, self._gripper_closed, event.time_s)
         pos, _ = self.device.object_pose("cube")
         self.max_rise_m = max(self.max_rise_m, float(pos[2] - self.start_m[2]))
         if event.kind == "gripper_done" and event.gripper_closed is True and self.grasp_offset_mm is None:
@@ -367,7 +395,7 @@ class _CycleJudge:
                       if self.t_start is not None and self.t_release_end is not None else None)
         return CycleResult(index, outcome, error_m * 1000.0, cycle_time,
                            tuple(float(v) for v in self.start_m), self.max_rise_m,  # type: ignore[arg-type]
-                           self.grasp_contacts, self.grasp_offset_mm, tuple(self.modes))
+                           self.grasp_contacts, self.grasp_offset_mm, tuple(self.modes), self.judged_modes())
 
 
 def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, cycles: int,
@@ -383,7 +411,7 @@ def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, c
     arm = SimDevice(profile, scene=scene)
     arm.connect()
     try:
-        judge = _CycleJudge(arm, scene)
+        judge = _CycleJudge(arm, scene, judge_modes=bool(demo.mode_sequence()))
         player = Player(arm, options)
 
         def before_cycle(index: int) -> None:
