@@ -17,6 +17,7 @@ from handteach.hand.landmarks import HandObservation, Landmark
 from handteach.hand.pose import CameraIntrinsics, HandPose, HandPoseEstimator
 from handteach.mapping.base import ArmCommand, FloatArray
 from handteach.mapping.pinch import PinchConfig, PinchGripper
+from handteach.mapping.retarget.held_object import HeldObject
 from handteach.mapping.retarget.retargeter import RetargetConfig, Retargeter
 from handteach.mapping.workspace import Clutch, WorkspaceTransform
 from handteach.robot.grasp import GraspRecommendation, GraspRecommender
@@ -73,6 +74,15 @@ class CartesianMapping:
     def set_transform(self, transform: WorkspaceTransform) -> None:
         """A new calibration; the clutch re-anchors on the next observation."""
         self.clutch = Clutch(transform)
+
+    def set_held_object(self, held: HeldObject | None) -> None:
+        """An object in the gripper (the grasp-wrench constraint on) or None (off)."""
+        self.retargeter.set_held_object(held)
+
+    @property
+    def grasp_margin(self) -> float | None:
+        """The GWS margin of the last step; None while nothing is held."""
+        return self.retargeter.grasp_margin
 
     def reset(self, q_current_rad: FloatArray) -> None:
         self.retargeter.reset(np.asarray(q_current_rad, dtype=float))

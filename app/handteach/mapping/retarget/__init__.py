@@ -8,6 +8,9 @@ live loop as the "cartesian" mapping.
 """
 
 from handteach.mapping.retarget.collision_limit import CollisionLimit
+from handteach.mapping.retarget.grasp_limit import GraspWrenchLimit
+from handteach.mapping.retarget.grasp_wrench import Contact, GraspError, GraspWrenchSpace, required_wrench
+from handteach.mapping.retarget.held_object import HeldObject, box_inertia_kg_m2
 from handteach.mapping.retarget.joint_limits import AccelerationLimit, PositionLimit, VelocityLimit
 from handteach.mapping.retarget.orientation_task import FrameOrientationTask
 from handteach.mapping.retarget.pitch_task import ToolPitchTask
@@ -18,7 +21,8 @@ from handteach.mapping.retarget.smoothness_task import SmoothnessTask
 from handteach.mapping.retarget.solver import RetargetSolver, SingularityDamping, StepResult
 
 __all__ = [
-    "AccelerationLimit", "CollisionLimit", "FrameOrientationTask", "FramePositionTask", "PositionLimit",
+    "AccelerationLimit", "CollisionLimit", "Contact", "FrameOrientationTask", "FramePositionTask", "GraspError",
+    "GraspWrenchLimit", "GraspWrenchSpace", "HeldObject", "PositionLimit", "box_inertia_kg_m2", "required_wrench",
     "PostureTask", "RetargetConfig", "RetargetSolver", "Retargeter", "SingularityDamping", "SmoothnessTask",
     "StepResult", "ToolPitchTask", "VelocityLimit",
 ]

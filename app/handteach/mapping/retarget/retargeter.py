@@ -7,6 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from handteach.mapping.retarget.collision_limit import CollisionLimit
+from handteach.mapping.retarget.grasp_limit import GraspWrenchLimit
+from handteach.mapping.retarget.held_object import HeldObject
 from handteach.mapping.retarget.joint_limits import AccelerationLimit, PositionLimit, VelocityLimit
 from handteach.mapping.retarget.limit import Limit
 from handteach.mapping.retarget.orientation_task import FrameOrientationTask
@@ -50,6 +52,10 @@ class RetargetConfig:
     influence_m: float = 0.08           # pairs farther apart than this add no row
     collision_damping_per_s: float = 6.0
     singularity: SingularityDamping = SingularityDamping()
+    # while an object is held its required wrench keeps this fraction of the grasp wrench
+    # space in reserve: model errors (friction, mass, the acceleration one step ahead) eat into it
+    grasp_margin: float = 0.2
+    grasp_cone_edges: int = 6           # edges of each linearised friction cone
 
 
 class Retargeter:
@@ -128,6 +134,29 @@ class Retargeter:
             self.orientation_task.R_target_to_base = R.copy()
         if self.pitch_task is not None:
             self.pitch_task.target_rad = float(np.clip(pitch_of(R, self.approach_axis), -0.5 * np.pi, 0.5 * np.pi))
+
+    def set_held_object(self, held: HeldObject | None) -> None:
+        """Hold an object (the grasp-wrench constraint on) or let go (None: the constraint off).
+
+        A grasp whose contacts span no wrench set (no friction, no torsion) raises
+        :class:`~handteach.mapping.retarget.grasp_wrench.GraspError` and changes nothing.
+        """
+        if held is None:
+            self.solver.grasp = None
+            self.solver.grasp_margin = None
+            return
+        cfg = self.config
+        self.solver.grasp = GraspWrenchLimit(held, self.robot.profile.ee_frame, cfg.grasp_margin,
+                                             cfg.grasp_cone_edges)
+
+    @property
+    def held_object(self) -> HeldObject | None:
+        return None if self.solver.grasp is None else self.solver.grasp.held
+
+    @property
+    def grasp_margin(self) -> float | None:
+        """The GWS margin of the last step (1: no load, 0: about to slip); None when nothing is held."""
+        return self.solver.grasp_margin
 
     def step(self, dt_s: float | None = None) -> StepResult:
         return self.solver.step(dt_s)

@@ -2,7 +2,8 @@
 
     min_dq  1/2 dq^T H dq + c^T dq     (sum of the tasks' pieces + singularity damping)
     s.t.    lower <= dq <= upper        (position with margin + braking, velocity, acceleration)
-            G dq <= h                   (collision dampers, when a CollisionLimit is given)
+            G dq <= h                   (collision dampers, when a CollisionLimit is given;
+                                         grasp-wrench rows, while an object is held)
 
 The solver keeps the command stream's own state (q, v): every step it outputs lies within
 the joint limits, and differs from the last by at most the velocity and acceleration
@@ -20,6 +21,7 @@ import piqp
 from numpy.typing import NDArray
 
 from handteach.mapping.retarget.collision_limit import CollisionLimit
+from handteach.mapping.retarget.grasp_limit import GraspWrenchLimit
 from handteach.mapping.retarget.joint_limits import FusedJointLimits
 from handteach.mapping.retarget.limit import Limit
 from handteach.mapping.retarget.smoothness_task import SmoothnessTask
@@ -99,6 +101,9 @@ class RetargetSolver:
         self._solver.settings.eps_abs = 1e-7
         self._solver.settings.eps_rel = 1e-7
         self._set_up = False
+        self._rows = -1                        # general rows PIQP was set up with
+        self.grasp: GraspWrenchLimit | None = None   # set while an object is held
+        self.grasp_margin: float | None = None        # the GWS margin of the last step
         self._smoothness = [t for t in self.tasks if isinstance(t, SmoothnessTask)]
         self._prepare_rows()
         self._fused = FusedJointLimits.from_limits(self.limits)
@@ -210,6 +215,10 @@ class RetargetSolver:
 
     def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         s = self._solver
+        rows = 0 if G is None else G.shape[0]
+        if rows != self._rows:
+            self._set_up = False               # the QP changed size (an object taken or let go)
+            self._rows = rows
         if not self._set_up:
             if G is None:
                 s.setup(self.H, self.c, x_l=self.lower, x_u=self.upper)
@@ -233,7 +242,10 @@ class RetargetSolver:
         if not math.isfinite(dt) or dt <= 0:
             raise ValueError("dt must be a positive number of seconds")
         damping, G, h = self.build(dt)
-        dq = self._solve_qp(G, h)
+        if self.grasp is None:
+            dq = self._solve_qp(G, h)
+        else:
+            dq = self._solve_with_grasp(G, h, dt)
         solved = dq is not None
         if dq is None:
             dq = np.clip(np.zeros(self.n), self.lower, self.upper)
@@ -246,6 +258,30 @@ class RetargetSolver:
         np.maximum(q_next, self._q_lower, out=q_next)     # in place: this runs every step
         np.minimum(q_next, self._q_upper, out=q_next)
         dq = q_next - self.q_rad
+        if self.grasp is not None:
+            self.grasp_margin = self.grasp.margin_of(self.state, self.v_rad_s, dq, dt)
         self.q_rad = q_next
         self.v_rad_s = dq * (1.0 / dt)
         return StepResult(q_next.copy(), dq, solved, damping)
+
+    def _solve_with_grasp(self, G: FloatArray | None, h: FloatArray | None, dt: float) -> FloatArray | None:
+        """Solve with the grasp rows nearest to binding; if the solution breaks a facet left
+        out, solve again with the rows nearest to binding at that solution (at most twice)."""
+        grasp = self.grasp
+        assert grasp is not None
+        G_all, h_all = grasp.all_rows(self.state, self.v_rad_s, dt)
+        fallback = np.clip(self.v_rad_s * dt, self.lower, self.upper)
+        probes: list[FloatArray] = []
+        dq: FloatArray | None = None
+        for _attempt in range(3):
+            G_grasp, h_grasp = grasp.select_rows(G_all, h_all, fallback, probes)
+            G_step = G_grasp if G is None else np.vstack([G, G_grasp])
+            h_step = h_grasp if h is None else np.concatenate([h, h_grasp])
+            dq = self._solve_qp(np.asfortranarray(G_step), h_step)
+            if dq is None:
+                return None
+            violation = G_all @ dq - np.maximum(h_all, G_all @ fallback + 1e-9)
+            if violation.max() <= 1e-6:
+                break
+            probes.append(dq)
+        return dq
