@@ -71,6 +71,7 @@ class SimDevice(Device):
         self._finger_joint_ids: list[int] = []
         self.link_ids: dict[str, int] = {}
         self._segment: MotionPlan | None = None
+        self._stream_end: tuple[FloatArray, FloatArray] | None = None   # (q, v) of the last streamed sample
         self._gripper_target_value = profile.gripper.joint_value(profile.gripper.open_width_m)
         self._gripper_motor_value: float | None = None   # what the finger motors were last told
         self._error: str | None = None
@@ -224,6 +225,7 @@ class SimDevice(Device):
         for joint_id in self._finger_joint_ids:
             c.resetJointState(self.robot_id, joint_id, self._gripper_target_value, 0.0)
         self._segment = MotionPlan.hold(self._sim_time_s, np.asarray(q, dtype=float))
+        self._stream_end = None
         self._integral_error = np.zeros(len(self._arm_joint_ids))
         self._saturated = False
 
@@ -389,6 +391,7 @@ class SimDevice(Device):
             assert self._segment is not None
             t = self._sim_time_s
             p0, v0, a0 = self._segment.sample(t)
+            self._stream_end = None
             self._segment = plan_within_limits(t, p0, v0, a0, target, moving_time_s,
                                                self.profile.velocity_rad_s, self.profile.acceleration_rad_s2,
                                                self.profile.lower_rad, self.profile.upper_rad)
@@ -398,6 +401,46 @@ class SimDevice(Device):
         if blocking and not self.wait_for_motion(duration + 1.0):
             notes.append("did not settle at the target (blocked, or the simulation stopped)")
         return CommandReport(requested, target, duration, clipped, notes=tuple(notes))
+
+    def stream_to(self, q_rad: FloatArray, v_rad_s: FloatArray, period_s: float) -> CommandReport:
+        """One sample of a streamed joint trajectory: q reached with velocity v one period from now.
+
+        Like franka_ros's position streaming with velocities: a controller running at a fixed
+        rate (the retargeting QP) sends each step's position and velocity, ``q = q_prev + v T``.
+        The reference moves with constant acceleration ``(v - v_prev) / T`` over each period,
+        the controller's own, running half a period behind the samples (through ``q - v T / 2``,
+        which keeps position and velocity consistent); a quintic through ``q`` itself would
+        put acceleration spikes of about three times that inside every period. The position
+        is checked like ``move_to``'s, the velocity clipped to the profile. Stream a last
+        sample with v = 0 to come to rest.
+        """
+        requested = np.asarray(q_rad, dtype=float).reshape(-1)
+        target, clipped, refused = check_target(self.profile, requested)
+        if target is None:
+            return CommandReport(requested, None, period_s, refused_reason=refused)
+        v = np.asarray(v_rad_s, dtype=float).reshape(-1)
+        if v.shape != target.shape or not np.isfinite(v).all():
+            return CommandReport(requested, None, period_s, refused_reason="velocity must be finite, one per joint")
+        if not np.isfinite(period_s) or period_s <= 0:
+            return CommandReport(requested, None, period_s, refused_reason="period must be > 0")
+        v = np.clip(v, -self.profile.velocity_rad_s, self.profile.velocity_rad_s)
+        with self._lock:
+            if self._client is None:
+                raise DeviceError("the simulated arm is not connected")
+            if self._error is not None:
+                raise DeviceError(self._error)
+            assert self._segment is not None
+            t = self._sim_time_s
+            if self._stream_end is not None and t >= self._segment.end_time_s - 1e-9:
+                # the last sample was reached on time: continue from it in motion
+                p0, v0 = self._stream_end
+            else:
+                p0, v0, _ = self._segment.sample(t)
+            p1 = np.clip(target - 0.5 * period_s * v, self.profile.lower_rad, self.profile.upper_rad)
+            a = (v - v0) / period_s
+            self._segment = MotionPlan((QuinticSegment.plan(t, p0, v0, a, p1, period_s, v1=v, a1=a),))
+            self._stream_end = (p1, v.copy())
+        return CommandReport(requested, target, period_s, clipped)
 
     def wait_for_motion(self, timeout_s: float = 10.0) -> bool:
         """Block until the current move has ended and the joints have settled."""
@@ -452,6 +495,7 @@ class SimDevice(Device):
             T = self.config.stop_time_s
             rest = np.clip(q + 0.5 * dq * T, self.profile.lower_rad, self.profile.upper_rad)
             self._segment = MotionPlan((QuinticSegment.plan(self._sim_time_s, q, dq, np.zeros_like(q), rest, T),))
+            self._stream_end = None
             self._integral_error[:] = 0.0
 
     # -- scene access (validation, tests, the 3D view) ------------------------------------

@@ -109,13 +109,18 @@ class QuinticSegment:
         a0: FloatArray,
         p1: FloatArray,
         duration_s: float,
+        v1: FloatArray | None = None,
+        a1: FloatArray | None = None,
     ) -> QuinticSegment:
         T = max(float(duration_s), 1e-6)
         p0, v0, a0, p1 = (np.asarray(x, dtype=float) for x in (p0, v0, a0, p1))
-        # end conditions p(T) = p1, v(T) = 0, a(T) = 0
-        c3 = (20 * (p1 - p0) - (12 * v0) * T - 3 * a0 * T**2) / (2 * T**3)
-        c4 = (30 * (p0 - p1) + (16 * v0) * T + 3 * a0 * T**2) / (2 * T**4)
-        c5 = (12 * (p1 - p0) - 6 * v0 * T - a0 * T**2) / (2 * T**5)
+        # end conditions p(T) = p1, v(T) = v1, a(T) = a1 (default: at rest)
+        v1 = np.zeros_like(p1) if v1 is None else np.asarray(v1, dtype=float)
+        a1 = np.zeros_like(p1) if a1 is None else np.asarray(a1, dtype=float)
+        d = p1 - p0
+        c3 = (20 * d - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T**2) / (2 * T**3)
+        c4 = (-30 * d + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T**2) / (2 * T**4)
+        c5 = (12 * d - 6 * (v1 + v0) * T - (a0 - a1) * T**2) / (2 * T**5)
         coefficients = np.stack([p0, v0, 0.5 * a0, c3, c4, c5])
         return cls(start_time_s, T, coefficients, p1.copy())
 

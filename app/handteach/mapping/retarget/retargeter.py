@@ -101,6 +101,7 @@ class Retargeter:
                     self.collision.set_clearance(self.collision.gripper_links, obj.name, cfg.gripper_clearance_m)
         self.solver = RetargetSolver(robot, tasks, limits, self.collision, primary, cfg.singularity, cfg.dt_s,
                                      cfg.task_rate_per_s)
+        self._grasp_limits: dict[int, GraspWrenchLimit] = {}
         self.reset(profile.sleep_rad)
 
     @property
@@ -146,8 +147,12 @@ class Retargeter:
             self.solver.grasp_margin = None
             return
         cfg = self.config
-        self.solver.grasp = GraspWrenchLimit(held, self.robot.profile.ee_frame, cfg.grasp_margin,
-                                             cfg.grasp_cone_edges)
+        cached = self._grasp_limits.get(id(held))
+        if cached is None or cached.held is not held:
+            cached = GraspWrenchLimit(held, self.robot.profile.ee_frame, cfg.grasp_margin, cfg.grasp_cone_edges)
+            # the hull takes a moment: an object picked up again reuses it
+            self._grasp_limits = {**dict(list(self._grasp_limits.items())[-7:]), id(held): cached}
+        self.solver.grasp = cached
 
     @property
     def held_object(self) -> HeldObject | None:
