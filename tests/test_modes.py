@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 
 from handteach.devices.sim import SimDevice
+from handteach.mapping.retarget.held_object import HeldObject
 from handteach.mapping.retarget.retargeter import RetargetConfig, Retargeter
 from handteach.robot.kinematics import RobotModel
 from handteach.robot.pick_place import pick_and_place_targets, solve_wrist_fixed
 from handteach.robot.profile import load_profile
 from handteach.robot.scene import Scene, load_scene
-from handteach.teach.modes import HeldObjectSpec, Mode, ModeMachine
+from handteach.teach.modes import Mode, ModeMachine
 
 
 @pytest.fixture(scope="module")
@@ -64,15 +65,14 @@ class _Arm:
 @pytest.fixture()
 def arm(px100, seed_b):
     model = RobotModel(px100)
-    held: list[HeldObjectSpec | None] = []
+    held: list[HeldObject | None] = []
 
     class _Retargeter(Retargeter):
-        """The real QP with the held-object hook the grasp constraint adds."""
+        """The real QP, remembering what the mode machine gave its grasp constraint."""
 
-        grasp_margin = 0.25
-
-        def set_held_object(self, held_object: HeldObjectSpec | None) -> None:
+        def set_held_object(self, held_object: HeldObject | None) -> None:
             held.append(held_object)
+            super().set_held_object(held_object)
 
     retargeter = _Retargeter(model, seed_b, RetargetConfig(gripper_clearance_m=0.005))
     a = _Arm(px100, seed_b, lambda device: ModeMachine(model, seed_b, retargeter, device))
@@ -101,8 +101,23 @@ def test_pick_and_place_goes_through_every_mode(arm, px100, seed_b) -> None:
     arm.set_pinch(True)
     snap = arm.machine.snapshot()
     assert snap.mode is Mode.TRANSPORT, snap.reason
-    assert snap.held_object == "cube" and snap.grasp_margin == pytest.approx(0.25)
-    assert isinstance(arm.held[-1], HeldObjectSpec) and arm.held[-1].name == "cube"
+    assert snap.held_object == "cube"
+    held = arm.held[-1]
+    assert isinstance(held, HeldObject) and held.name == "cube"
+    cube = seed_b.get("cube")
+    assert held.mass_kg == cube.mass_kg and held.mu == cube.friction
+    # the pads 4 cm apart across the cube, the COM where the sim holds it (EE frame)
+    pads = np.array([c.position_m for c in held.contacts])
+    assert abs(abs(pads[0, 1] - pads[1, 1]) - 0.04) < 2e-3
+    T_ee = arm.machine.robot.frame_pose(arm.device.state().q_rad)
+    com_sim = np.linalg.inv(T_ee) @ np.append(arm.device.object_pose("cube")[0], 1.0)
+    assert np.allclose(held.com_m, com_sim[:3], atol=2e-3)
+    # the constraint is active: a QP step gives a margin, and the mode machine reports it
+    arm.retargeter.reset(arm.q)
+    arm.retargeter.step()
+    margin = arm.retargeter.grasp_margin
+    assert margin is not None and 0.0 < margin <= 1.0
+    assert arm.machine.update(arm.q, True, arm.device.sim_time_s).grasp_margin == pytest.approx(margin)
     # carried: no arm link keeps its clearance from the cube any more
     assert _cube_pairs_active(arm.retargeter) == set()
     arm.move(p["lift"], 1.0)

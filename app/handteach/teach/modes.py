@@ -31,8 +31,10 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from handteach.mapping.retarget.held_object import HeldObject, box_inertia_kg_m2
 from handteach.robot.grasp import GraspRecommendation, grasp_feasibility
 from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import GripperProfile
 from handteach.robot.scene import Scene, SceneObject
 
 FloatArray = NDArray[np.float64]
@@ -68,15 +70,20 @@ class ModeConfig:
     lost_contact_updates: int = 5     # no finger on the object for this many updates: dropped
 
 
-@dataclass(frozen=True)
-class HeldObjectSpec:
-    """The carried object as the retargeter's grasp constraint needs it (EE frame)."""
-
-    name: str
-    mass_kg: float
-    size_m: tuple[float, float, float]
-    T_object_in_ee: FloatArray        # fixed at the grasp
-    friction: float
+def held_object_for(obj: SceneObject, T_object_in_ee: FloatArray, gripper: GripperProfile) -> HeldObject | None:
+    """The carried box as the retargeter's grasp-wrench constraint needs it, in the EE frame:
+    its mass, inertia and COM from the grasp fixed in its coordinates, the two pads on the faces
+    across the closing axis (y), the scene's friction, the gripper's force. None for an object
+    without mass (fixed to the table: nothing to carry)."""
+    if not obj.mass_kg > 0.0:
+        return None
+    R = T_object_in_ee[:3, :3]
+    inertia_ee = R @ box_inertia_kg_m2(obj.mass_kg, np.asarray(obj.size_m)) @ R.T
+    width_m = float(np.abs(R.T[:, 1]) @ np.asarray(obj.size_m))   # the box's extent along the EE's y
+    com = np.asarray(T_object_in_ee[:3, 3], dtype=float)
+    # the pads touch where the tool centre is, across the object's centre along y
+    return HeldObject.between_fingers(obj.mass_kg, inertia_ee, com, width_m, obj.friction, gripper.force_n,
+                                      centre_m=np.array([0.0, com[1], 0.0]), name=obj.name)
 
 
 @dataclass(frozen=True)
@@ -339,8 +346,7 @@ class ModeMachine:
                     collision.set_pair_enabled(pair.first.rsplit("_", 1)[0], name, False)
         setter = getattr(self.retargeter, "set_held_object", None)
         if setter is not None and self._T_object_in_ee is not None:
-            obj = self._objects[name]
-            setter(HeldObjectSpec(name, obj.mass_kg, obj.size_m, self._T_object_in_ee.copy(), obj.friction))
+            setter(held_object_for(self._objects[name], self._T_object_in_ee, self.robot.profile.gripper))
 
     def _let_go(self, name: str, pose: FloatArray) -> None:
         """The object is an obstacle again at its new pose (the gripper may still reach around it)."""
