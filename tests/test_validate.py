@@ -63,6 +63,11 @@ def test_validate_panda_through_cartesian_retargeting_and_modes(capsys: pytest.C
     assert all(c["mode_sequence"] == expected for c in result["cycles"])
     demo = read_demonstration(tmp_path / "validation-pick-and-place.mcap")
     assert demo.info.robot == "panda" and demo.info.mapping["name"] == "cartesian"
+    # during transport the grasp-wrench constraint was active: each step carries its margin
+    transport = [step for step in demo.steps if step.mode == "transport"]
+    margins = [step.grasp_margin for step in transport if step.grasp_margin is not None]
+    assert transport and len(margins) >= len(transport) - 1
+    assert all(0.0 < m <= 1.0 for m in margins)
     # the modes go with the gripper: closed from the grasp to the release
     for step in demo.steps:
         assert step.mode is not None
