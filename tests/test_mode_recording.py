@@ -99,3 +99,22 @@ def test_a_recording_made_through_the_modes_replays_with_the_same_mode_sequence(
     assert [e.mode for e in events if e.kind == "mode"] == back.mode_sequence() == result.mode_sequences[0]
     assert max(lifted_in_transport) > 0.04, "the replayed transport carries the cube"
     assert Mode.TRANSPORT.value in result.mode_sequences[0]
+
+
+def test_play_command_reports_the_mode_sequence(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    from handteach.cli import main
+
+    profile = load_profile("px100")
+    q = [np.asarray(t.q_rad, dtype=float) for t in pick_and_place_targets(profile, load_scene("seed_b"))]
+    modes = ["approach", "approach", "grasp", "transport", "transport", "release", "approach"]
+    closed = [False, False, True, True, True, False, False]
+    poses = [q[0], q[1], q[1], q[3], q[4], q[4], q[7]]
+    demo = Demonstration(DemoInfo("px100", profile.arm_joints, "test", "2026-12-16T00:00:00Z"),
+                         [DemoStep(0.5 * i, p, c, m) for i, (p, c, m) in enumerate(zip(poses, closed, modes,
+                                                                                        strict=True))])
+    path = write_demonstration(tmp_path / "m.mcap", demo)
+    assert main(["play", str(path), "--device", "sim", "--loop", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    expected = ["approach", "grasp", "transport", "release", "approach"]
+    assert out["mode_sequence"] == expected
+    assert out["mode_sequences_played"] == [expected, expected]

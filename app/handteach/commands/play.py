@@ -76,6 +76,9 @@ def run(args: argparse.Namespace) -> int:
         "wall_s": time.perf_counter() - wall_start,
         "final_q_rad": [float(v) for v in final_q],
         "recovered": demo.recovered,
+        # grasp modes: as recorded, and as each played cycle went through them
+        "mode_sequence": demo.mode_sequence(),
+        "mode_sequences_played": result.mode_sequences,
     }
     if args.json:
         print(json.dumps(out, indent=2))
@@ -85,4 +88,7 @@ def run(args: argparse.Namespace) -> int:
               f"on {args.device} ({status})")
         print(f"worst pose error at a step's end {result.max_step_error_rad:.4f} rad; "
               f"{elapsed_device_s:.1f} s arm time in {out['wall_s']:.1f} s")
+        if out["mode_sequence"]:
+            alike = sum(1 for played in result.mode_sequences if played == out["mode_sequence"])
+            print(f"grasp modes {' → '.join(out['mode_sequence'])}: played through in {alike} cycle(s)")
     return 0 if result.ok else 1
