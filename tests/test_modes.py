@@ -260,3 +260,18 @@ def test_fuzzed_steps_only_take_allowed_transitions(px100, seed_b, seed: int) ->
     assert all((tr.before, tr.after) in ALLOWED for tr in machine.transitions)
     with pytest.raises(ValueError, match="4 finite values"):
         machine.update(np.array([0.0, np.nan, 0.0, 0.0]), False, 99.0)
+
+
+def test_reset_lets_go_of_a_held_object(px100, seed_b) -> None:
+    model = RobotModel(px100)
+    retargeter = Retargeter(model, seed_b, RetargetConfig(gripper_clearance_m=0.005))
+    machine = ModeMachine(model, seed_b, retargeter)
+    q_grasp = np.asarray(pick_and_place_targets(px100, seed_b)[1].q_rad, dtype=float)
+    machine.update(q_grasp, False, 0.0)
+    machine.update(q_grasp, True, 0.1)
+    assert machine.update(q_grasp, True, 1.0).mode is Mode.TRANSPORT
+    assert not _cube_pairs_active(retargeter)
+    machine.reset(2.0)
+    snap = machine.snapshot()
+    assert snap.mode is Mode.APPROACH and snap.held_object is None
+    assert _cube_pairs_active(retargeter) and retargeter.held_object is None
