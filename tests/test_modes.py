@@ -275,3 +275,17 @@ def test_reset_lets_go_of_a_held_object(px100, seed_b) -> None:
     snap = machine.snapshot()
     assert snap.mode is Mode.APPROACH and snap.held_object is None
     assert _cube_pairs_active(retargeter) and retargeter.held_object is None
+
+
+def test_modes_bench_section_grasps_and_reports(capsys: pytest.CaptureFixture[str]) -> None:
+    """``handteach bench --only modes``: every case really enters TRANSPORT (it raises otherwise)
+    and prints its table."""
+    from handteach.cli import main
+
+    assert main(["bench", "--only", "modes", "--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "grasp mode machine" in out
+    rows = [line.split() for line in out.splitlines() if line.strip().startswith(("px100", "panda"))]
+    assert [(r[0], r[2]) for r in rows] == [("px100", "none"), ("px100", "sim"), ("panda", "none"),
+                                           ("panda", "sim")]
+    assert all(float(v) > 0 for r in rows for v in r[3:])
