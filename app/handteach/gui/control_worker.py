@@ -35,6 +35,7 @@ class ControlStatus:
     grasp_margin: float | None = None  # the GWS margin during transport, where the retargeter has one
     grasp_object: str | None = None    # the object the operator goes for, or holds
     grasp_reason: str = ""             # why the mode last changed (a failed grasp says why)
+    grasp_feasible: bool = False       # F(q): the open fingers are around that object now
 
 
 class ControlWorker(QtCore.QObject):
@@ -481,7 +482,8 @@ class ControlWorker(QtCore.QObject):
         return ControlStatus(self._hand_found, self._control_active, self.mapping_name, ghost, q, grasp,
                              self._latency_ms, self._paused, self._suspended,
                              None if mode is None else mode.mode.value, None if mode is None else mode.grasp_margin,
-                             None if mode is None else mode.target_object, "" if mode is None else mode.reason)
+                             None if mode is None else mode.target_object, "" if mode is None else mode.reason,
+                             mode is not None and mode.feasible)
 
     def _live_step(self, observation: HandObservation | None) -> dict[str, FloatArray] | None:
         """Map the hand onto the arm and send the command; the ghost of what was commanded."""

@@ -406,7 +406,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.mode_indicator.set_state(IndicatorState(
             self._teach_state, control.control_active, control.mapping, tracking_ok, self._device_status,
             control.paused, control.suspended, grasp_mode, None if playing else control.grasp_margin,
-            None if playing else control.grasp_object))
+            None if playing else control.grasp_object, not playing and control.grasp_feasible))
 
     # -- calibration -----------------------------------------------------------------------
     def _calibration_text(self) -> str:

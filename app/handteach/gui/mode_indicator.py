@@ -30,6 +30,7 @@ class IndicatorState:
     grasp_mode: str | None = None    # approach | grasp | transport | release; None: no grasp modes
     grasp_margin: float | None = None  # during transport: how far the required wrench is inside the GWS
     grasp_object: str | None = None  # what the operator goes for, or holds
+    grasp_feasible: bool = False     # F(q): the open fingers are around it (a pinch now grasps)
 
 
 class _Tile(QtWidgets.QLabel):
@@ -96,8 +97,11 @@ class ModeIndicator(QtWidgets.QWidget):
         else:
             if mode == "transport" and state.grasp_margin is not None:
                 hint = f"margin {state.grasp_margin:.2f}"
+            elif mode == "approach" and state.grasp_object and state.grasp_feasible:
+                hint = f"around {state.grasp_object}: pinch"
             else:
-                hint = state.grasp_object or ""
+                hint = f"→ {state.grasp_object}" if mode == "approach" and state.grasp_object else \
+                    state.grasp_object or ""
             self.grasp.show_value(mode.upper(), GRASP_COLORS.get(mode, GREY), hint)
         self.tracking.show_value("OK" if state.tracking_ok else "LOST", GREEN if state.tracking_ok else AMBER)
         self.device.show_value(state.device.upper(), DEVICE_COLORS.get(state.device, GREY))
