@@ -289,3 +289,13 @@ def test_modes_bench_section_grasps_and_reports(capsys: pytest.CaptureFixture[st
     assert [(r[0], r[2]) for r in rows] == [("px100", "none"), ("px100", "sim"), ("panda", "none"),
                                            ("panda", "sim")]
     assert all(float(v) > 0 for r in rows for v in r[3:])
+
+
+def test_pinch_opened_while_closing_is_a_failed_grasp(px100, seed_b) -> None:
+    model = RobotModel(px100)
+    machine = ModeMachine(model, seed_b)
+    q_grasp = np.asarray(pick_and_place_targets(px100, seed_b)[1].q_rad, dtype=float)
+    machine.update(q_grasp, False, 0.0)
+    assert machine.update(q_grasp, True, 0.1).mode is Mode.GRASP
+    snap = machine.update(q_grasp, False, 0.2)
+    assert snap.mode is Mode.APPROACH and snap.reason == "pinch opened before the gripper closed on cube"
