@@ -75,6 +75,9 @@ class GraspBenchConfig:
     drop_slip_m: float = 0.02             # slip beyond this counts as dropped
     drop_contact_s: float = 0.1           # no finger contact this long counts as dropped
     settle_s: float = 0.5                 # after closing, before the carry begins
+    # the first trial's aggressiveness (the last one's is 1): below about this every object
+    # holds without help, and those trials would show nothing
+    gentlest: float = 0.25
 
     def __post_init__(self) -> None:
         if self.trials < 1:
@@ -394,7 +397,7 @@ def run_grasp_bench(config: GraspBenchConfig | None = None,
         for i in range(config.trials):
             which = i % len(plants)
             level = i // len(plants)
-            aggressiveness = level / max(per_object - 1, 1)
+            aggressiveness = config.gentlest + (1.0 - config.gentlest) * level / max(per_object - 1, 1)
             for constrained in (False, True):
                 # the same reference both ways
                 reference, duration = make_reference(aggressiveness, np.random.default_rng([config.seed, i]))

@@ -11,15 +11,17 @@ affine in the acceleration once the velocity terms (centripetal, gyroscopic) are
 with ``M = [[m I, -m [p]x], [0, I_world]]`` mapping [a_E; alpha] to the wrench about the COM
 and ``R6 = diag(R, R)`` the EE rotation. Each GWS facet a^T w <= (1 - margin) b gives one row.
 
-Only the ``max_rows`` facets nearest to binding (at the constant-velocity step) enter the QP,
-so its size stays fixed. When even that step lies outside (the load already exceeds the grasp,
-e.g. after a wrist turn), a row is relaxed to "no worse than now": the QP stays feasible and
-the arm brakes as hard as its limits allow instead of failing.
+Only the ``max_rows`` facets nearest to binding (at the coasting step, then at the QP's own
+solution) enter the QP, so its size stays fixed. The solver adds one slack variable s >= 0 to
+every grasp row, ``G dq <= h + s``, priced far above any tracking error: when no step within
+the joint limits keeps the margin (the load already past it, the arm at its speed limit),
+the QP takes the step that comes closest instead of failing.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from handteach.mapping.retarget.grasp_wrench import GRAVITY_M_S2, FloatArray, GraspWrenchSpace, skew
 from handteach.mapping.retarget.held_object import HeldObject
@@ -80,22 +82,16 @@ class GraspWrenchLimit:
         h_all = (1.0 - self.margin) - self._scaled_A @ k0
         return G_all, h_all
 
-    def select_rows(self, G_all: FloatArray, h_all: FloatArray, dq_fallback_rad: FloatArray,
-                    probes: list[FloatArray]) -> tuple[FloatArray, FloatArray]:
-        """The ``max_rows`` facets nearest to binding at the fallback step and the probes.
-
-        ``dq_fallback_rad`` is a step the joint limits allow; each row is relaxed so that it
-        stays feasible.
-        """
-        at_fallback = G_all @ dq_fallback_rad
-        slack = h_all - at_fallback
+    def select_rows(self, G_all: FloatArray, h_all: FloatArray, probes: list[FloatArray]) -> NDArray[np.int_]:
+        """Indices of the ``max_rows`` facets nearest to binding at any of the probe steps."""
+        slack = np.full(h_all.shape, np.inf)
         for dq in probes:
             np.minimum(slack, h_all - G_all @ dq, out=slack)
-        rows = np.argsort(slack)[: self.max_rows]
-        return G_all[rows], np.maximum(h_all[rows], at_fallback[rows] + 1e-9)
+        return np.argsort(slack)[: self.max_rows]
 
-    def compute_qp_inequalities(self, state: KinematicState, v_prev_rad_s: FloatArray, dt_s: float,
-                                dq_fallback_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(G, h) of the ``max_rows`` facets nearest to binding at the fallback step."""
+    def compute_qp_inequalities(self, state: KinematicState, v_prev_rad_s: FloatArray,
+                                dt_s: float) -> tuple[FloatArray, FloatArray]:
+        """(G, h) of the ``max_rows`` facets nearest to binding when the arm coasts (dq = v dt)."""
         G_all, h_all = self.all_rows(state, v_prev_rad_s, dt_s)
-        return self.select_rows(G_all, h_all, dq_fallback_rad, [])
+        rows = self.select_rows(G_all, h_all, [v_prev_rad_s * dt_s])
+        return G_all[rows], h_all[rows]

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, QhullError
 
 FloatArray = NDArray[np.float64]
 
@@ -118,12 +118,8 @@ class GraspWrenchSpace:
             # Minkowski sum of the vertex sets; the hull keeps only its extreme points
             points = (points[:, None, :] + gens[None, :, :]).reshape(-1, 6)
             if points.shape[0] > 64:
-                points = points[ConvexHull(_scaled(points, length_m), qhull_options="Qx").vertices]
-        scaled = _scaled(points, length_m)
-        try:
-            hull = ConvexHull(scaled, qhull_options="Qx")
-        except Exception as error:  # qhull: the set is flat (e.g. mu = 0, no torsion)
-            raise GraspError(f"the contacts span no 6-D wrench set ({error.__class__.__name__})") from error
+                points = points[_hull(_scaled(points, length_m)).vertices]
+        hull = _hull(_scaled(points, length_m))
         normals, offsets = hull.equations[:, :6], -hull.equations[:, 6]
         # qhull triangulates: coplanar simplices repeat one facet
         key = np.round(np.hstack([normals, offsets[:, None]]), 9)
@@ -144,6 +140,13 @@ class GraspWrenchSpace:
 
 class GraspError(ValueError):
     """A held object whose contacts cannot form a grasp (named in the message)."""
+
+
+def _hull(points: FloatArray) -> ConvexHull:
+    try:
+        return ConvexHull(points, qhull_options="Qx")
+    except QhullError as error:  # the set is flat: no friction and no torsion, say
+        raise GraspError("the contacts span no 6-D wrench set (no friction or no torsion?)") from error
 
 
 def _scaled(points: FloatArray, length_m: float) -> FloatArray:

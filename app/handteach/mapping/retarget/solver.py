@@ -31,6 +31,10 @@ from handteach.robot.kinematics import RobotModel
 
 FloatArray = NDArray[np.float64]
 
+# cost of the grasp rows' slack (linear and quadratic): a margin fraction of 0.01 weighs
+# more than any tracking error the QP could gain by giving it up
+SLACK_PRICE = 1e3
+
 
 @dataclass(frozen=True)
 class SingularityDamping:
@@ -104,6 +108,13 @@ class RetargetSolver:
         self._rows = -1                        # general rows PIQP was set up with
         self.grasp: GraspWrenchLimit | None = None   # set while an object is held
         self.grasp_margin: float | None = None        # the GWS margin of the last step
+        # the QP with a slack on the grasp rows: its own PIQP problem, one variable larger
+        self._slack_solver = piqp.DenseSolver()
+        self._slack_set_up = False
+        self._slack_rows = -1
+        self._H_slack: FloatArray | None = None
+        self._G_slack = np.zeros((0, 0))
+        self._c_slack = np.zeros(0)
         self._smoothness = [t for t in self.tasks if isinstance(t, SmoothnessTask)]
         self._prepare_rows()
         self._fused = FusedJointLimits.from_limits(self.limits)
@@ -265,23 +276,53 @@ class RetargetSolver:
         return StepResult(q_next.copy(), dq, solved, damping)
 
     def _solve_with_grasp(self, G: FloatArray | None, h: FloatArray | None, dt: float) -> FloatArray | None:
-        """Solve with the grasp rows nearest to binding; if the solution breaks a facet left
-        out, solve again with the rows nearest to binding at that solution (at most twice)."""
+        """Solve with the grasp rows nearest to binding and one slack on them; if the solution
+        breaks a facet left out, solve again with the rows nearest to binding there (3 tries)."""
         grasp = self.grasp
         assert grasp is not None
+        n = self.n
         G_all, h_all = grasp.all_rows(self.state, self.v_rad_s, dt)
-        fallback = np.clip(self.v_rad_s * dt, self.lower, self.upper)
-        probes: list[FloatArray] = []
+        probes: list[FloatArray] = [self.v_rad_s * dt]
+        collision_rows = 0 if G is None else G.shape[0]
+        rows_total = collision_rows + grasp.max_rows
+        H = self._H_slack
+        if H is None or self._slack_rows != rows_total:
+            self._slack_solver = piqp.DenseSolver()
+            self._slack_solver.settings.verbose = False
+            self._slack_solver.settings.compute_timings = False
+            self._slack_set_up = False
+            self._slack_rows = rows_total
+            H = self._H_slack = np.zeros((n + 1, n + 1))
+            self._G_slack = np.zeros((rows_total, n + 1), order="F")
+            self._G_slack[collision_rows:, n] = -1.0
+            self._c_slack = np.zeros(n + 1)
+            self._c_slack[n] = SLACK_PRICE
+            H[n, n] = SLACK_PRICE
+        H[:n, :n] = self.H
+        self._c_slack[:n] = self.c
+        G_aug, c_aug = self._G_slack, self._c_slack
+        x_l = np.append(self.lower, 0.0)
+        x_u = np.append(self.upper, np.inf)
+        if G is not None:
+            G_aug[:collision_rows, :n] = G
         dq: FloatArray | None = None
+        solver = self._slack_solver
         for _attempt in range(3):
-            G_grasp, h_grasp = grasp.select_rows(G_all, h_all, fallback, probes)
-            G_step = G_grasp if G is None else np.vstack([G, G_grasp])
-            h_step = h_grasp if h is None else np.concatenate([h, h_grasp])
-            dq = self._solve_qp(np.asfortranarray(G_step), h_step)
-            if dq is None:
+            rows = grasp.select_rows(G_all, h_all, probes)
+            G_aug[collision_rows:, :n] = G_all[rows]
+            h_aug = h_all[rows] if h is None else np.concatenate([h, h_all[rows]])
+            if not self._slack_set_up:
+                solver.setup(H, c_aug, G=G_aug, h_u=h_aug, x_l=x_l, x_u=x_u)
+                self._slack_set_up = True
+            else:
+                solver.update(P=H, c=c_aug, G=G_aug, h_u=h_aug, x_l=x_l, x_u=x_u)
+            if solver.solve() != piqp.PIQP_SOLVED:
                 return None
-            violation = G_all @ dq - np.maximum(h_all, G_all @ fallback + 1e-9)
-            if violation.max() <= 1e-6:
+            x = np.array(solver.result.x)
+            if not np.isfinite(x).all():
+                return None
+            dq, slack = x[:n], max(float(x[n]), 0.0)
+            if float(np.max(G_all @ dq - h_all)) <= slack + 1e-6:
                 break
             probes.append(dq)
         return dq
