@@ -265,11 +265,11 @@ class GraspPlant:
         T = np.eye(4)
         T[:3, :3] = Rotation.from_quat(quat).as_matrix()
         T[:3, 3] = pos
-        return np.linalg.solve(self.ee_pose(), T)
+        return np.asarray(np.linalg.solve(self.ee_pose(), T), dtype=float)
 
     def corners_in_ee(self) -> FloatArray:
         T = self.object_in_ee()
-        return np.asarray(self.corners_obj_m @ T[:3, :3].T + T[:3, 3])
+        return np.asarray(self.corners_obj_m @ T[:3, :3].T + T[:3, 3], dtype=float)
 
     def grasp(self, q_rad: FloatArray, settle_s: float) -> None:
         """The arm at q, the object between the open fingers (no gravity), close, let it hang."""

@@ -41,7 +41,9 @@ class RetargetConfig:
     lm_damping: float = 0.05
     # [1/s] fraction of the pose error removed per second; below a_max / v_max (about 3.2 for
     # both arms) the arm brakes into a target within its acceleration limits instead of ringing
-    task_rate_per_s: float = 3.0
+    # None: remove the whole error each period, as fast as the limits allow (the grasp bench's
+    # operator, who means every jerk)
+    task_rate_per_s: float | None = 3.0
     margin_rad: float = 0.02            # kept from every joint limit
     dt_s: float = 1.0 / 30.0            # control period: one camera frame
     collision: bool = True
