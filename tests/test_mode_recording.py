@@ -118,3 +118,35 @@ def test_play_command_reports_the_mode_sequence(tmp_path, capsys: pytest.Capture
     expected = ["approach", "grasp", "transport", "release", "approach"]
     assert out["mode_sequence"] == expected
     assert out["mode_sequences_played"] == [expected, expected]
+
+
+def test_the_teach_machine_shows_the_replayed_mode(tmp_path) -> None:
+    """What the GUI's GRASP tile shows while a recording plays: the recorded mode, in order."""
+    from handteach.teach.machine import TeachMachine, TeachState
+
+    profile = load_profile("px100")
+    q = [np.asarray(t.q_rad, dtype=float) for t in pick_and_place_targets(profile, load_scene("seed_b"))]
+    modes = ["approach", "grasp", "transport", "release", "approach"]
+    poses = [q[1], q[1], q[3], q[4], q[7]]
+    closed = [False, True, True, False, False]
+    demo = Demonstration(DemoInfo("px100", profile.arm_joints, "test", "2026-12-16T00:00:00Z"),
+                         [DemoStep(0.5 * i, p, c, m) for i, (p, c, m) in enumerate(zip(poses, closed, modes,
+                                                                                        strict=True))])
+    arm = SimDevice(profile, scene=load_scene("seed_b"))
+    arm.connect()
+    try:
+        machine = TeachMachine(lambda: _info(), None, Player(arm, PlaybackOptions(step_time_s=0.3)),
+                               spawn=lambda fn: fn())    # play inline, on the sim's fast clock
+        seen: list[str] = []
+
+        def listener(snap) -> None:  # type: ignore[no-untyped-def]
+            if snap.grasp_mode is not None and (not seen or seen[-1] != snap.grasp_mode):
+                seen.append(snap.grasp_mode)
+
+        machine.add_listener(listener)
+        machine.select(demo, "modes")
+        machine.press("P")
+        assert machine.state is TeachState.IDLE and machine.snapshot().grasp_mode is None
+    finally:
+        arm.disconnect()
+    assert seen == modes
