@@ -16,6 +16,7 @@ SECTIONS: dict[str, str] = {
     "retarget": "handteach.bench.retarget",
     "export": "handteach.bench.export",
     "vr": "handteach.bench.vr",
+    "modes": "handteach.bench.modes",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 

@@ -21,6 +21,10 @@ from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
 FloatArray = NDArray[np.float64]
 
 
+# the grasp modes a step may carry (teach.modes.Mode values; kept here so reading needs no machine)
+STEP_MODES = ("approach", "grasp", "transport", "release")
+
+
 class DemonstrationError(ValueError):
     """A demonstration's content is inconsistent (wrong joint count, NaN, time going back)."""
 
@@ -57,16 +61,25 @@ class DemoStep:
     measured_q_rad: FloatArray | None = None     # the arm's joint positions when the command left
     gripper_width_m: float | None = None         # measured finger opening
     objects: dict[str, ObjectPose] = field(default_factory=dict)   # movable objects' poses
+    # the grasp mode (approach | grasp | transport | release) when recorded through the mode
+    # machine; None in recordings without it (older files, the joint mapping without a scene)
+    mode: str | None = None
+    grasp_margin: float | None = None   # the GWS margin during transport, where known
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
                                "gripper_closed": bool(self.gripper_closed)}
+        # written only when present: a step without them is byte-for-byte the old format
         if self.measured_q_rad is not None:
             out["measured_q_rad"] = [float(v) for v in self.measured_q_rad]
         if self.gripper_width_m is not None:
             out["gripper_width_m"] = float(self.gripper_width_m)
         if self.objects:
             out["objects"] = {name: pose.to_json() for name, pose in self.objects.items()}
+        if self.mode is not None:
+            out["mode"] = self.mode
+        if self.grasp_margin is not None and math.isfinite(self.grasp_margin):
+            out["grasp_margin"] = float(self.grasp_margin)
         return out
 
     @classmethod
@@ -80,10 +93,17 @@ class DemoStep:
         objects = raw.get("objects", {})
         if not isinstance(objects, dict):
             raise DemonstrationError("objects must map names to poses")
+        mode = raw.get("mode")
+        if mode is not None and mode not in STEP_MODES:
+            raise DemonstrationError(f"unknown grasp mode {mode!r} (known: {', '.join(STEP_MODES)})")
+        margin = raw.get("grasp_margin")
+        if margin is not None and not isinstance(margin, int | float):
+            raise DemonstrationError(f"grasp_margin must be a number, not {margin!r}")
         return cls(float(raw["t_s"]), q, closed,
                    None if measured is None else np.asarray(measured, dtype=float),
                    None if width is None else float(width),
-                   {str(name): ObjectPose.from_json(pose) for name, pose in objects.items()})
+                   {str(name): ObjectPose.from_json(pose) for name, pose in objects.items()},
+                   mode=mode, grasp_margin=None if margin is None else float(margin))
 
 
 @dataclass(frozen=True)
@@ -206,6 +226,14 @@ class Demonstration:
     def gripper_events(self) -> int:
         """How many times the gripper state changes between steps."""
         return sum(1 for a, b in zip(self.steps, self.steps[1:], strict=False) if a.gripper_closed != b.gripper_closed)
+
+    def mode_sequence(self) -> list[str]:
+        """The grasp modes in the order the steps went through them (repeats collapsed)."""
+        sequence: list[str] = []
+        for step in self.steps:
+            if step.mode is not None and (not sequence or sequence[-1] != step.mode):
+                sequence.append(step.mode)
+        return sequence
 
     def q_array(self) -> FloatArray:
         return np.array([s.q_rad for s in self.steps], dtype=float).reshape(len(self.steps), self.dof)

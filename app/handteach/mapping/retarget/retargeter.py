@@ -8,6 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from handteach.mapping.retarget.collision_limit import CollisionLimit
+from handteach.mapping.retarget.grasp_limit import GraspWrenchLimit
+from handteach.mapping.retarget.held_object import HeldObject
 from handteach.mapping.retarget.joint_limits import AccelerationLimit, PositionLimit, VelocityLimit
 from handteach.mapping.retarget.limit import Limit
 from handteach.mapping.retarget.orientation_task import FrameOrientationTask
@@ -45,7 +47,9 @@ class RetargetConfig:
     lm_damping: float = 0.05
     # [1/s] fraction of the pose error removed per second; below a_max / v_max (about 3.2 for
     # both arms) the arm brakes into a target within its acceleration limits instead of ringing
-    task_rate_per_s: float = 3.0
+    # None: remove the whole error each period, as fast as the limits allow (the grasp bench's
+    # operator, who means every jerk)
+    task_rate_per_s: float | None = 3.0
     margin_rad: float = 0.02            # kept from every joint limit
     dt_s: float = 1.0 / 30.0            # control period: one camera frame
     collision: bool = True
@@ -56,6 +60,10 @@ class RetargetConfig:
     influence_m: float = 0.08           # pairs farther apart than this add no row
     collision_damping_per_s: float = 6.0
     singularity: SingularityDamping = SingularityDamping()
+    # while an object is held its required wrench keeps this fraction of the grasp wrench
+    # space in reserve: model errors (friction, mass, the acceleration one step ahead) eat into it
+    grasp_margin: float = 0.2
+    grasp_cone_edges: int = 6           # edges of each linearised friction cone
 
 
 class Retargeter:
@@ -101,6 +109,7 @@ class Retargeter:
                     self.collision.set_clearance(self.collision.gripper_links, obj.name, cfg.gripper_clearance_m)
         self.solver = RetargetSolver(robot, tasks, limits, self.collision, primary, cfg.singularity, cfg.dt_s,
                                      cfg.task_rate_per_s)
+        self._grasp_limits: dict[int, GraspWrenchLimit] = {}
         self.reset(profile.sleep_rad)
 
     @property
@@ -139,6 +148,33 @@ class Retargeter:
             a = self.approach_axis
             pitch = math.atan2(-r2[a], math.hypot(r0[a], r1[a]))   # = kinematics.pitch_of
             self.pitch_task.target_rad = min(max(pitch, -0.5 * math.pi), 0.5 * math.pi)
+
+    def set_held_object(self, held: HeldObject | None) -> None:
+        """Hold an object (the grasp-wrench constraint on) or let go (None: the constraint off).
+
+        A grasp whose contacts span no wrench set (no friction, no torsion) raises
+        :class:`~handteach.mapping.retarget.grasp_wrench.GraspError` and changes nothing.
+        """
+        if held is None:
+            self.solver.grasp = None
+            self.solver.grasp_margin = None
+            return
+        cfg = self.config
+        cached = self._grasp_limits.get(id(held))
+        if cached is None or cached.held is not held:
+            cached = GraspWrenchLimit(held, self.robot.profile.ee_frame, cfg.grasp_margin, cfg.grasp_cone_edges)
+            # the hull takes a moment: an object picked up again reuses it
+            self._grasp_limits = {**dict(list(self._grasp_limits.items())[-7:]), id(held): cached}
+        self.solver.grasp = cached
+
+    @property
+    def held_object(self) -> HeldObject | None:
+        return None if self.solver.grasp is None else self.solver.grasp.held
+
+    @property
+    def grasp_margin(self) -> float | None:
+        """The GWS margin of the last step (1: no load, 0: about to slip); None when nothing is held."""
+        return self.solver.grasp_margin
 
     def step(self, dt_s: float | None = None) -> StepResult:
         return self.solver.step(dt_s)
