@@ -22,6 +22,10 @@ _QUINTIC_PEAK_ACCELERATION = 10.0 / np.sqrt(3.0)
 # A move started in motion may swing past both its start and its target (the quintic keeps
 # the initial velocity for a while). Beyond this swing it brakes to rest first.
 MAX_SWING_RAD = 0.05
+# Plans are checked against the joint range at this many samples per segment, to this tolerance.
+_LIMIT_CHECK_SAMPLES = 201
+_LIMIT_TOLERANCE_RAD = 1e-6
+_SHORTEST_BRAKE_S = 1e-3
 
 
 def plan_within_limits(
@@ -50,7 +54,7 @@ def plan_within_limits(
     low, high = np.minimum(p0, p1) - MAX_SWING_RAD, np.maximum(p0, p1) + MAX_SWING_RAD
     if lower_rad is not None and upper_rad is not None:
         low, high = np.maximum(low, lower_rad), np.minimum(high, upper_rad)
-    positions = segment.positions()
+    positions = segment.positions(_LIMIT_CHECK_SAMPLES)
     if np.all(positions >= low) and np.all(positions <= high):
         return MotionPlan((segment,))
     # Brake to rest at about p0 + v0 T/2 (a quintic brake peaks at ~1.9 v0/T), within the
@@ -61,9 +65,30 @@ def plan_within_limits(
     if lower_rad is not None and upper_rad is not None:
         rest = np.clip(rest, lower_rad, upper_rad)
     brake = _stretched(start_time_s, p0, v0, a0, rest, T_brake, velocity_limit_rad_s, braking_rad_s2)
+    if lower_rad is not None and upper_rad is not None:
+        brake = _brake_inside(brake, p0, v0, a0, rest, lower_rad, upper_rad)
     move = _stretched(brake.end_time_s, rest, np.zeros_like(p0), np.zeros_like(p0), p1,
                       max(float(duration_s) - brake.duration_s, 0.0), velocity_limit_rad_s, acceleration_limit_rad_s2)
     return MotionPlan((brake, move))
+
+
+def _brake_inside(brake: QuinticSegment, p0: FloatArray, v0: FloatArray, a0: FloatArray, rest: FloatArray,
+                  lower_rad: FloatArray, upper_rad: FloatArray) -> QuinticSegment:
+    """The brake, shortened until no joint swings past its limit.
+
+    A joint heading for a limit at speed has its rest point clipped to that limit; a quintic
+    that must stop there within the common braking time swings past it (from (p0, v0) it
+    stays short of rest only while v0 T <= 2.5 (rest - p0)). A shorter brake swings less:
+    keeping inside the joint range comes before the acceleration limit.
+    """
+    segment = brake
+    while segment.duration_s > _SHORTEST_BRAKE_S:
+        positions = segment.positions(_LIMIT_CHECK_SAMPLES)
+        low, high = lower_rad - _LIMIT_TOLERANCE_RAD, upper_rad + _LIMIT_TOLERANCE_RAD
+        if np.all(positions >= low) and np.all(positions <= high):
+            break
+        segment = QuinticSegment.plan(segment.start_time_s, p0, v0, a0, rest, 0.8 * segment.duration_s)
+    return segment
 
 
 def _stretched(start_time_s: float, p0: FloatArray, v0: FloatArray, a0: FloatArray, p1: FloatArray,
