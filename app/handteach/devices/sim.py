@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,6 +75,14 @@ class SimDevice(Device):
         self._gripper_target_value = profile.gripper.joint_value(profile.gripper.open_width_m)
         self._gripper_motor_value: float | None = None   # what the finger motors were last told
         self._error: str | None = None
+        # called after every physics step, under the lock (measurements that must see each step)
+        self._step_listeners: list[Callable[[], None]] = []
+
+    def add_step_listener(self, listener: Callable[[], None]) -> Callable[[], None]:
+        """Call `listener` after every physics step (it may read state()); returns a remover."""
+        with self._lock:
+            self._step_listeners.append(listener)
+        return lambda: self._step_listeners.remove(listener)
 
     # -- lifecycle -------------------------------------------------------------------------
     def connect(self) -> None:
@@ -152,6 +161,11 @@ class SimDevice(Device):
         if missing:
             raise DeviceError(f"{self.profile.name} URDF lacks joints {missing}")
         self._arm_joint_ids = [names[j] for j in self.profile.arm_joints]
+        # PyBullet's joint stops at the profile's limits (the Panda's URDF ones are wider): a contact
+        # that folds the arm (pressed on the table) meets them, not only the servo's guard.
+        for joint_id, low, high in zip(self._arm_joint_ids, self.profile.lower_rad, self.profile.upper_rad,
+                                       strict=True):
+            c.changeDynamics(self.robot_id, joint_id, jointLowerLimit=float(low), jointUpperLimit=float(high))
         self._finger_joint_ids = [names[j] for j in self.profile.gripper.joints]
         # inverse dynamics works on the movable joints only, in joint-index order
         movable = [j for j in range(c.getNumJoints(self.robot_id))
@@ -263,7 +277,8 @@ class SimDevice(Device):
         A = cfg.limit_braking_factor * self.profile.acceleration_rad_s2
         v_hi = self._stoppable_speed(self.profile.upper_rad - q, A, dt)
         v_lo = -self._stoppable_speed(q - self.profile.lower_rad, A, dt)
-        a_cmd = np.clip(a_cmd, (v_lo - dq) / dt, (v_hi - dq) / dt)
+        a_low, a_high = (v_lo - dq) / dt, (v_hi - dq) / dt
+        a_cmd = np.clip(a_cmd, a_low, a_high)
         fingers = c.getJointStates(self.robot_id, self._finger_joint_ids)
         q_all = np.zeros(self._num_dof)
         dq_all = np.zeros(self._num_dof)
@@ -279,10 +294,13 @@ class SimDevice(Device):
             # Scale the commanded acceleration as a whole (not each torque on its own, which
             # turns the arm's motion sideways through the inertia coupling and can wedge it
             # against its limits), keeping gravity and Coriolis compensation.
-            M = np.asarray(c.calculateMassMatrix(self.robot_id, q_all.tolist()))
-            Ma = M[np.ix_(self._arm_dof, self._arm_dof)] @ a_cmd
+            M = np.asarray(c.calculateMassMatrix(self.robot_id, q_all.tolist()))[np.ix_(self._arm_dof, self._arm_dof)]
+            Ma = M @ a_cmd
             h = tau_arm - Ma
-            tau_arm = h + self._feasible_scale(h, Ma, limit) * Ma
+            # ... but never the joint-limit guard's braking: a contact that loads the servo (the
+            # arm pressed on the table) must not let a joint be pushed past its limit.
+            a_scaled = np.clip(self._feasible_scale(h, Ma, limit) * a_cmd, a_low, a_high)
+            tau_arm = h + M @ a_scaled
         tau_arm = np.clip(tau_arm, -limit, limit)
         c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.TORQUE_CONTROL,
                                     forces=tau_arm.tolist())
@@ -299,6 +317,8 @@ class SimDevice(Device):
             self._gripper_motor_value = self._gripper_target_value
         c.stepSimulation()
         self._sim_time_s += self.config.timestep_s
+        for listener in self._step_listeners:
+            listener()
 
     @staticmethod
     def _stoppable_speed(distance: FloatArray, decel: FloatArray, dt: float) -> FloatArray:
