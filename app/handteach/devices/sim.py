@@ -30,11 +30,17 @@ from handteach.robot.profile import RobotProfile
 from handteach.robot.scene import Scene, SceneObject, load_scene
 from handteach.robot.trajectory import MotionPlan, QuinticSegment, plan_within_limits
 
+# a URDF inertia this many times that of a solid box of the link's size is a placeholder
+PLACEHOLDER_INERTIA_RATIO = 3.0
+MIN_INERTIA_KG_M2 = 1e-6   # massless frames (a flange) get this, not zero
+
 
 @dataclass(frozen=True)
 class SimConfig:
     timestep_s: float = 1.0 / 240.0     # PyBullet's default; contacts stay stable for small cubes
-    solver_iterations: int = 50        # PyBullet's default; with coupled fingers a held cube does not creep
+    # PyBullet uses 50; at 50 the Panda's 70 N fingers sink 5-8 mm into a held cube and it slips
+    # 5 mm in a 1 s move, at 100 they sink 2 mm and it slips < 1 mm
+    solver_iterations: int = 100
     arm_torque_nm: float | None = None  # None: each joint's URDF effort limit (87/12 N m Panda, 1-2 N m PX100)
     start_pose: str = "sleep"           # where a real arm is when its driver starts
     settle_tolerance_rad: float = 1e-3  # "arrived" for blocking moves
@@ -173,6 +179,7 @@ class SimDevice(Device):
         if len(movable) != len(self._arm_joint_ids) + len(self._finger_joint_ids):
             raise DeviceError(f"{self.profile.name}: every movable joint must be an arm or finger joint")
         self._num_dof = len(movable)
+        self._replace_placeholder_inertias()
         self._arm_dof = np.array([movable.index(j) for j in self._arm_joint_ids])
         self._finger_dof = np.array([movable.index(j) for j in self._finger_joint_ids])
         # Torque limits come from the model: the URDF's effort limit of each arm joint
@@ -198,6 +205,23 @@ class SimDevice(Device):
             gear = c.createConstraint(self.robot_id, left, self.robot_id, right, pybullet.JOINT_GEAR,
                                       [1, 0, 0], [0, 0, 0], [0, 0, 0])
             c.changeConstraint(gear, gearRatio=-1, erp=0.2, maxForce=4 * self.profile.gripper.force_n)
+
+    def _replace_placeholder_inertias(self) -> None:
+        """Give links whose URDF inertia cannot belong to them the inertia of a solid box of their size.
+
+        pybullet_data's panda.urdf gives every link 0.1 kg m^2, the 0.1 kg fingers and the
+        massless flange included: 0.6 kg m^2 on joint 7, which makes the wrist sluggish and
+        the fingers' contacts soft (a squeezed cube sinks into them by millimetres). A link's
+        inertia larger than PLACEHOLDER_INERTIA_RATIO x that of a solid box filling its
+        bounding box (isotropic: m (a^2 + b^2 + c^2) / 18) is taken for such a placeholder.
+        """
+        c = self.client
+        for link in range(c.getNumJoints(self.robot_id)):
+            mass, _, inertia = c.getDynamicsInfo(self.robot_id, link)[:3]
+            low, high = c.getAABB(self.robot_id, link)
+            box = mass * float(np.sum(np.square(np.subtract(high, low)))) / 18.0
+            if max(inertia) > PLACEHOLDER_INERTIA_RATIO * box:
+                c.changeDynamics(self.robot_id, link, localInertiaDiagonal=[max(box, MIN_INERTIA_KG_M2)] * 3)
 
     def _profile_torque_need(self, samples: int = 200) -> FloatArray:
         """Per arm joint, max over sampled poses of |gravity| + |M| @ acceleration limits [N m]."""

@@ -189,7 +189,9 @@ def stream_follow(device: SimDevice, rng: np.random.Generator, trials: int = 3, 
     frame_s = steps_per_frame * dt
     lags, overshoots, reversals, settled = [], [], [], []
     for _ in range(trials):
-        start = middle_of_range(device.profile, rng)
+        # from the middle 40 % of each range: the ramp (<= 0.6 rad) stays well inside the limits
+        span = device.profile.upper_rad - device.profile.lower_rad
+        start = device.profile.lower_rad + span * (0.3 + 0.4 * rng.random(device.profile.dof))
         device.move_to(start, 2.0, blocking=True)
         device.advance(0.3)
         speed = rng.uniform(*speed_rad_s, device.profile.dof) * rng.choice([-1.0, 1.0], device.profile.dof)

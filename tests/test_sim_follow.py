@@ -1,0 +1,236 @@
+"""Both simulated arms follow: random targets reached, limits held under fuzzing, blocked
+moves recovered, the live stream followed, a cube held in the Panda's gripper.
+
+In a scene, random targets are drawn only where the straight joint path from the previous
+target keeps 1 cm clear of the ground and the scene's objects (a teleported copy of the arm
+checks it: runs.sim_follow.PathChecker).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from handteach.devices.sim import SimConfig, SimDevice
+from handteach.robot.ik import solve_ik
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import load_profile
+from handteach.robot.scene import Scene, load_scene
+from handteach.runs.sim_follow import (
+    PathChecker,
+    fuzz_limits,
+    limit_excursion_rad,
+    middle_of_range,
+    reach_errors_rad,
+    reachable_targets,
+    stream_follow,
+)
+
+ROBOTS = ("px100", "panda")
+REACH_TOLERANCE_RAD = 5e-3
+BEYOND_LIMIT_TOLERANCE_RAD = 5e-3
+
+
+def _hand_in_the_table(home_rad: np.ndarray) -> np.ndarray:
+    """The Panda leaning forward with its hand 7 cm below the table top."""
+    q = home_rad.copy()
+    q[1], q[3], q[5] = 1.4, -0.78, 1.69
+    return q
+
+
+def _free_space(robot: str) -> SimDevice:
+    device = SimDevice(load_profile(robot), scene="table", config=SimConfig(with_ground=False))
+    device.connect()
+    return device
+
+
+class StepWatch:
+    """Reads the arm after every physics step: the furthest past a limit, with and without contact."""
+
+    def __init__(self, device: SimDevice) -> None:
+        self.device = device
+        self.worst_rad = 0.0
+        self.worst_free_rad = 0.0     # while no link has touched anything for CONTACT_MEMORY_S
+        self.steps = 0
+        self._last_contact_s = -np.inf
+        self.remove = device.add_step_listener(self._measure)
+
+    CONTACT_MEMORY_S = 0.1   # a link scraping the table bounces: off contact for a step or two
+
+    def _measure(self) -> None:
+        device = self.device
+        out = limit_excursion_rad(device.profile, device.state().q_rad)
+        self.steps += 1
+        self.worst_rad = max(self.worst_rad, out)
+        if device.client.getContactPoints(device.robot_id):
+            self._last_contact_s = device.sim_time_s
+        if device.sim_time_s - self._last_contact_s > self.CONTACT_MEMORY_S:
+            self.worst_free_rad = max(self.worst_free_rad, out)
+
+
+@pytest.mark.parametrize("robot,seed", [("px100", 101), ("panda", 102), ("panda", 103)])
+def test_random_targets_are_reached_in_free_space(robot: str, seed: int) -> None:
+    device = _free_space(robot)
+    rng = np.random.default_rng(seed)
+    targets = [middle_of_range(device.profile, rng) for _ in range(8)]
+    watch = StepWatch(device)
+    errors = reach_errors_rad(device, targets)
+    device.disconnect()
+    assert np.max(errors) <= REACH_TOLERANCE_RAD, f"errors [mrad]: {np.round(errors * 1e3, 3)}"
+    assert watch.worst_rad <= BEYOND_LIMIT_TOLERANCE_RAD
+
+
+@pytest.mark.parametrize("robot,scene,seed", [("px100", "seed_b", 201), ("panda", "table", 202),
+                                              ("panda", "seed_b", 203)])
+def test_random_collision_free_targets_are_reached_in_a_scene(robot: str, scene: str, seed: int) -> None:
+    profile = load_profile(robot)
+    device = SimDevice(profile, scene=scene)
+    device.connect()
+    rng = np.random.default_rng(seed)
+    targets = reachable_targets(profile, scene, device.config, device.state().q_rad, 8, rng)
+    assert len(targets) == 8
+    errors = reach_errors_rad(device, targets)
+    device.disconnect()
+    assert np.max(errors) <= REACH_TOLERANCE_RAD, f"errors [mrad]: {np.round(errors * 1e3, 3)}"
+
+
+def test_the_path_checker_sees_the_ground() -> None:
+    """The scene test's target filter is real: a pose with the Panda's hand in the table is not clear."""
+    profile = load_profile("panda")
+    checker = PathChecker(profile, "table", SimConfig())
+    into_table = _hand_in_the_table(profile.home_rad)
+    assert checker.pose_clear(profile.home_rad, 0.01)
+    assert not checker.pose_clear(into_table, 0.01)
+    assert not checker.path_clear(profile.home_rad, into_table)
+    checker.close()
+
+
+@pytest.mark.parametrize("robot,seed", [("px100", 301), ("panda", 302)])
+def test_fuzzed_targets_never_take_the_arm_past_its_limits_in_free_space(robot: str, seed: int) -> None:
+    device = _free_space(robot)
+    watch = StepWatch(device)
+    result = fuzz_limits(device, np.random.default_rng(seed), moves=200, blocking_share=0.15)
+    assert result.refused >= 30, "NaN and inf targets are refused"
+    assert watch.steps >= 5000 and watch.steps == result.steps
+    assert watch.worst_rad <= BEYOND_LIMIT_TOLERANCE_RAD, f"{watch.worst_rad * 1e3:.2f} mrad past a limit"
+    # and it still answers
+    target = middle_of_range(device.profile, np.random.default_rng(seed + 1))
+    report = device.move_to(target, 2.0, blocking=True)
+    assert report.sent and "did not settle" not in report.message(), report.message()
+    assert np.max(np.abs(device.state().q_rad - target)) <= REACH_TOLERANCE_RAD
+    device.disconnect()
+
+
+@pytest.mark.parametrize("robot,seed", [("px100", 401), ("panda", 402)])
+def test_fuzzed_targets_in_the_scene_keep_the_limits_and_the_arm_answers(robot: str, seed: int) -> None:
+    """Fuzzed targets drive the arm into the table and the platform. Off contact it stays
+    within 5 mrad of its limits; pressed on an object, a light arm's joint can be folded a
+    little further (its servo torque is that of the real arm)."""
+    profile = load_profile(robot)
+    device = SimDevice(profile)
+    device.connect()
+    watch = StepWatch(device)
+    fuzz_limits(device, np.random.default_rng(seed), moves=120, blocking_share=0.15)
+    watch.remove()
+    assert watch.worst_free_rad <= BEYOND_LIMIT_TOLERANCE_RAD, f"{watch.worst_free_rad * 1e3:.2f} mrad"
+    assert watch.worst_rad <= 0.05, f"{watch.worst_rad * 1e3:.2f} mrad past a limit in contact"
+    device.move_to(profile.home_rad, 3.0, blocking=True)
+    device.advance(0.3)
+    assert np.max(np.abs(device.state().q_rad - profile.home_rad)) <= REACH_TOLERANCE_RAD
+    device.disconnect()
+
+
+def test_the_px100_blocked_by_the_platform_stops_within_its_limits_and_answers() -> None:
+    """The move that used to fold the PX100 past three limits and leave it stuck."""
+    profile = load_profile("px100")
+    device = SimDevice(profile, config=SimConfig(with_ground=False))   # Seed B's platform stays
+    device.connect()
+    device.set_joint_positions_now(np.array([0.97, 0.40, -1.36, -1.00]))
+    device.advance(0.3)
+    watch = StepWatch(device)
+    report = device.move_to(np.array([0.77, 1.04, -1.14, -0.68]), 3.0, blocking=True)
+    assert "did not settle" in report.message()
+    assert any(device.client.getContactPoints(device.robot_id, device.object_ids[name])
+               for name in ("platform", "cube")), "it rests on the platform or the cube on it"
+    assert watch.worst_rad <= BEYOND_LIMIT_TOLERANCE_RAD
+    report = device.move_to(profile.home_rad, 3.0, blocking=True)
+    assert not report.notes, report.message()
+    assert np.max(np.abs(device.state().q_rad - profile.home_rad)) <= 1e-3
+    device.disconnect()
+
+
+def test_the_panda_pressed_into_the_table_reports_it_and_answers() -> None:
+    profile = load_profile("panda")
+    device = SimDevice(profile)
+    device.connect()
+    into_table = _hand_in_the_table(profile.home_rad)
+    watch = StepWatch(device)
+    report = device.move_to(into_table, 2.0, blocking=True)
+    assert "did not settle" in report.message()
+    assert device.client.getContactPoints(device.robot_id, device.object_ids["ground"])
+    assert watch.worst_rad <= BEYOND_LIMIT_TOLERANCE_RAD
+    report = device.move_to(profile.home_rad, 3.0, blocking=True)
+    assert not report.notes, report.message()
+    assert np.max(np.abs(device.state().q_rad - profile.home_rad)) <= 1e-3
+    device.disconnect()
+
+
+@pytest.mark.parametrize("robot,seed", [("px100", 501), ("panda", 502)])
+def test_the_live_stream_is_followed_with_bounded_lag_and_no_ringing(robot: str, seed: int) -> None:
+    device = _free_space(robot)
+    result = stream_follow(device, np.random.default_rng(seed), trials=3)
+    device.disconnect()
+    # the quintic re-planned every frame over 0.3 s trails the hand by well under its moving time
+    assert 0.05 <= result.lag_s <= 0.25, result
+    assert result.overshoot_rad <= 3e-3, result
+    assert result.reversals <= 1, result
+    assert result.settled_error_rad <= 1e-3, result
+
+
+def test_the_seed_b_cube_stays_in_the_pandas_gripper_during_a_1_s_move() -> None:
+    """Seed B's cube on Seed B's platform (raised to the Panda's hand at home), grasped,
+    lifted 10 cm, then carried by a 1 s move of the waist and the elbow."""
+    profile = load_profile("panda")
+    model = RobotModel(profile)
+    home_tcp = model.frame_pose(profile.home_rad)
+    seed_b = load_scene("seed_b")
+    cube_at = home_tcp[:3, 3]
+    x_axis = home_tcp[:3, 0]
+    yaw = float(np.arctan2(x_axis[1], x_axis[0]))
+    edge = seed_b.get("cube").size_m[2]
+    height = float(cube_at[2] - edge / 2)
+    platform = dataclasses.replace(seed_b.get("platform"), size_m=(0.08, 0.08, height),
+                                   position_m=(float(cube_at[0]), float(cube_at[1]), height / 2), yaw_rad=yaw)
+    cube = dataclasses.replace(seed_b.get("cube"), position_m=tuple(map(float, cube_at)), yaw_rad=yaw)
+    scene = Scene("panda-seed-b", "Seed B's cube on its platform, under the Panda's hand", (platform, cube))
+    q_lift, err = solve_ik(model, cube_at + [0, 0, 0.10], profile.home_rad)
+    assert err < 1e-4
+    with SimDevice(profile, scene=scene) as sim:
+        sim.set_joint_positions_now(profile.home_rad)    # the open fingers either side of the cube
+        sim.advance(0.2)
+        sim.close_gripper(blocking=True)
+        assert sim.finger_contacts("cube") == 2
+        assert sim.state().gripper_width_m > edge / 2, "the fingers stop on the cube, not closed"
+        sim.move_to(q_lift, 1.0)
+        lifted, _ = sim.object_pose("cube")
+        assert lifted[2] - cube_at[2] >= 0.095, "the cube came up with the hand"
+
+        def cube_in_hand() -> np.ndarray:
+            T = model.frame_pose(sim.state().q_rad)
+            return np.asarray(T[:3, :3].T @ (sim.object_pose("cube")[0] - T[:3, 3]))
+
+        held = cube_in_hand()
+        carry = q_lift.copy()
+        carry[0] += 0.8        # swing the arm 46 degrees about its base ...
+        carry[3] += 0.4        # ... and unfold the elbow
+        report = sim.move_to(carry, 1.0, blocking=False)
+        assert report.sent and not report.clipped and report.moving_time_s == 1.0
+        slip_m = 0.0
+        for _ in range(int(1.3 / sim.config.timestep_s)):
+            sim.advance(sim.config.timestep_s)
+            slip_m = max(slip_m, float(np.linalg.norm(cube_in_hand() - held)))
+        assert np.max(np.abs(sim.state().q_rad - carry)) <= 1e-3
+        assert sim.finger_contacts("cube") == 2
+        assert slip_m <= 0.002, f"the cube slipped {slip_m * 1e3:.2f} mm in the gripper"
