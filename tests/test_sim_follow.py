@@ -234,3 +234,27 @@ def test_the_seed_b_cube_stays_in_the_pandas_gripper_during_a_1_s_move() -> None
         assert np.max(np.abs(sim.state().q_rad - carry)) <= 1e-3
         assert sim.finger_contacts("cube") == 2
         assert slip_m <= 0.002, f"the cube slipped {slip_m * 1e3:.2f} mm in the gripper"
+
+
+def test_the_sim_bench_section_prints_its_table_and_keys(capsys: pytest.CaptureFixture[str]) -> None:
+    """``handteach bench --only sim --quick --json``: every key for both arms, and figures that
+    agree with the tests above (speed is printed, not asserted)."""
+    import json
+
+    from handteach.cli import main
+
+    assert main(["bench", "--only", "sim", "--quick", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)["sim"]
+    assert set(result) == set(ROBOTS)
+    for robot, figures in result.items():
+        for key in ("reach_err_rad_p50", "reach_err_rad_max", "beyond_limit_rad_max", "stream_lag_ms",
+                    "overshoot_rad", "realtime_factor"):
+            assert np.isfinite(figures[key]), (robot, key)
+        assert figures["reach_err_rad_max"] <= REACH_TOLERANCE_RAD, robot
+        assert figures["beyond_limit_free_rad_max"] <= BEYOND_LIMIT_TOLERANCE_RAD, robot
+        assert 50.0 <= figures["stream_lag_ms"] <= 250.0, robot
+        assert figures["realtime_factor"] > 0 and figures["moves"] == 6 and figures["fuzz_steps"] > 1000
+    from handteach.bench import sim as bench
+
+    table = bench.table(result)
+    assert "stream lag [ms]" in table and "panda" in table.splitlines()[0]
