@@ -220,7 +220,7 @@ class SimDevice(Device):
             mass, _, inertia = c.getDynamicsInfo(self.robot_id, link)[:3]
             low, high = c.getAABB(self.robot_id, link)
             box = mass * float(np.sum(np.square(np.subtract(high, low)))) / 18.0
-            if max(inertia) > PLACEHOLDER_INERTIA_RATIO * box:
+            if max(inertia) > max(PLACEHOLDER_INERTIA_RATIO * box, MIN_INERTIA_KG_M2):
                 c.changeDynamics(self.robot_id, link, localInertiaDiagonal=[max(box, MIN_INERTIA_KG_M2)] * 3)
 
     def _profile_torque_need(self, samples: int = 200) -> FloatArray:
