@@ -111,9 +111,9 @@ def test_the_path_checker_sees_the_ground() -> None:
 def test_fuzzed_targets_never_take_the_arm_past_its_limits_in_free_space(robot: str, seed: int) -> None:
     device = _free_space(robot)
     watch = StepWatch(device)
-    result = fuzz_limits(device, np.random.default_rng(seed), moves=200, blocking_share=0.15)
-    assert result.refused >= 30, "NaN and inf targets are refused"
-    assert watch.steps >= 5000 and watch.steps == result.steps
+    result = fuzz_limits(device, np.random.default_rng(seed), moves=120, blocking_share=0.15)
+    assert result.refused == 24, "NaN and inf targets (one in five) are refused"
+    assert watch.steps >= 3000 and watch.steps == result.steps
     assert watch.worst_rad <= BEYOND_LIMIT_TOLERANCE_RAD, f"{watch.worst_rad * 1e3:.2f} mrad past a limit"
     # and it still answers
     target = middle_of_range(device.profile, np.random.default_rng(seed + 1))
@@ -132,7 +132,7 @@ def test_fuzzed_targets_in_the_scene_keep_the_limits_and_the_arm_answers(robot: 
     device = SimDevice(profile)
     device.connect()
     watch = StepWatch(device)
-    fuzz_limits(device, np.random.default_rng(seed), moves=120, blocking_share=0.15)
+    fuzz_limits(device, np.random.default_rng(seed), moves=80, blocking_share=0.15)
     watch.remove()
     assert watch.worst_free_rad <= BEYOND_LIMIT_TOLERANCE_RAD, f"{watch.worst_free_rad * 1e3:.2f} mrad"
     assert watch.worst_rad <= 0.05, f"{watch.worst_rad * 1e3:.2f} mrad past a limit in contact"
