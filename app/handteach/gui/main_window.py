@@ -148,6 +148,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.control_worker.teach_changed.connect(self._on_teach)
         self.control_worker.demos_listed.connect(self.demos_panel.set_entries)
         self.control_worker.path_ready.connect(self.robot_view.set_path)
+        self.control_worker.figures_ready.connect(self.demos_panel.set_figures)
         self.control_worker.status_changed.connect(self._on_control_status)
         self.control_worker.message.connect(self._on_control_message)
         self.control_worker.calibration_changed.connect(self._on_calibration_changed)
@@ -276,7 +277,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_panel.set_running(True)
         self.source_panel.show_active(spec)
         self.camera_view.set_message(f"opening {spec}…")
-        worker = TrackingWorker(spec, sink=self.control_worker.submit_observation, loop_video=self.loop_videos)
+        view = self.camera_view
+        worker = TrackingWorker(spec, sink=self.control_worker.submit_observation, loop_video=self.loop_videos,
+                                fit_size=lambda: view.image_fit_size_px)
         worker.frame_ready.connect(self._on_frame)
         worker.error.connect(self._on_source_error)
         worker.ended.connect(self._on_source_ended)
