@@ -17,6 +17,7 @@ SECTIONS: dict[str, str] = {
     "export": "handteach.bench.export",
     "vr": "handteach.bench.vr",
     "modes": "handteach.bench.modes",
+    "sim": "handteach.bench.sim",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,11 +30,17 @@ from handteach.robot.profile import RobotProfile
 from handteach.robot.scene import Scene, SceneObject, load_scene
 from handteach.robot.trajectory import MotionPlan, QuinticSegment, plan_within_limits
 
+# a URDF inertia this many times that of a solid box of the link's size is a placeholder
+PLACEHOLDER_INERTIA_RATIO = 3.0
+MIN_INERTIA_KG_M2 = 1e-6   # massless frames (a flange) get this, not zero
+
 
 @dataclass(frozen=True)
 class SimConfig:
     timestep_s: float = 1.0 / 240.0     # PyBullet's default; contacts stay stable for small cubes
-    solver_iterations: int = 50        # PyBullet's default; with coupled fingers a held cube does not creep
+    # PyBullet uses 50; at 50 the Panda's 70 N fingers sink 5-8 mm into a held cube and it slips
+    # 5 mm in a 1 s move, at 100 they sink 2 mm and it slips < 1 mm
+    solver_iterations: int = 100
     arm_torque_nm: float | None = None  # None: each joint's URDF effort limit (87/12 N m Panda, 1-2 N m PX100)
     start_pose: str = "sleep"           # where a real arm is when its driver starts
     settle_tolerance_rad: float = 1e-3  # "arrived" for blocking moves
@@ -75,6 +82,14 @@ class SimDevice(Device):
         self._gripper_target_value = profile.gripper.joint_value(profile.gripper.open_width_m)
         self._gripper_motor_value: float | None = None   # what the finger motors were last told
         self._error: str | None = None
+        # called after every physics step, under the lock (measurements that must see each step)
+        self._step_listeners: list[Callable[[], None]] = []
+
+    def add_step_listener(self, listener: Callable[[], None]) -> Callable[[], None]:
+        """Call `listener` after every physics step (it may read state()); returns a remover."""
+        with self._lock:
+            self._step_listeners.append(listener)
+        return lambda: self._step_listeners.remove(listener)
 
     # -- lifecycle -------------------------------------------------------------------------
     def connect(self) -> None:
@@ -153,6 +168,11 @@ class SimDevice(Device):
         if missing:
             raise DeviceError(f"{self.profile.name} URDF lacks joints {missing}")
         self._arm_joint_ids = [names[j] for j in self.profile.arm_joints]
+        # PyBullet's joint stops at the profile's limits (the Panda's URDF ones are wider): a contact
+        # that folds the arm (pressed on the table) meets them, not only the servo's guard.
+        for joint_id, low, high in zip(self._arm_joint_ids, self.profile.lower_rad, self.profile.upper_rad,
+                                       strict=True):
+            c.changeDynamics(self.robot_id, joint_id, jointLowerLimit=float(low), jointUpperLimit=float(high))
         self._finger_joint_ids = [names[j] for j in self.profile.gripper.joints]
         # inverse dynamics works on the movable joints only, in joint-index order
         movable = [j for j in range(c.getNumJoints(self.robot_id))
@@ -160,6 +180,7 @@ class SimDevice(Device):
         if len(movable) != len(self._arm_joint_ids) + len(self._finger_joint_ids):
             raise DeviceError(f"{self.profile.name}: every movable joint must be an arm or finger joint")
         self._num_dof = len(movable)
+        self._replace_placeholder_inertias()
         self._arm_dof = np.array([movable.index(j) for j in self._arm_joint_ids])
         self._finger_dof = np.array([movable.index(j) for j in self._finger_joint_ids])
         # Torque limits come from the model: the URDF's effort limit of each arm joint
@@ -185,6 +206,23 @@ class SimDevice(Device):
             gear = c.createConstraint(self.robot_id, left, self.robot_id, right, pybullet.JOINT_GEAR,
                                       [1, 0, 0], [0, 0, 0], [0, 0, 0])
             c.changeConstraint(gear, gearRatio=-1, erp=0.2, maxForce=4 * self.profile.gripper.force_n)
+
+    def _replace_placeholder_inertias(self) -> None:
+        """Give links whose URDF inertia cannot belong to them the inertia of a solid box of their size.
+
+        pybullet_data's panda.urdf gives every link 0.1 kg m^2, the 0.1 kg fingers and the
+        massless flange included: 0.6 kg m^2 on joint 7, which makes the wrist sluggish and
+        the fingers' contacts soft (a squeezed cube sinks into them by millimetres). A link's
+        inertia larger than PLACEHOLDER_INERTIA_RATIO x that of a solid box filling its
+        bounding box (isotropic: m (a^2 + b^2 + c^2) / 18) is taken for such a placeholder.
+        """
+        c = self.client
+        for link in range(c.getNumJoints(self.robot_id)):
+            mass, _, inertia = c.getDynamicsInfo(self.robot_id, link)[:3]
+            low, high = c.getAABB(self.robot_id, link)
+            box = mass * float(np.sum(np.square(np.subtract(high, low)))) / 18.0
+            if max(inertia) > max(PLACEHOLDER_INERTIA_RATIO * box, MIN_INERTIA_KG_M2):
+                c.changeDynamics(self.robot_id, link, localInertiaDiagonal=[max(box, MIN_INERTIA_KG_M2)] * 3)
 
     def _profile_torque_need(self, samples: int = 200) -> FloatArray:
         """Per arm joint, max over sampled poses of |gravity| + |M| @ acceleration limits [N m]."""
@@ -265,7 +303,8 @@ class SimDevice(Device):
         A = cfg.limit_braking_factor * self.profile.acceleration_rad_s2
         v_hi = self._stoppable_speed(self.profile.upper_rad - q, A, dt)
         v_lo = -self._stoppable_speed(q - self.profile.lower_rad, A, dt)
-        a_cmd = np.clip(a_cmd, (v_lo - dq) / dt, (v_hi - dq) / dt)
+        a_low, a_high = (v_lo - dq) / dt, (v_hi - dq) / dt
+        a_cmd = np.clip(a_cmd, a_low, a_high)
         fingers = c.getJointStates(self.robot_id, self._finger_joint_ids)
         q_all = np.zeros(self._num_dof)
         dq_all = np.zeros(self._num_dof)
@@ -281,10 +320,13 @@ class SimDevice(Device):
             # Scale the commanded acceleration as a whole (not each torque on its own, which
             # turns the arm's motion sideways through the inertia coupling and can wedge it
             # against its limits), keeping gravity and Coriolis compensation.
-            M = np.asarray(c.calculateMassMatrix(self.robot_id, q_all.tolist()))
-            Ma = M[np.ix_(self._arm_dof, self._arm_dof)] @ a_cmd
+            M = np.asarray(c.calculateMassMatrix(self.robot_id, q_all.tolist()))[np.ix_(self._arm_dof, self._arm_dof)]
+            Ma = M @ a_cmd
             h = tau_arm - Ma
-            tau_arm = h + self._feasible_scale(h, Ma, limit) * Ma
+            # ... but never the joint-limit guard's braking: a contact that loads the servo (the
+            # arm pressed on the table) must not let a joint be pushed past its limit.
+            a_scaled = np.clip(self._feasible_scale(h, Ma, limit) * a_cmd, a_low, a_high)
+            tau_arm = h + M @ a_scaled
         tau_arm = np.clip(tau_arm, -limit, limit)
         c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.TORQUE_CONTROL,
                                     forces=tau_arm.tolist())
@@ -301,6 +343,8 @@ class SimDevice(Device):
             self._gripper_motor_value = self._gripper_target_value
         c.stepSimulation()
         self._sim_time_s += self.config.timestep_s
+        for listener in self._step_listeners:
+            listener()
 
     @staticmethod
     def _stoppable_speed(distance: FloatArray, decel: FloatArray, dt: float) -> FloatArray:
