@@ -33,7 +33,7 @@ def bench() -> Iterator[tuple[GraspBenchConfig, GraspPlant, Retargeter]]:
     base = load_profile("panda")
     profile = dataclasses.replace(base, gripper=dataclasses.replace(base.gripper, force_n=config.grip_force_n))
     retargeter = Retargeter(RobotModel(profile), None, RetargetConfig(
-        collision=False, task_rate_per_s=None, dt_s=config.control_dt_s, grasp_margin=config.grasp_margin,
+        collision=False, task_rate_per_s=config.task_rate_per_s, dt_s=config.control_dt_s, grasp_margin=config.grasp_margin,
         grasp_cone_edges=config.cone_edges))
     plant = GraspPlant(profile, TALL_BOX)
     yield config, plant, retargeter

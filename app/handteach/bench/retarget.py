@@ -19,9 +19,12 @@ each step's time is the faster of two identical runs (see ``run``).
 Error: mean distance of the end effector from the step's target [mm]. Collision: ours with
 the clearance dampers on in the Seed-B scene (arm-object pairs, the Panda's self pairs).
 
+Holding: ours on the Panda with an object in the gripper (the grasp-wrench rows and their
+slack on); with nothing held the QP is the same as without them.
+
 Keys: ours_us_p50, ours_us_p99, pink_us_p50, speedup (pink p50 / ours p50), ours_err_mm,
-pink_err_mm, collision_us_p99, steps, per_robot. Goals: speedup >= 3 with error no worse
-than pink's; collision p99 <= 500 us.
+pink_err_mm, collision_us_p99, steps, per_robot (the Panda's with holding_us_p50/p99,
+holding_err_mm). Goals: speedup >= 3 with error no worse than pink's; collision p99 <= 500 us.
 """
 
 from __future__ import annotations
@@ -155,8 +158,9 @@ def _streams(robot: str, quick: bool, video_poses, keypoint_poses) -> tuple[list
 
 
 # -- the two solvers ----------------------------------------------------------------------
-def _run_ours(robot: str, targets: list[np.ndarray], q0: np.ndarray, collision: bool) -> dict[str, Any]:
-    from handteach.mapping.retarget import RetargetConfig, Retargeter
+def _run_ours(robot: str, targets: list[np.ndarray], q0: np.ndarray, collision: bool,
+              holding: bool = False) -> dict[str, Any]:
+    from handteach.mapping.retarget import HeldObject, RetargetConfig, Retargeter, box_inertia_kg_m2
     from handteach.robot.kinematics import RobotModel
     from handteach.robot.profile import load_profile
     from handteach.robot.scene import load_scene
@@ -166,6 +170,12 @@ def _run_ours(robot: str, targets: list[np.ndarray], q0: np.ndarray, collision: 
     scene = load_scene("seed_b") if collision else None
     retargeter = Retargeter(model, scene, RetargetConfig(collision=collision, dt_s=DT_S))
     retargeter.reset(q0)
+    if holding:
+        # the grasp bench's tall box on a light grip: the GWS rows bind often along these paths
+        mass_kg = 0.36
+        retargeter.set_held_object(HeldObject.between_fingers(
+            mass_kg, box_inertia_kg_m2(mass_kg, np.array([0.04, 0.04, 0.16])), np.array([0.0, 0.0, 0.06]),
+            0.04, 0.3, 10.0, torsion_m=0.0127))
     times, errors = [], []
     fid = retargeter.solver.state.frame_id(profile.ee_frame)
     for T in targets:
@@ -289,6 +299,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             ours2 = _run_ours(robot, targets, q0, collision=False)
             pink2 = _run_pink(robot, targets, q0)
             collision2 = _run_ours(robot, targets, q0, collision=True)
+            if robot == "panda":
+                held = [_run_ours(robot, targets, q0, collision=False, holding=True) for _ in range(2)]
+                held_us = np.minimum(held[0]["us"], held[1]["us"])
             us = np.minimum(ours["us"], ours2["us"])
             pink_step_us = np.minimum(pink_result["us"], pink2["us"])
             col_step_us = np.minimum(collision["us"], collision2["us"])
@@ -308,6 +321,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "collision_err_mm": float(np.mean(collision["err_m"]) * 1e3),
                 "pink_failures": int(pink_result["failures"]),
             }
+            if robot == "panda":
+                per_robot[robot].update({
+                    "holding_us_p50": float(np.median(held_us)),
+                    "holding_us_p99": float(np.percentile(held_us, 99)),
+                    "holding_err_mm": float(np.mean(held[0]["err_m"]) * 1e3),
+                })
     finally:
         if gc_was_enabled:
             gc.enable()
@@ -343,4 +362,7 @@ def table(result: dict[str, Any]) -> str:
             f"  {robot:6s} {r['steps']:5d} steps  ours {r['ours_us_p50']:7.1f} us  pink {r['pink_us_p50']:7.1f} us  "
             f"err {r['ours_err_mm']:.2f} / {r['pink_err_mm']:.2f} mm  collision p50 {r['collision_us_p50']:.1f} "
             f"p99 {r['collision_us_p99']:.1f} us")
+        if "holding_us_p50" in r:
+            lines.append(f"  {robot:6s} holding an object (GWS rows): p50 {r['holding_us_p50']:.1f} us  "
+                         f"p99 {r['holding_us_p99']:.1f} us  err {r['holding_err_mm']:.2f} mm")
     return "\n".join(lines)

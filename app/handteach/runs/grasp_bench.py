@@ -58,7 +58,7 @@ def seed_b_cube() -> BenchObject:
 
 # a tall, heavier, smoother box (a full bottle, a metal bar) held near its top: its COM hangs
 # 6 cm below the fingertips, so every sideways acceleration also twists it about the grip axis
-TALL_BOX = BenchObject("tall box", (0.04, 0.04, 0.16), 0.36, 0.3, 0.06)
+TALL_BOX = BenchObject("tall box", (0.04, 0.04, 0.16), 0.4, 0.3, 0.06)
 
 
 @dataclass(frozen=True)
@@ -68,6 +68,10 @@ class GraspBenchConfig:
     objects: tuple[BenchObject, ...] = field(default_factory=lambda: (seed_b_cube(), TALL_BOX))
     grip_force_n: float = 10.0            # a light grip: with the profile's 70 N nothing ever slips
     control_dt_s: float = 1.0 / 60.0      # the QP's period (4 physics steps)
+    # the retargeting's pose-error rate [1/s]: brisk (the live default is 3), so a jerk of the
+    # reference reaches the arm. None (the whole error each period) makes a bang-bang tracker
+    # that the constrained arm cannot brake in time: it overshoots and swings about.
+    task_rate_per_s: float | None = 25.0
     # GWS fraction the constrained QP keeps in reserve; it covers PyBullet's coupling of
     # sliding and twisting (a pad pulled and twisted at once lets go at about 0.85 of each alone)
     grasp_margin: float = 0.2
@@ -194,12 +198,12 @@ def make_reference(aggressiveness: float, rng: np.random.Generator) -> tuple[Ref
     """
     s = float(np.clip(aggressiveness, 0.0, 1.0))
     lift_m = rng.uniform(0.08, 0.12)
-    lift_s = 1.0 - 0.75 * s
-    drop_speed = 0.15 + 0.85 * s * rng.uniform(0.85, 1.0)
+    lift_s = 1.0 - 0.8 * s
+    drop_speed = 0.15 + 1.05 * s * rng.uniform(0.85, 1.0)
     drop_m = lift_m * rng.uniform(0.8, 1.0)
     heading = rng.uniform(0.0, 2.0 * np.pi)
     dash_dir = np.array([math.cos(heading), math.sin(heading), 0.0])
-    dash_speed = 0.15 + 0.85 * s * rng.uniform(0.85, 1.0)
+    dash_speed = 0.15 + 1.05 * s * rng.uniform(0.85, 1.0)
     dash_m = rng.uniform(0.08, 0.12)
     shake_m = 0.004 + 0.02 * s
     shake_hz = 1.5 + 2.5 * s
@@ -380,7 +384,7 @@ def run_grasp_bench(config: GraspBenchConfig | None = None,
     base = load_profile("panda")
     profile = dataclasses.replace(base, gripper=dataclasses.replace(base.gripper, force_n=config.grip_force_n))
     robot = RobotModel(profile)
-    retarget_config = RetargetConfig(collision=False, task_rate_per_s=None, dt_s=config.control_dt_s,
+    retarget_config = RetargetConfig(collision=False, task_rate_per_s=config.task_rate_per_s, dt_s=config.control_dt_s,
                                      grasp_margin=config.grasp_margin, grasp_cone_edges=config.cone_edges)
     retargeter = Retargeter(robot, None, retarget_config)
     plants = [GraspPlant(profile, obj) for obj in config.objects]
