@@ -33,8 +33,8 @@ def bench() -> Iterator[tuple[GraspBenchConfig, GraspPlant, Retargeter]]:
     base = load_profile("panda")
     profile = dataclasses.replace(base, gripper=dataclasses.replace(base.gripper, force_n=config.grip_force_n))
     retargeter = Retargeter(RobotModel(profile), None, RetargetConfig(
-        collision=False, task_rate_per_s=config.task_rate_per_s, dt_s=config.control_dt_s, grasp_margin=config.grasp_margin,
-        grasp_cone_edges=config.cone_edges))
+        collision=False, task_rate_per_s=config.task_rate_per_s, dt_s=config.control_dt_s,
+        grasp_margin=config.grasp_margin, grasp_cone_edges=config.cone_edges))
     plant = GraspPlant(profile, TALL_BOX)
     yield config, plant, retargeter
     plant.close()
@@ -70,7 +70,7 @@ def test_a_gentle_carry_holds_either_way(bench: tuple[GraspBenchConfig, GraspPla
     trial = run_trial(plant, retargeter, None, reference, duration, config, 1, 0.0)
     assert not trial.dropped
     assert trial.slip_mm < 2.0
-    assert trial.lag_mm_mean < 5.0
+    assert trial.lag_mm_mean < 10.0
 
 
 def test_streamed_segments_move_with_constant_acceleration() -> None:

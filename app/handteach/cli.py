@@ -21,7 +21,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "record": ("handteach.commands.record", "record a demonstration without a window"),
     "play": ("handteach.commands.play", "replay a demonstration on an arm"),
     "validate": ("handteach.commands.validate", "Seed B's pick-and-place validation in simulation"),
-    "grasp-bench": ("handteach.commands.grasp_bench", "grasp stability: carry objects with the GWS constraint off and on"),
+    "grasp-bench": ("handteach.commands.grasp_bench", "carry objects with the grasp-wrench constraint off and on"),
     "track": ("handteach.commands.track", "track a hand in a camera, video, image or the demo hand"),
     "teleop": ("handteach.commands.teleop", "move the arm live with a tracked hand, no window"),
 }

@@ -384,8 +384,9 @@ def run_grasp_bench(config: GraspBenchConfig | None = None,
     base = load_profile("panda")
     profile = dataclasses.replace(base, gripper=dataclasses.replace(base.gripper, force_n=config.grip_force_n))
     robot = RobotModel(profile)
-    retarget_config = RetargetConfig(collision=False, task_rate_per_s=config.task_rate_per_s, dt_s=config.control_dt_s,
-                                     grasp_margin=config.grasp_margin, grasp_cone_edges=config.cone_edges)
+    retarget_config = RetargetConfig(collision=False, task_rate_per_s=config.task_rate_per_s,
+                                     dt_s=config.control_dt_s, grasp_margin=config.grasp_margin,
+                                     grasp_cone_edges=config.cone_edges)
     retargeter = Retargeter(robot, None, retarget_config)
     plants = [GraspPlant(profile, obj) for obj in config.objects]
     breakaway: dict[str, Breakaway] = {}
