@@ -100,19 +100,20 @@ def test_light_grip_drops_what_a_firm_grip_holds() -> None:
 @pytest.mark.parametrize("edges", [4, 6, 8])
 def test_wrenches_just_inside_and_just_outside_are_classified_by_the_hull_as_by_the_lp(edges: int) -> None:
     rng = np.random.default_rng(edges)
-    for _ in range(25):
+    for _ in range(8):
         held = _held(mu=float(rng.uniform(0.2, 1.2)), force_n=float(rng.uniform(3.0, 40.0)),
                      com_z_m=float(rng.uniform(-0.03, 0.03)), torsion_m=float(rng.uniform(0.001, 0.02)))
         gws = _gws(held, edges)
-        direction = rng.normal(size=6)
-        direction[3:] *= 0.05                       # torques of the size the forces make
-        t = _lp_scale(held, direction, edges)
-        assert t > 0.0
-        assert gws.contains(0.98 * t * direction)
-        assert not gws.contains(1.02 * t * direction)
-        # the margin measures the same distance: t * direction lies on the boundary
-        assert gws.margin(t * direction) == pytest.approx(0.0, abs=1e-6)
-        assert gws.margin(0.5 * t * direction) == pytest.approx(0.5, abs=1e-6)
+        for _ in range(4):
+            direction = rng.normal(size=6)
+            direction[3:] *= 0.05                       # torques of the size the forces make
+            t = _lp_scale(held, direction, edges)
+            assert t > 0.0
+            assert gws.contains(0.98 * t * direction)
+            assert not gws.contains(1.02 * t * direction)
+            # the margin measures the same distance: t * direction lies on the boundary
+            assert gws.margin(t * direction) == pytest.approx(0.0, abs=1e-6)
+            assert gws.margin(0.5 * t * direction) == pytest.approx(0.5, abs=1e-6)
 
 
 def test_cone_edges_lie_inside_the_coulomb_cone() -> None:
