@@ -100,6 +100,9 @@ class Breakaway:
     torque_nm: float                      # about the grip axis
     mu: float                             # force / (2 x grip force)
     torsion_m: float                      # gamma = torque / (2 x grip force)
+    # the ramp ended before the object moved: the value is a lower bound (the QP is then
+    # told less than the grip can do, which errs on the safe side)
+    held_to_end: tuple[bool, bool] = (False, False)   # (force, torque)
 
 
 @dataclass(frozen=True)
@@ -152,7 +155,10 @@ class GraspBenchResult:
             "seed": self.config.seed,
             "grip_force_n": self.config.grip_force_n,
             "grasp_margin": self.config.grasp_margin,
-            "breakaway": {name: {k: round(v, 5) for k, v in dataclasses.asdict(b).items()}
+            "breakaway": {name: {"force_n": round(b.force_n, 4), "torque_nm": round(b.torque_nm, 5),
+                                 "mu": round(b.mu, 5), "torsion_m": round(b.torsion_m, 6),
+                                 "force_is_lower_bound": b.held_to_end[0],
+                                 "torque_is_lower_bound": b.held_to_end[1]}
                           for name, b in self.breakaway.items()},
             "per_object": {
                 obj.name: {"off": ArmSummary.of([t for t in self.off if t.object_name == obj.name]).to_json(),
@@ -174,8 +180,9 @@ class GraspBenchResult:
                 rows.append(f"  {obj.name + ' ' + label:12}{s.drops:>7d}{s.drop_rate:>11.0%}"
                             f"{s.slip_mm_max:>13.2f}{s.lag_mm_mean:>13.1f}")
         for name, b in self.breakaway.items():
-            rows.append(f"measured {name}: breakaway {b.force_n:.2f} N (mu {b.mu:.3f}), "
-                        f"{b.torque_nm:.3f} N m (gamma {b.torsion_m * 1000:.1f} mm)")
+            at_least = [">= " if bound else "" for bound in b.held_to_end]
+            rows.append(f"measured {name}: breakaway {at_least[0]}{b.force_n:.2f} N (mu {b.mu:.3f}), "
+                        f"{at_least[1]}{b.torque_nm:.3f} N m (gamma {b.torsion_m * 1000:.1f} mm)")
         rows.append(f"wall time {self.wall_s:.1f} s")
         return "\n".join(rows)
 
@@ -302,6 +309,7 @@ class GraspPlant:
 
         c = self.sim.client
         loads: list[float] = []
+        held_to_end: list[bool] = []
         for kind, rate in (("force", 20.0 / 4.0), ("torque", 1.0 / 4.0)):   # per second of sim time
             self.grasp(q_rad, 0.1)
             c.setGravity(0.0, 0.0, 0.0)
@@ -310,6 +318,7 @@ class GraspPlant:
             T = self.ee_pose()
             dt = self.sim.config.timestep_s
             load = 0.0
+            held = True
             for _ in range(int(4.0 / dt)):
                 load += rate * dt
                 if kind == "force":
@@ -322,11 +331,14 @@ class GraspPlant:
                 moved = float(np.linalg.norm(now[:3, 3] - start[:3, 3]))
                 turned = float(Rotation.from_matrix(start[:3, :3].T @ now[:3, :3]).magnitude())
                 if moved > 0.0002 or turned > 0.005:
+                    held = False
                     break
             loads.append(load)
+            held_to_end.append(held)
         c.setGravity(0.0, 0.0, -9.81)
         force, torque = loads
-        return Breakaway(force, torque, force / (2.0 * grip_force_n), torque / (2.0 * grip_force_n))
+        return Breakaway(force, torque, force / (2.0 * grip_force_n), torque / (2.0 * grip_force_n),
+                         (held_to_end[0], held_to_end[1]))
 
 
 def held_object_for(obj: BenchObject, breakaway: Breakaway, width_m: float, grip_force_n: float) -> HeldObject:
