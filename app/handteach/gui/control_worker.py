@@ -44,6 +44,7 @@ class ControlWorker(QtCore.QObject):
     teach_changed = QtCore.Signal(object)         # TeachSnapshot
     demos_listed = QtCore.Signal(object, object)   # list[DemoEntry], name to select or None
     path_ready = QtCore.Signal(object)             # (n, 3) end-effector path [m] or None
+    figures_ready = QtCore.Signal(object)          # DemoFigures of the selected demonstration, or None
     status_changed = QtCore.Signal(object)         # ControlStatus
     message = QtCore.Signal(str, str)              # level, text
     # requests (queued onto the worker thread)
@@ -144,8 +145,9 @@ class ControlWorker(QtCore.QObject):
                 calibration["seed_b"] = seed_b_to_json(self.seed_b_config)  # type: ignore[arg-type]
             if self.workspace is not None:
                 calibration["workspace"] = self.workspace.to_dict()  # type: ignore[attr-defined]
+            scene = self._device.scene_name if isinstance(self._device, Device) else ""
             return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), self._source_name,
-                            {"name": self.mapping_name}, calibration)
+                            {"name": self.mapping_name}, calibration, scene)
 
         def make_recorder(info: DemoInfo, on_error: Callable[[str], None]) -> object:
             return library.create_writer(info, on_error=on_error)  # type: ignore[attr-defined]
@@ -255,6 +257,7 @@ class ControlWorker(QtCore.QObject):
     @QtCore.Slot(object)
     def _set_device(self, device: object) -> None:
         from handteach.teach.playback import Player
+        from handteach.teach.step_probe import device_probe
 
         teach = self._teach
         if teach is None:
@@ -270,6 +273,7 @@ class ControlWorker(QtCore.QObject):
             teach.shutdown()  # type: ignore[attr-defined]
             teach.wait_playback(2.0)  # type: ignore[attr-defined]
             teach.player = None  # type: ignore[attr-defined]
+            teach.probe = None  # type: ignore[attr-defined]
             self._device = None
             self._control_active = False
             self._publish_status(None)
@@ -279,6 +283,7 @@ class ControlWorker(QtCore.QObject):
         self._device = device
         self.robot = device.profile.name
         teach.player = Player(device)  # type: ignore[attr-defined]
+        teach.probe = device_probe(device)  # type: ignore[attr-defined]
         self._model = None
         self._live = self._make_live_control(device)
         self._disarm()
@@ -361,6 +366,7 @@ class ControlWorker(QtCore.QObject):
         if not name:
             teach.select(None)  # type: ignore[attr-defined]
             self.path_ready.emit(None)
+            self.figures_ready.emit(None)
             return
         try:
             demo = self._library.load(name)  # type: ignore[attr-defined]
@@ -371,6 +377,25 @@ class ControlWorker(QtCore.QObject):
         if not result.accepted:
             self.message.emit("info", result.reason)
         self.path_ready.emit(self._ee_path(demo))
+        self.figures_ready.emit(self._figures(name, demo))
+
+    def _figures(self, name: str, demo: object) -> object:
+        """The panel's figures, computed here (forward kinematics of every step is no GUI work)."""
+        from handteach.robot.scene import load_scene
+        from handteach.teach.demo_figures import compute_figures
+
+        if self._model is None:
+            return None   # _ee_path could not make a model of this arm
+        info = getattr(demo, "info", None)
+        try:
+            scene_name = getattr(info, "scene", "") or self._model.profile.default_scene  # type: ignore[attr-defined]
+            try:
+                scene = load_scene(scene_name)
+            except (FileNotFoundError, ValueError):
+                scene = None
+            return compute_figures(name, demo, self._model, scene)  # type: ignore[arg-type]
+        except Exception:
+            return None
 
     def _ee_path(self, demo: object) -> FloatArray | None:
         from handteach.robot.kinematics import RobotModel
@@ -409,6 +434,7 @@ class ControlWorker(QtCore.QObject):
         if teach is not None and teach.snapshot().selected == name:  # type: ignore[attr-defined]
             teach.select(None)  # type: ignore[attr-defined]
             self.path_ready.emit(None)
+            self.figures_ready.emit(None)
         self.message.emit("info", f"deleted '{name}'")
         self._refresh()
 
