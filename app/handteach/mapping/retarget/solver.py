@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import piqp
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dposv, dpotrf
 
 from handteach.mapping.retarget.collision_limit import CollisionLimit
 from handteach.mapping.retarget.grasp_limit import GraspWrenchLimit
@@ -57,10 +58,15 @@ class StepResult:
     damping: float                # singularity damping used
 
 
-def _det3(M: FloatArray) -> float:
-    """3x3 determinant by the rule of Sarrus: a tenth of np.linalg.det's cost on this size."""
-    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+def _gram_sigma2(gram: FloatArray) -> float:
+    """det(gram)^(1/m) of a symmetric positive semi-definite m x m gram matrix, from its
+    Cholesky factor (one LAPACK call: a fifth of np.linalg.det's cost at this size); 0 when
+    the factorisation fails (the gram is singular to working precision)."""
+    L, info = dpotrf(gram)
+    if info != 0:
+        return 0.0
+    prod = math.prod(L.diagonal().tolist())
+    return prod ** (2.0 / gram.shape[0]) if prod > 0.0 else 0.0
 
 
 class RetargetSolver:
@@ -156,6 +162,10 @@ class RetargetSolver:
         self._diag_w2 = float(sum(float(t.cost[0]) ** 2 for t in self._diag_tasks))
         # identity-Jacobian tasks keep their own gain (the rate applies to the pose tasks)
         self._diag_gain_w2 = [(t, t.gain * float(t.cost[0]) ** 2) for t in self._diag_tasks]
+        # one Levenberg-Marquardt weight for every row task (the default problem): mu from
+        # one dot product over all rows instead of one per task
+        lms = {lm for _t, _J, _r, _g, lm in self._blocks}
+        self._uniform_lm = lms.pop() if len(lms) == 1 else None
         smooths = [t for t in self._diag_tasks if isinstance(t, SmoothnessTask)]
         self._smooth_fast = smooths[0] if len(smooths) == 1 else None
 
@@ -167,10 +177,9 @@ class RetargetSolver:
         else:
             J = self.A[self._primary_rows]
         # geometric mean of the squared singular values, det(J J^T)^(1/m): zero exactly at
-        # a singularity, cheap (one determinant) and in the units of sigma^2
+        # a singularity, cheap (one Cholesky factor) and in the units of sigma^2
         gram = J @ J.T if J.shape[0] <= J.shape[1] else J.T @ J
-        det = _det3(gram) if gram.shape == (3, 3) else float(np.linalg.det(gram))
-        sigma2 = det ** (1.0 / gram.shape[0]) if det > 0.0 else 0.0
+        sigma2 = _gram_sigma2(gram)
         s = self.singularity
         ratio = sigma2 / (s.threshold * s.threshold)
         return s.max_damping * (1.0 - ratio) if ratio < 1.0 else 0.0
@@ -183,10 +192,13 @@ class RetargetSolver:
             t.dq_prev_rad = self.v_rad_s * dt_s       # for anyone reading the task's residual
         H, c = self.H, self.c
         mu = 1e-9
+        uniform_lm = self._uniform_lm
         for task, WJ, Wr, _gain, lm in self._blocks:
             task.fill(state, WJ, Wr)
-            if lm > 0.0:
+            if uniform_lm is None and lm > 0.0:
                 mu += lm * float(Wr @ Wr)
+        if uniform_lm:
+            mu += uniform_lm * float(self.b @ self.b)
         np.matmul(self.A.T, self.A, out=H)
         rate = self.task_rate_per_s
         if rate is None:
@@ -224,7 +236,28 @@ class RetargetSolver:
                 G = h = None
         return damping, G, h
 
+    def _unconstrained_step(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
+        """The QP's minimiser when no constraint is active, -H^-1 c, by one Cholesky solve.
+
+        H is positive definite (the damping), so the QP has one minimiser; when this point
+        lies in the box and meets every row it is that minimiser (the KKT conditions hold with
+        all multipliers zero), exactly rather than to an interior-point tolerance. Most steps
+        of a hand's motion bind no limit; None sends the others to PIQP.
+        """
+        _, x, info = dposv(self.H, self.c)
+        if info != 0:
+            return None
+        np.negative(x, out=x)
+        if (x < self.lower).any() or (x > self.upper).any():
+            return None
+        if G is not None and (G @ x > h).any():
+            return None
+        return x if np.isfinite(x).all() else None
+
     def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
+        x = self._unconstrained_step(G, h)
+        if x is not None:
+            return x
         s = self._solver
         rows = 0 if G is None else G.shape[0]
         if rows != self._rows:
@@ -243,7 +276,7 @@ class RetargetSolver:
         status = s.solve()
         if status != piqp.PIQP_SOLVED:
             return None
-        x = np.array(s.result.x)
+        x = np.array(s.result.x)     # a copy: PIQP's own is read-only
         return x if np.isfinite(x).all() else None
 
     # -- one step -----------------------------------------------------------------------------
