@@ -73,7 +73,8 @@ class FusedJointLimits:
 
     Same bounds as the maximum/minimum over the separate classes (the tests compare them);
     the solver uses this when its limits are exactly one of each, as per-call overhead of
-    small numpy operations dominates at these sizes.
+    small numpy operations dominates at these sizes. Both sides are stacked in one 2 x n
+    array, upper caps over negated lower caps, so every operation serves both.
     """
 
     def __init__(self, position: PositionLimit, velocity: VelocityLimit, acceleration: AccelerationLimit) -> None:
@@ -84,9 +85,12 @@ class FusedJointLimits:
         self.braking2 = position._braking2
         self.velocity = velocity.velocity_rad_s
         self.acceleration = acceleration.acceleration_rad_s2
-        self._D = np.zeros(2 * n)
-        self._tmp = np.zeros(2 * n)
-        self._v = np.zeros(n)
+        self._limits = np.stack([self.upper_m, -self.lower_m])     # [up; -lo]
+        self._sign = np.array([[1.0], [-1.0]])
+        self._D = np.zeros((2, n))        # distance to each limit, then the braking step
+        self._tmp = np.zeros((2, n))
+        self._caps = np.zeros((2, n))     # [upper; -lower]
+        self._dt: float | None = None
 
     @staticmethod
     def from_limits(limits: list[Limit]) -> FusedJointLimits | None:
@@ -100,36 +104,32 @@ class FusedJointLimits:
     def _per_dt(self, dt_s: float) -> None:
         """Products with the period, recomputed only when the period changes."""
         self._dt = dt_s
-        self._dv = self.acceleration * dt_s            # velocity change allowed this step
-        self._step_max = self.velocity * dt_s
+        self._sign_dt = self._sign * dt_s
+        self._dv_step = np.tile(self.acceleration * (dt_s * dt_s), (2, 1))   # velocity change, as a step
+        self._step_max = np.tile(self.velocity * dt_s, (2, 1))
         if self.braking2 is not None:
-            self._two_over_a = 2.0 / self.braking2
-            self._a_dt = self.braking2 * dt_s
+            self._kappa = (1.0 / (2.0 * self.braking2 * dt_s * dt_s)).reshape(2, self.n)
 
     def bounds(self, q: FloatArray, v_prev: FloatArray, dt_s: float, lower: FloatArray,
                upper: FloatArray) -> None:
-        if dt_s != getattr(self, "_dt", None):
+        if dt_s != self._dt:
             self._per_dt(dt_s)
-        n, D, tmp = self.n, self._D, self._tmp
-        np.subtract(self.upper_m, q, out=D[:n])
-        np.subtract(q, self.lower_m, out=D[n:])
+        D, tmp, caps = self._D, self._tmp, self._caps
+        np.multiply(self._sign, q, out=tmp)
+        np.subtract(self._limits, tmp, out=D)
         np.maximum(D, 0.0, out=D)
         if self.braking2 is not None:
-            # a (sqrt(dt^2 + 2 D / a) - dt) dt
-            np.multiply(D, self._two_over_a, out=tmp)
-            tmp += dt_s * dt_s
+            # the braking step a (sqrt(dt^2 + 2 D / a) - dt) dt, rewritten without the
+            # cancellation as D / (sqrt(1/4 + D / (2 a dt^2)) + 1/2): exactly 0 at D = 0, <= D
+            np.multiply(D, self._kappa, out=tmp)
+            tmp += 0.25
             np.sqrt(tmp, out=tmp)
-            tmp -= dt_s
-            tmp *= self._a_dt
-            np.minimum(D, tmp, out=D)
+            tmp += 0.5
+            D /= tmp
         # velocity after the acceleration limit, capped by the velocity limit, as a step
-        np.add(v_prev, self._dv, out=upper)
-        np.subtract(v_prev, self._dv, out=lower)
-        upper *= dt_s
-        lower *= dt_s
-        np.minimum(upper, self._step_max, out=upper)
-        np.minimum(upper, D[:n], out=upper)
-        np.negative(lower, out=lower)
-        np.minimum(lower, self._step_max, out=lower)
-        np.minimum(lower, D[n:], out=lower)
-        np.negative(lower, out=lower)
+        np.multiply(self._sign_dt, v_prev, out=caps)
+        caps += self._dv_step
+        np.minimum(caps, self._step_max, out=caps)
+        np.minimum(caps, D, out=caps)
+        upper[:] = caps[0]
+        np.negative(caps[1], out=lower)

@@ -24,15 +24,12 @@ from handteach.robot.scene import Scene
 
 
 def _is_rotation(r0: list[float], r1: list[float], r2: list[float], tol: float = 1e-3) -> bool:
-    """Rows of an orthonormal, right-handed 3x3 matrix (to ``tol``)."""
-    rows = (r0, r1, r2)
-    for m in range(3):
-        for k in range(m, 3):
-            dot = rows[m][0] * rows[k][0] + rows[m][1] * rows[k][1] + rows[m][2] * rows[k][2]
-            if abs(dot - (1.0 if m == k else 0.0)) > tol:
-                return False
-    (a, b, c), (d, e, f), (g, h, i) = rows
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0.0
+    """Rows of an orthonormal, right-handed 3x3 matrix (to ``tol``), in unrolled scalar math."""
+    (a, b, c), (d, e, f), (g, h, i) = r0, r1, r2
+    return (abs(a * a + b * b + c * c - 1.0) <= tol and abs(d * d + e * e + f * f - 1.0) <= tol
+            and abs(g * g + h * h + i * i - 1.0) <= tol and abs(a * d + b * e + c * f) <= tol
+            and abs(a * g + b * h + c * i) <= tol and abs(d * g + e * h + f * i) <= tol
+            and a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0.0)
 
 
 @dataclass(frozen=True)

@@ -187,7 +187,7 @@ class RetargetSolver:
     def build(self, dt_s: float) -> tuple[float, FloatArray | None, FloatArray | None]:
         """Fill H, c and the step box from the current state; returns (damping, G, h)."""
         state = self.state
-        state.update(self.q_rad)
+        state.update(self.q_rad, copy=False)    # q_rad is replaced each step, never changed
         for t in self._smoothness:
             t.dq_prev_rad = self.v_rad_s * dt_s       # for anyone reading the task's residual
         H, c = self.H, self.c
@@ -255,9 +255,6 @@ class RetargetSolver:
         return x if np.isfinite(x).all() else None
 
     def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
-        x = self._unconstrained_step(G, h)
-        if x is not None:
-            return x
         s = self._solver
         rows = 0 if G is None else G.shape[0]
         if rows != self._rows:
@@ -286,16 +283,17 @@ class RetargetSolver:
         if not math.isfinite(dt) or dt <= 0:
             raise ValueError("dt must be a positive number of seconds")
         damping, G, h = self.build(dt)
-        if self.grasp is None:
-            dq = self._solve_qp(G, h)
-        else:
-            dq = self._solve_with_grasp(G, h, dt)
-        solved = dq is not None
+        solved = True
+        # while an object is held the grasp rows may bind: their slack needs PIQP
+        dq = self._unconstrained_step(G, h) if self.grasp is None else None
         if dq is None:
-            dq = np.clip(np.zeros(self.n), self.lower, self.upper)
-        # PIQP meets bounds to its tolerance; the command meets them exactly
-        np.maximum(dq, self.lower, out=dq)
-        np.minimum(dq, self.upper, out=dq)
+            dq = self._solve_qp(G, h) if self.grasp is None else self._solve_with_grasp(G, h, dt)
+            solved = dq is not None
+            if dq is None:
+                dq = np.clip(np.zeros(self.n), self.lower, self.upper)
+            # PIQP meets bounds to its tolerance; the command meets them exactly
+            np.maximum(dq, self.lower, out=dq)
+            np.minimum(dq, self.upper, out=dq)
         q_next = self.q_rad + dq
         # the hard limits hold whatever happened above (an empty step box from a state this
         # solver did not produce settles on one of its sides, which may lie past a limit)

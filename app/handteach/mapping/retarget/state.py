@@ -59,8 +59,9 @@ class KinematicState:
     def _from_pin_cols(self, J: FloatArray) -> FloatArray:
         return J if self._perm is None else J[:, self._perm]
 
-    def update(self, q_rad: FloatArray) -> None:
-        self.q_rad = np.array(q_rad, dtype=float)
+    def update(self, q_rad: FloatArray, copy: bool = True) -> None:
+        """Kinematics at q; ``copy=False`` keeps the caller's array (it must not change it)."""
+        self.q_rad = np.array(q_rad, dtype=float) if copy else q_rad
         pin.computeJointJacobians(self.model, self.data, self._to_pin(self.q_rad))
         pin.updateFramePlacements(self.model, self.data)
         self._jacobians.clear()
