@@ -177,10 +177,13 @@ def test_retarget_bench_section_reports_its_keys(shared_data, monkeypatch: pytes
     monkeypatch.setattr(bench, "QUICK_FRAMES", 30)
     result = bench.run(argparse.Namespace(quick=True))
     for key in ("ours_us_p50", "ours_us_p99", "pink_us_p50", "speedup", "ours_err_mm", "pink_err_mm",
-                "collision_us_p99"):
+                "collision_us_p99", "ours_cpu_us_p50", "ours_cpu_us_p99", "pink_cpu_us_p50", "speedup_cpu",
+                "collision_cpu_us_p99"):
         assert np.isfinite(result[key]) and result[key] > 0, key
+    # a thread's CPU time is part of the wall time it spans
+    assert result["ours_cpu_us_p50"] <= result["ours_us_p50"] * 1.01 + 1.0
     assert result["video_frames_with_wrist"] > 20
     assert set(result["per_robot"]) == {"px100", "panda"}
     # the same formulation: both track the stream to within a few millimetres of each other
     assert abs(result["ours_err_mm"] - result["pink_err_mm"]) < 0.2 * result["pink_err_mm"]
-    assert "speedup" in bench.table(result)
+    assert "speedup" in bench.table(result) and "thread CPU time" in bench.table(result)

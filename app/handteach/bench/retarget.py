@@ -15,7 +15,10 @@ per step). Pink: pin-pink with PIQP, the same tasks (frame position + orientatio
 position + pitch through a small pink task; posture; low acceleration), the same costs,
 gains and Levenberg-Marquardt damping, and its configuration, velocity and acceleration
 limits. Timed per step: target set-up, QP build and solve, integration, forward kinematics;
-each step's time is the faster of two identical runs (see ``run``).
+each step's time is the faster of two identical runs (see ``run``). Every step is timed twice
+over: by the wall clock and by the thread's CPU time (``time.thread_time``), which does not
+count the time other processes hold the core; on a busy machine the CPU-time figures
+(``*_cpu_*`` keys, the table's second block) are the ones to compare between runs.
 Error: mean distance of the end effector from the step's target [mm]. Collision: ours with
 the clearance dampers on in the Seed-B scene (arm-object pairs, the Panda's self pairs).
 
@@ -24,7 +27,9 @@ slack on); with nothing held the QP is the same as without them.
 
 Keys: ours_us_p50, ours_us_p99, pink_us_p50, speedup (pink p50 / ours p50), ours_err_mm,
 pink_err_mm, collision_us_p99, steps, per_robot (the Panda's with holding_us_p50/p99,
-holding_err_mm). Goals: speedup >= 3 with error no worse than pink's; collision p99 <= 500 us.
+holding_err_mm); the same in thread CPU time: ours_cpu_us_p50, ours_cpu_us_p99,
+pink_cpu_us_p50, pink_cpu_us_p99, speedup_cpu, collision_cpu_us_p99 (and per robot).
+Goals: speedup >= 4 with error no worse than pink's; collision p99 <= 150 us.
 """
 
 from __future__ import annotations
@@ -176,17 +181,19 @@ def _run_ours(robot: str, targets: list[np.ndarray], q0: np.ndarray, collision: 
         retargeter.set_held_object(HeldObject.between_fingers(
             mass_kg, box_inertia_kg_m2(mass_kg, np.array([0.04, 0.04, 0.16])), np.array([0.0, 0.0, 0.06]),
             0.04, 0.3, 10.0, torsion_m=0.0127))
-    times, errors = [], []
+    times, cpu_times, errors = [], [], []
     fid = retargeter.solver.state.frame_id(profile.ee_frame)
     for T in targets:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         retargeter.set_target(T)
         retargeter.step(DT_S)
-        times.append(time.perf_counter() - t0)
+        c1, t1 = time.thread_time(), time.perf_counter()
+        times.append(t1 - t0)
+        cpu_times.append(c1 - c0)
         state = retargeter.solver.state
         state.update(retargeter.q_rad)
         errors.append(float(np.linalg.norm(state.frame_translation(fid) - T[:3, 3])))
-    return {"us": np.array(times) * 1e6, "err_m": np.array(errors)}
+    return {"us": np.array(times) * 1e6, "cpu_us": np.array(cpu_times) * 1e6, "err_m": np.array(errors)}
 
 
 def _pink_pitch_task(frame: str, cost: float, gain: float, lm_damping: float):
@@ -257,10 +264,10 @@ def _run_pink(robot: str, targets: list[np.ndarray], q0: np.ndarray) -> dict[str
     limits = [ConfigurationLimit(model), VelocityLimit(model), acceleration]
     configuration = pink.Configuration(model, data, np.asarray(q0, dtype=float).copy())
     fid = model.getFrameId(profile.ee_frame)
-    times, errors = [], []
+    times, cpu_times, errors = [], [], []
     failures = 0
     for T in targets:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         frame_task.set_target(pin.SE3(T[:3, :3], T[:3, 3]))
         if pitch_task is not None:
             pitch_task.target_rad = pitch_of(T[:3, :3], 0)
@@ -273,9 +280,12 @@ def _run_pink(robot: str, targets: list[np.ndarray], q0: np.ndarray) -> dict[str
         configuration.update(q)
         smooth.set_last_integration(v, DT_S)
         acceleration.set_last_integration(v, DT_S)
-        times.append(time.perf_counter() - t0)
+        c1, t1 = time.thread_time(), time.perf_counter()
+        times.append(t1 - t0)
+        cpu_times.append(c1 - c0)
         errors.append(float(np.linalg.norm(configuration.data.oMf[fid].translation - T[:3, 3])))
-    return {"us": np.array(times) * 1e6, "err_m": np.array(errors), "failures": failures}
+    return {"us": np.array(times) * 1e6, "cpu_us": np.array(cpu_times) * 1e6, "err_m": np.array(errors),
+            "failures": failures}
 
 
 # -- the section --------------------------------------------------------------------------
@@ -283,7 +293,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     quick = bool(getattr(args, "quick", False))
     video_poses = _video_wrist_poses(quick)
     keypoint_poses = _keypoint_path(quick)
-    ours_us, pink_us, col_us, ours_err, pink_err = [], [], [], [], []
+    clocks = ("us", "cpu_us")
+    ours_us: dict[str, list[np.ndarray]] = {k: [] for k in clocks}
+    pink_us: dict[str, list[np.ndarray]] = {k: [] for k in clocks}
+    col_us: dict[str, list[np.ndarray]] = {k: [] for k in clocks}
+    ours_err, pink_err = [], []
     per_robot: dict[str, Any] = {}
     gc_was_enabled = gc.isenabled()
     gc.disable()   # a collection inside a timed step says nothing about either solver
@@ -301,68 +315,89 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             collision2 = _run_ours(robot, targets, q0, collision=True)
             if robot == "panda":
                 held = [_run_ours(robot, targets, q0, collision=False, holding=True) for _ in range(2)]
-                held_us = np.minimum(held[0]["us"], held[1]["us"])
-            us = np.minimum(ours["us"], ours2["us"])
-            pink_step_us = np.minimum(pink_result["us"], pink2["us"])
-            col_step_us = np.minimum(collision["us"], collision2["us"])
-            ours_us.append(us)
-            pink_us.append(pink_step_us)
-            col_us.append(col_step_us)
+            r: dict[str, Any] = {"steps": len(targets)}
+            for clock in clocks:
+                tag = "" if clock == "us" else "_cpu"
+                us = np.minimum(ours[clock], ours2[clock])
+                pink_step_us = np.minimum(pink_result[clock], pink2[clock])
+                col_step_us = np.minimum(collision[clock], collision2[clock])
+                ours_us[clock].append(us)
+                pink_us[clock].append(pink_step_us)
+                col_us[clock].append(col_step_us)
+                r.update({
+                    f"ours{tag}_us_p50": float(np.median(us)),
+                    f"pink{tag}_us_p50": float(np.median(pink_step_us)),
+                    f"speedup{tag}": float(np.median(pink_step_us) / np.median(us)),
+                    f"collision{tag}_us_p50": float(np.median(col_step_us)),
+                    f"collision{tag}_us_p99": float(np.percentile(col_step_us, 99)),
+                })
+                if robot == "panda":
+                    held_us = np.minimum(held[0][clock], held[1][clock])
+                    r.update({f"holding{tag}_us_p50": float(np.median(held_us)),
+                              f"holding{tag}_us_p99": float(np.percentile(held_us, 99))})
             ours_err.append(ours["err_m"])
             pink_err.append(pink_result["err_m"])
-            per_robot[robot] = {
-                "steps": len(targets),
-                "ours_us_p50": float(np.median(us)),
-                "pink_us_p50": float(np.median(pink_step_us)),
+            r.update({
                 "ours_err_mm": float(np.mean(ours["err_m"]) * 1e3),
                 "pink_err_mm": float(np.mean(pink_result["err_m"]) * 1e3),
-                "collision_us_p50": float(np.median(col_step_us)),
-                "collision_us_p99": float(np.percentile(col_step_us, 99)),
                 "collision_err_mm": float(np.mean(collision["err_m"]) * 1e3),
                 "pink_failures": int(pink_result["failures"]),
-            }
+            })
             if robot == "panda":
-                per_robot[robot].update({
-                    "holding_us_p50": float(np.median(held_us)),
-                    "holding_us_p99": float(np.percentile(held_us, 99)),
-                    "holding_err_mm": float(np.mean(held[0]["err_m"]) * 1e3),
-                })
+                r["holding_err_mm"] = float(np.mean(held[0]["err_m"]) * 1e3)
+            per_robot[robot] = r
     finally:
         if gc_was_enabled:
             gc.enable()
-    o, p, c = np.concatenate(ours_us), np.concatenate(pink_us), np.concatenate(col_us)
-    result = {
-        "ours_us_p50": float(np.median(o)),
-        "ours_us_p99": float(np.percentile(o, 99)),
-        "pink_us_p50": float(np.median(p)),
-        "pink_us_p99": float(np.percentile(p, 99)),
-        "speedup": float(np.median(p) / np.median(o)),
+    result: dict[str, Any] = {}
+    for clock in clocks:
+        tag = "" if clock == "us" else "_cpu"
+        o, p, c = (np.concatenate(ours_us[clock]), np.concatenate(pink_us[clock]),
+                   np.concatenate(col_us[clock]))
+        result.update({
+            f"ours{tag}_us_p50": float(np.median(o)),
+            f"ours{tag}_us_p99": float(np.percentile(o, 99)),
+            f"pink{tag}_us_p50": float(np.median(p)),
+            f"pink{tag}_us_p99": float(np.percentile(p, 99)),
+            f"speedup{tag}": float(np.median(p) / np.median(o)),
+            f"collision{tag}_us_p99": float(np.percentile(c, 99)),
+        })
+    result.update({
         "ours_err_mm": float(np.mean(np.concatenate(ours_err)) * 1e3),
         "pink_err_mm": float(np.mean(np.concatenate(pink_err)) * 1e3),
-        "collision_us_p99": float(np.percentile(c, 99)),
-        "steps": int(o.size),
+        "steps": int(sum(r["steps"] for r in per_robot.values())),
         "video_frames_with_wrist": len(video_poses),
         "per_robot": per_robot,
-    }
+    })
     return result
 
 
 def table(result: dict[str, Any]) -> str:
     lines = [
         f"steps {result['steps']} (video wrist poses: {result['video_frames_with_wrist']})",
-        f"{'':10s} {'ours':>10s} {'pink':>10s}",
-        f"{'p50 [us]':10s} {result['ours_us_p50']:10.1f} {result['pink_us_p50']:10.1f}   "
-        f"speedup {result['speedup']:.2f}x (goal >= 3)",
-        f"{'p99 [us]':10s} {result['ours_us_p99']:10.1f} {result['pink_us_p99']:10.1f}",
+        f"{'':10s} {'wall clock':>21s}   {'thread CPU time':>21s}",
+        f"{'':10s} {'ours':>10s} {'pink':>10s}   {'ours':>10s} {'pink':>10s}",
+    ]
+    for label, key in (("p50 [us]", "p50"), ("p99 [us]", "p99")):
+        lines.append(f"{label:10s} {result[f'ours_us_{key}']:10.1f} {result[f'pink_us_{key}']:10.1f}   "
+                     f"{result[f'ours_cpu_us_{key}']:10.1f} {result[f'pink_cpu_us_{key}']:10.1f}")
+    lines += [
+        f"{'speedup':10s} {result['speedup']:21.2f}   {result['speedup_cpu']:21.2f}   (goal >= 4)",
         f"{'err [mm]':10s} {result['ours_err_mm']:10.2f} {result['pink_err_mm']:10.2f}",
-        f"collision on: p99 {result['collision_us_p99']:.1f} us (goal <= 500)",
+        f"collision on: p99 {result['collision_us_p99']:.1f} us wall, {result['collision_cpu_us_p99']:.1f} us "
+        f"CPU (goal <= 150)",
     ]
     for robot, r in result["per_robot"].items():
         lines.append(
-            f"  {robot:6s} {r['steps']:5d} steps  ours {r['ours_us_p50']:7.1f} us  pink {r['pink_us_p50']:7.1f} us  "
-            f"err {r['ours_err_mm']:.2f} / {r['pink_err_mm']:.2f} mm  collision p50 {r['collision_us_p50']:.1f} "
-            f"p99 {r['collision_us_p99']:.1f} us")
+            f"  {robot:6s} {r['steps']:5d} steps  ours {r['ours_us_p50']:6.1f} ({r['ours_cpu_us_p50']:.1f} CPU) us  "
+            f"pink {r['pink_us_p50']:6.1f} ({r['pink_cpu_us_p50']:.1f} CPU) us  speedup {r['speedup']:.2f} "
+            f"({r['speedup_cpu']:.2f} CPU)  err {r['ours_err_mm']:.2f} / {r['pink_err_mm']:.2f} mm")
+        lines.append(
+            f"  {robot:6s} collision on: p50 {r['collision_us_p50']:.1f} ({r['collision_cpu_us_p50']:.1f} CPU) us  "
+            f"p99 {r['collision_us_p99']:.1f} ({r['collision_cpu_us_p99']:.1f} CPU) us  "
+            f"err {r['collision_err_mm']:.2f} mm")
         if "holding_us_p50" in r:
-            lines.append(f"  {robot:6s} holding an object (GWS rows): p50 {r['holding_us_p50']:.1f} us  "
-                         f"p99 {r['holding_us_p99']:.1f} us  err {r['holding_err_mm']:.2f} mm")
+            lines.append(f"  {robot:6s} holding an object (GWS rows): p50 {r['holding_us_p50']:.1f} "
+                         f"({r['holding_cpu_us_p50']:.1f} CPU) us  p99 {r['holding_us_p99']:.1f} "
+                         f"({r['holding_cpu_us_p99']:.1f} CPU) us  err {r['holding_err_mm']:.2f} mm")
     return "\n".join(lines)

@@ -248,11 +248,12 @@ class RetargetSolver:
         if info != 0:
             return None
         np.negative(x, out=x)
-        if (x < self.lower).any() or (x > self.upper).any():
+        # written so that NaN fails every test (a comparison with NaN is False)
+        if not ((x >= self.lower).all() and (x <= self.upper).all()):
             return None
-        if G is not None and (G @ x > h).any():
+        if G is not None and not (G @ x <= h).all():
             return None
-        return x if np.isfinite(x).all() else None
+        return x
 
     def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         s = self._solver

@@ -1,0 +1,86 @@
+"""The solver's exact step (one Cholesky solve when no constraint binds) against PIQP on the
+same QPs, and the Cholesky singularity measure against the determinant."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handteach.mapping.retarget import RetargetConfig, Retargeter
+from handteach.mapping.retarget.solver import _gram_sigma2
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.profile import load_profile
+from handteach.robot.scene import load_scene
+
+DT_S = 1.0 / 30.0
+
+
+def _objective(solver, x: np.ndarray) -> float:
+    return float(0.5 * x @ solver.H @ x + solver.c @ x)
+
+
+@pytest.mark.parametrize(("robot", "collision"), [("px100", True), ("panda", False), ("panda", True)])
+def test_exact_step_is_the_qp_minimiser_or_declines(robot: str, collision: bool) -> None:
+    """Random targets around the workspace: whenever the exact step is taken it meets the box
+    and every collision row and its cost is no worse than PIQP's; when it declines, PIQP's
+    way is needed (the unconstrained minimiser really breaks a constraint)."""
+    profile = load_profile(robot)
+    model = RobotModel(profile)
+    scene = load_scene("seed_b") if collision else None
+    retargeter = Retargeter(model, scene, RetargetConfig(collision=collision, dt_s=DT_S))
+    retargeter.reset(profile.home_rad)
+    solver = retargeter.solver
+    rng = np.random.default_rng(15)
+    T_home = model.frame_pose(profile.home_rad)
+    taken = declined = 0
+    T = T_home.copy()
+    for step in range(240):
+        if step % 20 == 0:     # a new random target every 20 steps: moves that hit the limits
+            T = T_home.copy()
+            T[:3, 3] += rng.uniform(-0.25, 0.25, 3) * (0.5 if robot == "px100" else 1.0)
+        retargeter.set_target(T)
+        _, G, h = solver.build(DT_S)
+        exact = solver._unconstrained_step(G, h)
+        reference = solver._solve_qp(G, h)
+        assert reference is not None
+        if exact is not None:
+            taken += 1
+            assert np.all(exact >= solver.lower) and np.all(exact <= solver.upper)
+            if G is not None:
+                assert np.all(G @ exact <= h)
+            assert _objective(solver, exact) <= _objective(solver, reference) + 1e-12
+            np.testing.assert_allclose(exact, reference, atol=2e-3)
+        else:
+            declined += 1
+            free = np.linalg.solve(solver.H, -solver.c)
+            slack = np.concatenate([free - solver.lower, solver.upper - free,
+                                    [] if G is None else h - G @ free])
+            assert slack.min() < 0.0
+        retargeter.step(DT_S)
+        assert np.all(solver.q_rad >= profile.lower_rad) and np.all(solver.q_rad <= profile.upper_rad)
+    assert taken > 0 and declined > 0     # both branches ran
+
+
+def test_exact_step_declines_a_non_finite_solution() -> None:
+    profile = load_profile("panda")
+    retargeter = Retargeter(RobotModel(profile), None, RetargetConfig(collision=False))
+    solver = retargeter.solver
+    solver.build(DT_S)
+    solver.c[2] = np.nan
+    assert solver._unconstrained_step(None, None) is None
+
+
+def test_gram_measure_equals_the_determinant_root() -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        m = int(rng.integers(1, 7))
+        J = rng.normal(size=(m, 7)) * rng.uniform(0.01, 2.0)
+        gram = J @ J.T
+        expected = np.linalg.det(gram) ** (1.0 / m)
+        assert _gram_sigma2(gram) == pytest.approx(expected, rel=1e-9)
+    # rank-deficient: the measure is zero to rounding (the cube root of a rounding error),
+    # far below the damping threshold's 0.04^2 = 1.6e-3: full singularity damping
+    J = rng.normal(size=(3, 7))
+    J[2] = J[0] + J[1]
+    assert _gram_sigma2(J @ J.T) < 1e-4
+    assert _gram_sigma2(np.zeros((6, 6))) == 0.0
