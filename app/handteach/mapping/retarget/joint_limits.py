@@ -112,9 +112,15 @@ class FusedJointLimits:
 
     def bounds(self, q: FloatArray, v_prev: FloatArray, dt_s: float, lower: FloatArray,
                upper: FloatArray) -> None:
+        caps = self.caps(q, v_prev, dt_s, self._caps)
+        upper[:] = caps[0]
+        np.negative(caps[1], out=lower)
+
+    def caps(self, q: FloatArray, v_prev: FloatArray, dt_s: float, caps: FloatArray) -> FloatArray:
+        """The bounds as one 2 x n array ``[upper; -lower]`` written into ``caps``."""
         if dt_s != self._dt:
             self._per_dt(dt_s)
-        D, tmp, caps = self._D, self._tmp, self._caps
+        D, tmp = self._D, self._tmp
         np.multiply(self._sign, q, out=tmp)
         np.subtract(self._limits, tmp, out=D)
         np.maximum(D, 0.0, out=D)
@@ -131,5 +137,4 @@ class FusedJointLimits:
         caps += self._dv_step
         np.minimum(caps, self._step_max, out=caps)
         np.minimum(caps, D, out=caps)
-        upper[:] = caps[0]
-        np.negative(caps[1], out=lower)
+        return caps

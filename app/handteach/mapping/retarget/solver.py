@@ -13,7 +13,7 @@ limits; targets with NaN/inf are refused before they reach any task.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,12 +25,14 @@ from handteach.mapping.retarget.collision_limit import CollisionLimit
 from handteach.mapping.retarget.grasp_limit import GraspWrenchLimit
 from handteach.mapping.retarget.joint_limits import FusedJointLimits
 from handteach.mapping.retarget.limit import Limit
+from handteach.mapping.retarget.pose_rows import FramePoseRows
 from handteach.mapping.retarget.smoothness_task import SmoothnessTask
 from handteach.mapping.retarget.state import KinematicState
 from handteach.mapping.retarget.task import Task
 from handteach.robot.kinematics import RobotModel
 
 FloatArray = NDArray[np.float64]
+RowFill = Callable[[KinematicState, FloatArray, FloatArray], None]   # writes a block's WJ and W r
 
 # cost of the grasp rows' slack (linear and quadratic): a margin fraction of 0.01 weighs
 # more than any tracking error the QP could gain by giving it up
@@ -99,8 +101,14 @@ class RetargetSolver:
         self.n = n
         self.H = np.zeros((n, n), order="F")
         self.c = np.zeros(n)
+        # the step box as one 2 x n array, [upper; -lower]: the exact step's test reads both
+        # sides in one comparison
+        self._caps = np.zeros((2, n))
+        self.upper = self._caps[0]
+        self._negated_lower = self._caps[1]
         self.lower = np.zeros(n)
-        self.upper = np.zeros(n)
+        self._minus_plus = np.array([[-1.0], [1.0]])
+        self._signed_step = np.zeros((2, n))
         self._q_lower = robot.profile.lower_rad
         self._q_upper = robot.profile.upper_rad
         self.q_rad = np.asarray(robot.profile.clip(robot.profile.home_rad), dtype=float)
@@ -154,9 +162,13 @@ class RetargetSolver:
             if id(task) in primary:
                 primary_rows.extend(range(start, start + dim))
             start += dim
+        self._fills = self._merged_fills()
+        rows = len(primary_rows)
+        self._J_primary: FloatArray | None = None       # a view of A's primary rows, if contiguous
+        if rows and primary_rows == list(range(primary_rows[0], primary_rows[0] + rows)):
+            self._J_primary = self.A[primary_rows[0]: primary_rows[0] + rows]
+        self._gram = np.zeros((min(rows, n), min(rows, n)))
         self._primary_rows = np.array(primary_rows, dtype=int)
-        self._primary_contiguous = bool(primary_rows) and primary_rows == list(
-            range(primary_rows[0], primary_rows[0] + len(primary_rows)))
         self._Ab = np.zeros(m)
         self._H_diag = np.einsum("ii->i", self.H)   # a writable view of H's diagonal
         self._diag_w2 = float(sum(float(t.cost[0]) ** 2 for t in self._diag_tasks))
@@ -169,23 +181,47 @@ class RetargetSolver:
         smooths = [t for t in self._diag_tasks if isinstance(t, SmoothnessTask)]
         self._smooth_fast = smooths[0] if len(smooths) == 1 else None
 
+    def _merged_fills(self) -> list[tuple[RowFill, FloatArray, FloatArray]]:
+        """Each row block's fill, with a frame's position and orientation blocks merged into one."""
+        fills: list[tuple[RowFill, FloatArray, FloatArray]] = []
+        k = 0
+        rows = 0
+        while k < len(self._blocks):
+            task, WJ, Wr = self._blocks[k][:3]
+            nxt = self._blocks[k + 1][0] if k + 1 < len(self._blocks) else None
+            if nxt is not None and FramePoseRows.pairs(task, nxt):
+                pose = FramePoseRows(task, nxt)   # type: ignore[arg-type]
+                fills.append((pose.fill, self.A[rows: rows + 6], self.b[rows: rows + 6]))
+                rows += 6
+                k += 2
+                continue
+            fills.append((task.fill, WJ, Wr))
+            rows += WJ.shape[0]
+            k += 1
+        return fills
+
     def _singularity_damping(self) -> float:
         if self._primary_rows.size == 0:
             return 0.0
-        if self._primary_contiguous:
-            J = self.A[self._primary_rows[0]: self._primary_rows[-1] + 1]
-        else:
-            J = self.A[self._primary_rows]
+        J = self._J_primary if self._J_primary is not None else self.A[self._primary_rows]
         # geometric mean of the squared singular values, det(J J^T)^(1/m): zero exactly at
         # a singularity, cheap (one Cholesky factor) and in the units of sigma^2
-        gram = J @ J.T if J.shape[0] <= J.shape[1] else J.T @ J
+        gram = self._gram
+        if J.shape[0] <= J.shape[1]:
+            np.matmul(J, J.T, out=gram)
+        else:
+            np.matmul(J.T, J, out=gram)
         sigma2 = _gram_sigma2(gram)
         s = self.singularity
         ratio = sigma2 / (s.threshold * s.threshold)
         return s.max_damping * (1.0 - ratio) if ratio < 1.0 else 0.0
 
-    def build(self, dt_s: float) -> tuple[float, FloatArray | None, FloatArray | None]:
-        """Fill H, c and the step box from the current state; returns (damping, G, h)."""
+    def build(self, dt_s: float, mend_box: bool = True) -> tuple[float, FloatArray | None, FloatArray | None]:
+        """Fill H, c and the step box from the current state; returns (damping, G, h).
+
+        ``mend_box=False`` leaves an empty box (lower > upper somewhere) as it is: ``step``
+        mends it only when the exact step declines, which it does for an empty box.
+        """
         state = self.state
         state.update(self.q_rad, copy=False)    # q_rad is replaced each step, never changed
         for t in self._smoothness:
@@ -193,10 +229,14 @@ class RetargetSolver:
         H, c = self.H, self.c
         mu = 1e-9
         uniform_lm = self._uniform_lm
-        for task, WJ, Wr, _gain, lm in self._blocks:
-            task.fill(state, WJ, Wr)
-            if uniform_lm is None and lm > 0.0:
-                mu += lm * float(Wr @ Wr)
+        if uniform_lm is None:
+            for task, WJ, Wr, _gain, lm in self._blocks:
+                task.fill(state, WJ, Wr)
+                if lm > 0.0:
+                    mu += lm * float(Wr @ Wr)
+        else:
+            for fill, WJ, Wr in self._fills:
+                fill(state, WJ, Wr)
         if uniform_lm:
             mu += uniform_lm * float(self.b @ self.b)
         np.matmul(self.A.T, self.A, out=H)
@@ -214,9 +254,10 @@ class RetargetSolver:
                 c += gain_w2 * task.residual(state)
         damping = self._singularity_damping()
         self._H_diag += self._diag_w2 + (damping + mu)
-        lower, upper = self.lower, self.upper
+        lower, upper = self.lower, self.upper      # upper: a view of self._caps[0]
         if self._fused is not None:
-            self._fused.bounds(self.q_rad, self.v_rad_s, dt_s, lower, upper)
+            self._fused.caps(self.q_rad, self.v_rad_s, dt_s, self._caps)
+            np.negative(self._negated_lower, out=lower)
         else:
             lower.fill(-np.inf)
             upper.fill(np.inf)
@@ -224,17 +265,24 @@ class RetargetSolver:
                 lo, up = limit.step_bounds(state, self.v_rad_s, dt_s)
                 np.maximum(lower, lo, out=lower)
                 np.minimum(upper, up, out=upper)
-        empty = lower > upper
-        if empty.any():
-            # only from a state this solver did not produce: brake, as the acceleration allows
-            mid = np.clip(0.0, lower, upper)
-            lower[empty] = upper[empty] = mid[empty]
+            np.negative(lower, out=self._negated_lower)
+        if mend_box:
+            self._mend_empty_box()
         G = h = None
         if self.collision is not None:
             G, h = self.collision.compute_qp_inequalities(state, dt_s)
             if G.shape[0] == 0:
                 G = h = None
         return damping, G, h
+
+    def _mend_empty_box(self) -> None:
+        lower, upper = self.lower, self.upper
+        empty = lower > upper
+        if empty.any():
+            # only from a state this solver did not produce: brake, as the acceleration allows
+            mid = np.clip(0.0, lower, upper)
+            lower[empty] = upper[empty] = mid[empty]
+            np.negative(lower, out=self._negated_lower)
 
     def _unconstrained_step(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         """The QP's minimiser when no constraint is active, -H^-1 c, by one Cholesky solve.
@@ -244,13 +292,16 @@ class RetargetSolver:
         all multipliers zero), exactly rather than to an interior-point tolerance. Most steps
         of a hand's motion bind no limit; None sends the others to PIQP.
         """
-        _, x, info = dposv(self.H, self.c)
+        _, x, info = dposv(self.H, self.c)      # x = H^-1 c, the step is -x
         if info != 0:
             return None
-        np.negative(x, out=x)
-        # written so that NaN fails every test (a comparison with NaN is False)
-        if not ((x >= self.lower).all() and (x <= self.upper).all()):
+        # [-x; x] <= [upper; -lower], both sides in one comparison; written so that NaN
+        # fails it (a comparison with NaN is False)
+        signed = self._signed_step
+        np.multiply(self._minus_plus, x, out=signed)
+        if not (signed <= self._caps).all():
             return None
+        x = signed[0]
         if G is not None and not (G @ x <= h).all():
             return None
         return x
@@ -283,11 +334,12 @@ class RetargetSolver:
         dt = self.dt_s if dt_s is None else float(dt_s)
         if not math.isfinite(dt) or dt <= 0:
             raise ValueError("dt must be a positive number of seconds")
-        damping, G, h = self.build(dt)
+        damping, G, h = self.build(dt, mend_box=False)
         solved = True
         # while an object is held the grasp rows may bind: their slack needs PIQP
         dq = self._unconstrained_step(G, h) if self.grasp is None else None
         if dq is None:
+            self._mend_empty_box()
             dq = self._solve_qp(G, h) if self.grasp is None else self._solve_with_grasp(G, h, dt)
             solved = dq is not None
             if dq is None:

@@ -1,0 +1,54 @@
+"""The rows of a frame's position and orientation tasks, written together.
+
+A full-pose arm's two primary tasks read the same frame's Jacobian and pose; filled one
+after the other they cost twice the calls. Here the six weighted rows come from one
+product ``T J`` with ``T = diag(w_p I, w_o Jlog3(E)^T)`` and the residual from one
+weighting of ``[p - p_target; log3(E)]``: the same values as the two tasks' own ``fill``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from handteach.mapping.retarget.orientation_task import FrameOrientationTask
+from handteach.mapping.retarget.position_task import FramePositionTask
+from handteach.mapping.retarget.state import KinematicState
+from handteach.mapping.retarget.task import FloatArray, Task
+
+
+class FramePoseRows:
+    """Fills the rows of a position task and the orientation task after it (same frame).
+
+    The costs are read when this is built, as the solver reads the tasks' gains.
+    """
+
+    def __init__(self, position: FramePositionTask, orientation: FrameOrientationTask) -> None:
+        self.position = position
+        self.orientation = orientation
+        self.frame = position.frame
+        w_p, w_o = float(position.cost[0]), float(orientation.cost[0])
+        self._w_o = w_o
+        self._T = np.zeros((6, 6))
+        self._T[:3, :3] = w_p * np.eye(3)
+        self._weights = np.array([w_p] * 3 + [w_o] * 3)
+        self._r = np.zeros(6)
+
+    @staticmethod
+    def pairs(first: Task, second: Task) -> bool:
+        """Whether two consecutive row tasks can be filled together."""
+        return (isinstance(first, FramePositionTask) and isinstance(second, FrameOrientationTask)
+                and first.frame == second.frame and first.cost.size == 1 and second.cost.size == 1)
+
+    def fill(self, state: KinematicState, WJ_out: FloatArray, Wr_out: FloatArray) -> None:
+        """Write the 6 weighted rows (position, then orientation) and their residuals."""
+        fid = state.frame_id(self.frame)
+        pose = state.frame_pose(fid)
+        E = pose.rotation @ self.orientation.R_target_to_base.T
+        T = self._T
+        np.multiply(pin.Jlog3(E).T, self._w_o, out=T[3:, 3:])
+        np.matmul(T, state.frame_jacobian(fid), out=WJ_out)
+        r = self._r
+        np.subtract(pose.translation, self.position.target_m, out=r[:3])
+        r[3:] = pin.log3(E)
+        np.multiply(r, self._weights, out=Wr_out)
