@@ -84,3 +84,31 @@ def test_gram_measure_equals_the_determinant_root() -> None:
     J[2] = J[0] + J[1]
     assert _gram_sigma2(J @ J.T) < 1e-4
     assert _gram_sigma2(np.zeros((6, 6))) == 0.0
+
+
+@pytest.mark.parametrize("robot", ["px100", "panda"])
+def test_built_qp_equals_the_sum_of_the_tasks_pieces(robot: str) -> None:
+    """H and c as the solver assembles them (merged pose rows, posture and smoothness as
+    stacked rows) against each task's own (H, c), at random states and targets."""
+    profile = load_profile(robot)
+    model = RobotModel(profile)
+    retargeter = Retargeter(model, None, RetargetConfig(collision=False, dt_s=DT_S))
+    solver = retargeter.solver
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q = rng.uniform(profile.lower_rad, profile.upper_rad)
+        solver.reset(q, rng.uniform(-0.5, 0.5, profile.dof) * profile.velocity_rad_s)
+        T = model.frame_pose(rng.uniform(profile.lower_rad, profile.upper_rad))
+        retargeter.set_target(T)
+        dt = float(rng.uniform(0.01, 0.05))
+        damping, _, _ = solver.build(dt)
+        state = solver.state
+        g = min(1.0, float(solver.task_rate_per_s) * dt)
+        H = np.eye(profile.dof) * (damping + 1e-9)
+        c = np.zeros(profile.dof)
+        for task in solver.tasks:
+            H_task, c_task = task.compute_qp_objective(state)
+            H += H_task
+            c += c_task if task.identity_jacobian else g * c_task
+        np.testing.assert_allclose(solver.H, H, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(solver.c, c, rtol=1e-10, atol=1e-12)

@@ -26,6 +26,7 @@ from handteach.mapping.retarget.grasp_limit import GraspWrenchLimit
 from handteach.mapping.retarget.joint_limits import FusedJointLimits
 from handteach.mapping.retarget.limit import Limit
 from handteach.mapping.retarget.pose_rows import FramePoseRows
+from handteach.mapping.retarget.posture_task import PostureTask
 from handteach.mapping.retarget.smoothness_task import SmoothnessTask
 from handteach.mapping.retarget.state import KinematicState
 from handteach.mapping.retarget.task import Task
@@ -148,8 +149,21 @@ class RetargetSolver:
         self._diag_tasks = [t for t in self.tasks if t.identity_jacobian]
         dims = [t.dim or n for t in self._row_tasks]
         m = int(sum(dims))
-        self.A = np.zeros((m, n))
-        self.b = np.zeros(m)
+        # With a task rate, posture and smoothness (scalar costs) join A as rows w I below the
+        # pose rows: their H and c terms then come out of the same two products
+        stackable = self.task_rate_per_s is not None and all(
+            type(t) in (PostureTask, SmoothnessTask) and t.cost.size == 1 for t in self._diag_tasks)
+        stacked = self._diag_tasks if stackable else []
+        self._A_all = np.zeros((m + n * len(stacked), n))
+        self._b_all = np.zeros(m + n * len(stacked))
+        self.A = self._A_all[:m]      # the row tasks' part (all of it without stacked rows)
+        self.b = self._b_all[:m]
+        self._stacked_rows: list[tuple[Task, FloatArray, float]] = []
+        for k, task in enumerate(stacked):
+            block = slice(m + k * n, m + (k + 1) * n)
+            w = float(task.cost[0])
+            self._A_all[block] = w * np.eye(n)
+            self._stacked_rows.append((task, self._b_all[block], task.gain * w))
         self._blocks: list[tuple[Task, FloatArray, FloatArray, float, float]] = []
         self._row_gain = np.ones(m)
         primary = {id(t) for t in self.primary_tasks}
@@ -171,7 +185,7 @@ class RetargetSolver:
         self._primary_rows = np.array(primary_rows, dtype=int)
         self._Ab = np.zeros(m)
         self._H_diag = np.einsum("ii->i", self.H)   # a writable view of H's diagonal
-        self._diag_w2 = float(sum(float(t.cost[0]) ** 2 for t in self._diag_tasks))
+        self._diag_w2 = 0.0 if stacked else float(sum(float(t.cost[0]) ** 2 for t in self._diag_tasks))
         # identity-Jacobian tasks keep their own gain (the rate applies to the pose tasks)
         self._diag_gain_w2 = [(t, t.gain * float(t.cost[0]) ** 2) for t in self._diag_tasks]
         # one Levenberg-Marquardt weight for every row task (the default problem): mu from
@@ -239,8 +253,25 @@ class RetargetSolver:
                 fill(state, WJ, Wr)
         if uniform_lm:
             mu += uniform_lm * float(self.b @ self.b)
-        np.matmul(self.A.T, self.A, out=H)
         rate = self.task_rate_per_s
+        if self._stacked_rows:
+            assert rate is not None
+            g = min(1.0, rate * dt_s)
+            # rows scaled by 1/g: the product below is scaled by g, these tasks keep their gain
+            for task, b_rows, gain_w in self._stacked_rows:
+                if type(task) is SmoothnessTask:
+                    np.multiply(self.v_rad_s, -gain_w * dt_s / g, out=b_rows)     # r = -v dt
+                else:
+                    np.subtract(self.q_rad, task.q_reference_rad, out=b_rows)   # type: ignore[attr-defined]
+                    b_rows *= gain_w / g
+            A_all = self._A_all
+            np.matmul(A_all.T, A_all, out=H)
+            np.matmul(A_all.T, self._b_all, out=c)
+            c *= g
+            damping = self._singularity_damping()
+            self._H_diag += damping + mu
+            return self._finish_build(dt_s, damping, mend_box)
+        np.matmul(self.A.T, self.A, out=H)
         if rate is None:
             np.multiply(self.b, self._row_gain, out=self._Ab)
             np.matmul(self.A.T, self._Ab, out=c)
@@ -254,6 +285,12 @@ class RetargetSolver:
                 c += gain_w2 * task.residual(state)
         damping = self._singularity_damping()
         self._H_diag += self._diag_w2 + (damping + mu)
+        return self._finish_build(dt_s, damping, mend_box)
+
+    def _finish_build(self, dt_s: float, damping: float,
+                      mend_box: bool) -> tuple[float, FloatArray | None, FloatArray | None]:
+        """The step box and the collision rows (the rest of ``build``)."""
+        state = self.state
         lower, upper = self.lower, self.upper      # upper: a view of self._caps[0]
         if self._fused is not None:
             self._fused.caps(self.q_rad, self.v_rad_s, dt_s, self._caps)
