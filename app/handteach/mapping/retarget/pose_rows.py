@@ -16,6 +16,8 @@ from handteach.mapping.retarget.position_task import FramePositionTask
 from handteach.mapping.retarget.state import KinematicState
 from handteach.mapping.retarget.task import FloatArray, Task
 
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
 
 class FramePoseRows:
     """Fills the rows of a position task and the orientation task after it (same frame).
@@ -43,11 +45,15 @@ class FramePoseRows:
     def fill(self, state: KinematicState, WJ_out: FloatArray, Wr_out: FloatArray) -> None:
         """Write the 6 weighted rows (position, then orientation) and their residuals."""
         fid = state.frame_id(self.frame)
-        pose = state.frame_pose(fid)
+        data = state.data
+        pose = data.oMf[fid]
         E = pose.rotation @ self.orientation.R_target_to_base.T
         T = self._T
         np.multiply(pin.Jlog3(E).T, self._w_o, out=T[3:, 3:])
-        np.matmul(T, state.frame_jacobian(fid), out=WJ_out)
+        # straight from Pinocchio when its joint order is the profile's (the arms shipped)
+        J = (pin.getFrameJacobian(state.model, data, fid, _LWA) if state.pinocchio_order
+             else state.frame_jacobian(fid))
+        np.matmul(T, J, out=WJ_out)
         r = self._r
         np.subtract(pose.translation, self.position.target_m, out=r[:3])
         r[3:] = pin.log3(E)

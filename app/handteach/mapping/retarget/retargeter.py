@@ -138,9 +138,9 @@ class Retargeter:
         if not _is_rotation(r0, r1, r2):
             raise ValueError("target pose rotation must be a rotation matrix")
         # validated once here; the tasks take the values as they are (the per-frame path)
-        self.position_task.target_m = np.array((rows[0][3], rows[1][3], rows[2][3]))
+        self.position_task.target_m = T[:3, 3].copy()
         if self.orientation_task is not None:
-            self.orientation_task.R_target_to_base = np.array((r0, r1, r2))
+            self.orientation_task.R_target_to_base = T[:3, :3].copy()
         if self.pitch_task is not None:
             a = self.approach_axis
             pitch = math.atan2(-r2[a], math.hypot(r0[a], r1[a]))   # = kinematics.pitch_of

@@ -29,6 +29,7 @@ class KinematicState:
         # Pinocchio's joint order equals the profile's for the arms shipped; keep the
         # general permutation for any other arm.
         self._perm: NDArray[np.int_] | None = None if np.array_equal(index, np.arange(index.size)) else index
+        self.pinocchio_order = self._perm is None     # Jacobian columns need no permutation
         self.q_rad = np.zeros(robot.dof)
         self._frame_ids: dict[str, int] = {}
         # per-configuration caches: tasks on one frame share its pose and Jacobian
