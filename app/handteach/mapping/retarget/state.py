@@ -102,8 +102,7 @@ class KinematicState:
         n . (v_o + w x r) = n . v_o + (r x n) . w, r from the joint origin to the point.
         """
         J = self.joint_jacobian(joint_id)
-        o = self.data.oMi[joint_id].translation
-        rx, ry, rz = float(point_m[0] - o[0]), float(point_m[1] - o[1]), float(point_m[2] - o[2])
-        nx, ny, nz = float(direction[0]), float(direction[1]), float(direction[2])
+        rx, ry, rz = (point_m - self.data.oMi[joint_id].translation).tolist()
+        nx, ny, nz = direction.tolist()
         weights = np.array([nx, ny, nz, ry * nz - rz * ny, rz * nx - rx * nz, rx * ny - ry * nx])
         return np.asarray(weights @ J)
