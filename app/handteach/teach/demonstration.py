@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
+from handteach.teach.integrity import RecordingIntegrity, measure_integrity
 
 FloatArray = NDArray[np.float64]
 
@@ -92,11 +93,16 @@ class DemoInfo:
     source: str = ""                          # what the hand came from: webcam:0, a video, demo
     mapping: dict[str, Any] = field(default_factory=dict)       # name and parameters
     calibration: dict[str, Any] = field(default_factory=dict)   # camera → workspace, if any
+    nominal_rate_hz: float | None = None      # the source's promised rate (camera fps): integrity compares
 
     def to_json(self) -> dict[str, Any]:
-        return {"robot": self.robot, "joint_names": list(self.joint_names), "app_version": self.app_version,
-                "created_utc": self.created_utc, "source": self.source, "mapping": self.mapping,
-                "calibration": self.calibration}
+        out: dict[str, Any] = {"robot": self.robot, "joint_names": list(self.joint_names),
+               "app_version": self.app_version,
+               "created_utc": self.created_utc, "source": self.source, "mapping": self.mapping,
+               "calibration": self.calibration}
+        if self.nominal_rate_hz is not None:
+            out["nominal_rate_hz"] = float(self.nominal_rate_hz)
+        return out
 
     @classmethod
     def from_json(cls, raw: dict[str, Any]) -> DemoInfo:
@@ -107,10 +113,13 @@ class DemoInfo:
         calibration = raw.get("calibration", {})
         if not isinstance(mapping, dict) or not isinstance(calibration, dict):
             raise DemonstrationError("mapping and calibration must be objects")
+        rate = raw.get("nominal_rate_hz")
+        if rate is not None and not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
+            raise DemonstrationError(f"nominal_rate_hz must be a positive number, not {rate}")
         return cls(
             robot=str(raw["robot"]), joint_names=tuple(names), app_version=str(raw["app_version"]),
             created_utc=str(raw["created_utc"]), source=str(raw.get("source", "")),
-            mapping=mapping, calibration=calibration,
+            mapping=mapping, calibration=calibration, nominal_rate_hz=None if rate is None else float(rate),
         )
 
 
@@ -124,6 +133,8 @@ class Demonstration:
     # set by the reader: the file had no proper end and was read up to its damage
     recovered: bool = False
     damage: str | None = None
+    # integrity figures as saved with the file (None: not saved, e.g. an interrupted recording)
+    saved_integrity: dict[str, Any] | None = None
 
     @property
     def dof(self) -> int:
@@ -137,6 +148,30 @@ class Demonstration:
     def gripper_events(self) -> int:
         """How many times the gripper state changes between steps."""
         return sum(1 for a, b in zip(self.steps, self.steps[1:], strict=False) if a.gripper_closed != b.gripper_closed)
+
+    def integrity(self) -> RecordingIntegrity:
+        """As saved with the file, or measured now from the steps and observations."""
+        if self.saved_integrity is not None:
+            try:
+                return RecordingIntegrity.from_json(self.saved_integrity)
+            except (KeyError, TypeError, ValueError):
+                pass   # an unreadable figure is measured again
+        return measure_integrity([s.t_s for s in self.steps],
+                                 [(o.t_s, o.observation.capture_time_s) for o in self.observations],
+                                 self.info.nominal_rate_hz)
+
+    def trimmed(self, trim_s: tuple[float, float] | None) -> Demonstration:
+        """The steps (and observations) within [start, end] s since the first step; the same object
+        when there is no trim. Times are kept as recorded."""
+        if trim_s is None or not self.steps:
+            return self
+        t0 = self.steps[0].t_s
+        start, end = t0 + trim_s[0] - 1e-9, t0 + trim_s[1] + 1e-9
+        steps = [s for s in self.steps if start <= s.t_s <= end]
+        if not steps:
+            raise DemonstrationError(f"the trim {trim_s[0]:g}–{trim_s[1]:g} s keeps no step")
+        observations = [o for o in self.observations if start <= o.t_s <= end]
+        return Demonstration(self.info, steps, observations, self.recovered, self.damage, self.saved_integrity)
 
     def q_array(self) -> FloatArray:
         return np.array([s.q_rad for s in self.steps], dtype=float).reshape(len(self.steps), self.dof)

@@ -9,6 +9,16 @@
    gripper state is carried out after the arm has reached that step's pose, in order.
 3. Loop: back to the first pose and again, while looping is on.
 
+Speed: ``speed_scale`` (0.1–1.0) stretches every step's moving time (and the recorded
+intervals) by 1/scale.
+
+Drift watchdog: the player keeps its own copy of the motion it commanded (the same
+minimum-jerk profile the device plans) and, while it waits, compares the measured joints and
+end-effector position with it. When they drift apart by more than ``drift_joint_rad`` or
+``drift_ee_m`` the arm is stopped and holds, and the result says why (blocked: it stands
+while the plan moves on — a collision or an obstacle holding it; or it moves but off the
+plan — a slipping or saturated controller).
+
 ``stop()`` may be called from any thread: the player stops at once and the arm holds where
 it is. Time passes through a :class:`PlaybackClock`, so the same player runs on a worker
 thread against a wall-clock arm and inline against the simulator's fast clock.
@@ -25,6 +35,7 @@ from typing import Literal, Protocol
 import numpy as np
 
 from handteach.devices.base import Device, FloatArray
+from handteach.robot.trajectory import MotionPlan, plan_within_limits
 from handteach.teach.demonstration import Demonstration
 
 Timing = Literal["fixed", "recorded"]
@@ -44,8 +55,19 @@ class PlaybackOptions:
     # state, are merged. A live recording holds a step per camera frame (30 Hz); replayed at
     # Seed B's 0.6 s a step it would run 18x slower than shown. None: every step is played.
     waypoint_spacing_rad: float | None = None
+    speed_scale: float = 1.0             # replay at this fraction of the recorded/step pace (0.1–1.0)
+    # drift watchdog: stop and hold when measured and planned motion are this far apart
+    drift_joint_rad: float | None = 0.15   # any joint; None: no joint check
+    drift_ee_m: float | None = 0.03        # end-effector position; None: no Cartesian check
+    watch_interval_s: float = 0.02         # how often the watchdog compares them
 
     def __post_init__(self) -> None:
+        if not 0.1 - 1e-9 <= self.speed_scale <= 1.0 + 1e-9:
+            raise ValueError(f"speed scale must be 10–100 %, not {self.speed_scale * 100:.0f} %")
+        for label, value in (("joint drift threshold", self.drift_joint_rad), ("end-effector drift threshold",
+                                                                                self.drift_ee_m)):
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{label} must be positive, not {value}")
         if not 2.0 <= self.approach_time_s <= 10.0:
             raise ValueError(f"approach time must be 2–10 s, not {self.approach_time_s}")
         if not 0.05 <= self.step_time_s <= 10.0:
@@ -125,7 +147,7 @@ def clock_for(device: Device) -> PlaybackClock:
 
 # -- events and results -------------------------------------------------------------------
 EventKind = Literal["approach", "approach_done", "cycle_start", "step", "gripper", "gripper_done",
-                    "cycle_done", "stopped", "failed", "done"]
+                    "cycle_done", "stopped", "failed", "drift", "done"]
 
 
 @dataclass(frozen=True)
@@ -138,6 +160,27 @@ class PlaybackEvent:
     message: str = ""
 
 
+@dataclass(frozen=True)
+class DriftReport:
+    """Why the watchdog stopped a replay: where, by how much, and what it looks like."""
+
+    step: int                    # the step being played (-1: the approach)
+    time_s: float                # on the playback clock
+    joint: str                   # the joint furthest off
+    joint_drift_rad: float
+    ee_drift_m: float
+    cause: Literal["blocked", "off_plan"]
+    reason: str
+    planned_q_rad: tuple[float, ...]
+    measured_q_rad: tuple[float, ...]
+
+    def to_json(self) -> dict[str, object]:
+        return {"step": self.step, "time_s": self.time_s, "joint": self.joint,
+                "joint_drift_rad": self.joint_drift_rad, "ee_drift_m": self.ee_drift_m, "cause": self.cause,
+                "reason": self.reason, "planned_q_rad": list(self.planned_q_rad),
+                "measured_q_rad": list(self.measured_q_rad)}
+
+
 @dataclass
 class PlaybackResult:
     cycles_done: int = 0
@@ -145,6 +188,9 @@ class PlaybackResult:
     failed: str | None = None
     max_step_error_rad: float = 0.0      # worst |q - recorded| when each step's time ran out
     step_errors_rad: list[float] = field(default_factory=list)
+    drift: DriftReport | None = None     # set when the watchdog stopped the replay
+    max_joint_drift_rad: float = 0.0     # worst measured − planned the watchdog saw
+    max_ee_drift_m: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -153,6 +199,12 @@ class PlaybackResult:
 
 class _StoppedError(Exception):
     pass
+
+
+class _DriftError(Exception):
+    def __init__(self, report: DriftReport) -> None:
+        super().__init__(report.reason)
+        self.report = report
 
 
 class Player:
@@ -166,6 +218,11 @@ class Player:
         self._stop = threading.Event()
         self._busy = threading.Lock()
         self._reserved = False   # reserve() took _busy for a play() that another thread will run
+        self._plan: MotionPlan | None = None      # what the arm was told to do, for the watchdog
+        self._plan_offset_s = 0.0                 # playback clock − device clock at the start
+        self._step_index = -1
+        self._result: PlaybackResult | None = None
+        self._fk: Callable[[FloatArray], FloatArray] | None = None
 
     @property
     def playing(self) -> bool:
@@ -215,9 +272,11 @@ class Player:
         else:
             raise RuntimeError("a playback is already running on this device")
         result = PlaybackResult()
+        self._result = result
         emit = on_event or (lambda event: None)
         try:
             self._check(demo)
+            self._start_watch()
             cycle = 0
             while True:
                 self._approach(demo, cycle, emit, first=cycle == 0)
@@ -231,6 +290,11 @@ class Player:
                 if not more:
                     break
             emit(PlaybackEvent("done", cycle - 1, -1, self.clock.now_s()))
+        except _DriftError as exc:
+            result.drift = exc.report
+            result.failed = f"drift watchdog: {exc.report.reason}"
+            emit(PlaybackEvent("drift", result.cycles_done, exc.report.step, self.clock.now_s(),
+                               message=exc.report.reason))
         except _StoppedError:
             result.stopped = True
             emit(PlaybackEvent("stopped", result.cycles_done, -1, self.clock.now_s(), message="stopped"))
@@ -257,16 +321,94 @@ class Player:
         if not self.device.connected:
             raise _PlaybackFailedError("the arm is not connected")
 
+    # -- the drift watchdog -----------------------------------------------------------------
+    def _watching(self) -> bool:
+        return self.options.drift_joint_rad is not None or self.options.drift_ee_m is not None
+
+    def _start_watch(self) -> None:
+        state = self.device.state()
+        self._plan = MotionPlan.hold(self.clock.now_s(), state.q_rad)
+        self._step_index = -1
+        if self.options.drift_ee_m is not None and self._fk is None:
+            try:
+                from handteach.robot.kinematics import RobotModel
+
+                model = RobotModel(self.device.profile)
+                self._fk = model.frame_position
+            except Exception:
+                self._fk = None   # no kinematic model (a profile without URDF): joints only
+
+    def _planned(self, t_s: float) -> tuple[FloatArray, FloatArray]:
+        assert self._plan is not None
+        p, v, _ = self._plan.sample(t_s)
+        return p, v
+
+    def _check_drift(self) -> None:
+        if self._plan is None or not self._watching():
+            return
+        state = self.device.state()
+        t = self.clock.now_s()
+        planned, planned_v = self._planned(t)
+        q = state.q_rad
+        off = np.abs(q - planned)
+        j = int(np.argmax(off))
+        joint_drift = float(off[j])
+        ee_drift = 0.0
+        if self._fk is not None and self.options.drift_ee_m is not None:
+            ee_drift = float(np.linalg.norm(self._fk(q) - self._fk(planned)))
+        result = self._result
+        if result is not None:
+            result.max_joint_drift_rad = max(result.max_joint_drift_rad, joint_drift)
+            result.max_ee_drift_m = max(result.max_ee_drift_m, ee_drift)
+        over_joint = self.options.drift_joint_rad is not None and joint_drift > self.options.drift_joint_rad
+        over_ee = self.options.drift_ee_m is not None and ee_drift > self.options.drift_ee_m
+        if not (over_joint or over_ee):
+            return
+        try:
+            self.device.stop()          # hold where it is, before anything else
+        except Exception:
+            pass
+        name = self.device.profile.arm_joints[j]
+        # how much of the planned velocity the arm actually makes (along the plan's direction)
+        planned_sq = float(planned_v @ planned_v)
+        progress = float(state.dq_rad_s @ planned_v) / planned_sq if planned_sq > 1e-4 else 0.0
+        what = (f"{name} off the plan by {joint_drift:.3f} rad, the end effector by {ee_drift * 1000:.0f} mm "
+                f"(limits {self.options.drift_joint_rad or float('nan'):.3f} rad, "
+                f"{(self.options.drift_ee_m or float('nan')) * 1000:.0f} mm)")
+        if progress < 0.3:
+            cause: Literal["blocked", "off_plan"] = "blocked"
+            reason = f"the arm is blocked (a collision or an obstacle holding it): {what}; stopped and holding"
+        else:
+            cause = "off_plan"
+            reason = f"the arm does not follow the plan (a slipping or saturated controller?): {what}; stopped"
+        raise _DriftError(DriftReport(self._step_index, t, name, joint_drift, ee_drift, cause, reason,
+                                      tuple(float(v) for v in planned), tuple(float(v) for v in q)))
+
     def _wait(self, seconds: float) -> None:
-        if not self.clock.sleep(seconds, self._stop):
-            raise _StoppedError
+        if not self._watching():
+            if not self.clock.sleep(seconds, self._stop):
+                raise _StoppedError
+            return
+        # whole slices: a clock may not advance by less than its own step (the simulator's)
+        slices = max(1, int(np.ceil(max(seconds, 0.0) / self.options.watch_interval_s)))
+        for _ in range(slices):
+            if not self.clock.sleep(seconds / slices, self._stop):
+                raise _StoppedError
+            self._check_drift()
 
     def _move(self, q: FloatArray, moving_time_s: float) -> float:
         if self._stop.is_set():
             raise _StoppedError
+        t = self.clock.now_s()
         report = self.device.move_to(q, moving_time_s, blocking=False)
         if not report.sent:
             raise _PlaybackFailedError(f"the arm refused a recorded pose: {report.refused_reason}")
+        if self._plan is not None and report.sent_rad is not None:
+            profile = self.device.profile
+            p0, v0, a0 = self._plan.sample(t)
+            self._plan = plan_within_limits(t, p0, v0, a0, report.sent_rad, report.moving_time_s,
+                                            profile.velocity_rad_s, profile.acceleration_rad_s2,
+                                            profile.lower_rad, profile.upper_rad)
         return report.moving_time_s
 
     def _set_gripper(self, closed: bool) -> None:
@@ -297,8 +439,9 @@ class Player:
         q0 = step.q_rad
         distance = float(np.max(np.abs(self.device.state().q_rad - self.device.profile.clip(q0))))
         # the first approach is the long Seed-B move; loop returns take at least a step's time
-        base_s = self.options.approach_time_s if first else self.options.step_time_s
+        base_s = self.options.approach_time_s if first else self.options.step_time_s / self.options.speed_scale
         moving_time_s = max(base_s, distance / self.options.approach_speed_rad_s)
+        self._step_index = -1
         emit(PlaybackEvent("approach", cycle, 0, self.clock.now_s(), step.gripper_closed,
                            f"to the first pose in {moving_time_s:.1f} s"))
         self._set_gripper(step.gripper_closed)
@@ -322,6 +465,8 @@ class Player:
                 moving_time_s = max(step.t_s - steps[previous].t_s, self.options.min_step_time_s)
             else:
                 moving_time_s = self.options.step_time_s
+            moving_time_s /= self.options.speed_scale
+            self._step_index = i
             emit(PlaybackEvent("step", cycle, i, self.clock.now_s(), step.gripper_closed))
             planned = self._move(step.q_rad, moving_time_s)
             # the recorded time is kept even if the device had to stretch the move

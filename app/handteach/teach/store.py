@@ -32,6 +32,8 @@ from typing import IO, Any
 
 from handteach.paths import user_data_path
 from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep, RecordedObservation
+from handteach.teach.integrity import RecordingIntegrity, measure_integrity
+from handteach.teach.review import EpisodeReview, ReviewError, read_review, review_path, write_review
 
 MCAP_PROFILE = "handteach-demo"      # MCAP header profile: tells our files from foreign ones
 FORMAT_VERSION = 1
@@ -41,7 +43,8 @@ _MAGIC = b"\x89MCAP0\r\n"
 TOPIC_INFO = "/handteach/info"
 TOPIC_STEP = "/handteach/step"
 TOPIC_OBSERVATION = "/handteach/observation"
-_TOPICS = (TOPIC_INFO, TOPIC_STEP, TOPIC_OBSERVATION)
+TOPIC_INTEGRITY = "/handteach/integrity"    # written once, at save: rates, gaps, clock jumps
+_TOPICS = (TOPIC_INFO, TOPIC_STEP, TOPIC_OBSERVATION, TOPIC_INTEGRITY)
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9 ._+-]{0,99}$")
 
 
@@ -112,6 +115,9 @@ class DemoWriter:
         self._closed = threading.Event()
         self._closing = False
         self.steps_written = 0
+        self.integrity: RecordingIntegrity | None = None   # measured at close
+        self._step_times: list[float] = []
+        self._observation_times: list[tuple[float, float]] = []
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # "xb": never overwrite an older recording, even under a race
         self._file = open_file(self.path) if open_file else open(self.path, "xb")  # noqa: SIM115
@@ -181,9 +187,15 @@ class DemoWriter:
                 if kind == "step":
                     write(TOPIC_STEP, item.to_json(), item.t_s)
                     self.steps_written += 1
+                    self._step_times.append(item.t_s)
                 elif kind == "obs":
                     write(TOPIC_OBSERVATION, item.to_json(), item.t_s)
+                    self._observation_times.append((item.t_s, item.observation.capture_time_s))
                 elif kind == "close":
+                    if self._step_times:
+                        self.integrity = measure_integrity(self._step_times, self._observation_times,
+                                                           self.info.nominal_rate_hz)
+                        write(TOPIC_INTEGRITY, self.integrity.to_json(), self._step_times[-1])
                     writer.finish()
                     self._file.flush()
                     self._fsync()
@@ -294,6 +306,8 @@ def read_demonstration(path: Path) -> Demonstration:
                         raise ValueError("data before the recording's info")
                     elif topic == TOPIC_STEP:
                         demo.append(DemoStep.from_json(body))
+                    elif topic == TOPIC_INTEGRITY:
+                        demo.saved_integrity = body
                     else:
                         demo.observations.append(RecordedObservation.from_json(body))
                 elif isinstance(record, DataEnd):
@@ -340,11 +354,20 @@ class DemoEntry:
     created_utc: str | None
     recovered: bool = False
     error: str | None = None
+    review: EpisodeReview = EpisodeReview()
+    integrity: RecordingIntegrity | None = None
+
+    @property
+    def flags(self) -> list[str]:
+        """What the list warns about: a rate off its nominal one, clock jumps."""
+        return self.integrity.warnings() if self.integrity is not None else []
 
     def to_json(self) -> dict[str, Any]:
         return {"name": self.name, "path": str(self.path), "size_bytes": self.size_bytes, "steps": self.steps,
                 "duration_s": self.duration_s, "robot": self.robot, "created_utc": self.created_utc,
-                "recovered": self.recovered, "error": self.error}
+                "recovered": self.recovered, "error": self.error, "tag": self.review.tag,
+                "trim_s": list(self.review.trim_s) if self.review.trim_s else None, "note": self.review.note,
+                "integrity": self.integrity.to_json() if self.integrity else None, "flags": self.flags}
 
 
 class DemoLibrary:
@@ -386,17 +409,99 @@ class DemoLibrary:
         except OSError:
             raise DemoFileError(f"no demonstration named '{name}' in {self.folder}") from None
         try:
+            review = read_review(path)
+        except ReviewError as exc:
+            return DemoEntry(path.stem, path, size, None, None, None, None, error=str(exc))
+        try:
             demo = read_demonstration(path)
         except DemoFileError as exc:
-            return DemoEntry(path.stem, path, size, None, None, None, None, error=str(exc))
+            return DemoEntry(path.stem, path, size, None, None, None, None, error=str(exc), review=review)
         return DemoEntry(path.stem, path, size, len(demo.steps), demo.duration_s, demo.info.robot,
-                         demo.info.created_utc, demo.recovered, demo.damage if demo.recovered else None)
+                         demo.info.created_utc, demo.recovered, demo.damage if demo.recovered else None,
+                         review, demo.integrity())
 
     def load(self, name_or_path: str | Path) -> Demonstration:
+        """The recording exactly as made (no trim)."""
         path = self.resolve(name_or_path)
         if not path.exists():
             raise DemoFileError(f"no demonstration '{name_or_path}' (library: {self.folder})")
         return read_demonstration(path)
+
+    # -- review: tag, trim, note, replay log (beside the file, never in it) ---------------
+    def review(self, name_or_path: str | Path) -> EpisodeReview:
+        path = self._existing(name_or_path)
+        try:
+            return read_review(path)
+        except ReviewError as exc:
+            raise DemoFileError(str(exc)) from None
+
+    def load_reviewed(self, name_or_path: str | Path) -> tuple[Demonstration, EpisodeReview]:
+        """The recording with its trim applied, and its review (replay and export take this)."""
+        demo = self.load(name_or_path)
+        review = self.review(name_or_path)
+        return demo.trimmed(review.trim_s), review
+
+    def _existing(self, name_or_path: str | Path) -> Path:
+        path = self.resolve(name_or_path)
+        if not path.is_file():
+            raise DemoFileError(f"no demonstration '{name_or_path}' (library: {self.folder})")
+        return path
+
+    def _update_review(self, name_or_path: str | Path, change: Callable[[EpisodeReview], EpisodeReview]
+                       ) -> EpisodeReview:
+        path = self._existing(name_or_path)
+        try:
+            review = change(read_review(path))
+        except ReviewError as exc:
+            raise DemoFileError(str(exc)) from None
+        try:
+            write_review(path, review)
+        except OSError as exc:
+            raise DemoFileError(f"cannot save the review of {path.stem}: {exc.strerror or exc}") from None
+        return review
+
+    def set_tag(self, name_or_path: str | Path, tag: str | None) -> EpisodeReview:
+        return self._update_review(name_or_path, lambda r: r.with_tag(tag))
+
+    def set_note(self, name_or_path: str | Path, note: str) -> EpisodeReview:
+        return self._update_review(name_or_path, lambda r: r.with_note(note))
+
+    def set_trim(self, name_or_path: str | Path, start_s: float | None, end_s: float | None) -> EpisodeReview:
+        """Keep [start, end] s (since the first step); None for either end: the recording's own."""
+        duration = self.load(name_or_path).duration_s
+        start = 0.0 if start_s is None else float(start_s)
+        end = duration if end_s is None else float(end_s)
+        return self._update_review(name_or_path, lambda r: r.with_trim(start, end, duration))
+
+    def clear_trim(self, name_or_path: str | Path) -> EpisodeReview:
+        from dataclasses import replace
+
+        return self._update_review(name_or_path, lambda r: replace(r, trim_s=None))
+
+    def record_replay(self, name_or_path: str | Path, record: dict[str, Any]) -> EpisodeReview:
+        """Log a replay's outcome (a drift stop and its reason) beside the recording."""
+        return self._update_review(name_or_path, lambda r: r.with_replay({"utc": now_utc_iso(), **record}))
+
+    @property
+    def deleted_folder(self) -> Path:
+        return self.folder / ".deleted"
+
+    def delete_last(self) -> str:
+        """Move the newest recording (and its review) to the .deleted folder; returns its name."""
+        candidates = [p for p in self.folder.glob(f"*{SUFFIX}") if p.is_file()] if self.folder.is_dir() else []
+        if not candidates:
+            raise DemoFileError(f"no demonstrations in {self.folder}")
+        newest = max(candidates, key=lambda p: (p.stat().st_mtime_ns, p.name))
+        self.deleted_folder.mkdir(parents=True, exist_ok=True)
+        for source in (newest, review_path(newest)):
+            if source.exists():
+                target = self.deleted_folder / source.name
+                n = 2
+                while target.exists():
+                    target = self.deleted_folder / f"{source.stem}-{n}{''.join(source.suffixes[-1:])}"
+                    n += 1
+                source.rename(target)
+        return newest.stem
 
     def new_path(self, stem: str | None = None) -> Path:
         """A path that does not exist yet: the given stem, or a time stamp, with -2, -3 ... if taken."""
@@ -432,6 +537,8 @@ class DemoLibrary:
             raise DemoFileError(f"a demonstration named '{self.check_name(new)}' exists already") from None
         except OSError:
             source.rename(target)     # file systems without hard links
+        if review_path(source).exists():
+            review_path(source).rename(review_path(target))
         return target
 
     def delete(self, name: str) -> None:
@@ -439,6 +546,7 @@ class DemoLibrary:
         if not path.is_file():
             raise DemoFileError(f"no demonstration named '{name}'")
         path.unlink()
+        review_path(path).unlink(missing_ok=True)
 
 
 def now_utc_iso() -> str:

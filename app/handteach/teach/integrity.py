@@ -1,0 +1,90 @@
+"""Integrity of a recording: the rate it was made at, its gaps and clock jumps.
+
+A recording is only as good as its timing: a camera that delivered half its frames, a
+tracker that stalled, or a wall clock that was set while recording all leave data that looks
+fine and replays wrong. The figures are computed from the step and observation times when the
+file is saved (and again on reading a file that was never closed).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+RATE_TOLERANCE = 0.10         # the list flags a measured rate more than 10 % off the nominal one
+CLOCK_JUMP_S = 0.25           # capture clock and step clock disagree by more than this: a jump
+
+
+@dataclass(frozen=True)
+class RecordingIntegrity:
+    nominal_rate_hz: float | None      # what the source promised (camera fps); None: unknown
+    measured_rate_hz: float | None     # steps per second over the recording; None: fewer than 2 steps
+    steps: int
+    longest_gap_s: float               # longest interval without a step while the hand was active
+    gap_at_s: float                    # where it starts (since the first step)
+    clock_jumps: int                   # capture times that went back or leapt against the step clock
+    largest_clock_jump_s: float
+
+    @property
+    def rate_error(self) -> float | None:
+        """measured / nominal − 1 (e.g. −0.5 for a source running at half its rate)."""
+        if not self.nominal_rate_hz or self.measured_rate_hz is None:
+            return None
+        return self.measured_rate_hz / self.nominal_rate_hz - 1.0
+
+    @property
+    def rate_off(self) -> bool:
+        error = self.rate_error
+        return error is not None and abs(error) > RATE_TOLERANCE
+
+    def warnings(self) -> list[str]:
+        out = []
+        if self.rate_off and self.rate_error is not None:
+            out.append(f"measured {self.measured_rate_hz:.1f} Hz against a nominal {self.nominal_rate_hz:.1f} Hz "
+                       f"({self.rate_error * 100:+.0f} %)")
+        if self.clock_jumps:
+            out.append(f"{self.clock_jumps} clock jump(s), largest {self.largest_clock_jump_s:.2f} s")
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        return {"nominal_rate_hz": self.nominal_rate_hz, "measured_rate_hz": self.measured_rate_hz,
+                "steps": self.steps, "longest_gap_s": self.longest_gap_s, "gap_at_s": self.gap_at_s,
+                "clock_jumps": self.clock_jumps, "largest_clock_jump_s": self.largest_clock_jump_s,
+                "rate_error": self.rate_error, "rate_off": self.rate_off}
+
+    @classmethod
+    def from_json(cls, raw: dict[str, Any]) -> RecordingIntegrity:
+        def opt(key: str) -> float | None:
+            value = raw.get(key)
+            return None if value is None else float(value)
+
+        return cls(opt("nominal_rate_hz"), opt("measured_rate_hz"), int(raw["steps"]), float(raw["longest_gap_s"]),
+                   float(raw.get("gap_at_s", 0.0)), int(raw["clock_jumps"]), float(raw["largest_clock_jump_s"]))
+
+
+def measure_integrity(step_times_s: Sequence[float], observation_times: Sequence[tuple[float, float]],
+                      nominal_rate_hz: float | None) -> RecordingIntegrity:
+    """step_times_s: the steps' times; observation_times: (t_s, capture_time_s) per hand observation."""
+    t = np.asarray(step_times_s, dtype=float)
+    measured = (len(t) - 1) / float(t[-1] - t[0]) if len(t) >= 2 and t[-1] > t[0] else None
+    longest, gap_at = 0.0, 0.0
+    if len(t) >= 2:
+        intervals = np.diff(t)
+        obs_t = np.sort(np.asarray([o[0] for o in observation_times], dtype=float))
+        if obs_t.size:
+            # an interval counts only while the hand was seen: some observation falls inside it
+            inside = np.searchsorted(obs_t, t[1:], side="left") - np.searchsorted(obs_t, t[:-1], side="right")
+            intervals = np.where(inside > 0, intervals, 0.0)
+        k = int(np.argmax(intervals))
+        longest, gap_at = float(intervals[k]), float(t[k] - t[0])
+    jumps, largest = 0, 0.0
+    for (t_a, c_a), (t_b, c_b) in zip(observation_times, observation_times[1:], strict=False):
+        mismatch = abs((c_b - c_a) - (t_b - t_a))
+        if c_b < c_a or mismatch > CLOCK_JUMP_S:
+            jumps += 1
+            largest = max(largest, mismatch)
+    nominal = float(nominal_rate_hz) if nominal_rate_hz and np.isfinite(nominal_rate_hz) else None
+    return RecordingIntegrity(nominal, measured, len(t), longest, gap_at, jumps, largest)
