@@ -1,4 +1,9 @@
-"""``handteach play FILE``: replay a demonstration on an arm (headless)."""
+"""``handteach play FILE``: check, then replay a demonstration on an arm (headless).
+
+Every replay is preceded by a preflight against the arm and scene connected now; a failed
+preflight refuses with the first offending step. ``--preflight-only`` checks and exits.
+On a real arm the first replay of a recording is rehearsed in the simulator first.
+"""
 
 from __future__ import annotations
 
@@ -6,12 +11,14 @@ import argparse
 import json
 import sys
 import time
+from typing import Any
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", help="a demonstration: a library name or an .mcap path")
     parser.add_argument("--robot", default=None, help="arm profile (default: the one it was recorded for)")
     parser.add_argument("--device", default="sim", help="sim or null (default sim)")
+    parser.add_argument("--scene", default=None, help="the scene connected now (default: the arm's default scene)")
     parser.add_argument("--realtime", action="store_true", help="sim: run at wall-clock pace")
     parser.add_argument("--loop", type=int, default=1, metavar="N", help="play N cycles (default 1)")
     parser.add_argument("--approach-time", type=float, default=3.0, metavar="S",
@@ -21,35 +28,90 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fixed: every step takes --step-time; recorded: the recorded timing")
     parser.add_argument("--waypoint-spacing", type=float, default=None, metavar="RAD",
                         help="merge steps closer than this (default: play every step)")
+    parser.add_argument("--speed", type=float, default=100.0, metavar="PCT",
+                        help="replay speed, 10-100 %% of the step/recorded pace (default 100)")
+    parser.add_argument("--clearance", type=float, default=0.02, metavar="M",
+                        help="preflight: clearance δ every link keeps from obstacles (default 0.02 m)")
+    parser.add_argument("--drift-joint", type=float, default=0.15, metavar="RAD",
+                        help="stop and hold when a joint drifts this far from the plan (default 0.15)")
+    parser.add_argument("--drift-ee", type=float, default=0.03, metavar="M",
+                        help="stop and hold when the end effector drifts this far from the plan (default 0.03)")
+    parser.add_argument("--preflight-only", action="store_true", help="check the demonstration and exit")
+    parser.add_argument("--untrimmed", action="store_true", help="play the whole recording, ignoring its trim")
+    parser.add_argument("--rehearse", action="store_true", help="rehearse in the simulator first, on any arm")
+    parser.add_argument("--skip-rehearsal", action="store_true",
+                        help="real arm: do not rehearse the first replay in the simulator")
     parser.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _error(message: str, as_json: bool) -> int:
+    if as_json:
+        print(json.dumps({"ok": False, "error": message}))
+    else:
+        print(f"handteach play: {message}", file=sys.stderr)
+    return 2
 
 
 def run(args: argparse.Namespace) -> int:
     from handteach.devices import make_device
     from handteach.robot.profile import ProfileError, load_profile
-    from handteach.teach.playback import PlaybackOptions, Player, waypoint_indices
+    from handteach.robot.scene import load_scene
+    from handteach.teach.demonstration import DemonstrationError
+    from handteach.teach.playback import PlaybackOptions, Player, is_real_arm, rehearse, waypoint_indices
+    from handteach.teach.preflight import PreflightOptions, preflight
     from handteach.teach.store import DemoFileError, DemoLibrary
 
+    library = DemoLibrary()
     try:
-        demo = DemoLibrary().load(args.file)
-    except DemoFileError as exc:
-        print(f"handteach play: {exc}", file=sys.stderr)
-        return 2
+        demo, review = library.load_reviewed(args.file)
+        if args.untrimmed:
+            demo = library.load(args.file)
+    except (DemoFileError, DemonstrationError) as exc:
+        return _error(str(exc), args.json)
     if args.loop < 1:
-        print("error: --loop needs at least 1 cycle")
-        return 2
+        return _error("--loop needs at least 1 cycle", args.json)
     try:
         options = PlaybackOptions(approach_time_s=args.approach_time, step_time_s=args.step_time,
-                                  timing=args.timing, waypoint_spacing_rad=args.waypoint_spacing)
+                                  timing=args.timing, waypoint_spacing_rad=args.waypoint_spacing,
+                                  speed_scale=args.speed / 100.0, drift_joint_rad=args.drift_joint,
+                                  drift_ee_m=args.drift_ee)
+        checks = PreflightOptions(clearance_m=args.clearance, approach_time_s=args.approach_time,
+                                  approach_speed_rad_s=options.approach_speed_rad_s)
+        # the arm connected now, not necessarily the one of the recording
         profile = load_profile(args.robot or demo.info.robot)
-        extra = {"realtime": args.realtime} if args.device == "sim" else {}
+        scene = load_scene(args.scene or profile.default_scene)
+        extra: dict[str, Any] = {"realtime": args.realtime, "scene": scene} if args.device == "sim" else {}
         device = make_device(args.device, profile, **extra)
-    except (ValueError, ProfileError) as exc:
-        print(f"handteach play: {exc}", file=sys.stderr)
-        return 2
+    except (ValueError, ProfileError, FileNotFoundError) as exc:
+        return _error(str(exc), args.json)
     wall_start = time.perf_counter()
     device.connect()
     try:
+        measured = device.state().q_rad
+        report = preflight(demo, profile, scene, measured, checks)
+        if args.preflight_only or not report.ok:
+            out = {"file": args.file, "robot": profile.name, "scene": scene.name, **report.to_json()}
+            if args.json:
+                print(json.dumps(out, indent=2))
+            elif report.ok:
+                print(f"preflight ok: {len(demo.steps)} steps on {profile.name} in '{scene.name}', "
+                      f"nearest obstacle {report.min_clearance_m * 1000:.1f} mm")
+            else:
+                print(f"preflight refused {args.file}: {len(report.problems)} problem(s)")
+                for problem in report.problems:
+                    print(f"  {problem.message()}")
+            return 0 if report.ok else 1
+        rehearsed = None
+        needs = args.rehearse or (is_real_arm(device) and not args.skip_rehearsal and not any(
+            r.get("kind") == "rehearsal" and r.get("ok") and r.get("robot") == profile.name for r in review.replays))
+        if needs:
+            rehearsal = rehearse(demo, device, scene, options)
+            rehearsed = rehearsal.result.ok
+            _log(library, args.file, {"kind": "rehearsal", "robot": profile.name, "ok": rehearsal.ok,
+                                      "failed": rehearsal.result.failed})
+            if not rehearsal.ok:
+                return _finish(args, {"file": args.file, "ok": False, "rehearsed": False,
+                                      "failed": f"the rehearsal in the simulator failed: {rehearsal.result.failed}"})
         t0 = device.state().time_s
         player = Player(device, options)
         try:
@@ -61,6 +123,9 @@ def run(args: argparse.Namespace) -> int:
         final_q = device.state().q_rad
     finally:
         device.disconnect()
+    _log(library, args.file, {"kind": "replay", "robot": profile.name, "device": args.device, "ok": result.ok,
+                              "failed": result.failed,
+                              "drift": result.drift.to_json() if result.drift else None})
     out = {
         "file": args.file,
         "robot": profile.name,
@@ -71,18 +136,41 @@ def run(args: argparse.Namespace) -> int:
         "cycles_done": result.cycles_done,
         "ok": result.ok,
         "failed": result.failed,
+        "drift": result.drift.to_json() if result.drift else None,
+        "rehearsed": rehearsed,
+        "speed_pct": args.speed,
         "max_step_error_rad": result.max_step_error_rad,
+        "max_joint_drift_rad": result.max_joint_drift_rad,
+        "max_ee_drift_m": result.max_ee_drift_m,
         "device_time_s": elapsed_device_s,
         "wall_s": time.perf_counter() - wall_start,
         "final_q_rad": [float(v) for v in final_q],
         "recovered": demo.recovered,
+        "trim_s": list(review.trim_s) if review.trim_s and not args.untrimmed else None,
     }
-    if args.json:
-        print(json.dumps(out, indent=2))
-    else:
+    if not args.json:
         status = "ok" if result.ok else f"failed: {result.failed}"
         print(f"played {out['steps_played']} of {out['steps']} steps x {result.cycles_done}/{args.loop} cycles "
-              f"on {args.device} ({status})")
+              f"on {args.device} at {args.speed:.0f} % ({status})")
         print(f"worst pose error at a step's end {result.max_step_error_rad:.4f} rad; "
               f"{elapsed_device_s:.1f} s arm time in {out['wall_s']:.1f} s")
-    return 0 if result.ok else 1
+        return 0 if result.ok else 1
+    return _finish(args, out)
+
+
+def _finish(args: argparse.Namespace, out: dict[str, Any]) -> int:
+    if args.json:
+        print(json.dumps(out, indent=2))
+    elif not out["ok"]:
+        print(f"handteach play: {out['failed']}", file=sys.stderr)
+    return 0 if out["ok"] else 1
+
+
+def _log(library: Any, name: str, record: dict[str, Any]) -> None:
+    """Keep the outcome beside the recording; a file outside a writable folder just is not logged."""
+    from handteach.teach.store import DemoFileError
+
+    try:
+        library.record_replay(name, record)
+    except (DemoFileError, OSError):
+        pass

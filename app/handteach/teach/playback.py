@@ -488,3 +488,49 @@ class Player:
 
 class _PlaybackFailedError(Exception):
     pass
+
+
+# -- rehearsal --------------------------------------------------------------------------------
+@dataclass
+class Rehearsal:
+    """A replay run first on the simulated twin of the connected arm, on the fast clock."""
+
+    result: PlaybackResult
+    trace_t_s: list[float] = field(default_factory=list)     # sim time of each traced pose
+    trace_q_rad: list[FloatArray] = field(default_factory=list)  # the ghost's poses, for the 3D view
+
+    @property
+    def ok(self) -> bool:
+        return self.result.ok
+
+
+def is_real_arm(device: Device) -> bool:
+    """A device that moves hardware: everything but the simulator and the no-arm device."""
+    return not hasattr(device, "advance") and type(device).__name__ != "NullDevice"
+
+
+def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
+             options: PlaybackOptions | None = None, trace_every_s: float = 0.05) -> Rehearsal:
+    """Play demo once in the simulator (fast clock), from the connected arm's measured pose and with
+    its profile, before the real arm moves. scene: the connected scene (a Scene or a name)."""
+    from handteach.devices.sim import SimDevice
+
+    twin = SimDevice(device.profile, scene=scene, realtime=False)  # type: ignore[arg-type]
+    twin.connect()
+    try:
+        twin.set_joint_positions_now(device.state().q_rad)
+        rehearsal = Rehearsal(PlaybackResult())
+        player = Player(twin, options)
+        next_trace = [0.0]
+
+        def trace(event: PlaybackEvent) -> None:
+            state = twin.state()
+            if state.time_s >= next_trace[0]:
+                rehearsal.trace_t_s.append(float(state.time_s))
+                rehearsal.trace_q_rad.append(state.q_rad.copy())
+                next_trace[0] = state.time_s + trace_every_s
+
+        rehearsal.result = player.play(demo, cycles=1, on_event=trace)
+        return rehearsal
+    finally:
+        twin.disconnect()
