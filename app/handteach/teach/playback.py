@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
@@ -223,6 +224,7 @@ class Player:
         self._step_index = -1
         self._result: PlaybackResult | None = None
         self._fk: Callable[[FloatArray], FloatArray] | None = None
+        self._history: deque[tuple[float, FloatArray, FloatArray]] = deque(maxlen=8)  # (t, measured, planned)
 
     @property
     def playing(self) -> bool:
@@ -329,6 +331,7 @@ class Player:
         state = self.device.state()
         self._plan = MotionPlan.hold(self.clock.now_s(), state.q_rad)
         self._step_index = -1
+        self._history.clear()
         if self.options.drift_ee_m is not None and self._fk is None:
             try:
                 from handteach.robot.kinematics import RobotModel
@@ -348,7 +351,7 @@ class Player:
             return
         state = self.device.state()
         t = self.clock.now_s()
-        planned, planned_v = self._planned(t)
+        planned, _ = self._planned(t)
         q = state.q_rad
         off = np.abs(q - planned)
         j = int(np.argmax(off))
@@ -356,6 +359,7 @@ class Player:
         ee_drift = 0.0
         if self._fk is not None and self.options.drift_ee_m is not None:
             ee_drift = float(np.linalg.norm(self._fk(q) - self._fk(planned)))
+        self._history.append((t, q.copy(), planned.copy()))
         result = self._result
         if result is not None:
             result.max_joint_drift_rad = max(result.max_joint_drift_rad, joint_drift)
@@ -369,9 +373,11 @@ class Player:
         except Exception:
             pass
         name = self.device.profile.arm_joints[j]
-        # how much of the planned velocity the arm actually makes (along the plan's direction)
-        planned_sq = float(planned_v @ planned_v)
-        progress = float(state.dq_rad_s @ planned_v) / planned_sq if planned_sq > 1e-4 else 0.0
+        # how much of its planned motion the joint furthest off made lately: a blocked joint
+        # makes little or none (the others may go on), a slipping controller moves but elsewhere
+        _, q_then, planned_then = self._history[0] if self._history else (t, q, planned)
+        planned_move = float(planned[j] - planned_then[j])
+        progress = float(q[j] - q_then[j]) / planned_move if abs(planned_move) > 1e-4 else 0.0
         what = (f"{name} off the plan by {joint_drift:.3f} rad, the end effector by {ee_drift * 1000:.0f} mm "
                 f"(limits {self.options.drift_joint_rad or float('nan'):.3f} rad, "
                 f"{(self.options.drift_ee_m or float('nan')) * 1000:.0f} mm)")
