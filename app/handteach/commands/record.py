@@ -65,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
 
     def make_info() -> DemoInfo:
         return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source=args.source,
-                        mapping={"name": mapping.name, **mapping.config.to_json()})
+                        mapping={"name": mapping.name, **mapping.config.to_json()},
+                        nominal_rate_hz=source.fps)
 
     def make_recorder(info: DemoInfo, on_error):  # type: ignore[no-untyped-def]
         if out is not None:

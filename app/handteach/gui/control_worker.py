@@ -52,6 +52,11 @@ class ControlWorker(QtCore.QObject):
     request_rename = QtCore.Signal(str, str)
     request_delete = QtCore.Signal(str)
     request_refresh = QtCore.Signal()
+    request_review = QtCore.Signal(str, object, object, str)   # name, tag or None, (start, end) s or None, note
+    request_delete_last = QtCore.Signal()
+    request_preview = QtCore.Signal(int)           # step index of the selected demonstration, for the ghost
+    episode_loaded = QtCore.Signal(object, object, object, object, str)  # name, step times, tag, trim_s, note
+    preview_ready = QtCore.Signal(object)          # link poses of the step under the review cursor
     request_device = QtCore.Signal(object)         # Device or None
     request_source_name = QtCore.Signal(str)
     request_mapping = QtCore.Signal(str)           # joint | cartesian
@@ -102,6 +107,9 @@ class ControlWorker(QtCore.QObject):
         self.request_rename.connect(self._rename)
         self.request_delete.connect(self._delete)
         self.request_refresh.connect(self._refresh)
+        self.request_review.connect(self._review)
+        self.request_delete_last.connect(self._delete_last)
+        self.request_preview.connect(self._preview)
         self.request_device.connect(self._set_device)
         self.request_source_name.connect(self._set_source_name)
         self.request_mapping.connect(self._set_mapping)
@@ -371,6 +379,69 @@ class ControlWorker(QtCore.QObject):
         if not result.accepted:
             self.message.emit("info", result.reason)
         self.path_ready.emit(self._ee_path(demo))
+        self._reviewed_demo = demo
+        self._emit_episode(name)
+
+    def _emit_episode(self, name: str) -> None:
+        demo = getattr(self, "_reviewed_demo", None)
+        try:
+            review = self._library.review(name)  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", str(exc))
+            return
+        times = [s.t_s for s in demo.steps] if demo is not None else []
+        self.episode_loaded.emit(name, times, review.tag, review.trim_s, review.note)
+
+    @QtCore.Slot(str, object, object, str)
+    def _review(self, name: str, tag: object, trim_s: object, note: str) -> None:
+        library = self._library
+        try:
+            library.set_tag(name, tag)  # type: ignore[attr-defined]
+            if trim_s is None:
+                library.clear_trim(name)  # type: ignore[attr-defined]
+            else:
+                start, end = trim_s  # type: ignore[misc]
+                library.set_trim(name, start, end)  # type: ignore[attr-defined]
+            library.set_note(name, note)  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", str(exc))
+            return
+        self.message.emit("info", f"review of '{name}' saved (the recording itself is unchanged)")
+        self._refresh(select=name)
+        self._emit_episode(name)
+
+    @QtCore.Slot()
+    def _delete_last(self) -> None:
+        try:
+            name = self._library.delete_last()  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", str(exc))
+            return
+        teach = self._teach
+        if teach is not None and teach.snapshot().selected == name:  # type: ignore[attr-defined]
+            teach.select(None)  # type: ignore[attr-defined]
+            self.path_ready.emit(None)
+            self.episode_loaded.emit(None, [], None, None, "")
+        self.message.emit("info", f"moved '{name}' to the .deleted folder of the library")
+        self._refresh()
+
+    @QtCore.Slot(int)
+    def _preview(self, index: int) -> None:
+        from handteach.robot.kinematics import RobotModel
+        from handteach.robot.profile import load_profile
+
+        demo = getattr(self, "_reviewed_demo", None)
+        if demo is None or not 0 <= index < len(demo.steps):
+            return
+        try:
+            if self._model is None or self._model.profile.name != demo.info.robot:  # type: ignore[attr-defined]
+                self._model = RobotModel(load_profile(demo.info.robot))
+            model = self._model
+            q = demo.steps[index].q_rad
+            poses = {n: model.frame_pose(q, n) for n in model.frame_names()}  # type: ignore[attr-defined]
+        except Exception:
+            return   # a recording of an unknown arm has no pose to show
+        self.preview_ready.emit(poses)
 
     def _ee_path(self, demo: object) -> FloatArray | None:
         from handteach.robot.kinematics import RobotModel

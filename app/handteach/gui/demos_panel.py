@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING
 
 from PySide6 import QtCore, QtWidgets
 
+from handteach.gui.episode_review import EpisodeReviewWidget
+
 if TYPE_CHECKING:
     from handteach.teach.store import DemoEntry
 
@@ -22,7 +24,10 @@ def entry_label(entry: DemoEntry) -> str:
     duration = f", {entry.duration_s:.1f} s" if entry.duration_s is not None else ""
     robot = f", {entry.robot}" if entry.robot else ""
     recovered = " (recovered)" if entry.recovered else ""
-    return f"{entry.name}  — {steps}{duration}{robot}{recovered}"
+    tag = f" [{entry.review.tag}]" if entry.review.tag else ""
+    trimmed = " trimmed" if entry.review.trim_s else ""
+    flags = "  ⚠ " + "; ".join(entry.flags) if entry.flags else ""
+    return f"{entry.name}  — {steps}{duration}{robot}{recovered}{tag}{trimmed}{flags}"
 
 
 class DemosPanel(QtWidgets.QGroupBox):
@@ -46,6 +51,8 @@ class DemosPanel(QtWidgets.QGroupBox):
             button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
             buttons.addWidget(button)
         layout.addLayout(buttons)
+        self.review = EpisodeReviewWidget()
+        layout.addWidget(self.review)
         self.message_label = QtWidgets.QLabel("")
         self.message_label.setWordWrap(True)
         layout.addWidget(self.message_label)

@@ -173,6 +173,12 @@ class MainWindow(QtWidgets.QMainWindow):
         self.demos_panel.rename_requested.connect(self.control_worker.request_rename)
         self.demos_panel.delete_requested.connect(self.control_worker.request_delete)
         self.demos_panel.refresh_requested.connect(self.control_worker.request_refresh)
+        review = self.demos_panel.review
+        review.review_requested.connect(self.control_worker.request_review)
+        review.delete_last_requested.connect(self.control_worker.request_delete_last)
+        review.cursor_moved.connect(self.control_worker.request_preview)
+        self.control_worker.episode_loaded.connect(review.show_episode)
+        self.control_worker.preview_ready.connect(self.robot_view.set_ghost_poses)
         self.reset_view_button.clicked.connect(self.robot_view.reset_view)
         self.calibrate_button.clicked.connect(self.open_calibration)
 
