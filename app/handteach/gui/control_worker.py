@@ -56,6 +56,7 @@ class ControlWorker(QtCore.QObject):
     request_delete_last = QtCore.Signal()
     request_preview = QtCore.Signal(int)           # step index of the selected demonstration, for the ghost
     episode_loaded = QtCore.Signal(object, object, object, object, str)  # name, step times, tag, trim_s, note
+    latency_sample = QtCore.Signal(float, object)   # time, per-stage durations [s] of a command sent
     preview_ready = QtCore.Signal(object)          # link poses of the step under the review cursor
     request_device = QtCore.Signal(object)         # Device or None
     request_source_name = QtCore.Signal(str)
@@ -332,15 +333,16 @@ class ControlWorker(QtCore.QObject):
 
     def _on_live_command(self, event: object) -> None:
         """Live-loop observer (this thread): the teach machine records what was sent."""
-        from handteach.mapping.base import ArmCommand
-
         teach = self._teach
         q = np.asarray(event.q_rad, dtype=float)  # type: ignore[attr-defined]
         self._commanded_q = q
         self._latency_ms = 1000.0 * float(event.latency_s)  # type: ignore[attr-defined]
+        stages = dict(getattr(event, "stages_s", {}) or {})
         if teach is not None:
-            teach.on_command(ArmCommand(q, bool(event.gripper_closed), None,  # type: ignore[attr-defined]
-                                        float(event.capture_time_s)))  # type: ignore[attr-defined]
+            # the live loop's event itself: the step keeps its per-stage latency
+            teach.on_command(event)  # type: ignore[attr-defined]
+        if stages:
+            self.latency_sample.emit(time.monotonic(), stages)
 
     @QtCore.Slot(str)
     def _press(self, key: str) -> None:

@@ -17,6 +17,7 @@ from handteach.gui.control_worker import ControlStatus, ControlWorker
 from handteach.gui.demos_panel import DemosPanel
 from handteach.gui.device_panel import DevicePanel, make_stop_button
 from handteach.gui.device_worker import DeviceSnapshot, DeviceWorker
+from handteach.gui.latency_chart import LatencyChart
 from handteach.gui.mode_indicator import IndicatorState, ModeIndicator
 from handteach.gui.robot_view import RobotView
 from handteach.gui.settings import GuiSettings, load_settings, save_settings
@@ -89,6 +90,8 @@ class MainWindow(QtWidgets.QMainWindow):
 
         top = QtWidgets.QHBoxLayout()
         top.addWidget(self.mode_indicator, 1)
+        self.latency_chart = LatencyChart()
+        top.addWidget(self.latency_chart)
         top.addWidget(self.stop_button)
         robot_pane = QtWidgets.QWidget()
         robot_layout = QtWidgets.QVBoxLayout(robot_pane)
@@ -179,6 +182,7 @@ class MainWindow(QtWidgets.QMainWindow):
         review.cursor_moved.connect(self.control_worker.request_preview)
         self.control_worker.episode_loaded.connect(review.show_episode)
         self.control_worker.preview_ready.connect(self.robot_view.set_ghost_poses)
+        self.control_worker.latency_sample.connect(self.latency_chart.add_sample)
         self.reset_view_button.clicked.connect(self.robot_view.reset_view)
         self.calibrate_button.clicked.connect(self.open_calibration)
 

@@ -33,10 +33,15 @@ class DemoStep:
     t_s: float                  # since the recording started [s]
     q_rad: FloatArray           # arm group, profile joint order
     gripper_closed: bool
+    # per-stage latency of the command [s] (landmarks, mapping, command, state); empty if unknown
+    latency_s: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
-        return {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
-                "gripper_closed": bool(self.gripper_closed)}
+        out: dict[str, Any] = {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
+                               "gripper_closed": bool(self.gripper_closed)}
+        if self.latency_s:
+            out["latency_s"] = {k: round(float(v), 6) for k, v in self.latency_s.items() if math.isfinite(v)}
+        return out
 
     @classmethod
     def from_json(cls, raw: dict[str, Any]) -> DemoStep:
@@ -44,7 +49,10 @@ class DemoStep:
         closed = raw["gripper_closed"]
         if not isinstance(closed, bool):
             raise DemonstrationError("gripper_closed must be true or false")
-        return cls(float(raw["t_s"]), q, closed)
+        latency = raw.get("latency_s", {})
+        if not isinstance(latency, dict):
+            raise DemonstrationError("latency_s must be an object")
+        return cls(float(raw["t_s"]), q, closed, {str(k): float(v) for k, v in latency.items()})
 
 
 @dataclass(frozen=True)

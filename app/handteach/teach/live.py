@@ -31,6 +31,7 @@ from handteach.hand.features import HandFeatures, HandPresence, compute_features
 from handteach.hand.filters import LandmarkFilter
 from handteach.hand.landmarks import HandObservation
 from handteach.mapping.base import FloatArray, Mapping
+from handteach.teach.latency import stage_latencies
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,8 @@ class CommandEvent:
     sent_time_s: float                  # time.monotonic() after the device took it
     frame_index: int
     report: CommandReport
+    # per-stage durations [s]: landmarks, mapping, command, state (see teach.latency)
+    stages_s: dict[str, float] = field(default_factory=dict)
 
     @property
     def latency_s(self) -> float:
@@ -159,6 +162,7 @@ class LiveController:
                 self.stats.inactive += 1
                 self._hold()
                 return StepResult("inactive", features, presence_event=event)
+            mapped = self.clock()
             q = self._rate_limited(command.q_rad, q_ref, observation.capture_time_s)
             report = self.device.move_to(q, self.config.moving_time_s, blocking=False)
             if not report.sent or report.sent_rad is None:
@@ -167,13 +171,17 @@ class LiveController:
                 return StepResult("refused", features, presence_event=event)
             self._command_gripper(command.gripper_closed, command.gripper_width_m)
             sent = self.clock()
+            self.device.state()            # the feedback path: how long the arm takes to answer
+            state_seen = self.clock()
+            stages = stage_latencies(observation.capture_time_s, observation.extras.get("landmarks_time_s"),
+                                     mapped, sent, state_seen)
             self._last_q = np.asarray(report.sent_rad, dtype=float).copy()
             self._last_capture_s = observation.capture_time_s
             self.stats.commands += 1
             self.stats.latencies_s.append(sent - observation.capture_time_s)
             cmd_event = CommandEvent(self._last_q.copy(), np.asarray(command.q_rad, dtype=float),
                                      command.gripper_closed, observation.capture_time_s, sent,
-                                     observation.frame_index, report)
+                                     observation.frame_index, report, stages)
             for callback in list(self._observers):
                 try:
                     callback(cmd_event)

@@ -354,7 +354,7 @@ class TeachMachine:
             if self._t0_s is None:
                 self._t0_s = command.capture_time_s
             step = DemoStep(max(command.capture_time_s - self._t0_s, 0.0), np.array(command.q_rad, dtype=float),
-                            bool(command.gripper_closed))
+                            bool(command.gripper_closed), dict(getattr(command, "stages_s", {}) or {}))
             try:
                 self._recording.append(step)
             except ValueError:

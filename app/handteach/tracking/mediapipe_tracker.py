@@ -90,7 +90,9 @@ class MediaPipeTracker:
             # MediaPipe assumes a mirrored (selfie) image: on a camera that is not mirrored a
             # right hand reads "Left". Reported as MediaPipe gives it.
             handedness, score = str(category.label), float(category.score)
-        return HandObservation(image_px, world_m, handedness, score, capture_time_s, (w, h), frame_index)
+        # when the landmarks were ready: the first stage of the per-stage latency
+        return HandObservation(image_px, world_m, handedness, score, capture_time_s, (w, h), frame_index,
+                               {"landmarks_time_s": time.monotonic()})
 
     def close(self) -> None:
         with self._lock:
