@@ -81,6 +81,10 @@ def check_target(profile: RobotProfile, q_rad: FloatArray) -> tuple[FloatArray |
 class Device(ABC):
     """An arm with a gripper. Backends are imported only when chosen (see make_device)."""
 
+    # the state follows the commanded motion over time (False: a device that reports its target
+    # at once, which no drift watchdog can judge)
+    tracks_motion: bool = True
+
     def __init__(self, profile: RobotProfile) -> None:
         self.profile = profile
 

@@ -15,6 +15,8 @@ from handteach.robot.profile import RobotProfile
 
 
 class NullDevice(Device):
+    tracks_motion = False     # it is at its target the moment it is told
+
     def __init__(self, profile: RobotProfile) -> None:
         super().__init__(profile)
         self._connected = False

@@ -38,6 +38,7 @@ import numpy as np
 from handteach.devices.base import Device, FloatArray
 from handteach.robot.trajectory import MotionPlan, plan_within_limits
 from handteach.teach.demonstration import Demonstration
+from handteach.teach.preflight import ClearanceModel, PreflightOptions, PreflightReport, preflight
 
 Timing = Literal["fixed", "recorded"]
 
@@ -61,6 +62,8 @@ class PlaybackOptions:
     drift_joint_rad: float | None = 0.15   # any joint; None: no joint check
     drift_ee_m: float | None = 0.03        # end-effector position; None: no Cartesian check
     watch_interval_s: float = 0.02         # how often the watchdog compares them
+    preflight: bool = True                 # check the demonstration against this arm and scene first
+    clearance_m: float = 0.02              # preflight: clearance δ from the scene's obstacles
 
     def __post_init__(self) -> None:
         if not 0.1 - 1e-9 <= self.speed_scale <= 1.0 + 1e-9:
@@ -190,6 +193,7 @@ class PlaybackResult:
     max_step_error_rad: float = 0.0      # worst |q - recorded| when each step's time ran out
     step_errors_rad: list[float] = field(default_factory=list)
     drift: DriftReport | None = None     # set when the watchdog stopped the replay
+    preflight: PreflightReport | None = None   # the check made before moving (None: not made)
     max_joint_drift_rad: float = 0.0     # worst measured − planned the watchdog saw
     max_ee_drift_m: float = 0.0
 
@@ -225,6 +229,7 @@ class Player:
         self._result: PlaybackResult | None = None
         self._fk: Callable[[FloatArray], FloatArray] | None = None
         self._history: deque[tuple[float, FloatArray, FloatArray]] = deque(maxlen=8)  # (t, measured, planned)
+        self._clearance: ClearanceModel | None = None      # built once per player (coal geometry)
 
     @property
     def playing(self) -> bool:
@@ -278,6 +283,11 @@ class Player:
         emit = on_event or (lambda event: None)
         try:
             self._check(demo)
+            if self.options.preflight:
+                result.preflight = self._preflight(demo)
+                first = result.preflight.first
+                if first is not None:
+                    raise _PlaybackFailedError(f"preflight refused: {first.message()}")
             self._start_watch()
             cycle = 0
             while True:
@@ -325,7 +335,8 @@ class Player:
 
     # -- the drift watchdog -----------------------------------------------------------------
     def _watching(self) -> bool:
-        return self.options.drift_joint_rad is not None or self.options.drift_ee_m is not None
+        return self.device.tracks_motion and (self.options.drift_joint_rad is not None
+                                              or self.options.drift_ee_m is not None)
 
     def _start_watch(self) -> None:
         state = self.device.state()
@@ -389,6 +400,28 @@ class Player:
             reason = f"the arm does not follow the plan (a slipping or saturated controller?): {what}; stopped"
         raise _DriftError(DriftReport(self._step_index, t, name, joint_drift, ee_drift, cause, reason,
                                       tuple(float(v) for v in planned), tuple(float(v) for v in q)))
+
+    def _preflight(self, demo: Demonstration) -> PreflightReport:
+        """The demonstration against the arm as it is now (limits, measured pose) and its scene."""
+        from handteach.robot.scene import load_scene
+
+        profile = self.device.profile
+        scene = getattr(self.device, "scene", None)
+        if scene is None:
+            try:
+                scene = load_scene(profile.default_scene)
+            except (FileNotFoundError, ValueError):
+                scene = None
+        checks = PreflightOptions(clearance_m=self.options.clearance_m, approach_time_s=self.options.approach_time_s,
+                                  approach_speed_rad_s=self.options.approach_speed_rad_s)
+        if self._clearance is None:
+            try:
+                self._clearance = ClearanceModel(profile, scene, checks.clearance_m)
+            except Exception:
+                self._clearance = None      # no collision model for this arm: limits and approach only
+                checks = PreflightOptions(clearance_m=checks.clearance_m, approach_time_s=checks.approach_time_s,
+                                          approach_speed_rad_s=checks.approach_speed_rad_s, check_collisions=False)
+        return preflight(demo, profile, scene, self.device.state().q_rad, checks, self._clearance)
 
     def _wait(self, seconds: float) -> None:
         if not self._watching():
@@ -512,7 +545,7 @@ class Rehearsal:
 
 def is_real_arm(device: Device) -> bool:
     """A device that moves hardware: everything but the simulator and the no-arm device."""
-    return not hasattr(device, "advance") and type(device).__name__ != "NullDevice"
+    return not hasattr(device, "advance") and device.tracks_motion
 
 
 def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
