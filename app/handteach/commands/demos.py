@@ -97,8 +97,8 @@ def _list(library, as_json: bool) -> int:  # type: ignore[no-untyped-def]
         tag = e.review.tag or "-"
         trim = " trimmed" if e.review.trim_s else ""
         flags = "".join(f"  ! {flag}" for flag in e.flags)
-        print(f"  {e.name:32s} {e.robot:8s} {e.steps:6d} steps {e.duration_s:7.1f} s  {tag:7s}{trim}  "
-              f"{e.created_utc}{note}{flags}")
+        print(f"  {e.name:32s} {e.robot:8s} {e.modality or '-':6s} {e.steps:6d} steps {e.duration_s:7.1f} s  "
+              f"{tag:7s}{trim}  {e.created_utc}{note}{flags}")
     return 0
 
 
@@ -120,6 +120,7 @@ def _show(library, name: str, as_json: bool) -> int:  # type: ignore[no-untyped-
         "app_version": info.app_version,
         "created_utc": info.created_utc,
         "source": info.source,
+        "modality": info.modality,
         "mapping": info.mapping,
         "calibration": info.calibration,
         "recovered": demo.recovered,
@@ -135,7 +136,7 @@ def _show(library, name: str, as_json: bool) -> int:  # type: ignore[no-untyped-
         print(json.dumps(out, indent=2))
         return 0
     for key in ("name", "path", "robot", "steps", "duration_s", "gripper_events", "observations", "app_version",
-                "created_utc", "source"):
+                "created_utc", "source", "modality"):
         value = out[key]
         print(f"{key:15s} {value:.2f}" if isinstance(value, float) else f"{key:15s} {value}")
     print(f"{'mapping':15s} {out['mapping'].get('name', '-')}")

@@ -151,6 +151,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.control_worker.teach_changed.connect(self._on_teach)
         self.control_worker.demos_listed.connect(self.demos_panel.set_entries)
         self.control_worker.path_ready.connect(self.robot_view.set_path)
+        self.control_worker.figures_ready.connect(self.demos_panel.set_figures)
         self.control_worker.status_changed.connect(self._on_control_status)
         self.control_worker.message.connect(self._on_control_message)
         self.control_worker.calibration_changed.connect(self._on_calibration_changed)
@@ -286,11 +287,14 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_panel.set_running(True)
         self.source_panel.show_active(spec)
         self.camera_view.set_message(f"opening {spec}…")
-        worker = TrackingWorker(spec, sink=self.control_worker.submit_observation, loop_video=self.loop_videos)
+        view = self.camera_view
+        worker = TrackingWorker(spec, sink=self.control_worker.submit_observation, loop_video=self.loop_videos,
+                                fit_size=lambda: view.image_fit_size_px)
         worker.frame_ready.connect(self._on_frame)
         worker.error.connect(self._on_source_error)
         worker.ended.connect(self._on_source_ended)
         worker.resolved.connect(self._on_source_resolved)
+        worker.vr_status.connect(self._on_vr_status)
         self.control_worker.request_source_name.emit(spec)
         self.tracking_worker = worker
         worker.start()
@@ -337,6 +341,13 @@ class MainWindow(QtWidgets.QMainWindow):
         # the default source stood in for a missing camera: the panel says so while it runs
         self.source_panel.show_active(spec, "no camera found" if spec == "demo" else "")
         self.statusBar().showMessage(note, 15000)
+
+    @QtCore.Slot(object)
+    def _on_vr_status(self, status: object) -> None:
+        if self.tracking_worker is not None and self.sender() is self.tracking_worker:
+            self.source_panel.show_vr_status(status)
+            if not getattr(status, "connected", 0):
+                self.camera_view.set_message(f"waiting for the VR headset:\nopen {getattr(status, 'url', '')}")
 
     @QtCore.Slot(str)
     def _on_source_ended(self, text: str) -> None:

@@ -27,18 +27,49 @@ class DemonstrationError(ValueError):
 
 
 @dataclass(frozen=True)
+class ObjectPose:
+    """Where a movable scene object was: position [m] and quaternion (x, y, z, w), arm base frame."""
+
+    position_m: FloatArray
+    quaternion_xyzw: FloatArray
+
+    def to_json(self) -> list[float]:
+        return [round(float(v), 6) for v in (*self.position_m, *self.quaternion_xyzw)]
+
+    @classmethod
+    def from_json(cls, raw: Any) -> ObjectPose:
+        try:
+            values = np.asarray(raw, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            values = np.zeros(0)
+        if values.shape != (7,) or not np.all(np.isfinite(values)):
+            raise DemonstrationError("an object pose needs 7 finite numbers (x y z qx qy qz qw)")
+        return cls(values[:3], values[3:])
+
+
+@dataclass(frozen=True)
 class DemoStep:
-    """One recorded arm command."""
+    """One recorded arm command, and (optionally) what the arm and scene were doing then."""
 
     t_s: float                  # since the recording started [s]
     q_rad: FloatArray           # arm group, profile joint order
     gripper_closed: bool
+    # optional, written when the device could tell (the sim always can); older files lack them
+    measured_q_rad: FloatArray | None = None     # the arm's joint positions when the command left
+    gripper_width_m: float | None = None         # measured finger opening
+    objects: dict[str, ObjectPose] = field(default_factory=dict)   # movable objects' poses
     # per-stage latency of the command [s] (landmarks, mapping, command, state); empty if unknown
     latency_s: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
                                "gripper_closed": bool(self.gripper_closed)}
+        if self.measured_q_rad is not None:
+            out["measured_q_rad"] = [float(v) for v in self.measured_q_rad]
+        if self.gripper_width_m is not None:
+            out["gripper_width_m"] = float(self.gripper_width_m)
+        if self.objects:
+            out["objects"] = {name: pose.to_json() for name, pose in self.objects.items()}
         if self.latency_s:
             out["latency_s"] = {k: round(float(v), 6) for k, v in self.latency_s.items() if math.isfinite(v)}
         return out
@@ -49,10 +80,19 @@ class DemoStep:
         closed = raw["gripper_closed"]
         if not isinstance(closed, bool):
             raise DemonstrationError("gripper_closed must be true or false")
+        measured = raw.get("measured_q_rad")
+        width = raw.get("gripper_width_m")
+        objects = raw.get("objects", {})
+        if not isinstance(objects, dict):
+            raise DemonstrationError("objects must map names to poses")
         latency = raw.get("latency_s", {})
         if not isinstance(latency, dict):
             raise DemonstrationError("latency_s must be an object")
-        return cls(float(raw["t_s"]), q, closed, {str(k): float(v) for k, v in latency.items()})
+        return cls(float(raw["t_s"]), q, closed,
+                   None if measured is None else np.asarray(measured, dtype=float),
+                   None if width is None else float(width),
+                   {str(name): ObjectPose.from_json(pose) for name, pose in objects.items()},
+                   {str(k): float(v) for k, v in latency.items()})
 
 
 @dataclass(frozen=True)
@@ -90,6 +130,21 @@ class RecordedObservation:
         return cls(float(raw["t_s"]), obs)
 
 
+MODALITIES = ("camera", "vr", "demo")
+
+
+def source_modality(source: str) -> str:
+    """How the hand was tracked, from a source spec: ``demo``, ``vr`` (a headset) or ``camera``
+    (a webcam, video or image through MediaPipe); "" when the source is not known."""
+    if not source:
+        return ""
+    if source == "demo":
+        return "demo"
+    if source == "vr" or source.startswith("vr:"):
+        return "vr"
+    return "camera"
+
+
 @dataclass(frozen=True)
 class DemoInfo:
     """Context of a recording, written before its first step."""
@@ -101,13 +156,25 @@ class DemoInfo:
     source: str = ""                          # what the hand came from: webcam:0, a video, demo
     mapping: dict[str, Any] = field(default_factory=dict)       # name and parameters
     calibration: dict[str, Any] = field(default_factory=dict)   # camera → workspace, if any
+    scene: str = ""                           # the sim's scene (objects' sizes, colours); "" unknown
+    # camera, vr or demo: which way of tracking the hand made it, so modalities can be compared;
+    # derived from source when not given (and for files written before it existed)
+    modality: str = ""
     nominal_rate_hz: float | None = None      # the source's promised rate (camera fps): integrity compares
+
+    def __post_init__(self) -> None:
+        if not self.modality:
+            object.__setattr__(self, "modality", source_modality(self.source))
+        elif self.modality not in MODALITIES:
+            raise DemonstrationError(f"modality must be one of {', '.join(MODALITIES)}, not {self.modality!r}")
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"robot": self.robot, "joint_names": list(self.joint_names),
-               "app_version": self.app_version,
-               "created_utc": self.created_utc, "source": self.source, "mapping": self.mapping,
-               "calibration": self.calibration}
+                               "app_version": self.app_version, "created_utc": self.created_utc,
+                               "source": self.source, "mapping": self.mapping, "calibration": self.calibration,
+                               "modality": self.modality}
+        if self.scene:
+            out["scene"] = self.scene
         if self.nominal_rate_hz is not None:
             out["nominal_rate_hz"] = float(self.nominal_rate_hz)
         return out
@@ -127,7 +194,8 @@ class DemoInfo:
         return cls(
             robot=str(raw["robot"]), joint_names=tuple(names), app_version=str(raw["app_version"]),
             created_utc=str(raw["created_utc"]), source=str(raw.get("source", "")),
-            mapping=mapping, calibration=calibration, nominal_rate_hz=None if rate is None else float(rate),
+            mapping=mapping, calibration=calibration, scene=str(raw.get("scene", "")),
+            modality=str(raw.get("modality", "")), nominal_rate_hz=None if rate is None else float(rate),
         )
 
 
@@ -190,6 +258,11 @@ class Demonstration:
             raise DemonstrationError(f"step has {step.q_rad.size} joints, the robot {self.dof}")
         if not np.all(np.isfinite(step.q_rad)) or not math.isfinite(step.t_s):
             raise DemonstrationError("step holds a non-finite value")
+        if step.measured_q_rad is not None and (step.measured_q_rad.shape != (self.dof,)
+                                                or not np.all(np.isfinite(step.measured_q_rad))):
+            raise DemonstrationError(f"step's measured joints are not {self.dof} finite values")
+        if step.gripper_width_m is not None and not math.isfinite(step.gripper_width_m):
+            raise DemonstrationError("step's gripper width is not finite")
         if self.steps and step.t_s < self.steps[-1].t_s:
             raise DemonstrationError("step time goes backwards")
 

@@ -354,6 +354,7 @@ class DemoEntry:
     created_utc: str | None
     recovered: bool = False
     error: str | None = None
+    modality: str | None = None       # camera, vr or demo ("" for a recording that did not say)
     review: EpisodeReview = EpisodeReview()
     integrity: RecordingIntegrity | None = None
 
@@ -365,9 +366,10 @@ class DemoEntry:
     def to_json(self) -> dict[str, Any]:
         return {"name": self.name, "path": str(self.path), "size_bytes": self.size_bytes, "steps": self.steps,
                 "duration_s": self.duration_s, "robot": self.robot, "created_utc": self.created_utc,
-                "recovered": self.recovered, "error": self.error, "tag": self.review.tag,
-                "trim_s": list(self.review.trim_s) if self.review.trim_s else None, "note": self.review.note,
-                "integrity": self.integrity.to_json() if self.integrity else None, "flags": self.flags}
+                "recovered": self.recovered, "error": self.error, "modality": self.modality,
+                "tag": self.review.tag, "trim_s": list(self.review.trim_s) if self.review.trim_s else None,
+                "note": self.review.note, "integrity": self.integrity.to_json() if self.integrity else None,
+                "flags": self.flags}
 
 
 class DemoLibrary:
@@ -418,7 +420,7 @@ class DemoLibrary:
             return DemoEntry(path.stem, path, size, None, None, None, None, error=str(exc), review=review)
         return DemoEntry(path.stem, path, size, len(demo.steps), demo.duration_s, demo.info.robot,
                          demo.info.created_utc, demo.recovered, demo.damage if demo.recovered else None,
-                         review, demo.integrity())
+                         demo.info.modality, review, demo.integrity())
 
     def load(self, name_or_path: str | Path) -> Demonstration:
         """The recording exactly as made (no trim)."""
