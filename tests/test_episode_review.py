@@ -153,3 +153,45 @@ def test_integrity_flags_a_source_at_half_its_rate(capsys, px100, seed):
     code, out = _cli(capsys, "demos", "list")
     slow_line = next(line for line in out.splitlines() if "slow" in line)
     assert "!" in slow_line and "Hz" in slow_line
+
+
+def test_export_honours_tags_trims_and_integrity(capsys, px100, tmp_path):
+    library = DemoLibrary()
+    rng = np.random.default_rng(5)
+    for name in ("good", "bad", "gappy"):
+        times = np.arange(int(rng.integers(60, 90))) / 30.0
+        if name == "gappy":
+            times[40:] += 1.0                 # a second without a step, the hand in view
+        demo = _recording(px100, times, 30.0)
+        if name == "gappy":
+            t_mid = 0.5 * (times[39] + times[40])
+            demo.observations.append(RecordedObservation(t_mid, _observation(t_mid, 1000.0 + t_mid)))
+            demo.observations.sort(key=lambda o: o.t_s)
+        write_demonstration(library.path_of(name), demo)
+    library.set_tag("good", "success")
+    library.set_tag("bad", "failure")
+
+    def export(*argv):
+        out = tmp_path / f"set-{len(list(tmp_path.iterdir()))}"
+        code, text = _cli(capsys, "export", *argv, "--out", str(out), "--camera", "none", "--json")
+        return code, (json.loads(text) if code == 0 else text), out
+
+    code, result, _ = export("good", "bad")
+    assert code == 0 and result["episodes"] == 1 and result["left_out_failures"] == ["bad"]
+    code, result, _ = export("good", "bad", "--include-failures")
+    assert code == 0 and result["episodes"] == 2
+    frames_whole = result["frames"]
+    # a trim shortens the exported episode; the file keeps every step
+    duration = read_demonstration(library.path_of("good")).duration_s
+    library.set_trim("good", 0.5, duration - 0.5)
+    code, result, _ = export("good", "bad", "--include-failures")
+    assert code == 0 and result["frames"] < frames_whole
+    code, text, out = export("bad")
+    assert code == 2 and "tagged failure" in text and not out.exists()
+    # a gap with the hand in view: refused with the reason, nothing written
+    code, text, out = export("good", "gappy")
+    assert code == 2 and "gappy" in text and "gap" in text and not out.exists()
+    # trimmed to the part before the gap it exports
+    library.set_trim("gappy", 0.0, 39 / 30.0)
+    code, result, _ = export("good", "gappy")
+    assert code == 0 and result["episodes"] == 2

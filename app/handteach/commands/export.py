@@ -29,22 +29,43 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="scene camera size in pixels, both even (default 320x240)")
     parser.add_argument("--include-recovered", action="store_true",
                         help="also export recordings that ended without a proper close (what was read)")
+    parser.add_argument("--include-failures", action="store_true",
+                        help="also export demonstrations tagged failure (left out by default)")
+    parser.add_argument("--untrimmed", action="store_true", help="export whole recordings, ignoring their trims")
     parser.add_argument("--dir", type=Path, default=None, help="library folder (default: the user's data folder)")
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
 
 
 def run(args: argparse.Namespace) -> int:
     from handteach.robot.profile import ProfileError, load_profile
+    from handteach.teach.demonstration import DemonstrationError
     from handteach.teach.export.lerobot import DEFAULT_TASK, ExportError, ExportOptions, LeRobotExporter, NamedDemo
+    from handteach.teach.integrity import export_refusal
     from handteach.teach.store import DemoFileError, DemoLibrary
 
     library = DemoLibrary(args.dir)
     demos = []
+    left_out: list[str] = []
     try:
         for name in args.demos:
-            demos.append(NamedDemo(name, library.load(name)))
-    except DemoFileError as exc:
+            # the review decides: failures stay out unless asked, trims apply (the files stay whole)
+            demo, review = library.load_reviewed(name)
+            if args.untrimmed:
+                demo = library.load(name)
+            if review.tag == "failure" and not args.include_failures:
+                left_out.append(name)
+                continue
+            refusal = export_refusal(demo.integrity(), args.fps)
+            if refusal is not None:
+                print(f"error: {name}: {refusal}; nothing was written")
+                return 2
+            demos.append(NamedDemo(name, demo))
+    except (DemoFileError, DemonstrationError) as exc:
         print(f"error: {exc}; nothing was written")
+        return 2
+    if not demos:
+        print(f"error: every demonstration given is tagged failure ({', '.join(left_out)}); "
+              "--include-failures exports them; nothing was written")
         return 2
     robot = demos[0].demo.info.robot
     try:
@@ -72,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     result = {"out": str(summary.out_dir), "format": "LeRobotDataset v3.0", "episodes": summary.episodes,
               "frames": summary.frames, "fps": options.fps, "tasks": summary.tasks, "videos": summary.video_keys,
-              "notes": summary.notes}
+              "notes": summary.notes, "left_out_failures": left_out}
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -81,4 +102,6 @@ def run(args: argparse.Namespace) -> int:
               + (f", video {', '.join(summary.video_keys)}" if summary.video_keys else ""))
         for note in summary.notes:
             print(f"note: {note}")
+        if left_out:
+            print(f"left out (tagged failure; --include-failures exports them): {', '.join(left_out)}")
     return 0

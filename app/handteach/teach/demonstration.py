@@ -247,7 +247,8 @@ class Demonstration:
         if not steps:
             raise DemonstrationError(f"the trim {trim_s[0]:g}–{trim_s[1]:g} s keeps no step")
         observations = [o for o in self.observations if start <= o.t_s <= end]
-        return Demonstration(self.info, steps, observations, self.recovered, self.damage, self.saved_integrity)
+        # the saved figures describe the whole file: the kept part is measured anew
+        return Demonstration(self.info, steps, observations, self.recovered, self.damage, None)
 
     def q_array(self) -> FloatArray:
         return np.array([s.q_rad for s in self.steps], dtype=float).reshape(len(self.steps), self.dof)

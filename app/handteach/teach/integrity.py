@@ -16,6 +16,9 @@ import numpy as np
 
 RATE_TOLERANCE = 0.10         # the list flags a measured rate more than 10 % off the nominal one
 CLOCK_JUMP_S = 0.25           # capture clock and step clock disagree by more than this: a jump
+# a data set frame is interpolated between the steps around it; across a longer gap with the
+# hand in view that would invent motion nobody made, so the export refuses
+MAX_EXPORT_GAP_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -88,3 +91,14 @@ def measure_integrity(step_times_s: Sequence[float], observation_times: Sequence
             largest = max(largest, mismatch)
     nominal = float(nominal_rate_hz) if nominal_rate_hz and np.isfinite(nominal_rate_hz) else None
     return RecordingIntegrity(nominal, measured, len(t), longest, gap_at, jumps, largest)
+
+
+def export_refusal(integrity: RecordingIntegrity, fps: float) -> str | None:
+    """Why a recording cannot be resampled onto an fps grid honestly, or None when it can."""
+    if integrity.clock_jumps:
+        return (f"its clock jumped {integrity.clock_jumps} time(s) (largest {integrity.largest_clock_jump_s:.2f} s): "
+                "its step times cannot be trusted for a data set; trim the jump out")
+    if integrity.longest_gap_s > max(MAX_EXPORT_GAP_S, 2.0 / fps):
+        return (f"it has a {integrity.longest_gap_s:.2f} s gap without a step while the hand was in view "
+                f"(at {integrity.gap_at_s:.2f} s); resampling at {fps:g} fps would invent that motion; trim it out")
+    return None
