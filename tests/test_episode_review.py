@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from handteach.cli import main
-from handteach.hand.landmarks import HandObservation
+from handteach.hand.landmarks import HandObservation, Landmark
 from handteach.robot.profile import load_profile
 from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep, RecordedObservation
 from handteach.teach.store import DemoLibrary, read_demonstration, write_demonstration
@@ -21,8 +21,13 @@ def px100():
     return load_profile("px100")
 
 
-def _observation(t_s: float, capture_s: float) -> HandObservation:
-    return HandObservation(image_px=np.zeros((21, 3)), world_m=np.zeros((21, 3)), handedness="Right", score=0.9,
+def _observation(t_s: float, capture_s: float, active: bool = True) -> HandObservation:
+    """A hand seen in the activation pose (middle fingertip above its knuckle), or in a fist."""
+    image_px = np.zeros((21, 3))
+    image_px[Landmark.MIDDLE_MCP, 1] = 200.0
+    image_px[Landmark.MIDDLE_TIP, 1] = 100.0 if active else 260.0
+    image_px[[Landmark.RING_TIP, Landmark.PINKY_TIP], 1] = 260.0
+    return HandObservation(image_px=image_px, world_m=np.zeros((21, 3)), handedness="Right", score=0.9,
                            capture_time_s=capture_s, image_size=(640, 480), frame_index=0)
 
 
@@ -195,3 +200,28 @@ def test_export_honours_tags_trims_and_integrity(capsys, px100, tmp_path):
     library.set_trim("gappy", 0.0, 39 / 30.0)
     code, result, _ = export("good", "gappy")
     assert code == 0 and result["episodes"] == 2
+
+
+def test_a_pause_with_the_hand_let_go_is_no_gap(px100):
+    """Steps stop while the operator holds a fist (control paused): that is no gap."""
+    library = DemoLibrary()
+    times = np.arange(90) / 30.0
+    times[45:] += 2.0
+    demo = _recording(px100, times, 30.0)
+    for k in range(1, 20):                  # the hand stays in view, in a fist, during the pause
+        t = times[44] + k * 0.1
+        demo.observations.append(RecordedObservation(t, _observation(t, 1000.0 + t, active=False)))
+    demo.observations.sort(key=lambda o: o.t_s)
+    write_demonstration(library.path_of("paused"), demo)
+    integrity = read_demonstration(library.path_of("paused")).integrity()
+    assert integrity.longest_gap_s < 0.1            # the 2 s pause is not counted
+    assert integrity.clock_jumps == 0
+    # the same pause with the hand still teaching (tracker stalled) is the gap
+    for k in range(1, 20):
+        t = times[44] + k * 0.1
+        demo.observations.append(RecordedObservation(t, _observation(t, 1000.0 + t, active=True)))
+    demo.observations.sort(key=lambda o: o.t_s)
+    write_demonstration(library.path_of("stalled"), demo)
+    stalled = read_demonstration(library.path_of("stalled")).integrity()
+    assert stalled.longest_gap_s == pytest.approx(times[45] - times[44])
+    assert stalled.gap_at_s == pytest.approx(times[44])

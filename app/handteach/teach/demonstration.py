@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
-from handteach.teach.integrity import RecordingIntegrity, measure_integrity
+from handteach.teach.integrity import RecordingIntegrity, measure_integrity, observation_stamp
 
 FloatArray = NDArray[np.float64]
 
@@ -233,7 +233,7 @@ class Demonstration:
             except (KeyError, TypeError, ValueError):
                 pass   # an unreadable figure is measured again
         return measure_integrity([s.t_s for s in self.steps],
-                                 [(o.t_s, o.observation.capture_time_s) for o in self.observations],
+                                 [observation_stamp(o.t_s, o.observation) for o in self.observations],
                                  self.info.nominal_rate_hz)
 
     def trimmed(self, trim_s: tuple[float, float] | None) -> Demonstration:

@@ -14,6 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from handteach.hand.features import activation_pose
+from handteach.hand.landmarks import HandObservation
+
 RATE_TOLERANCE = 0.10         # the list flags a measured rate more than 10 % off the nominal one
 CLOCK_JUMP_S = 0.25           # capture clock and step clock disagree by more than this: a jump
 # a data set frame is interpolated between the steps around it; across a longer gap with the
@@ -27,6 +30,7 @@ class RecordingIntegrity:
     measured_rate_hz: float | None     # steps per second over the recording; None: fewer than 2 steps
     steps: int
     longest_gap_s: float               # longest interval without a step while the hand was active
+                                       # (seen in the activation pose: teaching, not pausing)
     gap_at_s: float                    # where it starts (since the first step)
     clock_jumps: int                   # capture times that went back or leapt against the step clock
     largest_clock_jump_s: float
@@ -68,23 +72,25 @@ class RecordingIntegrity:
                    float(raw.get("gap_at_s", 0.0)), int(raw["clock_jumps"]), float(raw["largest_clock_jump_s"]))
 
 
-def measure_integrity(step_times_s: Sequence[float], observation_times: Sequence[tuple[float, float]],
+def measure_integrity(step_times_s: Sequence[float], observation_times: Sequence[tuple[float, float, bool]],
                       nominal_rate_hz: float | None) -> RecordingIntegrity:
-    """step_times_s: the steps' times; observation_times: (t_s, capture_time_s) per hand observation."""
+    """step_times_s: the steps' times; observation_times: (t_s, capture_time_s, active) per hand
+    observation, active: the hand was in the activation pose."""
     t = np.asarray(step_times_s, dtype=float)
     measured = (len(t) - 1) / float(t[-1] - t[0]) if len(t) >= 2 and t[-1] > t[0] else None
     longest, gap_at = 0.0, 0.0
     if len(t) >= 2:
         intervals = np.diff(t)
-        obs_t = np.sort(np.asarray([o[0] for o in observation_times], dtype=float))
-        if obs_t.size:
-            # an interval counts only while the hand was seen: some observation falls inside it
+        obs_t = np.sort(np.asarray([o[0] for o in observation_times if o[2]], dtype=float))
+        if observation_times:
+            # an interval counts only while the hand was teaching: an active observation inside it
+            # (a hand let go or out of view is a pause, not a gap)
             inside = np.searchsorted(obs_t, t[1:], side="left") - np.searchsorted(obs_t, t[:-1], side="right")
             intervals = np.where(inside > 0, intervals, 0.0)
         k = int(np.argmax(intervals))
         longest, gap_at = float(intervals[k]), float(t[k] - t[0])
     jumps, largest = 0, 0.0
-    for (t_a, c_a), (t_b, c_b) in zip(observation_times, observation_times[1:], strict=False):
+    for (t_a, c_a, _), (t_b, c_b, _) in zip(observation_times, observation_times[1:], strict=False):
         mismatch = abs((c_b - c_a) - (t_b - t_a))
         if c_b < c_a or mismatch > CLOCK_JUMP_S:
             jumps += 1
@@ -98,7 +104,17 @@ def export_refusal(integrity: RecordingIntegrity, fps: float) -> str | None:
     if integrity.clock_jumps:
         return (f"its clock jumped {integrity.clock_jumps} time(s) (largest {integrity.largest_clock_jump_s:.2f} s): "
                 "its step times cannot be trusted for a data set; trim the jump out")
-    if integrity.longest_gap_s > max(MAX_EXPORT_GAP_S, 2.0 / fps):
+    frame_gap_s = 2.0 / fps if fps > 0 else 0.0     # a bad --fps is the exporter's to refuse
+    if integrity.longest_gap_s > max(MAX_EXPORT_GAP_S, frame_gap_s):
         return (f"it has a {integrity.longest_gap_s:.2f} s gap without a step while the hand was in view "
                 f"(at {integrity.gap_at_s:.2f} s); resampling at {fps:g} fps would invent that motion; trim it out")
     return None
+
+
+def observation_stamp(t_s: float, observation: HandObservation) -> tuple[float, float, bool]:
+    """What integrity keeps of an observation: its times and whether the hand was teaching."""
+    try:
+        active = bool(activation_pose(observation.image_px))
+    except (IndexError, ValueError):
+        active = False
+    return float(t_s), float(observation.capture_time_s), active

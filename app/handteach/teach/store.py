@@ -32,7 +32,7 @@ from typing import IO, Any
 
 from handteach.paths import user_data_path
 from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep, RecordedObservation
-from handteach.teach.integrity import RecordingIntegrity, measure_integrity
+from handteach.teach.integrity import RecordingIntegrity, measure_integrity, observation_stamp
 from handteach.teach.review import EpisodeReview, ReviewError, read_review, review_path, write_review
 
 MCAP_PROFILE = "handteach-demo"      # MCAP header profile: tells our files from foreign ones
@@ -117,7 +117,7 @@ class DemoWriter:
         self.steps_written = 0
         self.integrity: RecordingIntegrity | None = None   # measured at close
         self._step_times: list[float] = []
-        self._observation_times: list[tuple[float, float]] = []
+        self._observation_times: list[tuple[float, float, bool]] = []
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # "xb": never overwrite an older recording, even under a race
         self._file = open_file(self.path) if open_file else open(self.path, "xb")  # noqa: SIM115
@@ -190,7 +190,7 @@ class DemoWriter:
                     self._step_times.append(item.t_s)
                 elif kind == "obs":
                     write(TOPIC_OBSERVATION, item.to_json(), item.t_s)
-                    self._observation_times.append((item.t_s, item.observation.capture_time_s))
+                    self._observation_times.append(observation_stamp(item.t_s, item.observation))
                 elif kind == "close":
                     if self._step_times:
                         self.integrity = measure_integrity(self._step_times, self._observation_times,
