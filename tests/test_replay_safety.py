@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from handteach.cli import main
+from handteach.devices.base import Device
 from handteach.devices.sim import SimDevice
 from handteach.robot.kinematics import RobotModel
 from handteach.robot.profile import load_profile
@@ -141,3 +142,69 @@ def test_drift_stop_is_logged_beside_the_recording(capsys, px100, monkeypatch):
     code = main(["demos", "show", "sweep", "--json"])
     shown = json.loads(capsys.readouterr().out)
     assert shown["replays"][-1]["drift"]["cause"] == "blocked"
+
+
+class _ArmStandIn(Device):
+    """A real arm as the player sees one: a wall-clock device with no simulator clock of its own.
+    (Hardware cannot exist here; the realtime simulated arm stands behind the same interface.)"""
+
+    def __init__(self, profile) -> None:
+        super().__init__(profile)
+        self._sim = SimDevice(profile, scene="table", realtime=True)
+
+    def connect(self) -> None:
+        self._sim.connect()
+
+    def disconnect(self) -> None:
+        self._sim.disconnect()
+
+    @property
+    def connected(self) -> bool:
+        return self._sim.connected
+
+    def state(self):
+        return self._sim.state()
+
+    def move_to(self, q_rad, moving_time_s=2.0, blocking=True):
+        return self._sim.move_to(q_rad, moving_time_s, blocking)
+
+    def set_gripper(self, width_m, blocking=False):
+        return self._sim.set_gripper(width_m, blocking)
+
+    def stop(self) -> None:
+        self._sim.stop()
+
+
+def test_first_replay_on_a_real_arm_is_rehearsed_once(px100):
+    from handteach.teach.playback import is_real_arm
+
+    arm = _ArmStandIn(px100)
+    arm.connect()
+    try:
+        assert is_real_arm(arm)
+        start = px100.sleep_rad
+        demo = Demonstration(DemoInfo(px100.name, px100.arm_joints, "test", "now"))
+        for k in range(3):
+            demo.append(DemoStep(0.2 * k, start + np.array([0.1 * (k + 1), 0.1, -0.1, 0.0]), False))
+        player = Player(arm, PlaybackOptions(approach_time_s=2.0, step_time_s=0.2))
+        before = arm.state().q_rad.copy()
+        kinds: list[str] = []
+        moved_during_rehearsal: list[float] = []
+
+        def on_event(event) -> None:
+            kinds.append(event.kind)
+            if event.kind == "rehearsal_done":
+                moved_during_rehearsal.append(float(np.max(np.abs(arm.state().q_rad - before))))
+
+        result = player.play(demo, on_event=on_event)
+        assert result.ok, result.failed
+        assert kinds.index("rehearsal") < kinds.index("rehearsal_done") < kinds.index("approach")
+        assert result.rehearsal is not None and result.rehearsal.ok
+        assert moved_during_rehearsal[0] < 0.01           # the real arm waited for the rehearsal
+        assert player.last_rehearsal is not None and len(player.last_rehearsal.trace_q_rad) >= 3
+        assert np.max(np.abs(arm.state().q_rad - demo.steps[-1].q_rad)) < 0.03
+        kinds.clear()
+        again = player.play(demo, on_event=on_event)
+        assert again.ok and "rehearsal" not in kinds and again.rehearsal is None
+    finally:
+        arm.disconnect()

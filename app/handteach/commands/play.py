@@ -75,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
                                   timing=args.timing, waypoint_spacing_rad=args.waypoint_spacing,
                                   speed_scale=args.speed / 100.0, drift_joint_rad=args.drift_joint,
                                   drift_ee_m=args.drift_ee, clearance_m=args.clearance,
-                                  preflight=False)   # checked here, before the rehearsal too
+                                  preflight=False,   # checked here, before the rehearsal too
+                                  rehearse_on_real_arm=False)   # rehearsed here, logged beside the file
         checks = PreflightOptions(clearance_m=args.clearance, approach_time_s=args.approach_time,
                                   approach_speed_rad_s=options.approach_speed_rad_s)
         # the arm connected now, not necessarily the one of the recording

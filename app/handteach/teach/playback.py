@@ -63,6 +63,8 @@ class PlaybackOptions:
     drift_ee_m: float | None = 0.03        # end-effector position; None: no Cartesian check
     watch_interval_s: float = 0.02         # how often the watchdog compares them
     preflight: bool = True                 # check the demonstration against this arm and scene first
+    # a real arm's first replay of a demonstration runs in the simulator first (False: skip it)
+    rehearse_on_real_arm: bool = True
     clearance_m: float = 0.02              # preflight: clearance δ from the scene's obstacles
 
     def __post_init__(self) -> None:
@@ -151,7 +153,7 @@ def clock_for(device: Device) -> PlaybackClock:
 
 # -- events and results -------------------------------------------------------------------
 EventKind = Literal["approach", "approach_done", "cycle_start", "step", "gripper", "gripper_done",
-                    "cycle_done", "stopped", "failed", "drift", "done"]
+                    "cycle_done", "stopped", "failed", "drift", "rehearsal", "rehearsal_done", "done"]
 
 
 @dataclass(frozen=True)
@@ -194,6 +196,7 @@ class PlaybackResult:
     step_errors_rad: list[float] = field(default_factory=list)
     drift: DriftReport | None = None     # set when the watchdog stopped the replay
     preflight: PreflightReport | None = None   # the check made before moving (None: not made)
+    rehearsal: PlaybackResult | None = None    # the simulated run before a real arm's first replay
     max_joint_drift_rad: float = 0.0     # worst measured − planned the watchdog saw
     max_ee_drift_m: float = 0.0
 
@@ -230,6 +233,8 @@ class Player:
         self._fk: Callable[[FloatArray], FloatArray] | None = None
         self._history: deque[tuple[float, FloatArray, FloatArray]] = deque(maxlen=8)  # (t, measured, planned)
         self._clearance: ClearanceModel | None = None      # built once per player (coal geometry)
+        self._rehearsed: set[tuple[str, int, float]] = set()  # demonstrations this arm has rehearsed
+        self.last_rehearsal: Rehearsal | None = None         # its ghost trace, for the 3D view
 
     @property
     def playing(self) -> bool:
@@ -288,6 +293,8 @@ class Player:
                 first = result.preflight.first
                 if first is not None:
                     raise _PlaybackFailedError(f"preflight refused: {first.message()}")
+            if self.options.rehearse_on_real_arm and is_real_arm(self.device):
+                self._rehearse_once(demo, emit, result)
             self._start_watch()
             cycle = 0
             while True:
@@ -400,6 +407,27 @@ class Player:
             reason = f"the arm does not follow the plan (a slipping or saturated controller?): {what}; stopped"
         raise _DriftError(DriftReport(self._step_index, t, name, joint_drift, ee_drift, cause, reason,
                                       tuple(float(v) for v in planned), tuple(float(v) for v in q)))
+
+    def _rehearse_once(self, demo: Demonstration, emit: Callable[[PlaybackEvent], None],
+                       result: PlaybackResult) -> None:
+        """The first replay of a demonstration on a real arm: the simulated twin plays it first."""
+        key = (demo.info.created_utc, len(demo.steps), demo.steps[-1].t_s)
+        if key in self._rehearsed:
+            return
+        emit(PlaybackEvent("rehearsal", 0, -1, self.clock.now_s(), message="rehearsing in the simulator"))
+        from dataclasses import replace
+
+        rehearsal = rehearse(demo, self.device, getattr(self.device, "scene", None),
+                             replace(self.options, preflight=False))
+        self.last_rehearsal = rehearsal
+        result.rehearsal = rehearsal.result
+        if self._stop.is_set():
+            raise _StoppedError
+        if not rehearsal.ok:
+            raise _PlaybackFailedError(f"the rehearsal in the simulator failed: {rehearsal.result.failed}; "
+                                       "the arm did not move")
+        self._rehearsed.add(key)
+        emit(PlaybackEvent("rehearsal_done", 0, -1, self.clock.now_s(), message="rehearsal ok"))
 
     def _preflight(self, demo: Demonstration) -> PreflightReport:
         """The demonstration against the arm as it is now (limits, measured pose) and its scene."""
