@@ -74,3 +74,41 @@ def test_review_in_the_window(main_window, qtbot) -> None:
     qtbot.keyClick(w, QtCore.Qt.Key.Key_Backspace)
     qtbot.waitUntil(lambda: panel.names() == ["older"], timeout=5000)
     assert (library.deleted_folder / "newest.mcap").is_file()
+
+
+def test_p_refuses_a_path_through_the_platform_and_marks_the_step(main_window, qtbot) -> None:
+    """P on a demonstration through Seed B's platform: refused before any motion, the step named
+    in the status bar and marked on the path in the 3D view."""
+    from gui_helpers import arm_q
+
+    w = main_window
+    profile = load_profile("px100")
+    library = DemoLibrary()
+    rng = np.random.default_rng(8)
+    demo = Demonstration(DemoInfo(profile.name, profile.arm_joints, "test", "now"))
+    bad = int(rng.integers(3, 8))
+    for k in range(10):
+        q = np.array([-1.0 + 0.02 * k, -0.2, -0.2, 0.0])
+        if k == bad:
+            q = np.array([0.723, 0.145, 0.89, -0.824])      # the gripper inside the platform
+        demo.append(DemoStep(0.1 * k, q, False))
+    write_demonstration(library.path_of("through"), demo)
+    w.demos_panel.refresh_requested.emit()
+    qtbot.waitUntil(lambda: w.demos_panel.names() == ["through"], timeout=5000)
+    w.demos_panel.list.setCurrentRow(0)
+    qtbot.waitUntil(lambda: w._can_play, timeout=5000)
+    # the operator slows replays down first: the player takes the new speed
+    w.demos_panel.review.speed_spin.setValue(50)
+    qtbot.waitUntil(lambda: w.control_worker.teach.player.options.speed_scale == 0.5, timeout=3000)
+    before = arm_q(w)
+    with qtbot.waitSignal(w.control_worker.preflight_marker, timeout=15000,
+                          check_params_cb=lambda marker: marker is not None) as marked:
+        w.press_key("p")
+    position, why = marked.args[0]
+    assert f"step {bad}" in why and "collision" in why
+    from handteach.robot.kinematics import RobotModel
+
+    assert np.allclose(position, RobotModel(profile).frame_position(demo.steps[bad].q_rad))
+    assert "preflight refused" in w.control_worker.teach.snapshot().message
+    qtbot.waitUntil(lambda: getattr(w.robot_view, "_marker_item", None) is not None, timeout=3000)
+    assert np.max(np.abs(arm_q(w) - before)) < 0.01        # nothing moved

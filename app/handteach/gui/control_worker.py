@@ -55,10 +55,12 @@ class ControlWorker(QtCore.QObject):
     request_refresh = QtCore.Signal()
     request_review = QtCore.Signal(str, object, object, str)   # name, tag or None, (start, end) s or None, note
     request_delete_last = QtCore.Signal()
+    request_speed = QtCore.Signal(float)           # replay speed scale for P and L, 0.1–1.0
     request_preview = QtCore.Signal(int)           # step index of the selected demonstration, for the ghost
     episode_loaded = QtCore.Signal(object, object, object, object, str)  # name, step times, tag, trim_s, note
     latency_sample = QtCore.Signal(float, object)   # time, per-stage durations [s] of a command sent
     preview_ready = QtCore.Signal(object)          # link poses of the step under the review cursor
+    preflight_marker = QtCore.Signal(object)       # (position [m], why) of a refused step, or None
     request_device = QtCore.Signal(object)         # Device or None
     request_source_name = QtCore.Signal(str)
     request_mapping = QtCore.Signal(str)           # joint | cartesian
@@ -112,6 +114,7 @@ class ControlWorker(QtCore.QObject):
         self.request_review.connect(self._review)
         self.request_delete_last.connect(self._delete_last)
         self.request_preview.connect(self._preview)
+        self.request_speed.connect(self._set_speed)
         self.request_device.connect(self._set_device)
         self.request_source_name.connect(self._set_source_name)
         self.request_mapping.connect(self._set_mapping)
@@ -192,6 +195,10 @@ class ControlWorker(QtCore.QObject):
         self.teach_changed.emit(snapshot)
         state = getattr(snapshot, "state", None)
         ended_recording = self._last_teach_state is TeachState.RECORDING and state is not TeachState.RECORDING
+        if state is TeachState.PLAYING and self._last_teach_state is not TeachState.PLAYING:
+            self.preflight_marker.emit(None)
+        elif self._last_teach_state is TeachState.PLAYING and state is not TeachState.PLAYING:
+            self._mark_refused_step()
         self._last_teach_state = state
         if ended_recording:
             teach = self._teach
@@ -204,6 +211,28 @@ class ControlWorker(QtCore.QObject):
                 self.request_refresh.emit()   # queued back onto the worker thread
 
             threading.Thread(target=refresh_when_written, name="demo-writer-wait", daemon=True).start()
+
+    def _mark_refused_step(self) -> None:
+        """A refused preflight: the offending step's gripper position, for a marker on the path."""
+        from handteach.robot.kinematics import RobotModel
+
+        teach = self._teach
+        result = getattr(teach, "last_result", None)
+        report = getattr(result, "preflight", None)
+        first = getattr(report, "first", None)
+        demo = getattr(teach, "selected", None)
+        if first is None or demo is None or not 0 <= first.step < len(demo.steps):
+            return
+        try:
+            # its own model: this may run on the playback thread while the worker uses self._model
+            device = self._device
+            if device is None:
+                return
+            model = RobotModel(device.profile)
+            position = model.frame_position(demo.steps[first.step].q_rad)
+        except Exception:
+            return
+        self.preflight_marker.emit((np.asarray(position, dtype=float), first.message()))
 
     @QtCore.Slot(str)
     def _set_source_name(self, name: str) -> None:
@@ -291,7 +320,10 @@ class ControlWorker(QtCore.QObject):
         assert isinstance(device, Device)
         self._device = device
         self.robot = device.profile.name
-        teach.player = Player(device)  # type: ignore[attr-defined]
+        from handteach.teach.playback import PlaybackOptions
+
+        # a new arm keeps the operator's replay speed
+        teach.player = Player(device, PlaybackOptions(speed_scale=getattr(self, "_speed_scale", 1.0)))  # type: ignore[attr-defined]
         teach.probe = device_probe(device)  # type: ignore[attr-defined]
         self._model = None
         self._live = self._make_live_control(device)
@@ -433,6 +465,22 @@ class ControlWorker(QtCore.QObject):
             self.episode_loaded.emit(None, [], None, None, "")
         self.message.emit("info", f"moved '{name}' to the .deleted folder of the library")
         self._refresh()
+
+    @QtCore.Slot(float)
+    def _set_speed(self, scale: float) -> None:
+        from dataclasses import replace
+
+        self._speed_scale = float(scale)
+        teach = self._teach
+        player = getattr(teach, "player", None) if teach is not None else None
+        if player is None:
+            return
+        try:
+            player.options = replace(player.options, speed_scale=self._speed_scale)
+        except ValueError as exc:
+            self.message.emit("error", str(exc))
+            return
+        self.message.emit("info", f"replays at {self._speed_scale * 100:.0f} % speed")
 
     @QtCore.Slot(int)
     def _preview(self, index: int) -> None:

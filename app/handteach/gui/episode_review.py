@@ -21,6 +21,7 @@ class EpisodeReviewWidget(QtWidgets.QWidget):
     cursor_moved = QtCore.Signal(int)                       # step index under the cursor
     review_requested = QtCore.Signal(str, object, object, str)  # name, tag or None, (start, end) s or None, note
     delete_last_requested = QtCore.Signal()
+    speed_changed = QtCore.Signal(float)                    # replay speed scale, 0.1–1.0
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
@@ -50,6 +51,14 @@ class EpisodeReviewWidget(QtWidgets.QWidget):
         layout.addWidget(self.tag_combo, 2, 0)
         layout.addWidget(self.note_edit, 2, 1, 1, 2)
         layout.addWidget(self.save_button, 2, 3)
+        self.speed_spin = QtWidgets.QSpinBox()
+        self.speed_spin.setRange(10, 100)
+        self.speed_spin.setSingleStep(10)
+        self.speed_spin.setValue(100)
+        self.speed_spin.setSuffix(" % replay speed")
+        self.speed_spin.setToolTip("P and L replay at this fraction of the recorded pace")
+        self.speed_spin.valueChanged.connect(lambda pct: self.speed_changed.emit(pct / 100.0))
+        layout.addWidget(self.speed_spin, 4, 0, 1, 2)
         hint = QtWidgets.QLabel("Backspace: delete the last recording (kept in the library's .deleted folder)")
         hint.setStyleSheet("color: #666;")
         hint.setWordWrap(True)

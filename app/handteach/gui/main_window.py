@@ -181,9 +181,11 @@ class MainWindow(QtWidgets.QMainWindow):
         review.review_requested.connect(self.control_worker.request_review)
         review.delete_last_requested.connect(self.control_worker.request_delete_last)
         review.cursor_moved.connect(self.control_worker.request_preview)
+        review.speed_changed.connect(self.control_worker.request_speed)
         self.control_worker.episode_loaded.connect(review.show_episode)
         self.control_worker.preview_ready.connect(self.robot_view.set_ghost_poses)
         self.control_worker.latency_sample.connect(self.latency_chart.add_sample)
+        self.control_worker.preflight_marker.connect(self.robot_view.set_marker)
         self.reset_view_button.clicked.connect(self.robot_view.reset_view)
         self.calibrate_button.clicked.connect(self.open_calibration)
 

@@ -305,6 +305,18 @@ class RobotView(QtWidgets.QWidget):
                                             width=2.0, antialias=True, mode="line_strip")
         self.addItem(self._path_item)
 
+    def set_marker(self, marker: object) -> None:
+        """Mark a point of the path (a step the preflight refused): (position [m], text), or None."""
+        item = getattr(self, "_marker_item", None)
+        if item is not None:
+            self.removeItem(item)
+            self._marker_item = None
+        if marker is None:
+            return
+        position = np.asarray(marker[0] if isinstance(marker, tuple) else marker, dtype=np.float32).reshape(1, 3)
+        self._marker_item = gl.GLScatterPlotItem(pos=position, color=(0.9, 0.1, 0.1, 1.0), size=14.0, pxMode=True)
+        self.addItem(self._marker_item)
+
     def set_grasp(self, T_grasp_to_base: FloatArray | None, radius_m: float = 0.012) -> None:
         """Highlight the recommended grasp point; None hides it. The sphere is built once (per
         radius) and then only moved: this runs on every control status (30 Hz)."""
