@@ -216,7 +216,9 @@ def test_a_pause_with_the_hand_let_go_is_no_gap(px100):
     integrity = read_demonstration(library.path_of("paused")).integrity()
     assert integrity.longest_gap_s < 0.1            # the 2 s pause is not counted
     assert integrity.clock_jumps == 0
+    assert integrity.measured_rate_hz == pytest.approx(30.0) and not integrity.rate_off
     # the same pause with the hand still teaching (tracker stalled) is the gap
+    demo.observations = [o for o in demo.observations if o.t_s in set(times.tolist())]
     for k in range(1, 20):
         t = times[44] + k * 0.1
         demo.observations.append(RecordedObservation(t, _observation(t, 1000.0 + t, active=True)))

@@ -30,7 +30,7 @@ class RecordingIntegrity:
     measured_rate_hz: float | None     # steps per second over the recording; None: fewer than 2 steps
     steps: int
     longest_gap_s: float               # longest interval without a step while the hand was active
-                                       # (seen in the activation pose: teaching, not pausing)
+                                       # (not seen out of the activation pose: teaching, not pausing)
     gap_at_s: float                    # where it starts (since the first step)
     clock_jumps: int                   # capture times that went back or leapt against the step clock
     largest_clock_jump_s: float
@@ -75,20 +75,24 @@ class RecordingIntegrity:
 def measure_integrity(step_times_s: Sequence[float], observation_times: Sequence[tuple[float, float, bool]],
                       nominal_rate_hz: float | None) -> RecordingIntegrity:
     """step_times_s: the steps' times; observation_times: (t_s, capture_time_s, active) per hand
-    observation, active: the hand was in the activation pose."""
+    observation, active: the hand was in the activation pose.
+
+    An interval between two steps in which the hand was seen out of the activation pose is a
+    pause (the operator let go): it counts neither for the rate nor as a gap. Every other
+    interval is teaching time; the longest is the gap, and the rate is steps per teaching second.
+    """
     t = np.asarray(step_times_s, dtype=float)
-    measured = (len(t) - 1) / float(t[-1] - t[0]) if len(t) >= 2 and t[-1] > t[0] else None
+    measured: float | None = None
     longest, gap_at = 0.0, 0.0
     if len(t) >= 2:
         intervals = np.diff(t)
-        obs_t = np.sort(np.asarray([o[0] for o in observation_times if o[2]], dtype=float))
-        if observation_times:
-            # an interval counts only while the hand was teaching: an active observation inside it
-            # (a hand let go or out of view is a pause, not a gap)
-            inside = np.searchsorted(obs_t, t[1:], side="left") - np.searchsorted(obs_t, t[:-1], side="right")
-            intervals = np.where(inside > 0, intervals, 0.0)
-        k = int(np.argmax(intervals))
-        longest, gap_at = float(intervals[k]), float(t[k] - t[0])
+        idle_t = np.sort(np.asarray([o[0] for o in observation_times if not o[2]], dtype=float))
+        paused = (np.searchsorted(idle_t, t[1:], side="left") - np.searchsorted(idle_t, t[:-1], side="right")) > 0
+        teaching = np.where(paused, 0.0, intervals)
+        if float(teaching.sum()) > 0:
+            measured = int((~paused).sum()) / float(teaching.sum())
+        k = int(np.argmax(teaching))
+        longest, gap_at = float(teaching[k]), float(t[k] - t[0])
     jumps, largest = 0, 0.0
     for (t_a, c_a, _), (t_b, c_b, _) in zip(observation_times, observation_times[1:], strict=False):
         mismatch = abs((c_b - c_a) - (t_b - t_a))
