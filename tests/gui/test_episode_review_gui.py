@@ -111,4 +111,10 @@ def test_p_refuses_a_path_through_the_platform_and_marks_the_step(main_window, q
     assert np.allclose(position, RobotModel(profile).frame_position(demo.steps[bad].q_rad))
     assert "preflight refused" in w.control_worker.teach.snapshot().message
     qtbot.waitUntil(lambda: getattr(w.robot_view, "_marker_item", None) is not None, timeout=3000)
-    assert np.max(np.abs(arm_q(w) - before)) < 0.01        # nothing moved
+    # no approach began: the first pose needs the waist at -1 rad, the arm's waist stays where it was
+    # (the other joints may still be settling from the connect)
+    assert abs(arm_q(w)[0] - before[0]) < 0.01 and abs(demo.steps[0].q_rad[0] - before[0]) > 0.5
+    # and the refusal is logged beside the recording
+    qtbot.waitUntil(lambda: bool(library.review("through").replays), timeout=3000)
+    logged = library.review("through").replays[-1]
+    assert logged["ok"] is False and logged["preflight"]["problems"][0]["step"] == bad

@@ -199,6 +199,7 @@ class ControlWorker(QtCore.QObject):
             self.preflight_marker.emit(None)
         elif self._last_teach_state is TeachState.PLAYING and state is not TeachState.PLAYING:
             self._mark_refused_step()
+            self._log_replay(getattr(snapshot, "selected", None))
         self._last_teach_state = state
         if ended_recording:
             teach = self._teach
@@ -211,6 +212,24 @@ class ControlWorker(QtCore.QObject):
                 self.request_refresh.emit()   # queued back onto the worker thread
 
             threading.Thread(target=refresh_when_written, name="demo-writer-wait", daemon=True).start()
+
+    def _log_replay(self, name: str | None) -> None:
+        """Keep the outcome (a refusal, a drift stop and its reason) beside the recording."""
+        teach = self._teach
+        result = getattr(teach, "last_result", None)
+        if name is None or result is None:
+            return
+        drift = getattr(result, "drift", None)
+        report = getattr(result, "preflight", None)
+        device = self._device
+        record = {"kind": "replay", "robot": getattr(getattr(device, "profile", None), "name", None),
+                  "device": getattr(device, "name", None), "ok": bool(result.ok), "failed": result.failed,
+                  "stopped": bool(result.stopped), "drift": drift.to_json() if drift is not None else None,
+                  "preflight": report.to_json() if report is not None else None}
+        try:
+            self._library.record_replay(name, record)  # type: ignore[attr-defined]
+        except Exception:
+            pass   # a read-only library: the outcome is still shown
 
     def _mark_refused_step(self) -> None:
         """A refused preflight: the offending step's gripper position, for a marker on the path."""
