@@ -413,6 +413,8 @@ class MainWindow(QtWidgets.QMainWindow):
         state = self._teach_state
         if state == "Playing" and self._teach_phase == "approach":
             state = "Playing (approach)"
+        elif state == "Playing" and self._teach_phase == "rehearsal":
+            state = "Playing (rehearsal in the simulator)"
         self.camera_view.set_overlay(CameraOverlay(state, self._steps, self._loop, self._fps, hand,
                                                    self._control.control_active))
 

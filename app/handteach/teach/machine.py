@@ -440,6 +440,11 @@ class TeachMachine:
                 self._message = f"playing cycle {event.cycle + 1}"
             elif event.kind == "cycle_done":
                 self._cycle = event.cycle + 1
+            elif event.kind == "rehearsal":
+                self._phase = "rehearsal"
+                self._message = "rehearsing in the simulator first; the arm waits"
+            elif event.kind == "rehearsal_done":
+                self._message = "rehearsal ok; the arm approaches the first pose"
             else:
                 return
         self._notify()
