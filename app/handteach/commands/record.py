@@ -16,7 +16,8 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, or demo (default)")
+    parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, "
+                        "vr[:PORT][:lan] (a VR headset), or demo (default)")
     parser.add_argument("--robot", default="px100", help="arm profile (default px100)")
     parser.add_argument("--device", default="sim", help="sim or null (default sim)")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
@@ -36,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from handteach.teach.demonstration import DemoInfo
     from handteach.teach.live import LiveController
     from handteach.teach.machine import TeachMachine
+    from handteach.teach.step_probe import device_probe
     from handteach.teach.store import DemoFileError, DemoLibrary, DemoWriter, now_utc_iso
     from handteach.tracking.mediapipe_tracker import TrackerThread, TrackResult
     from handteach.tracking.sources import SourceError, open_source
@@ -65,18 +67,19 @@ def run(args: argparse.Namespace) -> int:
 
     def make_info() -> DemoInfo:
         return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source=args.source,
-                        mapping={"name": mapping.name, **mapping.config.to_json()})
+                        mapping={"name": mapping.name, **mapping.config.to_json()}, scene=device.scene_name)
 
     def make_recorder(info: DemoInfo, on_error):  # type: ignore[no-untyped-def]
         if out is not None:
             return DemoWriter(out, info, on_error=on_error)
         return library.create_writer(info, on_error=on_error)
 
-    teach = TeachMachine(make_info, make_recorder)
-    from handteach.commands.track import connect_or_release
+    teach = TeachMachine(make_info, make_recorder, probe=device_probe(device))
+    from handteach.commands.track import announce_vr, connect_or_release
 
     if not connect_or_release(device, source, "record"):
         return 2
+    announce_vr(source, "record")
     controller = LiveController(device, mapping)
     controller.add_observer(teach.on_command)
 

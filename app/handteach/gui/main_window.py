@@ -45,6 +45,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._stopped_at: float | None = None
         self._teach_state = "Idle"
         self._teach_phase: str | None = None
+        self._teach_grasp_mode: str | None = None
         self._steps = 0
         self._loop = False
         self._can_play = False
@@ -148,6 +149,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.control_worker.teach_changed.connect(self._on_teach)
         self.control_worker.demos_listed.connect(self.demos_panel.set_entries)
         self.control_worker.path_ready.connect(self.robot_view.set_path)
+        self.control_worker.figures_ready.connect(self.demos_panel.set_figures)
         self.control_worker.status_changed.connect(self._on_control_status)
         self.control_worker.message.connect(self._on_control_message)
         self.control_worker.calibration_changed.connect(self._on_calibration_changed)
@@ -276,11 +278,14 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_panel.set_running(True)
         self.source_panel.show_active(spec)
         self.camera_view.set_message(f"opening {spec}…")
-        worker = TrackingWorker(spec, sink=self.control_worker.submit_observation, loop_video=self.loop_videos)
+        view = self.camera_view
+        worker = TrackingWorker(spec, sink=self.control_worker.submit_observation, loop_video=self.loop_videos,
+                                fit_size=lambda: view.image_fit_size_px)
         worker.frame_ready.connect(self._on_frame)
         worker.error.connect(self._on_source_error)
         worker.ended.connect(self._on_source_ended)
         worker.resolved.connect(self._on_source_resolved)
+        worker.vr_status.connect(self._on_vr_status)
         self.control_worker.request_source_name.emit(spec)
         self.tracking_worker = worker
         worker.start()
@@ -328,6 +333,13 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_panel.show_active(spec, "no camera found" if spec == "demo" else "")
         self.statusBar().showMessage(note, 15000)
 
+    @QtCore.Slot(object)
+    def _on_vr_status(self, status: object) -> None:
+        if self.tracking_worker is not None and self.sender() is self.tracking_worker:
+            self.source_panel.show_vr_status(status)
+            if not getattr(status, "connected", 0):
+                self.camera_view.set_message(f"waiting for the VR headset:\nopen {getattr(status, 'url', '')}")
+
     @QtCore.Slot(str)
     def _on_source_ended(self, text: str) -> None:
         if self.tracking_worker is None or self.sender() is not self.tracking_worker:
@@ -351,6 +363,7 @@ class MainWindow(QtWidgets.QMainWindow):
         state = getattr(snapshot, "state", None)
         self._teach_state = TEACH_LABELS.get(getattr(state, "value", "idle"), "Idle")
         self._teach_phase = getattr(snapshot, "phase", None)
+        self._teach_grasp_mode = getattr(snapshot, "grasp_mode", None)   # replayed from the recording
         self._steps = int(getattr(snapshot, "steps_recorded", 0))
         self._loop = bool(getattr(snapshot, "loop", False))
         self._can_play = getattr(snapshot, "selected", None) is not None and self._steps > 0
@@ -397,9 +410,14 @@ class MainWindow(QtWidgets.QMainWindow):
         # a camera that froze (no frame for a second) is as good as a lost hand
         fresh = time.monotonic() - self._last_frame_s < 1.0
         tracking_ok = self._control.hand_found and self.tracking_worker is not None and fresh
-        self.mode_indicator.set_state(IndicatorState(self._teach_state, self._control.control_active,
-                                                     self._control.mapping, tracking_ok, self._device_status,
-                                                     self._control.paused, self._control.suspended))
+        control = self._control
+        playing = self._teach_state.startswith("Playing") or self._teach_state == "Looping"
+        # while a recording plays, the tile shows the recorded mode; else the live one
+        grasp_mode = self._teach_grasp_mode if playing else control.grasp_mode
+        self.mode_indicator.set_state(IndicatorState(
+            self._teach_state, control.control_active, control.mapping, tracking_ok, self._device_status,
+            control.paused, control.suspended, grasp_mode, None if playing else control.grasp_margin,
+            None if playing else control.grasp_object, not playing and control.grasp_feasible))
 
     # -- calibration -----------------------------------------------------------------------
     def _calibration_text(self) -> str:

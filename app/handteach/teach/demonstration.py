@@ -21,21 +21,66 @@ from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
 FloatArray = NDArray[np.float64]
 
 
+# the grasp modes a step may carry (teach.modes.Mode values; kept here so reading needs no machine)
+STEP_MODES = ("approach", "grasp", "transport", "release")
+
+
 class DemonstrationError(ValueError):
     """A demonstration's content is inconsistent (wrong joint count, NaN, time going back)."""
 
 
 @dataclass(frozen=True)
+class ObjectPose:
+    """Where a movable scene object was: position [m] and quaternion (x, y, z, w), arm base frame."""
+
+    position_m: FloatArray
+    quaternion_xyzw: FloatArray
+
+    def to_json(self) -> list[float]:
+        return [round(float(v), 6) for v in (*self.position_m, *self.quaternion_xyzw)]
+
+    @classmethod
+    def from_json(cls, raw: Any) -> ObjectPose:
+        try:
+            values = np.asarray(raw, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            values = np.zeros(0)
+        if values.shape != (7,) or not np.all(np.isfinite(values)):
+            raise DemonstrationError("an object pose needs 7 finite numbers (x y z qx qy qz qw)")
+        return cls(values[:3], values[3:])
+
+
+@dataclass(frozen=True)
 class DemoStep:
-    """One recorded arm command."""
+    """One recorded arm command, and (optionally) what the arm and scene were doing then."""
 
     t_s: float                  # since the recording started [s]
     q_rad: FloatArray           # arm group, profile joint order
     gripper_closed: bool
+    # optional, written when the device could tell (the sim always can); older files lack them
+    measured_q_rad: FloatArray | None = None     # the arm's joint positions when the command left
+    gripper_width_m: float | None = None         # measured finger opening
+    objects: dict[str, ObjectPose] = field(default_factory=dict)   # movable objects' poses
+    # the grasp mode (approach | grasp | transport | release) when recorded through the mode
+    # machine; None in recordings without it (older files, the joint mapping without a scene)
+    mode: str | None = None
+    grasp_margin: float | None = None   # the GWS margin during transport, where known
 
     def to_json(self) -> dict[str, Any]:
-        return {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
-                "gripper_closed": bool(self.gripper_closed)}
+        out: dict[str, Any] = {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
+                               "gripper_closed": bool(self.gripper_closed)}
+        # written only when present: a step without them is byte-for-byte the old format
+        if self.measured_q_rad is not None:
+            out["measured_q_rad"] = [float(v) for v in self.measured_q_rad]
+        if self.gripper_width_m is not None:
+            out["gripper_width_m"] = float(self.gripper_width_m)
+        if self.objects:
+            out["objects"] = {name: pose.to_json() for name, pose in self.objects.items()}
+        if self.mode is not None:
+            out["mode"] = self.mode
+        if self.grasp_margin is not None and math.isfinite(self.grasp_margin):
+            out["grasp_margin"] = float(self.grasp_margin)
+        return out
 
     @classmethod
     def from_json(cls, raw: dict[str, Any]) -> DemoStep:
@@ -43,7 +88,22 @@ class DemoStep:
         closed = raw["gripper_closed"]
         if not isinstance(closed, bool):
             raise DemonstrationError("gripper_closed must be true or false")
-        return cls(float(raw["t_s"]), q, closed)
+        measured = raw.get("measured_q_rad")
+        width = raw.get("gripper_width_m")
+        objects = raw.get("objects", {})
+        if not isinstance(objects, dict):
+            raise DemonstrationError("objects must map names to poses")
+        mode = raw.get("mode")
+        if mode is not None and mode not in STEP_MODES:
+            raise DemonstrationError(f"unknown grasp mode {mode!r} (known: {', '.join(STEP_MODES)})")
+        margin = raw.get("grasp_margin")
+        if margin is not None and not isinstance(margin, int | float):
+            raise DemonstrationError(f"grasp_margin must be a number, not {margin!r}")
+        return cls(float(raw["t_s"]), q, closed,
+                   None if measured is None else np.asarray(measured, dtype=float),
+                   None if width is None else float(width),
+                   {str(name): ObjectPose.from_json(pose) for name, pose in objects.items()},
+                   mode=mode, grasp_margin=None if margin is None else float(margin))
 
 
 @dataclass(frozen=True)
@@ -81,6 +141,21 @@ class RecordedObservation:
         return cls(float(raw["t_s"]), obs)
 
 
+MODALITIES = ("camera", "vr", "demo")
+
+
+def source_modality(source: str) -> str:
+    """How the hand was tracked, from a source spec: ``demo``, ``vr`` (a headset) or ``camera``
+    (a webcam, video or image through MediaPipe); "" when the source is not known."""
+    if not source:
+        return ""
+    if source == "demo":
+        return "demo"
+    if source == "vr" or source.startswith("vr:"):
+        return "vr"
+    return "camera"
+
+
 @dataclass(frozen=True)
 class DemoInfo:
     """Context of a recording, written before its first step."""
@@ -92,11 +167,24 @@ class DemoInfo:
     source: str = ""                          # what the hand came from: webcam:0, a video, demo
     mapping: dict[str, Any] = field(default_factory=dict)       # name and parameters
     calibration: dict[str, Any] = field(default_factory=dict)   # camera → workspace, if any
+    scene: str = ""                           # the sim's scene (objects' sizes, colours); "" unknown
+    # camera, vr or demo: which way of tracking the hand made it, so modalities can be compared;
+    # derived from source when not given (and for files written before it existed)
+    modality: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.modality:
+            object.__setattr__(self, "modality", source_modality(self.source))
+        elif self.modality not in MODALITIES:
+            raise DemonstrationError(f"modality must be one of {', '.join(MODALITIES)}, not {self.modality!r}")
 
     def to_json(self) -> dict[str, Any]:
-        return {"robot": self.robot, "joint_names": list(self.joint_names), "app_version": self.app_version,
-                "created_utc": self.created_utc, "source": self.source, "mapping": self.mapping,
-                "calibration": self.calibration}
+        out = {"robot": self.robot, "joint_names": list(self.joint_names), "app_version": self.app_version,
+               "created_utc": self.created_utc, "source": self.source, "mapping": self.mapping,
+               "calibration": self.calibration, "modality": self.modality}
+        if self.scene:
+            out["scene"] = self.scene
+        return out
 
     @classmethod
     def from_json(cls, raw: dict[str, Any]) -> DemoInfo:
@@ -110,7 +198,8 @@ class DemoInfo:
         return cls(
             robot=str(raw["robot"]), joint_names=tuple(names), app_version=str(raw["app_version"]),
             created_utc=str(raw["created_utc"]), source=str(raw.get("source", "")),
-            mapping=mapping, calibration=calibration,
+            mapping=mapping, calibration=calibration, scene=str(raw.get("scene", "")),
+            modality=str(raw.get("modality", "")),
         )
 
 
@@ -138,6 +227,14 @@ class Demonstration:
         """How many times the gripper state changes between steps."""
         return sum(1 for a, b in zip(self.steps, self.steps[1:], strict=False) if a.gripper_closed != b.gripper_closed)
 
+    def mode_sequence(self) -> list[str]:
+        """The grasp modes in the order the steps went through them (repeats collapsed)."""
+        sequence: list[str] = []
+        for step in self.steps:
+            if step.mode is not None and (not sequence or sequence[-1] != step.mode):
+                sequence.append(step.mode)
+        return sequence
+
     def q_array(self) -> FloatArray:
         return np.array([s.q_rad for s in self.steps], dtype=float).reshape(len(self.steps), self.dof)
 
@@ -147,6 +244,11 @@ class Demonstration:
             raise DemonstrationError(f"step has {step.q_rad.size} joints, the robot {self.dof}")
         if not np.all(np.isfinite(step.q_rad)) or not math.isfinite(step.t_s):
             raise DemonstrationError("step holds a non-finite value")
+        if step.measured_q_rad is not None and (step.measured_q_rad.shape != (self.dof,)
+                                                or not np.all(np.isfinite(step.measured_q_rad))):
+            raise DemonstrationError(f"step's measured joints are not {self.dof} finite values")
+        if step.gripper_width_m is not None and not math.isfinite(step.gripper_width_m):
+            raise DemonstrationError("step's gripper width is not finite")
         if self.steps and step.t_s < self.steps[-1].t_s:
             raise DemonstrationError("step time goes backwards")
 

@@ -2,7 +2,8 @@
 
     min_dq  1/2 dq^T H dq + c^T dq     (sum of the tasks' pieces + singularity damping)
     s.t.    lower <= dq <= upper        (position with margin + braking, velocity, acceleration)
-            G dq <= h                   (collision dampers, when a CollisionLimit is given)
+            G dq <= h                   (collision dampers, when a CollisionLimit is given;
+                                         grasp-wrench rows, while an object is held)
 
 The solver keeps the command stream's own state (q, v): every step it outputs lies within
 the joint limits, and differs from the last by at most the velocity and acceleration
@@ -20,6 +21,7 @@ import piqp
 from numpy.typing import NDArray
 
 from handteach.mapping.retarget.collision_limit import CollisionLimit
+from handteach.mapping.retarget.grasp_limit import GraspWrenchLimit
 from handteach.mapping.retarget.joint_limits import FusedJointLimits
 from handteach.mapping.retarget.limit import Limit
 from handteach.mapping.retarget.smoothness_task import SmoothnessTask
@@ -28,6 +30,10 @@ from handteach.mapping.retarget.task import Task
 from handteach.robot.kinematics import RobotModel
 
 FloatArray = NDArray[np.float64]
+
+# cost of the grasp rows' slack (linear and quadratic): a margin fraction of 0.01 weighs
+# more than any tracking error the QP could gain by giving it up
+SLACK_PRICE = 1e3
 
 
 @dataclass(frozen=True)
@@ -99,6 +105,16 @@ class RetargetSolver:
         self._solver.settings.eps_abs = 1e-7
         self._solver.settings.eps_rel = 1e-7
         self._set_up = False
+        self._rows = -1                        # general rows PIQP was set up with
+        self.grasp: GraspWrenchLimit | None = None   # set while an object is held
+        self.grasp_margin: float | None = None        # the GWS margin of the last step
+        # the QP with a slack on the grasp rows: its own PIQP problem, one variable larger
+        self._slack_solver = piqp.DenseSolver()
+        self._slack_set_up = False
+        self._slack_rows = -1
+        self._H_slack: FloatArray | None = None
+        self._G_slack = np.zeros((0, 0))
+        self._c_slack = np.zeros(0)
         self._smoothness = [t for t in self.tasks if isinstance(t, SmoothnessTask)]
         self._prepare_rows()
         self._fused = FusedJointLimits.from_limits(self.limits)
@@ -210,6 +226,10 @@ class RetargetSolver:
 
     def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         s = self._solver
+        rows = 0 if G is None else G.shape[0]
+        if rows != self._rows:
+            self._set_up = False               # the QP changed size (an object taken or let go)
+            self._rows = rows
         if not self._set_up:
             if G is None:
                 s.setup(self.H, self.c, x_l=self.lower, x_u=self.upper)
@@ -233,7 +253,10 @@ class RetargetSolver:
         if not math.isfinite(dt) or dt <= 0:
             raise ValueError("dt must be a positive number of seconds")
         damping, G, h = self.build(dt)
-        dq = self._solve_qp(G, h)
+        if self.grasp is None:
+            dq = self._solve_qp(G, h)
+        else:
+            dq = self._solve_with_grasp(G, h, dt)
         solved = dq is not None
         if dq is None:
             dq = np.clip(np.zeros(self.n), self.lower, self.upper)
@@ -246,6 +269,60 @@ class RetargetSolver:
         np.maximum(q_next, self._q_lower, out=q_next)     # in place: this runs every step
         np.minimum(q_next, self._q_upper, out=q_next)
         dq = q_next - self.q_rad
+        if self.grasp is not None:
+            self.grasp_margin = self.grasp.margin_of(self.state, self.v_rad_s, dq, dt)
         self.q_rad = q_next
         self.v_rad_s = dq * (1.0 / dt)
         return StepResult(q_next.copy(), dq, solved, damping)
+
+    def _solve_with_grasp(self, G: FloatArray | None, h: FloatArray | None, dt: float) -> FloatArray | None:
+        """Solve with the grasp rows nearest to binding and one slack on them; if the solution
+        breaks a facet left out, solve again with the rows nearest to binding there (3 tries)."""
+        grasp = self.grasp
+        assert grasp is not None
+        n = self.n
+        G_all, h_all = grasp.all_rows(self.state, self.v_rad_s, dt)
+        probes: list[FloatArray] = [self.v_rad_s * dt]
+        collision_rows = 0 if G is None else G.shape[0]
+        rows_total = collision_rows + grasp.max_rows
+        H = self._H_slack
+        if H is None or self._slack_rows != rows_total:
+            self._slack_solver = piqp.DenseSolver()
+            self._slack_solver.settings.verbose = False
+            self._slack_solver.settings.compute_timings = False
+            self._slack_set_up = False
+            self._slack_rows = rows_total
+            H = self._H_slack = np.zeros((n + 1, n + 1))
+            self._G_slack = np.zeros((rows_total, n + 1), order="F")
+            self._G_slack[collision_rows:, n] = -1.0
+            self._c_slack = np.zeros(n + 1)
+            self._c_slack[n] = SLACK_PRICE
+            H[n, n] = SLACK_PRICE
+        H[:n, :n] = self.H
+        self._c_slack[:n] = self.c
+        G_aug, c_aug = self._G_slack, self._c_slack
+        x_l = np.append(self.lower, 0.0)
+        x_u = np.append(self.upper, np.inf)
+        if G is not None:
+            G_aug[:collision_rows, :n] = G
+        dq: FloatArray | None = None
+        solver = self._slack_solver
+        for _attempt in range(3):
+            rows = grasp.select_rows(G_all, h_all, probes)
+            G_aug[collision_rows:, :n] = G_all[rows]
+            h_aug = h_all[rows] if h is None else np.concatenate([h, h_all[rows]])
+            if not self._slack_set_up:
+                solver.setup(H, c_aug, G=G_aug, h_u=h_aug, x_l=x_l, x_u=x_u)
+                self._slack_set_up = True
+            else:
+                solver.update(P=H, c=c_aug, G=G_aug, h_u=h_aug, x_l=x_l, x_u=x_u)
+            if solver.solve() != piqp.PIQP_SOLVED:
+                return None
+            x = np.array(solver.result.x)
+            if not np.isfinite(x).all():
+                return None
+            dq, slack = x[:n], max(float(x[n]), 0.0)
+            if float(np.max(G_all @ dq - h_all)) <= slack + 1e-6:
+                break
+            probes.append(dq)
+        return dq
