@@ -32,6 +32,23 @@ def test_install_and_remove_desktop_entry(tmp_path: Path) -> None:
     assert not entry.exists() and not icon.exists()
 
 
+def test_desktop_entry_can_start_the_bundle(tmp_path: Path) -> None:
+    env = {**os.environ, "HOME": str(tmp_path), "XDG_DATA_HOME": str(tmp_path / "share")}
+    script = REPO / "packaging" / "install-desktop-entry.sh"
+    bundle = tmp_path / "opt" / "handteach"
+    bundle.mkdir(parents=True)
+    missing = subprocess.run(["bash", str(script), "--bundle", str(bundle)], env=env, capture_output=True, text=True)
+    assert missing.returncode != 0 and str(bundle) in missing.stderr      # no executable in it: refused
+    assert not (tmp_path / "share" / "applications" / "handteach.desktop").exists()
+    program = bundle / "handteach"
+    program.write_text("#!/bin/sh\n")
+    program.chmod(0o755)
+    subprocess.run(["bash", str(script), "--bundle", str(bundle)], check=True, env=env, capture_output=True)
+    parser = configparser.ConfigParser(interpolation=None)
+    parser.read(tmp_path / "share" / "applications" / "handteach.desktop")
+    assert parser["Desktop Entry"]["Exec"].startswith(f'"{program}"')
+
+
 def test_version_flag(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exit_info:
         main(["--version"])
