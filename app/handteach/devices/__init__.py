@@ -7,15 +7,20 @@ from typing import Any
 from handteach.devices.base import CommandReport, Device, DeviceError, DeviceState
 from handteach.robot.profile import RobotProfile
 
-DEVICE_KINDS = ("sim", "null")
+DEVICE_KINDS = ("sim", "null", "ros")
 
 
 def make_device(kind: str, profile: RobotProfile, **options: Any) -> Device:
-    """Build a device by kind name: 'sim' (PyBullet), 'null' (no arm)."""
+    """Build a device by kind name: 'sim' (PyBullet), 'null' (no arm), 'ros' (an arm over ROS 1:
+    options master_uri, robot_name)."""
     if kind == "sim":
         from handteach.devices.sim import SimDevice
 
         return SimDevice(profile, **options)
+    if kind == "ros":
+        from handteach.devices.ros.device import RosDevice
+
+        return RosDevice(profile, **options)
     if kind == "null":
         from handteach.devices.null import NullDevice
 

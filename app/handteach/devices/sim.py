@@ -399,6 +399,19 @@ class SimDevice(Device):
             notes.append("did not settle at the target (blocked, or the simulation stopped)")
         return CommandReport(requested, target, duration, clipped, notes=tuple(notes))
 
+    def follow(self, plan: MotionPlan) -> None:
+        """Play a trajectory that came from outside (the ROS arm); the caller checked its points."""
+        with self._lock:
+            if self._client is None:
+                raise DeviceError("the simulated arm is not connected")
+            self._segment = plan
+
+    def reference(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The servo's setpoint now: position, velocity, acceleration."""
+        with self._lock:
+            assert self._segment is not None
+            return self._segment.sample(self._sim_time_s)
+
     def wait_for_motion(self, timeout_s: float = 10.0) -> bool:
         """Block until the current move has ended and the joints have settled."""
         with self._lock:

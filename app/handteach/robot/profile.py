@@ -163,5 +163,6 @@ def _profile_from(raw: dict, path: Path) -> RobotProfile:
         home_rad=home,
         sleep_rad=sleep,
         gripper=gripper,
-        ros={k: str(v) for k, v in raw.get("ros", {}).items()},
+        # tables under [ros] (message texts) are read by the ROS backend itself
+        ros={k: str(v) for k, v in raw.get("ros", {}).items() if not isinstance(v, dict)},
     )

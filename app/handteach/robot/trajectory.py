@@ -120,6 +120,26 @@ class QuinticSegment:
         return cls(start_time_s, T, coefficients, p1.copy())
 
     @classmethod
+    def through(
+        cls,
+        start_time_s: float,
+        start: tuple[FloatArray, FloatArray, FloatArray],
+        end: tuple[FloatArray, FloatArray, FloatArray],
+        duration_s: float,
+    ) -> QuinticSegment:
+        """The quintic from (p, v, a) to (p, v, a): replays a sampled trajectory exactly
+        where it was a quintic, and smoothly between any two points otherwise."""
+        T = max(float(duration_s), 1e-6)
+        p0, v0, a0 = (np.asarray(x, dtype=float) for x in start)
+        p1, v1, a1 = (np.asarray(x, dtype=float) for x in end)
+        h = p1 - p0
+        c3 = (20 * h - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T**2) / (2 * T**3)
+        c4 = (-30 * h + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T**2) / (2 * T**4)
+        c5 = (12 * h - 6 * (v1 + v0) * T + (a1 - a0) * T**2) / (2 * T**5)
+        coefficients = np.stack([p0, v0, 0.5 * a0, c3, c4, c5])
+        return cls(start_time_s, T, coefficients, p1.copy())
+
+    @classmethod
     def hold(cls, start_time_s: float, p: FloatArray) -> QuinticSegment:
         p = np.asarray(p, dtype=float)
         coefficients = np.zeros((6, p.size))

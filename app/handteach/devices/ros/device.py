@@ -1,0 +1,269 @@
+"""A real arm over ROS 1, behind the same Device interface as the simulator.
+
+rospy lives in the system's ROS Python, not in the application's environment, so the ROS
+work happens in an agent process (``agent.py``) that this device starts and talks to over
+JSON lines. Every move is planned here, with the same time profile as the simulated arm:
+a quintic from where the arm is commanded to be (or, at rest, where it is measured), stretched
+to the velocity and acceleration limits; every point is checked against the joint limits
+before it is handed over; a start too far from the measured state is refused.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from handteach.devices.base import CommandReport, Device, DeviceError, DeviceState, FloatArray, check_target
+from handteach.devices.ros.link import AgentLink, Event
+from handteach.devices.ros.settings import RosSettings, ros_settings
+from handteach.robot.profile import RobotProfile
+from handteach.robot.trajectory import MotionPlan, QuinticSegment, plan_within_limits
+
+
+class RosDevice(Device):
+    def __init__(
+        self,
+        profile: RobotProfile,
+        master_uri: str | None = None,
+        robot_name: str | None = None,
+        python: str | None = None,
+        lead_s: float = 0.02,                 # a trajectory starts this far ahead, so it arrives in time
+        max_start_error_rad: float = 0.05,    # the commanded start may differ this much from the measured state
+        state_timeout_s: float = 0.5,         # an older JointState is no basis for a command
+        stop_time_s: float = 0.1,             # braking time of stop(), within the acceleration limits
+    ) -> None:
+        super().__init__(profile)
+        self.settings: RosSettings = ros_settings(profile, master_uri, robot_name, python)
+        self.lead_s = lead_s
+        self.max_start_error_rad = max_start_error_rad
+        self.state_timeout_s = state_timeout_s
+        self.stop_time_s = stop_time_s
+        self._lock = threading.Lock()
+        self._link: AgentLink | None = None
+        self._q: FloatArray | None = None
+        self._dq = np.zeros(profile.dof)
+        self._stamp_s = 0.0
+        self._recv_s = 0.0
+        self._width_m = profile.gripper.open_width_m
+        self._width_cmd_m: float | None = None
+        self._plan: MotionPlan | None = None
+        self._error: str | None = None
+        self._heartbeat: threading.Thread | None = None
+        self._closing = threading.Event()
+        self.command_starts_s: list[float] = []       # each trajectory's start time (wall clock)
+        self.samples: list[tuple[float, FloatArray, float]] | None = None  # (stamp, q, width) when recording
+        self._next_id = 0
+
+    @property
+    def name(self) -> str:
+        return f"ROS {self.settings.master_uri}"
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def connect(self) -> None:
+        if self.connected:
+            return
+        self._error = None
+        self._q = None
+        self._plan = None
+        link = AgentLink(self.settings, "driver", self.profile.arm_joints, self._on_event)
+        link.start()
+        self._link = link
+        deadline = time.monotonic() + 2.0
+        while self._q is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if self._q is None:
+            link.close()
+            self._link = None
+            raise DeviceError(f"no joint state from {self.settings.topics['joint_states']}")
+        self._closing.clear()
+        self._heartbeat = threading.Thread(target=self._beat, name="ros-heartbeat", daemon=True)
+        self._heartbeat.start()
+
+    def disconnect(self) -> None:
+        self._closing.set()
+        link, self._link = self._link, None
+        if link is not None:
+            link.close()
+        if self._heartbeat is not None:
+            self._heartbeat.join(timeout=2.0)
+            self._heartbeat = None
+
+    @property
+    def connected(self) -> bool:
+        return self._link is not None and self._link.alive and self._error is None
+
+    def _beat(self) -> None:
+        """The agent holds the arm when these stop (the application hung or died)."""
+        period_s = self.settings.watchdog_s / 3.0
+        while not self._closing.wait(period_s):
+            link = self._link
+            if link is None or not link.alive:
+                return
+            try:
+                link.send({"op": "ping"})
+            except DeviceError:
+                return
+
+    def _on_event(self, event: Event) -> None:
+        kind = event.get("ev")
+        if kind == "state":
+            self._on_state(event)
+        elif kind == "gripper_state":
+            self._width_from(dict(zip(event["name"], event["position"], strict=False)))
+        elif kind in ("lost", "error", "closed") and not self._closing.is_set():
+            self._error = str(event.get("message") or "the ROS link closed")
+
+    def _on_state(self, event: Event) -> None:
+        positions = dict(zip(event["name"], event["position"], strict=False))
+        velocities = dict(zip(event["name"], event["velocity"], strict=False)) if event["velocity"] else {}
+        try:
+            q = np.array([positions[j] for j in self.profile.arm_joints], dtype=float)
+        except KeyError:
+            return
+        dq = np.array([velocities.get(j, 0.0) for j in self.profile.arm_joints], dtype=float)
+        with self._lock:
+            self._q, self._dq = q, dq
+            self._stamp_s = float(event["stamp"])
+            self._recv_s = time.time()
+        self._width_from(positions)
+        if self.samples is not None:
+            self.samples.append((self._stamp_s, q, self._width_m))
+
+    def _width_from(self, positions: dict[str, float]) -> None:
+        values = [abs(positions[j]) for j in self.profile.gripper.joints if j in positions]
+        if values:
+            self._width_m = self.profile.gripper.width_per_joint * float(np.mean(values))
+
+    # -- state -----------------------------------------------------------------------------
+    def state(self) -> DeviceState:
+        with self._lock:
+            q = self._q.copy() if self._q is not None else np.zeros(self.profile.dof)
+            moving = self._plan is not None and not self._plan.done(time.time())
+            return DeviceState(q, self._dq.copy(), self._width_m, self.connected, moving,
+                               self._stamp_s or time.time(), self._error)
+
+    def _measured(self) -> FloatArray:
+        if self._error is not None:
+            raise DeviceError(self._error)
+        if not self.connected or self._q is None:
+            raise DeviceError("the ROS arm is not connected")
+        age_s = time.time() - self._recv_s
+        if age_s > self.state_timeout_s:
+            raise DeviceError(f"no joint state from {self.settings.topics['joint_states']} for {age_s:.1f} s")
+        return self._q.copy()
+
+    # -- commands --------------------------------------------------------------------------
+    def move_to(self, q_rad: FloatArray, moving_time_s: float = 2.0, blocking: bool = True) -> CommandReport:
+        requested = np.asarray(q_rad, dtype=float).reshape(-1)
+        target, clipped, refused = check_target(self.profile, requested)
+        if target is None:
+            return CommandReport(requested, None, moving_time_s, refused_reason=refused)
+        if not np.isfinite(moving_time_s) or moving_time_s <= 0:
+            return CommandReport(requested, None, moving_time_s, refused_reason="moving_time must be > 0")
+        with self._lock:
+            measured = self._measured()
+            start_s = time.time() + self.lead_s
+            plan = self._continue_from(start_s, measured)
+            if isinstance(plan, str):
+                return CommandReport(requested, None, moving_time_s, refused_reason=plan)
+            p0, v0, a0 = plan
+            new_plan = plan_within_limits(start_s, p0, v0, a0, target, moving_time_s,
+                                          self.profile.velocity_rad_s, self.profile.acceleration_rad_s2,
+                                          self.profile.lower_rad, self.profile.upper_rad)
+            problem = self._send_plan(new_plan)
+            if problem:
+                return CommandReport(requested, None, moving_time_s, refused_reason=problem)
+            self._plan = new_plan
+            self.command_starts_s.append(start_s)
+        notes = []
+        duration = new_plan.duration_s
+        if duration > moving_time_s + 1e-9:
+            notes.append(f"slowed to {duration:.2f} s to respect velocity/acceleration limits")
+        if blocking:
+            self._sleep_until(new_plan.end_time_s + 0.1)
+        return CommandReport(requested, target, duration, clipped, notes=tuple(notes))
+
+    def _continue_from(self, start_s: float, measured: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray] | str:
+        """Where the new trajectory starts: the current one's setpoint (smooth), or the measured
+        state at rest. A start too far from the measured state is refused (reason returned)."""
+        rest = (measured, np.zeros_like(measured), np.zeros_like(measured))
+        if self._plan is None:
+            return rest
+        p0, v0, a0 = self._plan.sample(start_s)
+        if self._plan.done(start_s) and np.max(np.abs(p0 - measured)) > self.max_start_error_rad:
+            return rest   # the last move ended short of its target (blocked): go on from where the arm is
+        error = np.abs(p0 - measured)
+        worst = int(np.argmax(error))
+        if error[worst] > self.max_start_error_rad:
+            return (f"the trajectory would start {error[worst]:.3f} rad from the measured "
+                    f"{self.profile.arm_joints[worst]} (allowed {self.max_start_error_rad:.3f}); stop() first")
+        return p0, v0, a0
+
+    def _send_plan(self, plan: MotionPlan) -> str | None:
+        """Sample the plan at the command rate, check every point, hand it to the agent."""
+        assert self._link is not None
+        dt = 1.0 / self.settings.command_rate_hz
+        duration = plan.duration_s
+        n = max(int(np.ceil(duration / dt - 1e-9)), 1)
+        times = np.minimum(np.arange(n + 1) * dt, duration)
+        points = [plan.sample(plan.start_time_s + t) for t in times]
+        positions = np.array([p for p, _, _ in points])
+        velocities = np.array([v for _, v, _ in points])
+        for p in positions:   # the last guard before anything leaves: every point within the limits
+            sent, _, refused = check_target(self.profile, p)
+            if sent is None or np.any(np.abs(sent - p) > 1e-9):
+                return f"a trajectory point leaves the joint limits ({refused or 'clipped'})"
+        if np.any(np.abs(velocities) > self.profile.velocity_rad_s * 1.001):
+            return "a trajectory point exceeds the velocity limits"
+        self._next_id += 1
+        self._link.send({
+            "op": "trajectory", "id": self._next_id, "stamp": plan.start_time_s, "t": times.tolist(),
+            "p": positions.tolist(), "v": velocities.tolist(), "a": [a.tolist() for _, _, a in points],
+        })
+        return None
+
+    def _sleep_until(self, wall_s: float) -> None:
+        while (remaining := wall_s - time.time()) > 0:
+            if self._error is not None:
+                raise DeviceError(self._error)
+            time.sleep(min(remaining, 0.05))
+
+    def set_gripper(self, width_m: float, blocking: bool = False) -> float:
+        g = self.profile.gripper
+        if not np.isfinite(width_m):
+            raise ValueError("gripper width must be finite")
+        width = float(np.clip(width_m, g.closed_width_m, g.open_width_m))
+        if self._error is not None:
+            raise DeviceError(self._error)
+        if self._link is None:
+            raise DeviceError("the ROS arm is not connected")
+        previous = self._width_cmd_m if self._width_cmd_m is not None else self._width_m
+        closing = width < previous
+        self._link.send({"op": "gripper", "width_m": width, "closing": closing, "finger_value": g.joint_value(width),
+                         "force_n": g.force_n, "speed_m_s": g.speed_m_s,
+                         "epsilon_m": float(self.settings.options.get("grasp_epsilon_m", 0.08))})
+        self._width_cmd_m = width
+        if blocking:
+            self._sleep_until(time.time() + g.travel_time_s())
+        return width
+
+    def stop(self) -> None:
+        """Brake from the measured motion to rest and hold there."""
+        with self._lock:
+            if self._link is None or self._q is None or self._error is not None:
+                return
+            q, dq = self._q.copy(), self._dq.copy()
+            start_s = time.time() + self.lead_s
+            T = max(self.stop_time_s, float(np.max(1.9 * np.abs(dq) / self.profile.acceleration_rad_s2)))
+            rest = np.clip(q + 0.5 * dq * T, self.profile.lower_rad, self.profile.upper_rad)
+            plan = MotionPlan((QuinticSegment.plan(start_s, q, dq, np.zeros_like(q), rest, T),))
+            try:
+                if self._send_plan(plan) is None:
+                    self._plan = plan
+                else:
+                    self._link.send({"op": "hold"})
+                    self._plan = None
+            except DeviceError:
+                pass   # a lost link cannot move the arm either
