@@ -23,6 +23,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "validate": ("handteach.commands.validate", "Seed B's pick-and-place validation in simulation"),
     "track": ("handteach.commands.track", "track a hand in a camera, video, image or the demo hand"),
     "teleop": ("handteach.commands.teleop", "move the arm live with a tracked hand, no window"),
+    "ros-sim": ("handteach.commands.ros_sim", "the simulated arm as a ROS arm (rehearsals, tests)"),
+    "parity": ("handteach.commands.parity", "replay one demonstration on the sim and over ROS; compare"),
 }
 
 

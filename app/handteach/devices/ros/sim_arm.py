@@ -21,8 +21,9 @@ import numpy as np
 from handteach.devices.base import FloatArray, check_target
 from handteach.devices.ros.link import AgentLink, Event
 from handteach.devices.ros.settings import RosSettings, ros_settings
-from handteach.devices.sim import SimDevice
+from handteach.devices.sim import SimConfig, SimDevice
 from handteach.robot.profile import RobotProfile
+from handteach.robot.scene import Scene
 from handteach.robot.trajectory import MotionPlan, QuinticSegment
 
 
@@ -35,10 +36,11 @@ class GripperEvent:
 
 class RosSimArm:
     def __init__(self, profile: RobotProfile, master_uri: str | None = None, robot_name: str | None = None,
-                 python: str | None = None, scene: str | None = None, state_rate_hz: float = 100.0) -> None:
+                 python: str | None = None, scene: str | Scene | None = None, state_rate_hz: float = 100.0,
+                 config: SimConfig | None = None) -> None:
         self.profile = profile
         self.settings: RosSettings = ros_settings(profile, master_uri, robot_name, python)
-        self.sim = SimDevice(profile, scene=scene, realtime=False)
+        self.sim = SimDevice(profile, scene=scene, realtime=False, config=config)
         self.state_rate_hz = state_rate_hz
         self.link = AgentLink(self.settings, "arm", profile.arm_joints, self._on_event)
         self._events: queue.Queue[Event] = queue.Queue()

@@ -1,0 +1,201 @@
+"""Sim/ROS parity: one demonstration replayed on the simulated arm directly and through ROS.
+
+Direct: the PyBullet arm on its fast clock. Through ROS: a RosDevice talking over a real
+ROS master to the simulated ROS arm (``handteach ros-sim``'s node), on the wall clock. Both
+measured trajectories are aligned in time at each command (the k-th move starts at the same
+moment on both sides: wall-clock jitter between commands is not the arm's doing) and compared
+joint by joint; the gripper events are read from the measured opening.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import tempfile
+import time
+import xmlrpc.client
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from handteach import __version__
+from handteach.devices.base import DeviceError, FloatArray
+from handteach.devices.ros.device import RosDevice
+from handteach.devices.ros.sim_arm import RosSimArm
+from handteach.devices.sim import SimConfig, SimDevice
+from handteach.robot.profile import RobotProfile
+from handteach.robot.scene import Scene
+from handteach.teach.demonstration import DemoInfo, DemoStep, Demonstration
+from handteach.teach.playback import FastSimClock, PlaybackOptions, Player
+
+ROSCORE = "/usr/bin/roscore"
+# free space: contacts with a table would turn tiny timing differences into different motions
+FREE_SPACE = Scene("free space", "no objects, no ground", ())
+SIM_CONFIG = SimConfig(with_ground=False)
+
+
+@dataclass(frozen=True)
+class ParityResult:
+    robot: str
+    rms_rad: float
+    max_rad: float
+    gripper_events_match: bool
+    samples: int
+    direct_gripper_events: tuple[str, ...]
+    ros_gripper_events: tuple[str, ...]
+    steps: int
+
+    def to_json(self) -> dict[str, object]:
+        return {"robot": self.robot, "rms_rad": self.rms_rad, "max_rad": self.max_rad,
+                "gripper_events_match": self.gripper_events_match, "samples": self.samples,
+                "direct_gripper_events": list(self.direct_gripper_events),
+                "ros_gripper_events": list(self.ros_gripper_events), "steps": self.steps}
+
+
+def parity_demo(profile: RobotProfile, steps: int = 8, seed: int = 0) -> Demonstration:
+    """Random poses around home (within the limits), the gripper closed for the middle third."""
+    rng = np.random.default_rng(seed)
+    span = 0.25 * (profile.upper_rad - profile.lower_rad)
+    low = np.maximum(profile.home_rad - 0.5 * span, profile.lower_rad + 0.05)
+    high = np.minimum(profile.home_rad + 0.5 * span, profile.upper_rad - 0.05)
+    info = DemoInfo(profile.name, profile.arm_joints, __version__, "1970-01-01T00:00:00Z", source="parity")
+    demo_steps = [DemoStep(0.5 * i, rng.uniform(low, high), steps // 3 <= i < 2 * steps // 3) for i in range(steps)]
+    return Demonstration(info, demo_steps)
+
+
+class _LoggedSim(SimDevice):
+    """The direct arm, logging its measured state at every slice of time and its command times."""
+
+    def __init__(self, profile: RobotProfile) -> None:
+        super().__init__(profile, scene=FREE_SPACE, realtime=False, config=SIM_CONFIG)
+        self.samples: list[tuple[float, FloatArray, float]] = []
+        self.command_starts_s: list[float] = []
+
+    def advance(self, seconds: float) -> None:
+        super().advance(seconds)
+        s = self.state()
+        self.samples.append((s.time_s, s.q_rad, s.gripper_width_m))
+
+    def move_to(self, q_rad, moving_time_s=2.0, blocking=True):  # type: ignore[no-untyped-def]
+        self.command_starts_s.append(self.sim_time_s)
+        return super().move_to(q_rad, moving_time_s, blocking)
+
+
+def gripper_events(profile: RobotProfile, widths: FloatArray) -> tuple[str, ...]:
+    """'close'/'open' each time the measured opening crosses the middle of its range."""
+    g = profile.gripper
+    middle = 0.5 * (g.open_width_m + g.closed_width_m)
+    closed = np.asarray(widths) < middle
+    events = []
+    for previous, now in zip(closed[:-1], closed[1:], strict=True):
+        if now != previous:
+            events.append("close" if now else "open")
+    return tuple(events)
+
+
+class RosMaster:
+    """A roscore started for one run on a free port, stopped by its process id."""
+
+    def __init__(self) -> None:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = int(s.getsockname()[1])
+        self.uri = f"http://127.0.0.1:{port}"
+        self._home = tempfile.TemporaryDirectory(prefix="handteach-ros-")
+        env = dict(os.environ, ROS_MASTER_URI=self.uri, ROS_HOSTNAME="127.0.0.1", ROS_HOME=self._home.name)
+        for key in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV"):
+            env.pop(key, None)
+        if not Path(ROSCORE).is_file():
+            raise DeviceError(f"no {ROSCORE}: install ROS 1 (Debian ros-core) or give a running master")
+        self.process = subprocess.Popen([ROSCORE, "-p", str(port)], env=env, stdout=subprocess.DEVNULL,
+                                        stderr=subprocess.DEVNULL, start_new_session=True)
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            try:
+                xmlrpc.client.ServerProxy(self.uri).getPid("/handteach")
+                return
+            except OSError:
+                time.sleep(0.1)
+        self.stop()
+        raise DeviceError(f"roscore on port {port} did not start within 30 s")
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            os.killpg(self.process.pid, signal.SIGTERM)
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.process.pid, signal.SIGKILL)
+                self.process.wait()
+        self._home.cleanup()
+
+
+def _align(direct: list[tuple[float, FloatArray, float]], direct_starts: list[float],
+           ros: list[tuple[float, FloatArray, float]], ros_starts: list[float]) -> FloatArray:
+    """Differences ROS − direct at each ROS sample after the first command, time-mapped per command."""
+    if len(direct_starts) != len(ros_starts):
+        raise RuntimeError(f"the two replays sent {len(direct_starts)} and {len(ros_starts)} commands")
+    t_direct = np.array([t for t, _, _ in direct])
+    q_direct = np.array([q for _, q, _ in direct])
+    diffs = []
+    starts = np.asarray(ros_starts)
+    for stamp, q, _ in ros:
+        k = int(np.searchsorted(starts, stamp, side="right")) - 1
+        if k < 0:
+            continue
+        t = stamp - ros_starts[k] + direct_starts[k]
+        if k + 1 < len(direct_starts):
+            t = min(t, direct_starts[k + 1])   # waiting longer before the next command: the arm is at rest
+        if t > t_direct[-1]:
+            continue
+        expected = np.array([np.interp(t, t_direct, q_direct[:, j]) for j in range(q_direct.shape[1])])
+        diffs.append(q - expected)
+    return np.array(diffs)
+
+
+def run_parity(profile: RobotProfile, master_uri: str | None = None, steps: int = 8, seed: int = 0,
+               options: PlaybackOptions | None = None) -> ParityResult:
+    demo = parity_demo(profile, steps, seed)
+    options = options or PlaybackOptions(approach_time_s=2.0, step_time_s=0.6)
+    direct = _LoggedSim(profile)
+    direct.connect()
+    try:
+        result = Player(direct, options, clock=FastSimClock(direct, slice_s=0.005)).play(demo)
+        if not result.ok:
+            raise RuntimeError(f"the direct replay failed: {result.failed}")
+    finally:
+        direct.disconnect()
+    master = RosMaster() if master_uri is None else None
+    uri = master.uri if master is not None else master_uri
+    try:
+        arm = RosSimArm(profile, master_uri=uri, scene=FREE_SPACE, config=SIM_CONFIG)
+        arm.start()
+        device = RosDevice(profile, master_uri=uri)
+        try:
+            device.connect()
+            device.samples = []
+            result = Player(device, options).play(demo)
+            if not result.ok:
+                raise DeviceError(f"the replay over ROS failed: {result.failed}")
+            time.sleep(0.5)   # the last move's tail
+            ros_samples = list(device.samples)
+        finally:
+            device.disconnect()
+            arm.stop()
+    finally:
+        if master is not None:
+            master.stop()
+    diffs = _align(direct.samples, direct.command_starts_s, ros_samples, device.command_starts_s)
+    direct_events = gripper_events(profile, np.array([w for _, _, w in direct.samples]))
+    ros_events = gripper_events(profile, np.array([w for _, _, w in ros_samples]))
+    return ParityResult(
+        robot=profile.name,
+        rms_rad=float(np.sqrt(np.mean(diffs**2))) if diffs.size else float("nan"),
+        max_rad=float(np.max(np.abs(diffs))) if diffs.size else float("nan"),
+        gripper_events_match=bool(direct_events) and direct_events == ros_events,
+        samples=int(len(diffs)),
+        direct_gripper_events=direct_events, ros_gripper_events=ros_events, steps=len(demo.steps),
+    )
