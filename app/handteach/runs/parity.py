@@ -47,12 +47,13 @@ class ParityResult:
     direct_gripper_events: tuple[str, ...]
     ros_gripper_events: tuple[str, ...]
     steps: int
+    lag_s: float            # the constant transport lag the alignment took out
 
     def to_json(self) -> dict[str, object]:
         return {"robot": self.robot, "rms_rad": self.rms_rad, "max_rad": self.max_rad,
                 "gripper_events_match": self.gripper_events_match, "samples": self.samples,
                 "direct_gripper_events": list(self.direct_gripper_events),
-                "ros_gripper_events": list(self.ros_gripper_events), "steps": self.steps}
+                "ros_gripper_events": list(self.ros_gripper_events), "steps": self.steps, "lag_s": self.lag_s}
 
 
 def parity_demo(profile: RobotProfile, steps: int = 8, seed: int = 0) -> Demonstration:
@@ -134,7 +135,25 @@ class RosMaster:
 
 
 def _align(direct: list[tuple[float, FloatArray, float]], direct_starts: list[float],
-           ros: list[tuple[float, FloatArray, float]], ros_starts: list[float]) -> FloatArray:
+           ros: list[tuple[float, FloatArray, float]], ros_starts: list[float],
+           max_lag_s: float = 0.03) -> tuple[FloatArray, float]:
+    """Differences ROS − direct and the transport lag [s] that best aligns them.
+
+    Time is mapped per command; on top, one constant lag (the streamed setpoints' delay
+    through ROS and the servo's one-period hold) is searched within ±max_lag_s.
+    """
+    best: tuple[float, FloatArray, float] | None = None
+    for lag_s in np.arange(-max_lag_s, max_lag_s + 1e-9, 0.001):
+        diffs = _diffs(direct, direct_starts, ros, ros_starts, float(lag_s))
+        rms = float(np.sqrt(np.mean(diffs**2))) if diffs.size else float("inf")
+        if best is None or rms < best[0]:
+            best = (rms, diffs, float(lag_s))
+    assert best is not None
+    return best[1], best[2]
+
+
+def _diffs(direct: list[tuple[float, FloatArray, float]], direct_starts: list[float],
+           ros: list[tuple[float, FloatArray, float]], ros_starts: list[float], lag_s: float) -> FloatArray:
     """Differences ROS − direct at each ROS sample after the first command, time-mapped per command."""
     if len(direct_starts) != len(ros_starts):
         raise RuntimeError(f"the two replays sent {len(direct_starts)} and {len(ros_starts)} commands")
@@ -146,7 +165,7 @@ def _align(direct: list[tuple[float, FloatArray, float]], direct_starts: list[fl
         k = int(np.searchsorted(starts, stamp, side="right")) - 1
         if k < 0:
             continue
-        t = stamp - ros_starts[k] + direct_starts[k]
+        t = stamp - lag_s - ros_starts[k] + direct_starts[k]
         if k + 1 < len(direct_starts):
             t = min(t, direct_starts[k + 1])   # waiting longer before the next command: the arm is at rest
         if t > t_direct[-1]:
@@ -188,7 +207,7 @@ def run_parity(profile: RobotProfile, master_uri: str | None = None, steps: int 
     finally:
         if master is not None:
             master.stop()
-    diffs = _align(direct.samples, direct.command_starts_s, ros_samples, device.command_starts_s)
+    diffs, lag_s = _align(direct.samples, direct.command_starts_s, ros_samples, device.command_starts_s)
     direct_events = gripper_events(profile, np.array([w for _, _, w in direct.samples]))
     ros_events = gripper_events(profile, np.array([w for _, _, w in ros_samples]))
     return ParityResult(
@@ -197,5 +216,5 @@ def run_parity(profile: RobotProfile, master_uri: str | None = None, steps: int 
         max_rad=float(np.max(np.abs(diffs))) if diffs.size else float("nan"),
         gripper_events_match=bool(direct_events) and direct_events == ros_events,
         samples=int(len(diffs)),
-        direct_gripper_events=direct_events, ros_gripper_events=ros_events, steps=len(demo.steps),
+        direct_gripper_events=direct_events, ros_gripper_events=ros_events, steps=len(demo.steps), lag_s=lag_s,
     )

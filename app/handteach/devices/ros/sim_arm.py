@@ -177,14 +177,16 @@ class RosSimArm:
         if not self._checked([cmd.tolist()]):
             return
         period_s = 1.0 / self.settings.command_rate_hz
+        # when the setpoint arrived (the agent stamps it on receipt), not when this loop got to it
+        arrived_s = min(float(event["recv"]) - self._wall0_s, now_s)
         velocity = np.zeros_like(cmd)
-        if self._last_group is not None and now_s - self._last_group[0] < 3 * period_s:
-            velocity = (cmd - self._last_group[1]) / max(now_s - self._last_group[0], 0.5 * period_s)
+        if self._last_group is not None and arrived_s - self._last_group[0] < 3 * period_s:
+            velocity = (cmd - self._last_group[1]) / max(arrived_s - self._last_group[0], 0.5 * period_s)
             velocity = np.clip(velocity, -self.profile.velocity_rad_s, self.profile.velocity_rad_s)
-        self._last_group = (now_s, cmd)
+        self._last_group = (arrived_s, cmd)
         # the servo reaches each setpoint one command period later, moving on at the stream's speed
-        start = self.sim.reference()
-        self._follow(MotionPlan((QuinticSegment.through(now_s, start, (cmd, velocity, np.zeros_like(cmd)),
+        start = self._playing.sample(arrived_s) if self._playing is not None else self.sim.reference()
+        self._follow(MotionPlan((QuinticSegment.through(arrived_s, start, (cmd, velocity, np.zeros_like(cmd)),
                                                         period_s),)))
 
     def _follow(self, plan: MotionPlan) -> None:
