@@ -66,3 +66,48 @@ def ros_master(tmp_path: Path) -> Iterator[Master]:
         yield master
     finally:
         master.kill()
+
+
+@dataclass
+class RosSimProcess:
+    process: subprocess.Popen[str]
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+
+
+def start_ros_sim(master: Master, robot: str, *extra: str) -> RosSimProcess:
+    """`handteach ros-sim` as its own process; returns once it announces its topics."""
+    import sys
+
+    process = subprocess.Popen(
+        [sys.executable, "-m", "handteach.cli", "ros-sim", "--robot", robot, "--ros-master", master.uri, *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ, ROS_MASTER_URI=master.uri),
+    )
+    assert process.stdout is not None
+    line = process.stdout.readline()   # "ros-sim: <arm> on <uri> (<topics>)" once ready
+    if not line.startswith("ros-sim:"):
+        process.kill()
+        _, err = process.communicate(timeout=10)
+        raise RuntimeError(f"ros-sim did not start: {line!r} {err[-2000:]}")
+    return RosSimProcess(process)
+
+
+@pytest.fixture
+def ros_sim_factory(ros_master: Master) -> Iterator:  # type: ignore[type-arg]
+    started: list[RosSimProcess] = []
+
+    def start(robot: str, *extra: str) -> RosSimProcess:
+        sim = start_ros_sim(ros_master, robot, *extra)
+        started.append(sim)
+        return sim
+
+    yield start
+    for sim in started:
+        sim.stop()

@@ -7,6 +7,10 @@ import argparse
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default=None, help="arm profile (px100, panda, …); default: last used")
+    parser.add_argument("--device", default=None, choices=("sim", "null", "ros"),
+                        help="arm backend (default: last used)")
+    parser.add_argument("--ros-master", default=None, metavar="URI", help="--device ros: the ROS master")
+    parser.add_argument("--robot-name", default=None, metavar="NAME", help="--device ros: the arm's namespace")
     parser.add_argument("--source", default=None, help="webcam:N, a video or image path, or demo")
     parser.add_argument("--screenshot", default=None, metavar="PNG", help="save the whole window to this file")
     parser.add_argument("--quit-after", type=float, default=None, metavar="SECONDS",

@@ -7,11 +7,13 @@ import json
 import sys
 import time
 
+from handteach.commands.device_options import add_device_arguments, device_options
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", help="a demonstration: a library name or an .mcap path")
     parser.add_argument("--robot", default=None, help="arm profile (default: the one it was recorded for)")
-    parser.add_argument("--device", default="sim", help="sim or null (default sim)")
+    add_device_arguments(parser)
     parser.add_argument("--realtime", action="store_true", help="sim: run at wall-clock pace")
     parser.add_argument("--loop", type=int, default=1, metavar="N", help="play N cycles (default 1)")
     parser.add_argument("--approach-time", type=float, default=3.0, metavar="S",
@@ -25,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from handteach.devices import make_device
+    from handteach.devices import DeviceError, make_device
     from handteach.robot.profile import ProfileError, load_profile
     from handteach.teach.playback import PlaybackOptions, Player, waypoint_indices
     from handteach.teach.store import DemoFileError, DemoLibrary
@@ -42,13 +44,16 @@ def run(args: argparse.Namespace) -> int:
         options = PlaybackOptions(approach_time_s=args.approach_time, step_time_s=args.step_time,
                                   timing=args.timing, waypoint_spacing_rad=args.waypoint_spacing)
         profile = load_profile(args.robot or demo.info.robot)
-        extra = {"realtime": args.realtime} if args.device == "sim" else {}
-        device = make_device(args.device, profile, **extra)
+        device = make_device(args.device, profile, **device_options(args, args.realtime))
     except (ValueError, ProfileError) as exc:
         print(f"handteach play: {exc}", file=sys.stderr)
         return 2
     wall_start = time.perf_counter()
-    device.connect()
+    try:
+        device.connect()
+    except DeviceError as exc:
+        print(f"handteach play: cannot connect the arm: {exc}", file=sys.stderr)
+        return 1
     try:
         t0 = device.state().time_s
         player = Player(device, options)
@@ -57,6 +62,13 @@ def run(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             player.stop()
             raise
+        except DeviceError as exc:   # the arm went away mid-replay (a lost ROS master, …)
+            print(f"handteach play: {exc}", file=sys.stderr)
+            return 1
+        lost = device.state().error
+        if lost and not result.ok:
+            print(f"handteach play: {lost}", file=sys.stderr)
+            return 1
         elapsed_device_s = device.state().time_s - t0
         final_q = device.state().q_rad
     finally:

@@ -14,11 +14,13 @@ import sys
 import time
 from pathlib import Path
 
+from handteach.commands.device_options import add_device_arguments, device_options
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, or demo (default)")
     parser.add_argument("--robot", default="px100", help="arm profile (default px100)")
-    parser.add_argument("--device", default="sim", help="sim or null (default sim)")
+    add_device_arguments(parser)
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds (default: when the source ends)")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
@@ -49,8 +51,7 @@ def run(args: argparse.Namespace) -> int:
             return 2
     try:
         profile = load_profile(args.robot)
-        extra = {"realtime": True} if args.device == "sim" else {}
-        device = make_device(args.device, profile, **extra)
+        device = make_device(args.device, profile, **device_options(args, realtime=True))
     except (ProfileError, ValueError) as exc:
         print(f"error: {exc}")
         return 2

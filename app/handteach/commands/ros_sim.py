@@ -12,22 +12,12 @@ import sys
 import threading
 import time
 
-
-def add_ros_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--ros-master", default=None, metavar="URI",
-                        help="ROS master (default $ROS_MASTER_URI, else http://127.0.0.1:11311)")
-    parser.add_argument("--robot-name", default=None, metavar="NAME",
-                        help="the arm's ROS namespace, e.g. px100 (default: the profile's)")
-
-
-def ros_device_options(args: argparse.Namespace) -> dict[str, object]:
-    """make_device options for --device ros."""
-    return {"master_uri": args.ros_master, "robot_name": args.robot_name}
+from handteach.commands.device_options import add_device_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default="px100", help="arm profile (px100, panda, …)")
-    add_ros_arguments(parser)
+    add_device_arguments(parser, ros_only=True)
     parser.add_argument("--scene", default=None, help="scene (default: the arm's own)")
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
 

@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 
+from handteach.commands.device_options import add_device_arguments, device_options
 from handteach.commands.track import add_source_arguments, connect_or_release, run_tracker
 
 
@@ -19,7 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mapping", default=None, choices=("joint", "cartesian"),
                         help="joint: Seed B's gestures (4-joint arms); cartesian: the retargeting QP "
                              "(default: joint for the px100, cartesian for other arms)")
-    parser.add_argument("--device", default="sim", choices=("sim", "null"), help="arm backend")
+    add_device_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     add_source_arguments(parser)
 
@@ -48,8 +49,12 @@ def run(args: argparse.Namespace) -> int:
     except SourceError as exc:
         print(f"handteach teleop: {exc}", file=sys.stderr)
         return 2
-    options = {"realtime": True} if args.device == "sim" else {}
-    device = make_device(args.device, profile, **options)
+    try:
+        device = make_device(args.device, profile, **device_options(args, realtime=True))
+    except (ProfileError, ValueError) as exc:
+        source.close()
+        print(f"handteach teleop: {exc}", file=sys.stderr)
+        return 2
     if not connect_or_release(device, source, "teleop"):
         return 2
     if mapping_name == "cartesian":

@@ -35,7 +35,9 @@ def run_gui(args: argparse.Namespace) -> int:
     try:
         # the remembered (or given) source starts at once; a missing camera shows as a message
         window = MainWindow(robot=getattr(args, "robot", None), source=getattr(args, "source", None),
-                            start_source=True)
+                            backend=getattr(args, "device", None), start_source=True,
+                            ros_master=getattr(args, "ros_master", None),
+                            ros_robot_name=getattr(args, "robot_name", None))
     except Exception as exc:  # a bad profile must read as a message, not a traceback
         QtWidgets.QMessageBox.critical(None, "handteach", f"cannot open the window: {exc}")
         print(f"handteach: {exc}", file=sys.stderr)

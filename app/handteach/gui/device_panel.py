@@ -7,6 +7,7 @@ shown; this panel carries a second one beside the connection controls.
 from __future__ import annotations
 
 import importlib.util
+import os
 
 from PySide6 import QtCore, QtWidgets
 
@@ -54,6 +55,12 @@ class DevicePanel(QtWidgets.QGroupBox):
             except Exception:  # a broken profile folder is listed but marked
                 label = f"{name} (profile error)"
             self.robot_combo.addItem(label, name)
+        # ROS: which master, and the arm's namespace there (Interbotix: robot_name)
+        self.ros_master_edit = QtWidgets.QLineEdit(os.environ.get("ROS_MASTER_URI", "http://127.0.0.1:11311"))
+        self.ros_master_edit.setToolTip("ROS master URI, e.g. http://robot-pc:11311")
+        self.robot_name_edit = QtWidgets.QLineEdit()
+        self.robot_name_edit.setPlaceholderText("the profile's (px100, panda)")
+        self.robot_name_edit.setToolTip("the arm's ROS namespace (Interbotix robot_name)")
         self.connect_button = QtWidgets.QPushButton("Connect")
         self.disconnect_button = QtWidgets.QPushButton("Disconnect")
         self.stop_button = make_stop_button()
@@ -70,6 +77,8 @@ class DevicePanel(QtWidgets.QGroupBox):
         self.message_label.setStyleSheet("color: #c62828;")
         form.addRow("Backend", self.backend_combo)
         form.addRow("Robot", self.robot_combo)
+        form.addRow("ROS master", self.ros_master_edit)
+        form.addRow("Robot name", self.robot_name_edit)
         form.addRow(buttons)
         form.addRow("Status", self.status_label)
         form.addRow("Command latency", self.latency_label)
@@ -80,6 +89,7 @@ class DevicePanel(QtWidgets.QGroupBox):
         self._description = ""
         self.connect_button.clicked.connect(self._on_connect)
         self.disconnect_button.clicked.connect(self.disconnect_requested)
+        self.backend_combo.currentIndexChanged.connect(self._enable_ros_fields)
         self.stop_button.clicked.connect(self.stop_requested)
         self.set_connected(False)
 
@@ -99,6 +109,16 @@ class DevicePanel(QtWidgets.QGroupBox):
                 if index >= 0:
                     combo.setCurrentIndex(index)
 
+    def ros_options(self) -> dict[str, str | None]:
+        """make_device options for the ROS backend, from the panel's fields."""
+        return {"master_uri": self.ros_master_edit.text().strip() or None,
+                "robot_name": self.robot_name_edit.text().strip() or None}
+
+    def _enable_ros_fields(self) -> None:
+        ros = self.backend == "ros" and self.backend_combo.isEnabled()
+        self.ros_master_edit.setEnabled(ros)
+        self.robot_name_edit.setEnabled(ros)
+
     def _on_connect(self) -> None:
         self.message_label.clear()
         self.status_label.setText("connecting…")
@@ -111,6 +131,7 @@ class DevicePanel(QtWidgets.QGroupBox):
         self.disconnect_button.setEnabled(connected)
         self.backend_combo.setEnabled(not connected)
         self.robot_combo.setEnabled(not connected)
+        self._enable_ros_fields()
         self._description = description if connected else ""
         self.status_label.setText(f"connected — {description}" if connected else "disconnected")
         if not connected:

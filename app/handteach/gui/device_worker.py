@@ -43,7 +43,8 @@ def _pose_matrix(pos: FloatArray, quat_xyzw: FloatArray) -> FloatArray:
     return T
 
 
-def make_gui_device(backend: str, robot: str, scene: str | None = None) -> Device:
+def make_gui_device(backend: str, robot: str, scene: str | None = None,
+                    ros_options: dict[str, object] | None = None) -> Device:
     """The device a GUI session drives (a realtime clock for the simulated arm)."""
     from handteach.robot.profile import load_profile
 
@@ -54,6 +55,8 @@ def make_gui_device(backend: str, robot: str, scene: str | None = None) -> Devic
         return SimDevice(profile, scene=scene, realtime=True)
     from handteach.devices import make_device
 
+    if backend == "ros":
+        return make_device(backend, profile, **(ros_options or {}))
     return make_device(backend, profile)
 
 
@@ -76,6 +79,7 @@ class DeviceWorker(QtCore.QObject):
         self._poll_interval_ms = int(round(1000.0 / min(poll_hz, MAX_SIGNAL_HZ)))
         self._device: Device | None = None
         self._device_lock = threading.Lock()
+        self._ros_options: dict[str, object] = {}
         self._timer: QtCore.QTimer | None = None
         self._latency_ms: float | None = None
         self._movable_objects: list[str] = []
@@ -97,6 +101,11 @@ class DeviceWorker(QtCore.QObject):
     def device(self) -> Device | None:
         with self._device_lock:
             return self._device
+
+    def set_ros_options(self, options: dict[str, object]) -> None:
+        """Master URI and robot name for the next ROS connect (from the GUI thread)."""
+        with self._device_lock:
+            self._ros_options = dict(options)
 
     def stop_now(self) -> None:
         """Halt the arm without waiting for the worker's queue (the STOP button)."""
@@ -132,7 +141,9 @@ class DeviceWorker(QtCore.QObject):
     def _connect(self, backend: str, robot: str, scene: object) -> None:
         self._disconnect()
         try:
-            device = make_gui_device(backend, robot, scene if isinstance(scene, str) else None)
+            with self._device_lock:
+                ros_options = dict(self._ros_options)
+            device = make_gui_device(backend, robot, scene if isinstance(scene, str) else None, ros_options)
             device.connect()
         except Exception as exc:
             self.message.emit("error", f"could not connect the {backend} arm '{robot}': {exc}")

@@ -31,7 +31,7 @@ TEACH_LABELS = {"idle": "Idle", "recording": "Recording", "playing": "Playing"}
 class MainWindow(QtWidgets.QMainWindow):
     def __init__(self, robot: str | None = None, backend: str | None = None, source: str | None = None,
                  connect: bool = True, start_source: bool = False, settings: GuiSettings | None = None,
-                 remember: bool = True) -> None:
+                 remember: bool = True, ros_master: str | None = None, ros_robot_name: str | None = None) -> None:
         super().__init__()
         self.setWindowTitle("handteach — teach by demonstration")
         self.settings = settings or load_settings()
@@ -70,6 +70,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_panel.set_spec(self.source_spec)
         self.device_panel = DevicePanel()
         self.device_panel.select(self.backend, self.robot_name)
+        if ros_master:
+            self.device_panel.ros_master_edit.setText(ros_master)
+        if ros_robot_name:
+            self.device_panel.robot_name_edit.setText(ros_robot_name)
         self.demos_panel = DemosPanel()
         self.calibrate_button = QtWidgets.QPushButton("Calibrate camera → workspace…")
         self.calibrate_button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
@@ -193,6 +197,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def connect_device(self, backend: str, robot: str) -> None:
         self.backend, self.robot_name = backend, robot
         self.device_panel.select(backend, robot)
+        self.device_worker.set_ros_options(self.device_panel.ros_options())
         self._device_status = "connecting"
         if self.device_worker.device is not None:
             # connecting replaces the device: the control loop lets go of the old one first

@@ -28,7 +28,7 @@ from handteach.devices.ros.sim_arm import RosSimArm
 from handteach.devices.sim import SimConfig, SimDevice
 from handteach.robot.profile import RobotProfile
 from handteach.robot.scene import Scene
-from handteach.teach.demonstration import DemoInfo, DemoStep, Demonstration
+from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep
 from handteach.teach.playback import FastSimClock, PlaybackOptions, Player
 
 ROSCORE = "/usr/bin/roscore"
