@@ -1,60 +1,12 @@
-"""A real ROS master for each test that needs one: `roscore -p PORT` on a free port."""
+"""Fixtures: a real ROS master for each test that needs one, and ROS arms on it."""
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
-import subprocess
-import time
-import xmlrpc.client
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
-
-ROSCORE = Path("/usr/bin/roscore")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@dataclass
-class Master:
-    uri: str
-    process: subprocess.Popen[bytes]
-    env: dict[str, str]
-
-    def kill(self) -> None:
-        """SIGKILL the master and its rosout, as a crash would."""
-        if self.process.poll() is None:
-            os.killpg(self.process.pid, signal.SIGKILL)
-            self.process.wait(timeout=5)
-
-
-def start_master(tmp_path: Path) -> Master:
-    port = free_port()
-    uri = f"http://127.0.0.1:{port}"
-    home = tmp_path / f"ros_home_{port}"
-    home.mkdir()
-    env = dict(os.environ, ROS_MASTER_URI=uri, ROS_HOSTNAME="127.0.0.1", ROS_HOME=str(home))
-    for key in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV"):
-        env.pop(key, None)
-    process = subprocess.Popen([str(ROSCORE), "-p", str(port)], env=env, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL, start_new_session=True)
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        try:
-            xmlrpc.client.ServerProxy(uri).getPid("/test")
-            return Master(uri, process, env)
-        except OSError:
-            time.sleep(0.2)
-    os.killpg(process.pid, signal.SIGKILL)
-    raise RuntimeError(f"roscore on port {port} did not come up")
+from ros_helpers import ROSCORE, Master, RosSimProcess, start_master, start_ros_sim
 
 
 @pytest.fixture
@@ -65,42 +17,11 @@ def ros_master(tmp_path: Path) -> Iterator[Master]:
     try:
         yield master
     finally:
-        master.kill()
-
-
-@dataclass
-class RosSimProcess:
-    process: subprocess.Popen[str]
-
-    def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
-
-
-def start_ros_sim(master: Master, robot: str, *extra: str) -> RosSimProcess:
-    """`handteach ros-sim` as its own process; returns once it announces its topics."""
-    import sys
-
-    process = subprocess.Popen(
-        [sys.executable, "-m", "handteach.cli", "ros-sim", "--robot", robot, "--ros-master", master.uri, *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ, ROS_MASTER_URI=master.uri),
-    )
-    assert process.stdout is not None
-    line = process.stdout.readline()   # "ros-sim: <arm> on <uri> (<topics>)" once ready
-    if not line.startswith("ros-sim:"):
-        process.kill()
-        _, err = process.communicate(timeout=10)
-        raise RuntimeError(f"ros-sim did not start: {line!r} {err[-2000:]}")
-    return RosSimProcess(process)
+        master.stop()
 
 
 @pytest.fixture
-def ros_sim_factory(ros_master: Master) -> Iterator:  # type: ignore[type-arg]
+def ros_sim_factory(ros_master: Master) -> Iterator[Callable[..., RosSimProcess]]:
     started: list[RosSimProcess] = []
 
     def start(robot: str, *extra: str) -> RosSimProcess:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
 import time
 
 from handteach.commands.device_options import add_device_arguments, device_options
@@ -57,6 +58,17 @@ def run(args: argparse.Namespace) -> int:
     try:
         t0 = device.state().time_s
         player = Player(device, options)
+        watching = threading.Event()
+
+        def stop_when_lost() -> None:
+            # a lost arm (the ROS master gone) ends the replay at once, not at the next step
+            while not watching.wait(0.05):
+                if device.state().error:
+                    player.stop()
+                    return
+
+        watcher = threading.Thread(target=stop_when_lost, name="play-watch", daemon=True)
+        watcher.start()
         try:
             result = player.play(demo, cycles=args.loop)
         except KeyboardInterrupt:
@@ -65,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
         except DeviceError as exc:   # the arm went away mid-replay (a lost ROS master, …)
             print(f"handteach play: {exc}", file=sys.stderr)
             return 1
+        finally:
+            watching.set()
         lost = device.state().error
         if lost and not result.ok:
             print(f"handteach play: {lost}", file=sys.stderr)

@@ -106,6 +106,7 @@ class RosMaster:
             port = int(s.getsockname()[1])
         self.uri = f"http://127.0.0.1:{port}"
         self._home = tempfile.TemporaryDirectory(prefix="handteach-ros-")
+        self._master_pid: int | None = None
         env = dict(os.environ, ROS_MASTER_URI=self.uri, ROS_HOSTNAME="127.0.0.1", ROS_HOME=self._home.name)
         for key in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV"):
             env.pop(key, None)
@@ -116,7 +117,8 @@ class RosMaster:
         deadline = time.monotonic() + 30.0
         while time.monotonic() < deadline:
             try:
-                xmlrpc.client.ServerProxy(self.uri).getPid("/handteach")
+                # roslaunch starts rosmaster in a session of its own: remember it to stop it
+                self._master_pid = int(xmlrpc.client.ServerProxy(self.uri).getPid("/handteach")[2])
                 return
             except OSError:
                 time.sleep(0.1)
@@ -125,12 +127,17 @@ class RosMaster:
 
     def stop(self) -> None:
         if self.process.poll() is None:
-            os.killpg(self.process.pid, signal.SIGTERM)
+            os.killpg(self.process.pid, signal.SIGINT)   # roscore's own shutdown: master and rosout
             try:
                 self.process.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 os.killpg(self.process.pid, signal.SIGKILL)
                 self.process.wait()
+        if self._master_pid is not None:
+            try:
+                os.kill(self._master_pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass   # gone with roscore, as it should be
         self._home.cleanup()
 
 

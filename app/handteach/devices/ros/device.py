@@ -211,6 +211,12 @@ class RosDevice(Device):
         points = [plan.sample(plan.start_time_s + t) for t in times]
         positions = np.array([p for p, _, _ in points])
         velocities = np.array([v for _, v, _ in points])
+        accelerations = np.array([a for _, _, a in points])
+        # a move replaced in motion may swing a hair past a limit: the setpoint stops there (as the sim's does)
+        at_limit = (positions <= self.profile.lower_rad) | (positions >= self.profile.upper_rad)
+        positions = np.clip(positions, self.profile.lower_rad, self.profile.upper_rad)
+        velocities[at_limit] = 0.0
+        accelerations[at_limit] = 0.0
         for p in positions:   # the last guard before anything leaves: every point within the limits
             sent, _, refused = check_target(self.profile, p)
             if sent is None or np.any(np.abs(sent - p) > 1e-9):
@@ -220,7 +226,7 @@ class RosDevice(Device):
         self._next_id += 1
         self._link.send({
             "op": "trajectory", "id": self._next_id, "stamp": plan.start_time_s, "t": times.tolist(),
-            "p": positions.tolist(), "v": velocities.tolist(), "a": [a.tolist() for _, _, a in points],
+            "p": positions.tolist(), "v": velocities.tolist(), "a": accelerations.tolist(),
         })
         return None
 
