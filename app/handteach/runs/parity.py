@@ -18,6 +18,7 @@ import time
 import xmlrpc.client
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -118,7 +119,8 @@ class RosMaster:
         while time.monotonic() < deadline:
             try:
                 # roslaunch starts rosmaster in a session of its own: remember it to stop it
-                self._master_pid = int(xmlrpc.client.ServerProxy(self.uri).getPid("/handteach")[2])
+                answer: Any = xmlrpc.client.ServerProxy(self.uri).getPid("/handteach")
+                self._master_pid = int(answer[2])
                 return
             except OSError:
                 time.sleep(0.1)
@@ -208,13 +210,15 @@ def run_parity(profile: RobotProfile, master_uri: str | None = None, steps: int 
                 raise DeviceError(f"the replay over ROS failed: {result.failed}")
             time.sleep(0.5)   # the last move's tail
             ros_samples = list(device.samples)
+            ros_starts = list(arm.command_starts_s)   # before the hold that disconnecting sends
         finally:
             device.disconnect()
             arm.stop()
     finally:
         if master is not None:
             master.stop()
-    diffs, lag_s = _align(direct.samples, direct.command_starts_s, ros_samples, device.command_starts_s)
+    # each move's start on the ROS side is when the arm began it (its driver's clock, as measured)
+    diffs, lag_s = _align(direct.samples, direct.command_starts_s, ros_samples, ros_starts)
     direct_events = gripper_events(profile, np.array([w for _, _, w in direct.samples]))
     ros_events = gripper_events(profile, np.array([w for _, _, w in ros_samples]))
     return ParityResult(

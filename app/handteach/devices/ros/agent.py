@@ -166,6 +166,27 @@ def generate_classes(messages: dict[str, str], actions: dict[str, str]) -> dict[
     return classes
 
 
+class _DynamicService:
+    pass
+
+
+def generate_service(full_name: str, text: str) -> type:
+    """A service class (request and response) from its .srv text, MD5 as catkin makes it."""
+    import genmsg.msg_loader as loader
+    import genpy.dynamic
+    from genmsg.gentools import compute_full_text, compute_md5
+
+    context = loader.MsgContext.create_default()
+    spec = loader.load_srv_from_string(context, text, full_name)
+    loader.load_depends(context, spec.request, {})
+    loader.load_depends(context, spec.response, {})
+    request = genpy.dynamic.generate_dynamic(full_name + "Request", compute_full_text(context, spec.request))
+    response = genpy.dynamic.generate_dynamic(full_name + "Response", compute_full_text(context, spec.response))
+    return type(full_name.split("/")[1], (_DynamicService,), {
+        "_type": full_name, "_md5sum": compute_md5(context, spec),
+        "_request_class": request[full_name + "Request"], "_response_class": response[full_name + "Response"]})
+
+
 # -- shared helpers ------------------------------------------------------------------------
 def check_topic_type(uri: str, topic: str, expected: str) -> None:
     """Refuse a topic that the graph already carries with another message type."""
@@ -249,8 +270,7 @@ class Driver:
         self.lock = threading.Lock()
         self.latest: dict[str, float] = {}
         self.last_order_s = time.monotonic()
-        self.stream_thread: threading.Thread | None = None
-        self.stream_cancel = threading.Event()
+        self.held_for_silence = True   # nothing to hold before the first order
         self.gripper_target: tuple[float, float] | None = None   # (target finger value, sign)
         uri = config["master_uri"]
         check_topic_type(uri, self.topics["joint_states"], "sensor_msgs/JointState")
@@ -270,6 +290,16 @@ class Driver:
             self.single_pub = rospy.Publisher(self.topics["gripper_command"], single, queue_size=10)
             wait_for_reader(uri, self.group_pub, self.topics["joint_group_command"], group._type, timeout_s)
             wait_for_reader(uri, self.single_pub, self.topics["gripper_command"], single._type, timeout_s)
+            # each move's duration is the servos' time-based profile, set through this service
+            service = self.topics["operating_modes"]
+            modes = generate_service("interbotix_xs_msgs/OperatingModes",
+                                     config["services"]["interbotix_xs_msgs/OperatingModes"])
+            try:
+                rospy.wait_for_service(service, timeout=timeout_s)
+            except rospy.ROSException:
+                fail(EXIT_SETUP, f"no service {service}: wrong robot name, or the arm's driver is not running")
+            self.set_modes = rospy.ServiceProxy(service, modes)
+            self.profile_ms: tuple[int, int] | None = None
         else:
             from trajectory_msgs.msg import JointTrajectory
 
@@ -324,8 +354,11 @@ class Driver:
         op = order["op"]
         if op == "ping":
             return
+        self.held_for_silence = False
         if op == "trajectory":
             self.send_trajectory(order)
+        elif op == "goal":
+            self.send_goal(order)
         elif op == "gripper":
             self.send_gripper(order)
         elif op == "hold":
@@ -334,53 +367,48 @@ class Driver:
             emit("warning", message=f"unknown order {op!r}")
 
     def send_trajectory(self, order: dict) -> None:
-        times, positions = order["t"], order["p"]
-        self.stream_cancel.set()
-        if self.stream_thread is not None:
-            self.stream_thread.join()
-        if self.kind == "interbotix":
-            self.stream_cancel = threading.Event()
-            self.stream_thread = threading.Thread(target=self._stream, args=(order, self.stream_cancel), daemon=True)
-            self.stream_thread.start()
-            return
+        """A joint trajectory controller: the whole move as one JointTrajectory."""
         from genpy import Duration, Time
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
         msg = JointTrajectory()
         msg.header.stamp = Time.from_sec(float(order["stamp"]))
         msg.joint_names = self.arm_joints
-        for i, t in enumerate(times):
+        for i, t in enumerate(order["t"]):
             point = JointTrajectoryPoint()
-            point.positions = positions[i]
+            point.positions = order["p"][i]
             point.velocities = order["v"][i]
             point.accelerations = order["a"][i]
             point.time_from_start = Duration.from_sec(float(t))
             msg.points.append(point)
         self.traj_pub.publish(msg)
-        emit("sent", id=order.get("id"), points=len(times))
-
-    def _stream(self, order: dict, cancel: threading.Event) -> None:
-        """Interbotix: position setpoints at the command rate, each at its time."""
-        start = float(order["stamp"])
-        watchdog_s = float(self.config.get("watchdog_s", 0.5))
-        for t, p in zip(order["t"], order["p"], strict=False):
-            delay = start + float(t) - time.time()
-            if delay > 0 and cancel.wait(delay):
-                return
-            if cancel.is_set():
-                return
-            if time.monotonic() - self.last_order_s > watchdog_s + float(order["t"][-1]):
-                self.hold()   # the application went silent: hold where the arm is
-                emit("warning", message="watchdog: no orders from the application; holding the arm")
-                return
-            self.group_pub.publish(self.Group(name=self.config.get("group_name", "arm"), cmd=p))
         emit("sent", id=order.get("id"), points=len(order["t"]))
 
+    def send_goal(self, order: dict) -> None:
+        """Interbotix: the move's duration as the servos' time profile, then the goal positions."""
+        moving_ms = max(int(round(float(order["moving_time_s"]) * 1000.0)), 1)
+        accel_ms = max(min(int(round(float(order.get("accel_time_s", 0.3)) * 1000.0)), moving_ms // 2), 0)
+        if self.profile_ms != (moving_ms, accel_ms):
+            self.set_modes(cmd_type="group", name=self.config.get("group_name", "arm"), mode="position",
+                           profile_type="time", profile_velocity=moving_ms, profile_acceleration=accel_ms)
+            self.profile_ms = (moving_ms, accel_ms)
+        self.group_pub.publish(self.Group(name=self.config.get("group_name", "arm"), cmd=order["q"]))
+        emit("sent", id=order.get("id"), points=1)
+
+    def watch_orders(self) -> None:
+        """Hold the arm once when the application goes silent (hung, or its link broke)."""
+        watchdog_s = float(self.config.get("watchdog_s", 0.5))
+        while True:
+            time.sleep(0.05)
+            if not self.held_for_silence and time.monotonic() - self.last_order_s > watchdog_s:
+                self.held_for_silence = True
+                emit("warning", message="watchdog: no orders from the application; holding the arm")
+                self.hold()
+
     def hold(self) -> None:
-        self.stream_cancel.set()
         q = self.measured()
         if self.kind == "interbotix":
-            self.group_pub.publish(self.Group(name=self.config.get("group_name", "arm"), cmd=q))
+            self.send_goal({"q": q, "moving_time_s": 0.1, "accel_time_s": 0.05})
             return
         from genpy import Duration, Time
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -428,6 +456,7 @@ class Driver:
 
 def run_driver(config: dict) -> None:
     driver = Driver(config)
+    threading.Thread(target=driver.watch_orders, name="order-watch", daemon=True).start()
     emit("ready", joints=driver.arm_joints)
     read_orders(driver.handle)
     driver.hold()   # the application closed the link: the arm holds where it is
@@ -458,6 +487,10 @@ class ArmNode:
                              self._on_group, queue_size=100)
             rospy.Subscriber(self.topics["gripper_command"], classes["interbotix_xs_msgs/JointSingleCommand"],
                              self._on_single, queue_size=10)
+            modes = generate_service("interbotix_xs_msgs/OperatingModes",
+                                     config["services"]["interbotix_xs_msgs/OperatingModes"])
+            self.modes_response = modes._response_class
+            self.modes_server = rospy.Service(self.topics["operating_modes"], modes, self._on_modes)
         else:
             from trajectory_msgs.msg import JointTrajectory
 
@@ -479,6 +512,13 @@ class ArmNode:
 
     def _on_group(self, msg) -> None:  # type: ignore[no-untyped-def]
         emit("group", recv=time.time(), name=msg.name, cmd=[float(v) for v in msg.cmd])
+
+    def _on_modes(self, request):  # type: ignore[no-untyped-def]
+        # the event goes out before the answer: the next command is seen after it
+        emit("modes", recv=time.time(), cmd_type=request.cmd_type, name=request.name, mode=request.mode,
+             profile_type=request.profile_type, profile_velocity=int(request.profile_velocity),
+             profile_acceleration=int(request.profile_acceleration))
+        return self.modes_response()
 
     def _on_single(self, msg) -> None:  # type: ignore[no-untyped-def]
         emit("single", recv=time.time(), name=msg.name, cmd=float(msg.cmd))

@@ -224,6 +224,11 @@ class RosDevice(Device):
         if np.any(np.abs(velocities) > self.profile.velocity_rad_s * 1.001):
             return "a trajectory point exceeds the velocity limits"
         self._next_id += 1
+        if self.settings.driver == "interbotix":
+            # one goal; the servos' time-based profile makes the motion (as the simulated arm's does)
+            self._link.send({"op": "goal", "id": self._next_id, "q": plan.target_rad.tolist(),
+                             "moving_time_s": duration, "accel_time_s": min(0.3, 0.5 * duration)})
+            return None
         self._link.send({
             "op": "trajectory", "id": self._next_id, "stamp": plan.start_time_s, "t": times.tolist(),
             "p": positions.tolist(), "v": velocities.tolist(), "a": accelerations.tolist(),

@@ -16,7 +16,7 @@ from handteach.robot.profile import ProfileError, RobotProfile
 
 DRIVERS = ("interbotix", "trajectory")
 TOPIC_KEYS = ("joint_states", "joint_group_command", "gripper_command", "joint_trajectory_command",
-              "gripper_action_ns", "gripper_joint_states")
+              "gripper_action_ns", "gripper_joint_states", "operating_modes")
 # The Python with rospy: Debian's python3-rospy is built for its own /usr/bin/python3.
 DEFAULT_ROS_PYTHON = "/usr/bin/python3"
 
@@ -37,16 +37,18 @@ class RosSettings:
     topics: dict[str, str]
     messages: dict[str, str]          # type -> .msg text, for types Debian does not package
     actions: dict[str, str]           # type -> .action text
+    services: dict[str, str]          # type -> .srv text
     options: dict[str, str] = field(default_factory=dict)   # driver details (group name, PWM, …)
     python: str = DEFAULT_ROS_PYTHON
-    command_rate_hz: float = 100.0    # setpoint rate (interbotix) or trajectory point spacing
+    command_rate_hz: float = 100.0    # trajectory point spacing; every point is checked against the limits
     setup_timeout_s: float = 5.0      # a driver that does not show up within this is an error
     watchdog_s: float = 0.5           # the agent holds the arm when the application goes silent this long
 
     def agent_config(self, role: str, arm_joints: tuple[str, ...]) -> dict[str, Any]:
         return {
             "role": role, "kind": self.driver, "master_uri": self.master_uri, "topics": self.topics,
-            "messages": self.messages, "actions": self.actions, "arm_joints": list(arm_joints),
+            "messages": self.messages, "actions": self.actions, "services": self.services,
+            "arm_joints": list(arm_joints),
             "node_name": "handteach_arm" if role == "arm" else "handteach", "setup_timeout_s": self.setup_timeout_s,
             "watchdog_s": self.watchdog_s, **self.options,
         }
@@ -68,7 +70,8 @@ def ros_settings(profile: RobotProfile, master_uri: str | None = None, robot_nam
     if not name.replace("_", "").isalnum():
         raise ProfileError(f"robot name {name!r}: letters, digits and _ only (it becomes a ROS namespace)")
     topics = {k: str(raw[k]).replace("{robot_name}", name) for k in TOPIC_KEYS if raw.get(k)}
-    needed = ["joint_states"] + (["joint_group_command", "gripper_command"] if driver == "interbotix"
+    needed = ["joint_states"] + (["joint_group_command", "gripper_command", "operating_modes"]
+                                 if driver == "interbotix"
                                  else ["joint_trajectory_command"])
     missing = [k for k in needed if k not in topics]
     if missing:
@@ -90,7 +93,7 @@ def ros_settings(profile: RobotProfile, master_uri: str | None = None, robot_nam
                and k not in ("driver", "robot_name", "command_rate_hz")}
     return RosSettings(
         driver=driver, master_uri=uri, robot_name=name, topics=topics, messages=texts("messages"),
-        actions=texts("actions"), options=options,
+        actions=texts("actions"), services=texts("services"), options=options,
         python=python or os.environ.get("HANDTEACH_ROS_PYTHON", DEFAULT_ROS_PYTHON),
         command_rate_hz=float(raw.get("command_rate_hz", 100.0)),
     )

@@ -1,7 +1,8 @@
 """The simulated arm as a ROS arm: the real driver's interface, backed by PyBullet.
 
-For the Interbotix driver it subscribes ``commands/joint_group`` and ``commands/joint_single``
-(gripper PWM: + opens, - closes, 0 stops) and publishes the JointState with the arm joints,
+For the Interbotix driver it subscribes ``commands/joint_group`` (each goal is reached in the
+time-based profile set through the ``set_operating_modes`` service, as the servos do) and
+``commands/joint_single`` (gripper PWM: + opens, - closes, 0 stops) and publishes the JointState with the arm joints,
 ``gripper``, ``left_finger`` and ``right_finger``; for a joint trajectory controller it plays
 ``JointTrajectory`` messages from their header stamp and serves the franka_gripper ``move``
 and ``grasp`` actions. JointState goes out at ``state_rate_hz`` (100 Hz), stamped with the
@@ -49,7 +50,8 @@ class RosSimArm:
         self._wall0_s = 0.0
         self._pending: list[tuple[float, MotionPlan]] = []      # trajectories waiting for their start
         self._gripper_done: list[tuple[float, int]] = []        # action goals finishing at a sim time
-        self._last_group: tuple[float, FloatArray] | None = None
+        self._profile_time_s = 2.0      # xs_sdk's default profile_velocity: 2000 ms
+        self.command_starts_s: list[float] = []   # wall time at which each received move began
         self._playing: MotionPlan | None = None
         self.gripper_events: list[GripperEvent] = []
         self.refused: list[str] = []          # commands not executed, and why
@@ -93,6 +95,8 @@ class RosSimArm:
         kind = event.get("ev")
         if kind == "trajectory":
             self._on_trajectory(event, now_s)
+        elif kind == "modes":
+            self._on_modes(event)
         elif kind == "group":
             self._on_group(event, now_s)
         elif kind == "single":
@@ -143,6 +147,7 @@ class RosSimArm:
         stamp = float(event["stamp"])
         start_s = max(stamp - self._wall0_s, now_s) if stamp > 0 else now_s
         self._pending.append((start_s, self._plan_from(start_s, times, positions, velocities, accelerations)))
+        self.command_starts_s.append(self.wall_time(start_s))
         self._pending.sort(key=lambda item: item[0])
 
     def _plan_from(self, start_s: float, times: list[float], p: list[FloatArray], v: list[FloatArray],
@@ -167,6 +172,10 @@ class RosSimArm:
                 return plan
         return self._playing
 
+    def _on_modes(self, event: Event) -> None:
+        if event.get("name") == self.settings.options.get("group_name", "arm") and event.get("profile_type") == "time":
+            self._profile_time_s = max(int(event["profile_velocity"]), 1) / 1000.0
+
     def _on_group(self, event: Event, now_s: float) -> None:
         cmd = np.asarray(event["cmd"], dtype=float)
         group = self.settings.options.get("group_name", "arm")
@@ -176,18 +185,10 @@ class RosSimArm:
             return
         if not self._checked([cmd.tolist()]):
             return
-        period_s = 1.0 / self.settings.command_rate_hz
-        # when the setpoint arrived (the agent stamps it on receipt), not when this loop got to it
-        arrived_s = min(float(event["recv"]) - self._wall0_s, now_s)
-        velocity = np.zeros_like(cmd)
-        if self._last_group is not None and arrived_s - self._last_group[0] < 3 * period_s:
-            velocity = (cmd - self._last_group[1]) / max(arrived_s - self._last_group[0], 0.5 * period_s)
-            velocity = np.clip(velocity, -self.profile.velocity_rad_s, self.profile.velocity_rad_s)
-        self._last_group = (arrived_s, cmd)
-        # the servo reaches each setpoint one command period later, moving on at the stream's speed
-        start = self._playing.sample(arrived_s) if self._playing is not None else self.sim.reference()
-        self._follow(MotionPlan((QuinticSegment.through(arrived_s, start, (cmd, velocity, np.zeros_like(cmd)),
-                                                        period_s),)))
+        # the servos' time-based profile: from where they are to the goal in profile_velocity ms
+        self._playing = None
+        self.command_starts_s.append(self.wall_time(now_s))
+        self.sim.move_to(cmd, self._profile_time_s, blocking=False)
 
     def _follow(self, plan: MotionPlan) -> None:
         self._playing = plan
