@@ -54,6 +54,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._last_frame_s = 0.0
         self._q_rad: np.ndarray | None = None
         self._stopping_trackers: list[TrackingWorker] = []   # stopped, joined at close
+        self._device_hint = ""
         self._after_detach: list[tuple[str, str] | None] = []  # connect (backend, robot) or disconnect (None)
         self._banner_source = False    # the banner shows a source error (a working source clears it)
 
@@ -199,6 +200,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.device_panel.select(backend, robot)
         self.device_worker.set_ros_options(self.device_panel.ros_options())
         self._device_status = "connecting"
+        self._device_hint = ""
         if self.device_worker.device is not None:
             # connecting replaces the device: the control loop lets go of the old one first
             self._detach_then((backend, robot))
@@ -266,6 +268,9 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_device_message(self, level: str, text: str) -> None:
         if level == "error":
             self._device_status = "error"
+            # a lost ROS master is the one loss an operator fixes elsewhere: say it on the ARM tile
+            self._device_hint = ("ROS master lost" if "lost the ROS master" in text
+                                 else "no ROS master" if "no ROS master" in text else "")
             self.device_panel.show_error(text)
             self._show_banner(text)
         self.statusBar().showMessage(text, 10000)
@@ -404,7 +409,8 @@ class MainWindow(QtWidgets.QMainWindow):
         tracking_ok = self._control.hand_found and self.tracking_worker is not None and fresh
         self.mode_indicator.set_state(IndicatorState(self._teach_state, self._control.control_active,
                                                      self._control.mapping, tracking_ok, self._device_status,
-                                                     self._control.paused, self._control.suspended))
+                                                     self._control.paused, self._control.suspended,
+                                                     device_hint=self._device_hint))
 
     # -- calibration -----------------------------------------------------------------------
     def _calibration_text(self) -> str:

@@ -25,6 +25,7 @@ class IndicatorState:
     device: str = "disconnected"     # connected | moving | stopped | error | disconnected
     control_paused: bool = False     # STOP (or a playback's end): a fist, then fingers up, re-arms
     control_suspended: bool = False  # the calibration wizard is open: the hand does not drive the arm
+    device_hint: str = ""            # why the arm is in error, in two words ("master lost")
 
 
 class _Tile(QtWidgets.QLabel):
@@ -85,4 +86,5 @@ class ModeIndicator(QtWidgets.QWidget):
             self.control.show_value("OFF", GREY)
         self.mapping.show_value(state.mapping.upper(), PURPLE if state.mapping == "cartesian" else GREY)
         self.tracking.show_value("OK" if state.tracking_ok else "LOST", GREEN if state.tracking_ok else AMBER)
-        self.device.show_value(state.device.upper(), DEVICE_COLORS.get(state.device, GREY))
+        self.device.show_value(state.device.upper(), DEVICE_COLORS.get(state.device, GREY),
+                               state.device_hint if state.device == "error" else "")
