@@ -227,6 +227,7 @@ def wait_for_reader(uri: str, publisher, topic: str, type_name: str, timeout_s: 
 
 def start_node(config: dict) -> None:
     uri = config["master_uri"]
+    os.environ["ROS_MASTER_URI"] = uri   # also when run on another computer (over ssh)
     problem = master_reachable(uri, timeout_s=2.0)
     if problem:
         fail(EXIT_MASTER, problem)
