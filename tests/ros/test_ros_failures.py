@@ -228,3 +228,28 @@ def test_record_and_play_commands_over_ros(ros_master, ros_sim_factory, tmp_path
     summary = json.loads(done.stdout)
     assert summary["steps"] > 10 and summary["commands"] > 10
 
+
+
+@pytest.mark.parametrize("robot", ["px100", "panda"])
+def test_watchdog_holds_the_arm_when_the_application_goes_silent(robot: str, ros_master) -> None:
+    profile = load_profile(robot)
+    arm = RosSimArm(profile, master_uri=ros_master.uri)
+    arm.start()
+    device = RosDevice(profile, master_uri=ros_master.uri)
+    try:
+        device.connect()
+        start = device.state().q_rad
+        target = start + np.where(start + 0.8 < profile.upper_rad, 0.8, -0.8)
+        assert device.move_to(target, 6.0, blocking=False).sent
+        time.sleep(1.0)
+        device._closing.set()   # the application hangs: no more orders, not even its heartbeat
+        time.sleep(1.5)
+        held = arm.sim.state().q_rad
+        time.sleep(1.0)
+        still = arm.sim.state().q_rad
+    finally:
+        device.disconnect()
+        arm.stop()
+    assert np.max(np.abs(still - held)) < 2e-3, "the arm kept moving after the orders stopped"
+    travelled = np.max(np.abs(held - start))
+    assert 0.01 < travelled < 0.8 * np.max(np.abs(target - start)), "the arm was not held part-way"
