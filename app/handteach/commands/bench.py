@@ -14,6 +14,7 @@ import json
 SECTIONS: dict[str, str] = {
     "tracking": "handteach.bench.tracking",
     "retarget": "handteach.bench.retarget",
+    "ros": "handteach.bench.ros",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 

@@ -52,6 +52,7 @@ class RosSimArm:
         self._gripper_done: list[tuple[float, int]] = []        # action goals finishing at a sim time
         self._profile_time_s = 2.0      # xs_sdk's default profile_velocity: 2000 ms
         self.command_starts_s: list[float] = []   # wall time at which each received move began
+        self.received_s: list[float] = []         # wall time at which each arm command arrived over ROS
         self._playing: MotionPlan | None = None
         self.gripper_events: list[GripperEvent] = []
         self.refused: list[str] = []          # commands not executed, and why
@@ -93,6 +94,8 @@ class RosSimArm:
 
     def _handle(self, event: Event, now_s: float) -> None:
         kind = event.get("ev")
+        if kind in ("trajectory", "group"):
+            self.received_s.append(float(event["recv"]))
         if kind == "trajectory":
             self._on_trajectory(event, now_s)
         elif kind == "modes":
