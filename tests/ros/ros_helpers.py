@@ -111,3 +111,18 @@ def start_ros_sim(master: Master, robot: str, *extra: str) -> RosSimProcess:
         raise RuntimeError(f"ros-sim did not start: {line!r} {err[-2000:]}")
     return RosSimProcess(process)
 
+
+
+def wait_until_reached(device, target, tolerance_rad: float = 5e-3, timeout_s: float = 10.0) -> float:  # type: ignore[no-untyped-def]
+    """Largest joint error once the arm is within tolerance of target, or at the timeout.
+
+    A loaded machine slows the simulated ROS arm's clock: the arm arrives, only later.
+    """
+    import numpy as np
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        error = float(np.max(np.abs(device.state().q_rad - np.asarray(target))))
+        if error < tolerance_rad or time.monotonic() > deadline:
+            return error
+        time.sleep(0.05)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_helpers import free_port, start_master, start_ros_sim
+from ros_helpers import free_port, start_master, start_ros_sim, wait_until_reached
 
 from handteach.devices.base import DeviceError
 from handteach.devices.ros.device import RosDevice
@@ -62,7 +62,7 @@ def test_master_killed_during_replay_then_a_new_master(ros_master, tmp_path: Pat
         device.connect()
         assert device.connected
         assert device.move_to(device.profile.home_rad, 1.0, blocking=True).sent
-        assert np.max(np.abs(device.state().q_rad - device.profile.home_rad)) < 5e-3
+        assert wait_until_reached(device, device.profile.home_rad) < 5e-3
         device.disconnect()
     finally:
         sim2.stop()

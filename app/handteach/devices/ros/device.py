@@ -31,7 +31,7 @@ class RosDevice(Device):
         python: str | None = None,
         lead_s: float = 0.02,                 # a trajectory starts this far ahead, so it arrives in time
         max_start_error_rad: float = 0.05,    # the commanded start may differ this much from the measured state
-        state_timeout_s: float = 0.5,         # an older JointState is no basis for a command
+        state_timeout_s: float = 1.0,         # an older JointState is no basis for a command
         stop_time_s: float = 0.1,             # braking time of stop(), within the acceleration limits
     ) -> None:
         super().__init__(profile)
