@@ -220,7 +220,9 @@ class RosSimArm:
                     self._publish(now_s)
                     next_publish_s += publish_every_s
                 lag_s = time.time() - self.wall_time(now_s)
-                if lag_s > 0.5:   # a long stall: slip the clock rather than race to catch up
+                # behind: run the physics flat out (states keep their sim-time stamps, trajectories
+                # start at their stamps); only after a long stall slip the clock instead
+                if lag_s > 2.0:
                     self._wall0_s += lag_s
                     next_publish_s = now_s
                 elif lag_s >= step_s:
