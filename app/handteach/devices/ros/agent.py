@@ -335,8 +335,6 @@ class Driver:
         with self.lock:
             for name, value in zip(msg.name, msg.position, strict=False):
                 self.latest[name] = float(value)
-            velocity = [float(v) for v in msg.velocity]
-            self.latest_velocity = dict(zip(msg.name, velocity, strict=False)) if velocity else {}
         self.first_state.set()
         emit("state", stamp=stamp, recv=time.time(), name=list(msg.name), position=[float(v) for v in msg.position],
              velocity=[float(v) for v in msg.velocity])
