@@ -18,6 +18,7 @@ SECTIONS: dict[str, str] = {
     "vr": "handteach.bench.vr",
     "modes": "handteach.bench.modes",
     "sim": "handteach.bench.sim",
+    "ros": "handteach.bench.ros",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 

@@ -31,6 +31,7 @@ class IndicatorState:
     grasp_margin: float | None = None  # during transport: how far the required wrench is inside the GWS
     grasp_object: str | None = None  # what the operator goes for, or holds
     grasp_feasible: bool = False     # F(q): the open fingers are around it (a pinch now grasps)
+    device_hint: str = ""            # why the arm is in error, in two words ("master lost")
 
 
 class _Tile(QtWidgets.QLabel):
@@ -104,4 +105,5 @@ class ModeIndicator(QtWidgets.QWidget):
                     state.grasp_object or ""
             self.grasp.show_value(mode.upper(), GRASP_COLORS.get(mode, GREY), hint)
         self.tracking.show_value("OK" if state.tracking_ok else "LOST", GREEN if state.tracking_ok else AMBER)
-        self.device.show_value(state.device.upper(), DEVICE_COLORS.get(state.device, GREY))
+        self.device.show_value(state.device.upper(), DEVICE_COLORS.get(state.device, GREY),
+                               state.device_hint if state.device == "error" else "")
