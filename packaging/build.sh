@@ -4,7 +4,8 @@
 #   bash packaging/build.sh --check    build, then run the bundle's checks (packaging/check-bundle.sh)
 # PyInstaller runs inside the project's locked environment (uv run --with), so the bundle carries
 # exactly the versions in uv.lock. Nothing is downloaded at run time: the MediaPipe models, the
-# arms' URDFs and meshes, pybullet_data's Panda, the resources and Qt's xcb plugin are inside.
+# arms' URDFs and meshes, pybullet_data's Panda, the resources and Qt's xcb plugin are inside, and
+# the ROS agent as a script file (the system's ROS Python runs it, not the bundle).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 started=$(date +%s)
@@ -35,6 +36,7 @@ uv run --with "pyinstaller>=6.10" pyinstaller \
   --collect-binaries piqp \
   --add-data "$PWD/robots:handteach/_share/robots" \
   --add-data "$PWD/resources:handteach/_share/resources" \
+  --add-data "$PWD/app/handteach/devices/ros/agent.py:handteach/devices/ros" \
   "${excludes[@]}" \
   packaging/handteach_bundle_main.py
 size=$(du -sh dist/handteach | cut -f1)

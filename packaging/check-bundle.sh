@@ -14,6 +14,7 @@ cd "$work"
 run() { env -i PATH=/usr/bin:/bin HOME="$work/home" "$work/handteach/handteach" "$@"; }
 mkdir -p home
 echo "== --version";  run --version
+test -f "$work/handteach/_internal/handteach/devices/ros/agent.py"   # run by the system's ROS Python
 echo "== track";      run track clip.mp4 --fast --json | tee track.json
 grep -q '"detected": [1-9]' track.json
 echo "== validate";   run validate --cycles 2 --json > validate.json; tail -c 400 validate.json; echo
