@@ -16,6 +16,9 @@ SECTIONS: dict[str, str] = {
     "retarget": "handteach.bench.retarget",
     "export": "handteach.bench.export",
     "vr": "handteach.bench.vr",
+    "modes": "handteach.bench.modes",
+    "sim": "handteach.bench.sim",
+    "ros": "handteach.bench.ros",
     "latency": "handteach.bench.latency",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")

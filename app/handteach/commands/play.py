@@ -10,14 +10,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
 import time
 from typing import Any
+
+from handteach.commands.device_options import add_device_arguments, device_options
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", help="a demonstration: a library name or an .mcap path")
     parser.add_argument("--robot", default=None, help="arm profile (default: the one it was recorded for)")
-    parser.add_argument("--device", default="sim", help="sim or null (default sim)")
+    add_device_arguments(parser)
     parser.add_argument("--scene", default=None, help="the scene connected now (default: the arm's default scene)")
     parser.add_argument("--realtime", action="store_true", help="sim: run at wall-clock pace")
     parser.add_argument("--loop", type=int, default=1, metavar="N", help="play N cycles (default 1)")
@@ -53,7 +56,7 @@ def _error(message: str, as_json: bool) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from handteach.devices import make_device
+    from handteach.devices import DeviceError, make_device
     from handteach.robot.profile import ProfileError, load_profile
     from handteach.robot.scene import load_scene
     from handteach.teach.demonstration import DemonstrationError
@@ -82,12 +85,18 @@ def run(args: argparse.Namespace) -> int:
         # the arm connected now, not necessarily the one of the recording
         profile = load_profile(args.robot or demo.info.robot)
         scene = load_scene(args.scene or profile.default_scene)
-        extra: dict[str, Any] = {"realtime": args.realtime, "scene": scene} if args.device == "sim" else {}
+        extra: dict[str, Any] = device_options(args, args.realtime)
+        if args.device == "sim":
+            extra["scene"] = scene
         device = make_device(args.device, profile, **extra)
     except (ValueError, ProfileError, FileNotFoundError) as exc:
         return _error(str(exc), args.json)
     wall_start = time.perf_counter()
-    device.connect()
+    try:
+        device.connect()
+    except DeviceError as exc:
+        _error(f"cannot connect the arm: {exc}", args.json)
+        return 1
     try:
         measured = device.state().q_rad
         report = preflight(demo, profile, scene, measured, checks)
@@ -116,11 +125,31 @@ def run(args: argparse.Namespace) -> int:
                                       "failed": f"the rehearsal in the simulator failed: {rehearsal.result.failed}"})
         t0 = device.state().time_s
         player = Player(device, options)
+        watching = threading.Event()
+
+        def stop_when_lost() -> None:
+            # a lost arm (the ROS master gone) ends the replay at once, not at the next step
+            while not watching.wait(0.05):
+                if device.state().error:
+                    player.stop()
+                    return
+
+        watcher = threading.Thread(target=stop_when_lost, name="play-watch", daemon=True)
+        watcher.start()
         try:
             result = player.play(demo, cycles=args.loop)
         except KeyboardInterrupt:
             player.stop()
             raise
+        except DeviceError as exc:   # the arm went away mid-replay (a lost ROS master, …)
+            print(f"handteach play: {exc}", file=sys.stderr)
+            return 1
+        finally:
+            watching.set()
+        lost = device.state().error
+        if lost and not result.ok:
+            print(f"handteach play: {lost}", file=sys.stderr)
+            return 1
         elapsed_device_s = device.state().time_s - t0
         final_q = device.state().q_rad
     finally:
@@ -149,6 +178,9 @@ def run(args: argparse.Namespace) -> int:
         "final_q_rad": [float(v) for v in final_q],
         "recovered": demo.recovered,
         "trim_s": list(review.trim_s) if review.trim_s and not args.untrimmed else None,
+        # grasp modes: as recorded, and as each played cycle went through them
+        "mode_sequence": demo.mode_sequence(),
+        "mode_sequences_played": result.mode_sequences,
     }
     if not args.json:
         status = "ok" if result.ok else f"failed: {result.failed}"
@@ -156,6 +188,9 @@ def run(args: argparse.Namespace) -> int:
               f"on {args.device} at {args.speed:.0f} % ({status})")
         print(f"worst pose error at a step's end {result.max_step_error_rad:.4f} rad; "
               f"{elapsed_device_s:.1f} s arm time in {out['wall_s']:.1f} s")
+        if out["mode_sequence"]:
+            alike = sum(1 for played in result.mode_sequences if played == out["mode_sequence"])
+            print(f"grasp modes {' → '.join(out['mode_sequence'])}: played through in {alike} cycle(s)")
         return 0 if result.ok else 1
     return _finish(args, out)
 

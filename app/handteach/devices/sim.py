@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,11 +30,17 @@ from handteach.robot.profile import RobotProfile
 from handteach.robot.scene import Scene, SceneObject, load_scene
 from handteach.robot.trajectory import MotionPlan, QuinticSegment, plan_within_limits
 
+# a URDF inertia this many times that of a solid box of the link's size is a placeholder
+PLACEHOLDER_INERTIA_RATIO = 3.0
+MIN_INERTIA_KG_M2 = 1e-6   # massless frames (a flange) get this, not zero
+
 
 @dataclass(frozen=True)
 class SimConfig:
     timestep_s: float = 1.0 / 240.0     # PyBullet's default; contacts stay stable for small cubes
-    solver_iterations: int = 50        # PyBullet's default; with coupled fingers a held cube does not creep
+    # PyBullet uses 50; at 50 the Panda's 70 N fingers sink 5-8 mm into a held cube and it slips
+    # 5 mm in a 1 s move, at 100 they sink 2 mm and it slips < 1 mm
+    solver_iterations: int = 100
     arm_torque_nm: float | None = None  # None: each joint's URDF effort limit (87/12 N m Panda, 1-2 N m PX100)
     start_pose: str = "sleep"           # where a real arm is when its driver starts
     settle_tolerance_rad: float = 1e-3  # "arrived" for blocking moves
@@ -71,9 +78,18 @@ class SimDevice(Device):
         self._finger_joint_ids: list[int] = []
         self.link_ids: dict[str, int] = {}
         self._segment: MotionPlan | None = None
+        self._stream_end: tuple[FloatArray, FloatArray] | None = None   # (q, v) of the last streamed sample
         self._gripper_target_value = profile.gripper.joint_value(profile.gripper.open_width_m)
         self._gripper_motor_value: float | None = None   # what the finger motors were last told
         self._error: str | None = None
+        # called after every physics step, under the lock (measurements that must see each step)
+        self._step_listeners: list[Callable[[], None]] = []
+
+    def add_step_listener(self, listener: Callable[[], None]) -> Callable[[], None]:
+        """Call `listener` after every physics step (it may read state()); returns a remover."""
+        with self._lock:
+            self._step_listeners.append(listener)
+        return lambda: self._step_listeners.remove(listener)
 
     # -- lifecycle -------------------------------------------------------------------------
     def connect(self) -> None:
@@ -152,6 +168,11 @@ class SimDevice(Device):
         if missing:
             raise DeviceError(f"{self.profile.name} URDF lacks joints {missing}")
         self._arm_joint_ids = [names[j] for j in self.profile.arm_joints]
+        # PyBullet's joint stops at the profile's limits (the Panda's URDF ones are wider): a contact
+        # that folds the arm (pressed on the table) meets them, not only the servo's guard.
+        for joint_id, low, high in zip(self._arm_joint_ids, self.profile.lower_rad, self.profile.upper_rad,
+                                       strict=True):
+            c.changeDynamics(self.robot_id, joint_id, jointLowerLimit=float(low), jointUpperLimit=float(high))
         self._finger_joint_ids = [names[j] for j in self.profile.gripper.joints]
         # inverse dynamics works on the movable joints only, in joint-index order
         movable = [j for j in range(c.getNumJoints(self.robot_id))
@@ -159,6 +180,7 @@ class SimDevice(Device):
         if len(movable) != len(self._arm_joint_ids) + len(self._finger_joint_ids):
             raise DeviceError(f"{self.profile.name}: every movable joint must be an arm or finger joint")
         self._num_dof = len(movable)
+        self._replace_placeholder_inertias()
         self._arm_dof = np.array([movable.index(j) for j in self._arm_joint_ids])
         self._finger_dof = np.array([movable.index(j) for j in self._finger_joint_ids])
         # Torque limits come from the model: the URDF's effort limit of each arm joint
@@ -184,6 +206,23 @@ class SimDevice(Device):
             gear = c.createConstraint(self.robot_id, left, self.robot_id, right, pybullet.JOINT_GEAR,
                                       [1, 0, 0], [0, 0, 0], [0, 0, 0])
             c.changeConstraint(gear, gearRatio=-1, erp=0.2, maxForce=4 * self.profile.gripper.force_n)
+
+    def _replace_placeholder_inertias(self) -> None:
+        """Give links whose URDF inertia cannot belong to them the inertia of a solid box of their size.
+
+        pybullet_data's panda.urdf gives every link 0.1 kg m^2, the 0.1 kg fingers and the
+        massless flange included: 0.6 kg m^2 on joint 7, which makes the wrist sluggish and
+        the fingers' contacts soft (a squeezed cube sinks into them by millimetres). A link's
+        inertia larger than PLACEHOLDER_INERTIA_RATIO x that of a solid box filling its
+        bounding box (isotropic: m (a^2 + b^2 + c^2) / 18) is taken for such a placeholder.
+        """
+        c = self.client
+        for link in range(c.getNumJoints(self.robot_id)):
+            mass, _, inertia = c.getDynamicsInfo(self.robot_id, link)[:3]
+            low, high = c.getAABB(self.robot_id, link)
+            box = mass * float(np.sum(np.square(np.subtract(high, low)))) / 18.0
+            if max(inertia) > max(PLACEHOLDER_INERTIA_RATIO * box, MIN_INERTIA_KG_M2):
+                c.changeDynamics(self.robot_id, link, localInertiaDiagonal=[max(box, MIN_INERTIA_KG_M2)] * 3)
 
     def _profile_torque_need(self, samples: int = 200) -> FloatArray:
         """Per arm joint, max over sampled poses of |gravity| + |M| @ acceleration limits [N m]."""
@@ -224,6 +263,7 @@ class SimDevice(Device):
         for joint_id in self._finger_joint_ids:
             c.resetJointState(self.robot_id, joint_id, self._gripper_target_value, 0.0)
         self._segment = MotionPlan.hold(self._sim_time_s, np.asarray(q, dtype=float))
+        self._stream_end = None
         self._integral_error = np.zeros(len(self._arm_joint_ids))
         self._saturated = False
 
@@ -263,7 +303,8 @@ class SimDevice(Device):
         A = cfg.limit_braking_factor * self.profile.acceleration_rad_s2
         v_hi = self._stoppable_speed(self.profile.upper_rad - q, A, dt)
         v_lo = -self._stoppable_speed(q - self.profile.lower_rad, A, dt)
-        a_cmd = np.clip(a_cmd, (v_lo - dq) / dt, (v_hi - dq) / dt)
+        a_low, a_high = (v_lo - dq) / dt, (v_hi - dq) / dt
+        a_cmd = np.clip(a_cmd, a_low, a_high)
         fingers = c.getJointStates(self.robot_id, self._finger_joint_ids)
         q_all = np.zeros(self._num_dof)
         dq_all = np.zeros(self._num_dof)
@@ -279,10 +320,13 @@ class SimDevice(Device):
             # Scale the commanded acceleration as a whole (not each torque on its own, which
             # turns the arm's motion sideways through the inertia coupling and can wedge it
             # against its limits), keeping gravity and Coriolis compensation.
-            M = np.asarray(c.calculateMassMatrix(self.robot_id, q_all.tolist()))
-            Ma = M[np.ix_(self._arm_dof, self._arm_dof)] @ a_cmd
+            M = np.asarray(c.calculateMassMatrix(self.robot_id, q_all.tolist()))[np.ix_(self._arm_dof, self._arm_dof)]
+            Ma = M @ a_cmd
             h = tau_arm - Ma
-            tau_arm = h + self._feasible_scale(h, Ma, limit) * Ma
+            # ... but never the joint-limit guard's braking: a contact that loads the servo (the
+            # arm pressed on the table) must not let a joint be pushed past its limit.
+            a_scaled = np.clip(self._feasible_scale(h, Ma, limit) * a_cmd, a_low, a_high)
+            tau_arm = h + M @ a_scaled
         tau_arm = np.clip(tau_arm, -limit, limit)
         c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.TORQUE_CONTROL,
                                     forces=tau_arm.tolist())
@@ -299,6 +343,8 @@ class SimDevice(Device):
             self._gripper_motor_value = self._gripper_target_value
         c.stepSimulation()
         self._sim_time_s += self.config.timestep_s
+        for listener in self._step_listeners:
+            listener()
 
     @staticmethod
     def _stoppable_speed(distance: FloatArray, decel: FloatArray, dt: float) -> FloatArray:
@@ -389,6 +435,7 @@ class SimDevice(Device):
             assert self._segment is not None
             t = self._sim_time_s
             p0, v0, a0 = self._segment.sample(t)
+            self._stream_end = None
             self._segment = plan_within_limits(t, p0, v0, a0, target, moving_time_s,
                                                self.profile.velocity_rad_s, self.profile.acceleration_rad_s2,
                                                self.profile.lower_rad, self.profile.upper_rad)
@@ -398,6 +445,59 @@ class SimDevice(Device):
         if blocking and not self.wait_for_motion(duration + 1.0):
             notes.append("did not settle at the target (blocked, or the simulation stopped)")
         return CommandReport(requested, target, duration, clipped, notes=tuple(notes))
+
+    def stream_to(self, q_rad: FloatArray, v_rad_s: FloatArray, period_s: float) -> CommandReport:
+        """One sample of a streamed joint trajectory: q reached with velocity v one period from now.
+
+        Like franka_ros's position streaming with velocities: a controller running at a fixed
+        rate (the retargeting QP) sends each step's position and velocity, ``q = q_prev + v T``.
+        The reference moves with constant acceleration ``(v - v_prev) / T`` over each period,
+        the controller's own, running half a period behind the samples (through ``q - v T / 2``,
+        which keeps position and velocity consistent); a quintic through ``q`` itself would
+        put acceleration spikes of about three times that inside every period. The position
+        is checked like ``move_to``'s, the velocity clipped to the profile. Stream a last
+        sample with v = 0 to come to rest.
+        """
+        requested = np.asarray(q_rad, dtype=float).reshape(-1)
+        target, clipped, refused = check_target(self.profile, requested)
+        if target is None:
+            return CommandReport(requested, None, period_s, refused_reason=refused)
+        v = np.asarray(v_rad_s, dtype=float).reshape(-1)
+        if v.shape != target.shape or not np.isfinite(v).all():
+            return CommandReport(requested, None, period_s, refused_reason="velocity must be finite, one per joint")
+        if not np.isfinite(period_s) or period_s <= 0:
+            return CommandReport(requested, None, period_s, refused_reason="period must be > 0")
+        v = np.clip(v, -self.profile.velocity_rad_s, self.profile.velocity_rad_s)
+        with self._lock:
+            if self._client is None:
+                raise DeviceError("the simulated arm is not connected")
+            if self._error is not None:
+                raise DeviceError(self._error)
+            assert self._segment is not None
+            t = self._sim_time_s
+            if self._stream_end is not None and t >= self._segment.end_time_s - 1e-9:
+                # the last sample was reached on time: continue from it in motion
+                p0, v0 = self._stream_end
+            else:
+                p0, v0, _ = self._segment.sample(t)
+            p1 = np.clip(target - 0.5 * period_s * v, self.profile.lower_rad, self.profile.upper_rad)
+            a = (v - v0) / period_s
+            self._segment = MotionPlan((QuinticSegment.plan(t, p0, v0, a, p1, period_s, v1=v, a1=a),))
+            self._stream_end = (p1, v.copy())
+        return CommandReport(requested, target, period_s, clipped)
+
+    def follow(self, plan: MotionPlan) -> None:
+        """Play a trajectory that came from outside (the ROS arm); the caller checked its points."""
+        with self._lock:
+            if self._client is None:
+                raise DeviceError("the simulated arm is not connected")
+            self._segment = plan
+
+    def reference(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The servo's setpoint now: position, velocity, acceleration."""
+        with self._lock:
+            assert self._segment is not None
+            return self._segment.sample(self._sim_time_s)
 
     def wait_for_motion(self, timeout_s: float = 10.0) -> bool:
         """Block until the current move has ended and the joints have settled."""
@@ -452,6 +552,7 @@ class SimDevice(Device):
             T = self.config.stop_time_s
             rest = np.clip(q + 0.5 * dq * T, self.profile.lower_rad, self.profile.upper_rad)
             self._segment = MotionPlan((QuinticSegment.plan(self._sim_time_s, q, dq, np.zeros_like(q), rest, T),))
+            self._stream_end = None
             self._integral_error[:] = 0.0
 
     # -- scene access (validation, tests, the 3D view) ------------------------------------
