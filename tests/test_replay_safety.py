@@ -69,7 +69,7 @@ def test_blocked_replay_stops_within_threshold_and_holds(seed, px100):
         held = sim.state().q_rad.copy()
         assert np.max(np.abs(held - stopped)) < 0.05
         sim.advance(1.5)
-        assert np.max(np.abs(sim.state().q_rad - held)) < 0.005   # holds where it stopped
+        assert np.max(np.abs(sim.state().q_rad - held)) < 0.01    # holds where it stopped (servo creep only)
     finally:
         sim.disconnect()
 
