@@ -37,11 +37,14 @@ def _demo_file(path: Path, robot: str, steps: int, seed: int) -> Path:
 
 def test_master_killed_during_replay_then_a_new_master(ros_master, tmp_path: Path) -> None:
     demo = _demo_file(tmp_path / "long.mcap", "px100", steps=30, seed=3)
-    sim = start_ros_sim(ros_master, "px100")
+    # the random walk would pass through Seed B's platform (preflight refuses it): an empty table;
+    # the master is lost during the real replay, so its rehearsal in the simulator is skipped
+    sim = start_ros_sim(ros_master, "px100", "--scene", "table")
     try:
         play = subprocess.Popen(
             [sys.executable, "-m", "handteach.cli", "play", str(demo), "--device", "ros", "--ros-master",
-             ros_master.uri, "--approach-time", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             ros_master.uri, "--approach-time", "2", "--scene", "table", "--skip-rehearsal"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(4.0)   # connected, approached, into the steps
         assert play.poll() is None, play.communicate()
         ros_master.kill()
