@@ -10,7 +10,7 @@ joint by joint; the gripper events are read from the measured opening.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -138,7 +138,7 @@ def run_parity(profile: RobotProfile, master_uri: str | None = None, steps: int 
     direct = _LoggedSim(profile)
     direct.connect()
     try:
-        result = Player(direct, options, clock=FastSimClock(direct, slice_s=0.005)).play(demo)
+        result = Player(direct, options, clock=FastSimClock(direct, slice_s=0.005), scene=FREE_SPACE).play(demo)
         if not result.ok:
             raise RuntimeError(f"the direct replay failed: {result.failed}")
     finally:
@@ -152,7 +152,8 @@ def run_parity(profile: RobotProfile, master_uri: str | None = None, steps: int 
         try:
             device.connect()
             device.samples = []
-            result = Player(device, options).play(demo)
+            # the ROS arm stands in free space; parity is itself the comparison with the simulator
+            result = Player(device, replace(options, rehearse_on_real_arm=False), scene=FREE_SPACE).play(demo)
             if not result.ok:
                 raise DeviceError(f"the replay over ROS failed: {result.failed}")
             time.sleep(0.5)   # the last move's tail

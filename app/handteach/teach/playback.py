@@ -36,6 +36,7 @@ from typing import Literal, Protocol
 import numpy as np
 
 from handteach.devices.base import Device, FloatArray
+from handteach.robot.scene import Scene
 from handteach.robot.trajectory import MotionPlan, plan_within_limits
 from handteach.teach.demonstration import Demonstration
 from handteach.teach.preflight import ClearanceModel, PreflightOptions, PreflightReport, preflight
@@ -62,6 +63,9 @@ class PlaybackOptions:
     drift_joint_rad: float | None = 0.15   # any joint; None: no joint check
     drift_ee_m: float | None = 0.03        # end-effector position; None: no Cartesian check
     watch_interval_s: float = 0.02         # how often the watchdog compares them
+    # the measured state may lag the plan by the device's own latency (a ROS trajectory stream,
+    # a servo loop): it is compared with the plan anywhere in the last drift_lag_s
+    drift_lag_s: float = 0.2
     preflight: bool = True                 # check the demonstration against this arm and scene first
     # a real arm's first replay of a demonstration runs in the simulator first (False: skip it)
     rehearse_on_real_arm: bool = True
@@ -223,8 +227,11 @@ class Player:
     """Plays demonstrations on one device. One playback at a time; stop() from any thread."""
 
     def __init__(self, device: Device, options: PlaybackOptions | None = None,
-                 clock: PlaybackClock | None = None) -> None:
+                 clock: PlaybackClock | None = None, scene: Scene | None = None) -> None:
         self.device = device
+        # the scene the arm stands in (preflight, rehearsal): given, the simulator's own, or the
+        # profile's default for an arm that cannot tell
+        self.scene = scene
         self.options = options or PlaybackOptions()
         self.clock = clock or clock_for(device)
         self._stop = threading.Event()
@@ -373,8 +380,10 @@ class Player:
             return
         state = self.device.state()
         t = self.clock.now_s()
-        planned, _ = self._planned(t)
         q = state.q_rad
+        # the plan point nearest the measured state within the allowed lag
+        candidates = [self._planned(t - self.options.drift_lag_s * k / 4)[0] for k in range(5)]
+        planned = min(candidates, key=lambda p: float(np.max(np.abs(q - p))))
         off = np.abs(q - planned)
         j = int(np.argmax(off))
         joint_drift = float(off[j])
@@ -421,7 +430,7 @@ class Player:
         emit(PlaybackEvent("rehearsal", 0, -1, self.clock.now_s(), message="rehearsing in the simulator"))
         from dataclasses import replace
 
-        rehearsal = rehearse(demo, self.device, getattr(self.device, "scene", None),
+        rehearsal = rehearse(demo, self.device, self.scene or getattr(self.device, "scene", None),
                              replace(self.options, preflight=False))
         self.last_rehearsal = rehearsal
         result.rehearsal = rehearsal.result
@@ -438,7 +447,7 @@ class Player:
         from handteach.robot.scene import load_scene
 
         profile = self.device.profile
-        scene = getattr(self.device, "scene", None)
+        scene = self.scene if self.scene is not None else getattr(self.device, "scene", None)
         if scene is None:
             try:
                 scene = load_scene(profile.default_scene)
