@@ -390,7 +390,7 @@ class Player:
         ee_drift = 0.0
         if self._fk is not None and self.options.drift_ee_m is not None:
             ee_drift = float(np.linalg.norm(self._fk(q) - self._fk(planned)))
-        self._history.append((t, q.copy(), planned.copy()))
+        self._history.append((t, q.copy(), candidates[0].copy()))   # progress is judged on the plan itself
         result = self._result
         if result is not None:
             result.max_joint_drift_rad = max(result.max_joint_drift_rad, joint_drift)
@@ -406,8 +406,8 @@ class Player:
         name = self.device.profile.arm_joints[j]
         # how much of its planned motion the joint furthest off made lately: a blocked joint
         # makes little or none (the others may go on), a slipping controller moves but elsewhere
-        _, q_then, planned_then = self._history[0] if self._history else (t, q, planned)
-        planned_move = float(planned[j] - planned_then[j])
+        _, q_then, planned_then = self._history[0] if self._history else (t, q, candidates[0])
+        planned_move = float(candidates[0][j] - planned_then[j])
         progress = float(q[j] - q_then[j]) / planned_move if abs(planned_move) > 1e-4 else 0.0
         what = (f"{name} off the plan by {joint_drift:.3f} rad, the end effector by {ee_drift * 1000:.0f} mm "
                 f"(limits {self.options.drift_joint_rad or float('nan'):.3f} rad, "
