@@ -19,6 +19,7 @@ SECTIONS: dict[str, str] = {
     "modes": "handteach.bench.modes",
     "sim": "handteach.bench.sim",
     "ros": "handteach.bench.ros",
+    "latency": "handteach.bench.latency",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 

@@ -58,6 +58,14 @@ class ControlWorker(QtCore.QObject):
     request_rename = QtCore.Signal(str, str)
     request_delete = QtCore.Signal(str)
     request_refresh = QtCore.Signal()
+    request_review = QtCore.Signal(str, object, object, str)   # name, tag or None, (start, end) s or None, note
+    request_delete_last = QtCore.Signal()
+    request_speed = QtCore.Signal(float)           # replay speed scale for P and L, 0.1–1.0
+    request_preview = QtCore.Signal(int)           # step index of the selected demonstration, for the ghost
+    episode_loaded = QtCore.Signal(object, object, object, object, str)  # name, step times, tag, trim_s, note
+    latency_sample = QtCore.Signal(float, object)   # time, per-stage durations [s] of a command sent
+    preview_ready = QtCore.Signal(object)          # link poses of the step under the review cursor
+    preflight_marker = QtCore.Signal(object)       # (position [m], why) of a refused step, or None
     request_device = QtCore.Signal(object)         # Device or None
     request_source_name = QtCore.Signal(str)
     request_mapping = QtCore.Signal(str)           # joint | cartesian
@@ -109,6 +117,10 @@ class ControlWorker(QtCore.QObject):
         self.request_rename.connect(self._rename)
         self.request_delete.connect(self._delete)
         self.request_refresh.connect(self._refresh)
+        self.request_review.connect(self._review)
+        self.request_delete_last.connect(self._delete_last)
+        self.request_preview.connect(self._preview)
+        self.request_speed.connect(self._set_speed)
         self.request_device.connect(self._set_device)
         self.request_source_name.connect(self._set_source_name)
         self.request_mapping.connect(self._set_mapping)
@@ -189,6 +201,11 @@ class ControlWorker(QtCore.QObject):
         self.teach_changed.emit(snapshot)
         state = getattr(snapshot, "state", None)
         ended_recording = self._last_teach_state is TeachState.RECORDING and state is not TeachState.RECORDING
+        if state is TeachState.PLAYING and self._last_teach_state is not TeachState.PLAYING:
+            self.preflight_marker.emit(None)
+        elif self._last_teach_state is TeachState.PLAYING and state is not TeachState.PLAYING:
+            self._mark_refused_step()
+            self._log_replay(getattr(snapshot, "selected", None))
         self._last_teach_state = state
         if ended_recording:
             teach = self._teach
@@ -201,6 +218,46 @@ class ControlWorker(QtCore.QObject):
                 self.request_refresh.emit()   # queued back onto the worker thread
 
             threading.Thread(target=refresh_when_written, name="demo-writer-wait", daemon=True).start()
+
+    def _log_replay(self, name: str | None) -> None:
+        """Keep the outcome (a refusal, a drift stop and its reason) beside the recording."""
+        teach = self._teach
+        result = getattr(teach, "last_result", None)
+        if name is None or result is None:
+            return
+        drift = getattr(result, "drift", None)
+        report = getattr(result, "preflight", None)
+        device = self._device
+        record = {"kind": "replay", "robot": getattr(getattr(device, "profile", None), "name", None),
+                  "device": getattr(device, "name", None), "ok": bool(result.ok), "failed": result.failed,
+                  "stopped": bool(result.stopped), "drift": drift.to_json() if drift is not None else None,
+                  "preflight": report.to_json() if report is not None else None}
+        try:
+            self._library.record_replay(name, record)  # type: ignore[attr-defined]
+        except Exception:
+            pass   # a read-only library: the outcome is still shown
+
+    def _mark_refused_step(self) -> None:
+        """A refused preflight: the offending step's gripper position, for a marker on the path."""
+        from handteach.robot.kinematics import RobotModel
+
+        teach = self._teach
+        result = getattr(teach, "last_result", None)
+        report = getattr(result, "preflight", None)
+        first = getattr(report, "first", None)
+        demo = getattr(teach, "selected", None)
+        if first is None or demo is None or not 0 <= first.step < len(demo.steps):
+            return
+        try:
+            # its own model: this may run on the playback thread while the worker uses self._model
+            device = self._device
+            if device is None:
+                return
+            model = RobotModel(device.profile)
+            position = model.frame_position(demo.steps[first.step].q_rad)
+        except Exception:
+            return
+        self.preflight_marker.emit((np.asarray(position, dtype=float), first.message()))
 
     @QtCore.Slot(str)
     def _set_source_name(self, name: str) -> None:
@@ -289,7 +346,10 @@ class ControlWorker(QtCore.QObject):
         assert isinstance(device, Device)
         self._device = device
         self.robot = device.profile.name
-        teach.player = Player(device)  # type: ignore[attr-defined]
+        from handteach.teach.playback import PlaybackOptions
+
+        # a new arm keeps the operator's replay speed
+        teach.player = Player(device, PlaybackOptions(speed_scale=getattr(self, "_speed_scale", 1.0)))  # type: ignore[attr-defined]
         teach.probe = device_probe(device)  # type: ignore[attr-defined]
         self._model = None
         self._live = self._make_live_control(device)
@@ -356,8 +416,6 @@ class ControlWorker(QtCore.QObject):
 
     def _on_live_command(self, event: object) -> None:
         """Live-loop observer (this thread): the teach machine records what was sent."""
-        from handteach.mapping.base import ArmCommand
-
         teach = self._teach
         q = np.asarray(event.q_rad, dtype=float)  # type: ignore[attr-defined]
         self._commanded_q = q
@@ -369,9 +427,12 @@ class ControlWorker(QtCore.QObject):
             except Exception as exc:  # the grasp modes must not stop the arm's control
                 self.message.emit("error", f"grasp modes: {exc}")
         self._latency_ms = 1000.0 * float(event.latency_s)  # type: ignore[attr-defined]
+        stages = dict(getattr(event, "stages_s", {}) or {})
         if teach is not None:
-            teach.on_command(ArmCommand(q, bool(event.gripper_closed), None,  # type: ignore[attr-defined]
-                                        float(event.capture_time_s)))  # type: ignore[attr-defined]
+            # the live loop's event itself: the step keeps its per-stage latency
+            teach.on_command(event)  # type: ignore[attr-defined]
+        if stages:
+            self.latency_sample.emit(time.monotonic(), stages)
 
     @QtCore.Slot(str)
     def _press(self, key: str) -> None:
@@ -412,6 +473,85 @@ class ControlWorker(QtCore.QObject):
             self.message.emit("info", result.reason)
         self.path_ready.emit(self._ee_path(demo))
         self.figures_ready.emit(self._figures(name, demo))
+        self._reviewed_demo = demo
+        self._emit_episode(name)
+
+    def _emit_episode(self, name: str) -> None:
+        demo = getattr(self, "_reviewed_demo", None)
+        try:
+            review = self._library.review(name)  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", str(exc))
+            return
+        times = [s.t_s for s in demo.steps] if demo is not None else []
+        self.episode_loaded.emit(name, times, review.tag, review.trim_s, review.note)
+
+    @QtCore.Slot(str, object, object, str)
+    def _review(self, name: str, tag: object, trim_s: object, note: str) -> None:
+        library = self._library
+        try:
+            library.set_tag(name, tag)  # type: ignore[attr-defined]
+            if trim_s is None:
+                library.clear_trim(name)  # type: ignore[attr-defined]
+            else:
+                start, end = trim_s  # type: ignore[misc]
+                library.set_trim(name, start, end)  # type: ignore[attr-defined]
+            library.set_note(name, note)  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", str(exc))
+            return
+        self.message.emit("info", f"review of '{name}' saved (the recording itself is unchanged)")
+        self._refresh(select=name)
+        self._emit_episode(name)
+
+    @QtCore.Slot()
+    def _delete_last(self) -> None:
+        try:
+            name = self._library.delete_last()  # type: ignore[attr-defined]
+        except Exception as exc:
+            self.message.emit("error", str(exc))
+            return
+        teach = self._teach
+        if teach is not None and teach.snapshot().selected == name:  # type: ignore[attr-defined]
+            teach.select(None)  # type: ignore[attr-defined]
+            self.path_ready.emit(None)
+            self.episode_loaded.emit(None, [], None, None, "")
+        self.message.emit("info", f"moved '{name}' to the .deleted folder of the library")
+        self._refresh()
+
+    @QtCore.Slot(float)
+    def _set_speed(self, scale: float) -> None:
+        from dataclasses import replace
+
+        self._speed_scale = float(scale)
+        teach = self._teach
+        player = getattr(teach, "player", None) if teach is not None else None
+        if player is None:
+            return
+        try:
+            player.options = replace(player.options, speed_scale=self._speed_scale)
+        except ValueError as exc:
+            self.message.emit("error", str(exc))
+            return
+        self.message.emit("info", f"replays at {self._speed_scale * 100:.0f} % speed")
+
+    @QtCore.Slot(int)
+    def _preview(self, index: int) -> None:
+        from handteach.robot.kinematics import RobotModel
+        from handteach.robot.profile import load_profile
+
+        demo = getattr(self, "_reviewed_demo", None)
+        if demo is None or not 0 <= index < len(demo.steps):
+            return
+        try:
+            if self._model is None or self._model.profile.name != demo.info.robot:  # type: ignore[attr-defined]
+                self._model = RobotModel(load_profile(demo.info.robot))
+            model = self._model
+            q = demo.steps[index].q_rad
+            poses = {n: model.frame_pose(q, n) for n in model.frame_names()}  # type: ignore[attr-defined]
+        except Exception:
+            return   # a recording of an unknown arm has no pose to show
+        self.preview_ready.emit(poses)
 
     def _figures(self, name: str, demo: object) -> object:
         """The panel's figures, computed here (forward kinematics of every step is no GUI work)."""

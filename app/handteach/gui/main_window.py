@@ -17,6 +17,7 @@ from handteach.gui.control_worker import ControlStatus, ControlWorker
 from handteach.gui.demos_panel import DemosPanel
 from handteach.gui.device_panel import DevicePanel, make_stop_button
 from handteach.gui.device_worker import DeviceSnapshot, DeviceWorker
+from handteach.gui.latency_chart import LatencyChart
 from handteach.gui.mode_indicator import IndicatorState, ModeIndicator
 from handteach.gui.robot_view import RobotView
 from handteach.gui.settings import GuiSettings, load_settings, save_settings
@@ -95,6 +96,8 @@ class MainWindow(QtWidgets.QMainWindow):
 
         top = QtWidgets.QHBoxLayout()
         top.addWidget(self.mode_indicator, 1)
+        self.latency_chart = LatencyChart()
+        top.addWidget(self.latency_chart)
         top.addWidget(self.stop_button)
         robot_pane = QtWidgets.QWidget()
         robot_layout = QtWidgets.QVBoxLayout(robot_pane)
@@ -180,6 +183,15 @@ class MainWindow(QtWidgets.QMainWindow):
         self.demos_panel.rename_requested.connect(self.control_worker.request_rename)
         self.demos_panel.delete_requested.connect(self.control_worker.request_delete)
         self.demos_panel.refresh_requested.connect(self.control_worker.request_refresh)
+        review = self.demos_panel.review
+        review.review_requested.connect(self.control_worker.request_review)
+        review.delete_last_requested.connect(self.control_worker.request_delete_last)
+        review.cursor_moved.connect(self.control_worker.request_preview)
+        review.speed_changed.connect(self.control_worker.request_speed)
+        self.control_worker.episode_loaded.connect(review.show_episode)
+        self.control_worker.preview_ready.connect(self.robot_view.set_ghost_poses)
+        self.control_worker.latency_sample.connect(self.latency_chart.add_sample)
+        self.control_worker.preflight_marker.connect(self.robot_view.set_marker)
         self.reset_view_button.clicked.connect(self.robot_view.reset_view)
         self.calibrate_button.clicked.connect(self.open_calibration)
 
@@ -413,6 +425,8 @@ class MainWindow(QtWidgets.QMainWindow):
         state = self._teach_state
         if state == "Playing" and self._teach_phase == "approach":
             state = "Playing (approach)"
+        elif state == "Playing" and self._teach_phase == "rehearsal":
+            state = "Playing (rehearsal in the simulator)"
         self.camera_view.set_overlay(CameraOverlay(state, self._steps, self._loop, self._fps, hand,
                                                    self._control.control_active))
 
