@@ -18,6 +18,8 @@ SECTIONS: dict[str, str] = {
     "vr": "handteach.bench.vr",
     "modes": "handteach.bench.modes",
     "sim": "handteach.bench.sim",
+    "ros": "handteach.bench.ros",
+    "latency": "handteach.bench.latency",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 

@@ -14,12 +14,14 @@ import sys
 import time
 from pathlib import Path
 
+from handteach.commands.device_options import add_device_arguments, device_options
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, "
                         "vr[:PORT][:lan] (a VR headset), or demo (default)")
     parser.add_argument("--robot", default="px100", help="arm profile (default px100)")
-    parser.add_argument("--device", default="sim", help="sim or null (default sim)")
+    add_device_arguments(parser)
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds (default: when the source ends)")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
@@ -51,8 +53,7 @@ def run(args: argparse.Namespace) -> int:
             return 2
     try:
         profile = load_profile(args.robot)
-        extra = {"realtime": True} if args.device == "sim" else {}
-        device = make_device(args.device, profile, **extra)
+        device = make_device(args.device, profile, **device_options(args, realtime=True))
     except (ProfileError, ValueError) as exc:
         print(f"error: {exc}")
         return 2
@@ -67,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
 
     def make_info() -> DemoInfo:
         return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source=args.source,
-                        mapping={"name": mapping.name, **mapping.config.to_json()}, scene=device.scene_name)
+                        mapping={"name": mapping.name, **mapping.config.to_json()}, scene=device.scene_name,
+                        nominal_rate_hz=source.fps)
 
     def make_recorder(info: DemoInfo, on_error):  # type: ignore[no-untyped-def]
         if out is not None:

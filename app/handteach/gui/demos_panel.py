@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
+from handteach.gui.episode_review import EpisodeReviewWidget
+
 if TYPE_CHECKING:
     from handteach.teach.demo_figures import DemoFigures
     from handteach.teach.store import DemoEntry
@@ -35,7 +37,10 @@ def entry_label(entry: DemoEntry) -> str:
     robot = f", {entry.robot}" if entry.robot else ""
     robot += f", {entry.modality}" if entry.modality else ""
     recovered = " (recovered)" if entry.recovered else ""
-    return f"{entry.name}  — {steps}{duration}{robot}{recovered}"
+    tag = f" [{entry.review.tag}]" if entry.review.tag else ""
+    trimmed = " trimmed" if entry.review.trim_s else ""
+    flags = "  ⚠ " + "; ".join(entry.flags) if entry.flags else ""
+    return f"{entry.name}  — {steps}{duration}{robot}{recovered}{tag}{trimmed}{flags}"
 
 
 class DemosPanel(QtWidgets.QGroupBox):
@@ -70,6 +75,8 @@ class DemosPanel(QtWidgets.QGroupBox):
         self.speed_plot.hideButtons()
         self._speed_curve = self.speed_plot.plot([], [], pen=pg.mkPen("#6a1b9a", width=1.5))
         layout.addWidget(self.speed_plot)
+        self.review = EpisodeReviewWidget()
+        layout.addWidget(self.review)
         self.message_label = QtWidgets.QLabel("")
         self.message_label.setWordWrap(True)
         layout.addWidget(self.message_label)

@@ -17,6 +17,7 @@ from handteach.gui.control_worker import ControlStatus, ControlWorker
 from handteach.gui.demos_panel import DemosPanel
 from handteach.gui.device_panel import DevicePanel, make_stop_button
 from handteach.gui.device_worker import DeviceSnapshot, DeviceWorker
+from handteach.gui.latency_chart import LatencyChart
 from handteach.gui.mode_indicator import IndicatorState, ModeIndicator
 from handteach.gui.robot_view import RobotView
 from handteach.gui.settings import GuiSettings, load_settings, save_settings
@@ -31,7 +32,7 @@ TEACH_LABELS = {"idle": "Idle", "recording": "Recording", "playing": "Playing"}
 class MainWindow(QtWidgets.QMainWindow):
     def __init__(self, robot: str | None = None, backend: str | None = None, source: str | None = None,
                  connect: bool = True, start_source: bool = False, settings: GuiSettings | None = None,
-                 remember: bool = True) -> None:
+                 remember: bool = True, ros_master: str | None = None, ros_robot_name: str | None = None) -> None:
         super().__init__()
         self.setWindowTitle("handteach — teach by demonstration")
         self.settings = settings or load_settings()
@@ -55,6 +56,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._last_frame_s = 0.0
         self._q_rad: np.ndarray | None = None
         self._stopping_trackers: list[TrackingWorker] = []   # stopped, joined at close
+        self._device_hint = ""
         self._after_detach: list[tuple[str, str] | None] = []  # connect (backend, robot) or disconnect (None)
         self._banner_source = False    # the banner shows a source error (a working source clears it)
 
@@ -71,6 +73,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_panel.set_spec(self.source_spec)
         self.device_panel = DevicePanel()
         self.device_panel.select(self.backend, self.robot_name)
+        if ros_master:
+            self.device_panel.ros_master_edit.setText(ros_master)
+        if ros_robot_name:
+            self.device_panel.robot_name_edit.setText(ros_robot_name)
         self.demos_panel = DemosPanel()
         self.calibrate_button = QtWidgets.QPushButton("Calibrate camera → workspace…")
         self.calibrate_button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
@@ -90,6 +96,8 @@ class MainWindow(QtWidgets.QMainWindow):
 
         top = QtWidgets.QHBoxLayout()
         top.addWidget(self.mode_indicator, 1)
+        self.latency_chart = LatencyChart()
+        top.addWidget(self.latency_chart)
         top.addWidget(self.stop_button)
         robot_pane = QtWidgets.QWidget()
         robot_layout = QtWidgets.QVBoxLayout(robot_pane)
@@ -175,6 +183,15 @@ class MainWindow(QtWidgets.QMainWindow):
         self.demos_panel.rename_requested.connect(self.control_worker.request_rename)
         self.demos_panel.delete_requested.connect(self.control_worker.request_delete)
         self.demos_panel.refresh_requested.connect(self.control_worker.request_refresh)
+        review = self.demos_panel.review
+        review.review_requested.connect(self.control_worker.request_review)
+        review.delete_last_requested.connect(self.control_worker.request_delete_last)
+        review.cursor_moved.connect(self.control_worker.request_preview)
+        review.speed_changed.connect(self.control_worker.request_speed)
+        self.control_worker.episode_loaded.connect(review.show_episode)
+        self.control_worker.preview_ready.connect(self.robot_view.set_ghost_poses)
+        self.control_worker.latency_sample.connect(self.latency_chart.add_sample)
+        self.control_worker.preflight_marker.connect(self.robot_view.set_marker)
         self.reset_view_button.clicked.connect(self.robot_view.reset_view)
         self.calibrate_button.clicked.connect(self.open_calibration)
 
@@ -195,7 +212,9 @@ class MainWindow(QtWidgets.QMainWindow):
     def connect_device(self, backend: str, robot: str) -> None:
         self.backend, self.robot_name = backend, robot
         self.device_panel.select(backend, robot)
+        self.device_worker.set_ros_options(self.device_panel.ros_options())
         self._device_status = "connecting"
+        self._device_hint = ""
         if self.device_worker.device is not None:
             # connecting replaces the device: the control loop lets go of the old one first
             self._detach_then((backend, robot))
@@ -263,6 +282,9 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_device_message(self, level: str, text: str) -> None:
         if level == "error":
             self._device_status = "error"
+            # a lost ROS master is the one loss an operator fixes elsewhere: say it on the ARM tile
+            self._device_hint = ("ROS master lost" if "lost the ROS master" in text
+                                 else "no ROS master" if "no ROS master" in text else "")
             self.device_panel.show_error(text)
             self._show_banner(text)
         self.statusBar().showMessage(text, 10000)
@@ -403,6 +425,8 @@ class MainWindow(QtWidgets.QMainWindow):
         state = self._teach_state
         if state == "Playing" and self._teach_phase == "approach":
             state = "Playing (approach)"
+        elif state == "Playing" and self._teach_phase == "rehearsal":
+            state = "Playing (rehearsal in the simulator)"
         self.camera_view.set_overlay(CameraOverlay(state, self._steps, self._loop, self._fps, hand,
                                                    self._control.control_active))
 
@@ -417,7 +441,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.mode_indicator.set_state(IndicatorState(
             self._teach_state, control.control_active, control.mapping, tracking_ok, self._device_status,
             control.paused, control.suspended, grasp_mode, None if playing else control.grasp_margin,
-            None if playing else control.grasp_object, not playing and control.grasp_feasible))
+            None if playing else control.grasp_object, not playing and control.grasp_feasible,
+            device_hint=self._device_hint))
 
     # -- calibration -----------------------------------------------------------------------
     def _calibration_text(self) -> str:

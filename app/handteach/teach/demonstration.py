@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
+from handteach.teach.integrity import RecordingIntegrity, measure_integrity, observation_stamp
 
 FloatArray = NDArray[np.float64]
 
@@ -65,6 +66,8 @@ class DemoStep:
     # machine; None in recordings without it (older files, the joint mapping without a scene)
     mode: str | None = None
     grasp_margin: float | None = None   # the GWS margin during transport, where known
+    # per-stage latency of the command [s] (landmarks, mapping, command, state); empty if unknown
+    latency_s: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
@@ -80,6 +83,8 @@ class DemoStep:
             out["mode"] = self.mode
         if self.grasp_margin is not None and math.isfinite(self.grasp_margin):
             out["grasp_margin"] = float(self.grasp_margin)
+        if self.latency_s:
+            out["latency_s"] = {k: round(float(v), 6) for k, v in self.latency_s.items() if math.isfinite(v)}
         return out
 
     @classmethod
@@ -99,11 +104,15 @@ class DemoStep:
         margin = raw.get("grasp_margin")
         if margin is not None and not isinstance(margin, int | float):
             raise DemonstrationError(f"grasp_margin must be a number, not {margin!r}")
+        latency = raw.get("latency_s", {})
+        if not isinstance(latency, dict):
+            raise DemonstrationError("latency_s must be an object")
         return cls(float(raw["t_s"]), q, closed,
                    None if measured is None else np.asarray(measured, dtype=float),
                    None if width is None else float(width),
                    {str(name): ObjectPose.from_json(pose) for name, pose in objects.items()},
-                   mode=mode, grasp_margin=None if margin is None else float(margin))
+                   mode=mode, grasp_margin=None if margin is None else float(margin),
+                   latency_s={str(k): float(v) for k, v in latency.items()})
 
 
 @dataclass(frozen=True)
@@ -171,6 +180,7 @@ class DemoInfo:
     # camera, vr or demo: which way of tracking the hand made it, so modalities can be compared;
     # derived from source when not given (and for files written before it existed)
     modality: str = ""
+    nominal_rate_hz: float | None = None      # the source's promised rate (camera fps): integrity compares
 
     def __post_init__(self) -> None:
         if not self.modality:
@@ -179,11 +189,14 @@ class DemoInfo:
             raise DemonstrationError(f"modality must be one of {', '.join(MODALITIES)}, not {self.modality!r}")
 
     def to_json(self) -> dict[str, Any]:
-        out = {"robot": self.robot, "joint_names": list(self.joint_names), "app_version": self.app_version,
-               "created_utc": self.created_utc, "source": self.source, "mapping": self.mapping,
-               "calibration": self.calibration, "modality": self.modality}
+        out: dict[str, Any] = {"robot": self.robot, "joint_names": list(self.joint_names),
+                               "app_version": self.app_version, "created_utc": self.created_utc,
+                               "source": self.source, "mapping": self.mapping, "calibration": self.calibration,
+                               "modality": self.modality}
         if self.scene:
             out["scene"] = self.scene
+        if self.nominal_rate_hz is not None:
+            out["nominal_rate_hz"] = float(self.nominal_rate_hz)
         return out
 
     @classmethod
@@ -195,11 +208,14 @@ class DemoInfo:
         calibration = raw.get("calibration", {})
         if not isinstance(mapping, dict) or not isinstance(calibration, dict):
             raise DemonstrationError("mapping and calibration must be objects")
+        rate = raw.get("nominal_rate_hz")
+        if rate is not None and not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
+            raise DemonstrationError(f"nominal_rate_hz must be a positive number, not {rate}")
         return cls(
             robot=str(raw["robot"]), joint_names=tuple(names), app_version=str(raw["app_version"]),
             created_utc=str(raw["created_utc"]), source=str(raw.get("source", "")),
             mapping=mapping, calibration=calibration, scene=str(raw.get("scene", "")),
-            modality=str(raw.get("modality", "")),
+            modality=str(raw.get("modality", "")), nominal_rate_hz=None if rate is None else float(rate),
         )
 
 
@@ -213,6 +229,8 @@ class Demonstration:
     # set by the reader: the file had no proper end and was read up to its damage
     recovered: bool = False
     damage: str | None = None
+    # integrity figures as saved with the file (None: not saved, e.g. an interrupted recording)
+    saved_integrity: dict[str, Any] | None = None
 
     @property
     def dof(self) -> int:
@@ -234,6 +252,31 @@ class Demonstration:
             if step.mode is not None and (not sequence or sequence[-1] != step.mode):
                 sequence.append(step.mode)
         return sequence
+
+    def integrity(self) -> RecordingIntegrity:
+        """As saved with the file, or measured now from the steps and observations."""
+        if self.saved_integrity is not None:
+            try:
+                return RecordingIntegrity.from_json(self.saved_integrity)
+            except (KeyError, TypeError, ValueError):
+                pass   # an unreadable figure is measured again
+        return measure_integrity([s.t_s for s in self.steps],
+                                 [observation_stamp(o.t_s, o.observation) for o in self.observations],
+                                 self.info.nominal_rate_hz)
+
+    def trimmed(self, trim_s: tuple[float, float] | None) -> Demonstration:
+        """The steps (and observations) within [start, end] s since the first step; the same object
+        when there is no trim. Times are kept as recorded."""
+        if trim_s is None or not self.steps:
+            return self
+        t0 = self.steps[0].t_s
+        start, end = t0 + trim_s[0] - 1e-9, t0 + trim_s[1] + 1e-9
+        steps = [s for s in self.steps if start <= s.t_s <= end]
+        if not steps:
+            raise DemonstrationError(f"the trim {trim_s[0]:g}–{trim_s[1]:g} s keeps no step")
+        observations = [o for o in self.observations if start <= o.t_s <= end]
+        # the saved figures describe the whole file: the kept part is measured anew
+        return Demonstration(self.info, steps, observations, self.recovered, self.damage, None)
 
     def q_array(self) -> FloatArray:
         return np.array([s.q_rad for s in self.steps], dtype=float).reshape(len(self.steps), self.dof)

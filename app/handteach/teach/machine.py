@@ -367,7 +367,8 @@ class TeachMachine:
             mode, margin = self.mode_source() if self.mode_source is not None else (None, None)
             step = DemoStep(max(command.capture_time_s - self._t0_s, 0.0), np.array(command.q_rad, dtype=float),
                             bool(command.gripper_closed), context.measured_q_rad, context.gripper_width_m,
-                            context.objects, mode=mode, grasp_margin=margin)
+                            context.objects, mode=mode, grasp_margin=margin,
+                            latency_s=dict(getattr(command, "stages_s", {}) or {}))
             try:
                 self._recording.append(step)
             except ValueError:
@@ -451,6 +452,11 @@ class TeachMachine:
                 self._cycle = event.cycle + 1
             elif event.kind == "mode":
                 self._grasp_mode = event.mode
+            elif event.kind == "rehearsal":
+                self._phase = "rehearsal"
+                self._message = "rehearsing in the simulator first; the arm waits"
+            elif event.kind == "rehearsal_done":
+                self._message = "rehearsal ok; the arm approaches the first pose"
             else:
                 return
         self._notify()

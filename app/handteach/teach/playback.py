@@ -9,6 +9,16 @@
    gripper state is carried out after the arm has reached that step's pose, in order.
 3. Loop: back to the first pose and again, while looping is on.
 
+Speed: ``speed_scale`` (0.1–1.0) stretches every step's moving time (and the recorded
+intervals) by 1/scale.
+
+Drift watchdog: the player keeps its own copy of the motion it commanded (the same
+minimum-jerk profile the device plans) and, while it waits, compares the measured joints and
+end-effector position with it. When they drift apart by more than ``drift_joint_rad`` or
+``drift_ee_m`` the arm is stopped and holds, and the result says why (blocked: it stands
+while the plan moves on — a collision or an obstacle holding it; or it moves but off the
+plan — a slipping or saturated controller).
+
 ``stop()`` may be called from any thread: the player stops at once and the arm holds where
 it is. Time passes through a :class:`PlaybackClock`, so the same player runs on a worker
 thread against a wall-clock arm and inline against the simulator's fast clock.
@@ -18,6 +28,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
@@ -25,7 +36,10 @@ from typing import Literal, Protocol
 import numpy as np
 
 from handteach.devices.base import Device, FloatArray
+from handteach.robot.scene import Scene
+from handteach.robot.trajectory import MotionPlan, plan_within_limits
 from handteach.teach.demonstration import Demonstration
+from handteach.teach.preflight import ClearanceModel, PreflightOptions, PreflightReport, preflight
 
 Timing = Literal["fixed", "recorded"]
 
@@ -44,8 +58,26 @@ class PlaybackOptions:
     # state, are merged. A live recording holds a step per camera frame (30 Hz); replayed at
     # Seed B's 0.6 s a step it would run 18x slower than shown. None: every step is played.
     waypoint_spacing_rad: float | None = None
+    speed_scale: float = 1.0             # replay at this fraction of the recorded/step pace (0.1–1.0)
+    # drift watchdog: stop and hold when measured and planned motion are this far apart
+    drift_joint_rad: float | None = 0.15   # any joint; None: no joint check
+    drift_ee_m: float | None = 0.03        # end-effector position; None: no Cartesian check
+    watch_interval_s: float = 0.02         # how often the watchdog compares them
+    # the measured state may lag the plan by the device's own latency (a ROS trajectory stream,
+    # a servo loop): it is compared with the plan anywhere in the last drift_lag_s
+    drift_lag_s: float = 0.2
+    preflight: bool = True                 # check the demonstration against this arm and scene first
+    # a real arm's first replay of a demonstration runs in the simulator first (False: skip it)
+    rehearse_on_real_arm: bool = True
+    clearance_m: float = 0.02              # preflight: clearance δ from the scene's obstacles
 
     def __post_init__(self) -> None:
+        if not 0.1 - 1e-9 <= self.speed_scale <= 1.0 + 1e-9:
+            raise ValueError(f"speed scale must be 10–100 %, not {self.speed_scale * 100:.0f} %")
+        for label, value in (("joint drift threshold", self.drift_joint_rad), ("end-effector drift threshold",
+                                                                                self.drift_ee_m)):
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{label} must be positive, not {value}")
         if not 2.0 <= self.approach_time_s <= 10.0:
             raise ValueError(f"approach time must be 2–10 s, not {self.approach_time_s}")
         if not 0.05 <= self.step_time_s <= 10.0:
@@ -126,7 +158,7 @@ def clock_for(device: Device) -> PlaybackClock:
 
 # -- events and results -------------------------------------------------------------------
 EventKind = Literal["approach", "approach_done", "cycle_start", "step", "gripper", "gripper_done",
-                    "cycle_done", "stopped", "failed", "done", "mode"]
+                    "cycle_done", "stopped", "failed", "drift", "rehearsal", "rehearsal_done", "done", "mode"]
 
 
 @dataclass(frozen=True)
@@ -140,6 +172,27 @@ class PlaybackEvent:
     mode: str | None = None    # "mode" events: the recorded grasp mode the replay enters
 
 
+@dataclass(frozen=True)
+class DriftReport:
+    """Why the watchdog stopped a replay: where, by how much, and what it looks like."""
+
+    step: int                    # the step being played (-1: the approach)
+    time_s: float                # on the playback clock
+    joint: str                   # the joint furthest off
+    joint_drift_rad: float
+    ee_drift_m: float
+    cause: Literal["blocked", "off_plan"]
+    reason: str
+    planned_q_rad: tuple[float, ...]
+    measured_q_rad: tuple[float, ...]
+
+    def to_json(self) -> dict[str, object]:
+        return {"step": self.step, "time_s": self.time_s, "joint": self.joint,
+                "joint_drift_rad": self.joint_drift_rad, "ee_drift_m": self.ee_drift_m, "cause": self.cause,
+                "reason": self.reason, "planned_q_rad": list(self.planned_q_rad),
+                "measured_q_rad": list(self.measured_q_rad)}
+
+
 @dataclass
 class PlaybackResult:
     cycles_done: int = 0
@@ -147,6 +200,11 @@ class PlaybackResult:
     failed: str | None = None
     max_step_error_rad: float = 0.0      # worst |q - recorded| when each step's time ran out
     step_errors_rad: list[float] = field(default_factory=list)
+    drift: DriftReport | None = None     # set when the watchdog stopped the replay
+    preflight: PreflightReport | None = None   # the check made before moving (None: not made)
+    rehearsal: PlaybackResult | None = None    # the simulated run before a real arm's first replay
+    max_joint_drift_rad: float = 0.0     # worst measured − planned the watchdog saw
+    max_ee_drift_m: float = 0.0
     # per cycle: the grasp modes the replay went through (empty for recordings without modes)
     mode_sequences: list[list[str]] = field(default_factory=list)
 
@@ -159,17 +217,35 @@ class _StoppedError(Exception):
     pass
 
 
+class _DriftError(Exception):
+    def __init__(self, report: DriftReport) -> None:
+        super().__init__(report.reason)
+        self.report = report
+
+
 class Player:
     """Plays demonstrations on one device. One playback at a time; stop() from any thread."""
 
     def __init__(self, device: Device, options: PlaybackOptions | None = None,
-                 clock: PlaybackClock | None = None) -> None:
+                 clock: PlaybackClock | None = None, scene: Scene | None = None) -> None:
         self.device = device
+        # the scene the arm stands in (preflight, rehearsal): given, the simulator's own, or the
+        # profile's default for an arm that cannot tell
+        self.scene = scene
         self.options = options or PlaybackOptions()
         self.clock = clock or clock_for(device)
         self._stop = threading.Event()
         self._busy = threading.Lock()
         self._reserved = False   # reserve() took _busy for a play() that another thread will run
+        self._plan: MotionPlan | None = None      # what the arm was told to do, for the watchdog
+        self._plan_offset_s = 0.0                 # playback clock − device clock at the start
+        self._step_index = -1
+        self._result: PlaybackResult | None = None
+        self._fk: Callable[[FloatArray], FloatArray] | None = None
+        self._history: deque[tuple[float, FloatArray, FloatArray]] = deque(maxlen=8)  # (t, measured, planned)
+        self._clearance: ClearanceModel | None = None      # built once per player (coal geometry)
+        self._rehearsed: set[tuple[str, int, float]] = set()  # demonstrations this arm has rehearsed
+        self.last_rehearsal: Rehearsal | None = None         # its ghost trace, for the 3D view
 
     @property
     def playing(self) -> bool:
@@ -219,9 +295,18 @@ class Player:
         else:
             raise RuntimeError("a playback is already running on this device")
         result = PlaybackResult()
+        self._result = result
         emit = on_event or (lambda event: None)
         try:
             self._check(demo)
+            if self.options.preflight:
+                result.preflight = self._preflight(demo)
+                first = result.preflight.first
+                if first is not None:
+                    raise _PlaybackFailedError(f"preflight refused: {first.message()}")
+            if self.options.rehearse_on_real_arm and is_real_arm(self.device):
+                self._rehearse_once(demo, emit, result)
+            self._start_watch()
             cycle = 0
             while True:
                 self._approach(demo, cycle, emit, first=cycle == 0)
@@ -235,6 +320,11 @@ class Player:
                 if not more:
                     break
             emit(PlaybackEvent("done", cycle - 1, -1, self.clock.now_s()))
+        except _DriftError as exc:
+            result.drift = exc.report
+            result.failed = f"drift watchdog: {exc.report.reason}"
+            emit(PlaybackEvent("drift", result.cycles_done, exc.report.step, self.clock.now_s(),
+                               message=exc.report.reason))
         except _StoppedError:
             result.stopped = True
             emit(PlaybackEvent("stopped", result.cycles_done, -1, self.clock.now_s(), message="stopped"))
@@ -261,16 +351,144 @@ class Player:
         if not self.device.connected:
             raise _PlaybackFailedError("the arm is not connected")
 
-    def _wait(self, seconds: float) -> None:
-        if not self.clock.sleep(seconds, self._stop):
+    # -- the drift watchdog -----------------------------------------------------------------
+    def _watching(self) -> bool:
+        return self.device.tracks_motion and (self.options.drift_joint_rad is not None
+                                              or self.options.drift_ee_m is not None)
+
+    def _start_watch(self) -> None:
+        state = self.device.state()
+        self._plan = MotionPlan.hold(self.clock.now_s(), state.q_rad)
+        self._step_index = -1
+        self._history.clear()
+        if self.options.drift_ee_m is not None and self._fk is None:
+            try:
+                from handteach.robot.kinematics import RobotModel
+
+                model = RobotModel(self.device.profile)
+                self._fk = model.frame_position
+            except Exception:
+                self._fk = None   # no kinematic model (a profile without URDF): joints only
+
+    def _planned(self, t_s: float) -> tuple[FloatArray, FloatArray]:
+        assert self._plan is not None
+        p, v, _ = self._plan.sample(t_s)
+        return p, v
+
+    def _check_drift(self) -> None:
+        if self._plan is None or not self._watching():
+            return
+        state = self.device.state()
+        t = self.clock.now_s()
+        q = state.q_rad
+        # the plan point nearest the measured state within the allowed lag
+        candidates = [self._planned(t - self.options.drift_lag_s * k / 4)[0] for k in range(5)]
+        planned = min(candidates, key=lambda p: float(np.max(np.abs(q - p))))
+        off = np.abs(q - planned)
+        j = int(np.argmax(off))
+        joint_drift = float(off[j])
+        ee_drift = 0.0
+        if self._fk is not None and self.options.drift_ee_m is not None:
+            ee_drift = float(np.linalg.norm(self._fk(q) - self._fk(planned)))
+        self._history.append((t, q.copy(), candidates[0].copy()))   # progress is judged on the plan itself
+        result = self._result
+        if result is not None:
+            result.max_joint_drift_rad = max(result.max_joint_drift_rad, joint_drift)
+            result.max_ee_drift_m = max(result.max_ee_drift_m, ee_drift)
+        over_joint = self.options.drift_joint_rad is not None and joint_drift > self.options.drift_joint_rad
+        over_ee = self.options.drift_ee_m is not None and ee_drift > self.options.drift_ee_m
+        if not (over_joint or over_ee):
+            return
+        try:
+            self.device.stop()          # hold where it is, before anything else
+        except Exception:
+            pass
+        name = self.device.profile.arm_joints[j]
+        # how much of its planned motion the joint furthest off made lately: a blocked joint
+        # makes little or none (the others may go on), a slipping controller moves but elsewhere
+        _, q_then, planned_then = self._history[0] if self._history else (t, q, candidates[0])
+        planned_move = float(candidates[0][j] - planned_then[j])
+        progress = float(q[j] - q_then[j]) / planned_move if abs(planned_move) > 1e-4 else 0.0
+        what = (f"{name} off the plan by {joint_drift:.3f} rad, the end effector by {ee_drift * 1000:.0f} mm "
+                f"(limits {self.options.drift_joint_rad or float('nan'):.3f} rad, "
+                f"{(self.options.drift_ee_m or float('nan')) * 1000:.0f} mm)")
+        if progress < 0.3:
+            cause: Literal["blocked", "off_plan"] = "blocked"
+            reason = f"the arm is blocked (a collision or an obstacle holding it): {what}; stopped and holding"
+        else:
+            cause = "off_plan"
+            reason = f"the arm does not follow the plan (a slipping or saturated controller?): {what}; stopped"
+        raise _DriftError(DriftReport(self._step_index, t, name, joint_drift, ee_drift, cause, reason,
+                                      tuple(float(v) for v in planned), tuple(float(v) for v in q)))
+
+    def _rehearse_once(self, demo: Demonstration, emit: Callable[[PlaybackEvent], None],
+                       result: PlaybackResult) -> None:
+        """The first replay of a demonstration on a real arm: the simulated twin plays it first."""
+        key = (demo.info.created_utc, len(demo.steps), demo.steps[-1].t_s)
+        if key in self._rehearsed:
+            return
+        emit(PlaybackEvent("rehearsal", 0, -1, self.clock.now_s(), message="rehearsing in the simulator"))
+        from dataclasses import replace
+
+        rehearsal = rehearse(demo, self.device, self.scene or getattr(self.device, "scene", None),
+                             replace(self.options, preflight=False))
+        self.last_rehearsal = rehearsal
+        result.rehearsal = rehearsal.result
+        if self._stop.is_set():
             raise _StoppedError
+        if not rehearsal.ok:
+            raise _PlaybackFailedError(f"the rehearsal in the simulator failed: {rehearsal.result.failed}; "
+                                       "the arm did not move")
+        self._rehearsed.add(key)
+        emit(PlaybackEvent("rehearsal_done", 0, -1, self.clock.now_s(), message="rehearsal ok"))
+
+    def _preflight(self, demo: Demonstration) -> PreflightReport:
+        """The demonstration against the arm as it is now (limits, measured pose) and its scene."""
+        from handteach.robot.scene import load_scene
+
+        profile = self.device.profile
+        scene = self.scene if self.scene is not None else getattr(self.device, "scene", None)
+        if scene is None:
+            try:
+                scene = load_scene(profile.default_scene)
+            except (FileNotFoundError, ValueError):
+                scene = None
+        checks = PreflightOptions(clearance_m=self.options.clearance_m, approach_time_s=self.options.approach_time_s,
+                                  approach_speed_rad_s=self.options.approach_speed_rad_s)
+        if self._clearance is None:
+            try:
+                self._clearance = ClearanceModel(profile, scene, checks.clearance_m)
+            except Exception:
+                self._clearance = None      # no collision model for this arm: limits and approach only
+                checks = PreflightOptions(clearance_m=checks.clearance_m, approach_time_s=checks.approach_time_s,
+                                          approach_speed_rad_s=checks.approach_speed_rad_s, check_collisions=False)
+        return preflight(demo, profile, scene, self.device.state().q_rad, checks, self._clearance)
+
+    def _wait(self, seconds: float) -> None:
+        if not self._watching():
+            if not self.clock.sleep(seconds, self._stop):
+                raise _StoppedError
+            return
+        # whole slices: a clock may not advance by less than its own step (the simulator's)
+        slices = max(1, int(np.ceil(max(seconds, 0.0) / self.options.watch_interval_s)))
+        for _ in range(slices):
+            if not self.clock.sleep(seconds / slices, self._stop):
+                raise _StoppedError
+            self._check_drift()
 
     def _move(self, q: FloatArray, moving_time_s: float) -> float:
         if self._stop.is_set():
             raise _StoppedError
+        t = self.clock.now_s()
         report = self.device.move_to(q, moving_time_s, blocking=False)
         if not report.sent:
             raise _PlaybackFailedError(f"the arm refused a recorded pose: {report.refused_reason}")
+        if self._plan is not None and report.sent_rad is not None:
+            profile = self.device.profile
+            p0, v0, a0 = self._plan.sample(t)
+            self._plan = plan_within_limits(t, p0, v0, a0, report.sent_rad, report.moving_time_s,
+                                            profile.velocity_rad_s, profile.acceleration_rad_s2,
+                                            profile.lower_rad, profile.upper_rad)
         return report.moving_time_s
 
     def _set_gripper(self, closed: bool) -> None:
@@ -301,8 +519,9 @@ class Player:
         q0 = step.q_rad
         distance = float(np.max(np.abs(self.device.state().q_rad - self.device.profile.clip(q0))))
         # the first approach is the long Seed-B move; loop returns take at least a step's time
-        base_s = self.options.approach_time_s if first else self.options.step_time_s
+        base_s = self.options.approach_time_s if first else self.options.step_time_s / self.options.speed_scale
         moving_time_s = max(base_s, distance / self.options.approach_speed_rad_s)
+        self._step_index = -1
         emit(PlaybackEvent("approach", cycle, 0, self.clock.now_s(), step.gripper_closed,
                            f"to the first pose in {moving_time_s:.1f} s"))
         self._set_gripper(step.gripper_closed)
@@ -337,6 +556,8 @@ class Player:
                 moving_time_s = max(step.t_s - steps[previous].t_s, self.options.min_step_time_s)
             else:
                 moving_time_s = self.options.step_time_s
+            moving_time_s /= self.options.speed_scale
+            self._step_index = i
             emit(PlaybackEvent("step", cycle, i, self.clock.now_s(), step.gripper_closed))
             planned = self._move(step.q_rad, moving_time_s)
             # the recorded time is kept even if the device had to stretch the move
@@ -360,3 +581,49 @@ class Player:
 
 class _PlaybackFailedError(Exception):
     pass
+
+
+# -- rehearsal --------------------------------------------------------------------------------
+@dataclass
+class Rehearsal:
+    """A replay run first on the simulated twin of the connected arm, on the fast clock."""
+
+    result: PlaybackResult
+    trace_t_s: list[float] = field(default_factory=list)     # sim time of each traced pose
+    trace_q_rad: list[FloatArray] = field(default_factory=list)  # the ghost's poses, for the 3D view
+
+    @property
+    def ok(self) -> bool:
+        return self.result.ok
+
+
+def is_real_arm(device: Device) -> bool:
+    """A device that moves hardware: everything but the simulator and the no-arm device."""
+    return not hasattr(device, "advance") and device.tracks_motion
+
+
+def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
+             options: PlaybackOptions | None = None, trace_every_s: float = 0.05) -> Rehearsal:
+    """Play demo once in the simulator (fast clock), from the connected arm's measured pose and with
+    its profile, before the real arm moves. scene: the connected scene (a Scene or a name)."""
+    from handteach.devices.sim import SimDevice
+
+    twin = SimDevice(device.profile, scene=scene, realtime=False)  # type: ignore[arg-type]
+    twin.connect()
+    try:
+        twin.set_joint_positions_now(device.state().q_rad)
+        rehearsal = Rehearsal(PlaybackResult())
+        player = Player(twin, options)
+        next_trace = [0.0]
+
+        def trace(event: PlaybackEvent) -> None:
+            state = twin.state()
+            if state.time_s >= next_trace[0]:
+                rehearsal.trace_t_s.append(float(state.time_s))
+                rehearsal.trace_q_rad.append(state.q_rad.copy())
+                next_trace[0] = state.time_s + trace_every_s
+
+        rehearsal.result = player.play(demo, cycles=1, on_event=trace)
+        return rehearsal
+    finally:
+        twin.disconnect()
