@@ -13,23 +13,27 @@ limits; targets with NaN/inf are refused before they reach any task.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import piqp
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dposv, dpotrf
 
 from handteach.mapping.retarget.collision_limit import CollisionLimit
 from handteach.mapping.retarget.grasp_limit import GraspWrenchLimit
 from handteach.mapping.retarget.joint_limits import FusedJointLimits
 from handteach.mapping.retarget.limit import Limit
+from handteach.mapping.retarget.pose_rows import FramePoseRows
+from handteach.mapping.retarget.posture_task import PostureTask
 from handteach.mapping.retarget.smoothness_task import SmoothnessTask
 from handteach.mapping.retarget.state import KinematicState
 from handteach.mapping.retarget.task import Task
 from handteach.robot.kinematics import RobotModel
 
 FloatArray = NDArray[np.float64]
+RowFill = Callable[[KinematicState, FloatArray, FloatArray], None]   # writes a block's WJ and W r
 
 # cost of the grasp rows' slack (linear and quadratic): a margin fraction of 0.01 weighs
 # more than any tracking error the QP could gain by giving it up
@@ -57,10 +61,15 @@ class StepResult:
     damping: float                # singularity damping used
 
 
-def _det3(M: FloatArray) -> float:
-    """3x3 determinant by the rule of Sarrus: a tenth of np.linalg.det's cost on this size."""
-    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+def _gram_sigma2(gram: FloatArray) -> float:
+    """det(gram)^(1/m) of a symmetric positive semi-definite m x m gram matrix, from its
+    Cholesky factor (one LAPACK call: a fifth of np.linalg.det's cost at this size); 0 when
+    the factorisation fails (the gram is singular to working precision)."""
+    L, info = dpotrf(gram)
+    if info != 0:
+        return 0.0
+    prod = math.prod(L.diagonal().tolist())
+    return prod ** (2.0 / gram.shape[0]) if prod > 0.0 else 0.0
 
 
 class RetargetSolver:
@@ -93,8 +102,14 @@ class RetargetSolver:
         self.n = n
         self.H = np.zeros((n, n), order="F")
         self.c = np.zeros(n)
+        # the step box as one 2 x n array, [upper; -lower]: the exact step's test reads both
+        # sides in one comparison
+        self._caps = np.zeros((2, n))
+        self.upper = self._caps[0]
+        self._negated_lower = self._caps[1]
         self.lower = np.zeros(n)
-        self.upper = np.zeros(n)
+        self._minus_plus = np.array([[-1.0], [1.0]])
+        self._signed_step = np.zeros((2, n))
         self._q_lower = robot.profile.lower_rad
         self._q_upper = robot.profile.upper_rad
         self.q_rad = np.asarray(robot.profile.clip(robot.profile.home_rad), dtype=float)
@@ -134,8 +149,21 @@ class RetargetSolver:
         self._diag_tasks = [t for t in self.tasks if t.identity_jacobian]
         dims = [t.dim or n for t in self._row_tasks]
         m = int(sum(dims))
-        self.A = np.zeros((m, n))
-        self.b = np.zeros(m)
+        # With a task rate, posture and smoothness (scalar costs) join A as rows w I below the
+        # pose rows: their H and c terms then come out of the same two products
+        stackable = self.task_rate_per_s is not None and all(
+            type(t) in (PostureTask, SmoothnessTask) and t.cost.size == 1 for t in self._diag_tasks)
+        stacked = self._diag_tasks if stackable else []
+        self._A_all = np.zeros((m + n * len(stacked), n))
+        self._b_all = np.zeros(m + n * len(stacked))
+        self.A = self._A_all[:m]      # the row tasks' part (all of it without stacked rows)
+        self.b = self._b_all[:m]
+        self._stacked_rows: list[tuple[Task, FloatArray, float]] = []
+        for k, task in enumerate(stacked):
+            block = slice(m + k * n, m + (k + 1) * n)
+            w = float(task.cost[0])
+            self._A_all[block] = w * np.eye(n)
+            self._stacked_rows.append((task, self._b_all[block], task.gain * w))
         self._blocks: list[tuple[Task, FloatArray, FloatArray, float, float]] = []
         self._row_gain = np.ones(m)
         primary = {id(t) for t in self.primary_tasks}
@@ -148,47 +176,102 @@ class RetargetSolver:
             if id(task) in primary:
                 primary_rows.extend(range(start, start + dim))
             start += dim
+        self._fills = self._merged_fills()
+        rows = len(primary_rows)
+        self._J_primary: FloatArray | None = None       # a view of A's primary rows, if contiguous
+        if rows and primary_rows == list(range(primary_rows[0], primary_rows[0] + rows)):
+            self._J_primary = self.A[primary_rows[0]: primary_rows[0] + rows]
+        self._gram = np.zeros((min(rows, n), min(rows, n)))
         self._primary_rows = np.array(primary_rows, dtype=int)
-        self._primary_contiguous = bool(primary_rows) and primary_rows == list(
-            range(primary_rows[0], primary_rows[0] + len(primary_rows)))
         self._Ab = np.zeros(m)
         self._H_diag = np.einsum("ii->i", self.H)   # a writable view of H's diagonal
-        self._diag_w2 = float(sum(float(t.cost[0]) ** 2 for t in self._diag_tasks))
+        self._diag_w2 = 0.0 if stacked else float(sum(float(t.cost[0]) ** 2 for t in self._diag_tasks))
         # identity-Jacobian tasks keep their own gain (the rate applies to the pose tasks)
         self._diag_gain_w2 = [(t, t.gain * float(t.cost[0]) ** 2) for t in self._diag_tasks]
+        # one Levenberg-Marquardt weight for every row task (the default problem): mu from
+        # one dot product over all rows instead of one per task
+        lms = {lm for _t, _J, _r, _g, lm in self._blocks}
+        self._uniform_lm = lms.pop() if len(lms) == 1 else None
         smooths = [t for t in self._diag_tasks if isinstance(t, SmoothnessTask)]
         self._smooth_fast = smooths[0] if len(smooths) == 1 else None
+
+    def _merged_fills(self) -> list[tuple[RowFill, FloatArray, FloatArray]]:
+        """Each row block's fill, with a frame's position and orientation blocks merged into one."""
+        fills: list[tuple[RowFill, FloatArray, FloatArray]] = []
+        k = 0
+        rows = 0
+        while k < len(self._blocks):
+            task, WJ, Wr = self._blocks[k][:3]
+            nxt = self._blocks[k + 1][0] if k + 1 < len(self._blocks) else None
+            if nxt is not None and FramePoseRows.pairs(task, nxt):
+                pose = FramePoseRows(task, nxt)   # type: ignore[arg-type]
+                fills.append((pose.fill, self.A[rows: rows + 6], self.b[rows: rows + 6]))
+                rows += 6
+                k += 2
+                continue
+            fills.append((task.fill, WJ, Wr))
+            rows += WJ.shape[0]
+            k += 1
+        return fills
 
     def _singularity_damping(self) -> float:
         if self._primary_rows.size == 0:
             return 0.0
-        if self._primary_contiguous:
-            J = self.A[self._primary_rows[0]: self._primary_rows[-1] + 1]
-        else:
-            J = self.A[self._primary_rows]
+        J = self._J_primary if self._J_primary is not None else self.A[self._primary_rows]
         # geometric mean of the squared singular values, det(J J^T)^(1/m): zero exactly at
-        # a singularity, cheap (one determinant) and in the units of sigma^2
-        gram = J @ J.T if J.shape[0] <= J.shape[1] else J.T @ J
-        det = _det3(gram) if gram.shape == (3, 3) else float(np.linalg.det(gram))
-        sigma2 = det ** (1.0 / gram.shape[0]) if det > 0.0 else 0.0
+        # a singularity, cheap (one Cholesky factor) and in the units of sigma^2
+        gram = self._gram
+        if J.shape[0] <= J.shape[1]:
+            np.matmul(J, J.T, out=gram)
+        else:
+            np.matmul(J.T, J, out=gram)
+        sigma2 = _gram_sigma2(gram)
         s = self.singularity
         ratio = sigma2 / (s.threshold * s.threshold)
         return s.max_damping * (1.0 - ratio) if ratio < 1.0 else 0.0
 
-    def build(self, dt_s: float) -> tuple[float, FloatArray | None, FloatArray | None]:
-        """Fill H, c and the step box from the current state; returns (damping, G, h)."""
+    def build(self, dt_s: float, mend_box: bool = True) -> tuple[float, FloatArray | None, FloatArray | None]:
+        """Fill H, c and the step box from the current state; returns (damping, G, h).
+
+        ``mend_box=False`` leaves an empty box (lower > upper somewhere) as it is: ``step``
+        mends it only when the exact step declines, which it does for an empty box.
+        """
         state = self.state
-        state.update(self.q_rad)
+        state.update(self.q_rad, copy=False)    # q_rad is replaced each step, never changed
         for t in self._smoothness:
             t.dq_prev_rad = self.v_rad_s * dt_s       # for anyone reading the task's residual
         H, c = self.H, self.c
         mu = 1e-9
-        for task, WJ, Wr, _gain, lm in self._blocks:
-            task.fill(state, WJ, Wr)
-            if lm > 0.0:
-                mu += lm * float(Wr @ Wr)
-        np.matmul(self.A.T, self.A, out=H)
+        uniform_lm = self._uniform_lm
+        if uniform_lm is None:
+            for task, WJ, Wr, _gain, lm in self._blocks:
+                task.fill(state, WJ, Wr)
+                if lm > 0.0:
+                    mu += lm * float(Wr @ Wr)
+        else:
+            for fill, WJ, Wr in self._fills:
+                fill(state, WJ, Wr)
+        if uniform_lm:
+            mu += uniform_lm * float(self.b @ self.b)
         rate = self.task_rate_per_s
+        if self._stacked_rows:
+            assert rate is not None
+            g = min(1.0, rate * dt_s)
+            # rows scaled by 1/g: the product below is scaled by g, these tasks keep their gain
+            for task, b_rows, gain_w in self._stacked_rows:
+                if type(task) is SmoothnessTask:
+                    np.multiply(self.v_rad_s, -gain_w * dt_s / g, out=b_rows)     # r = -v dt
+                else:
+                    np.subtract(self.q_rad, task.q_reference_rad, out=b_rows)   # type: ignore[attr-defined]
+                    b_rows *= gain_w / g
+            A_all = self._A_all
+            np.matmul(A_all.T, A_all, out=H)
+            np.matmul(A_all.T, self._b_all, out=c)
+            c *= g
+            damping = self._singularity_damping()
+            self._H_diag += damping + mu
+            return self._finish_build(dt_s, damping, mend_box)
+        np.matmul(self.A.T, self.A, out=H)
         if rate is None:
             np.multiply(self.b, self._row_gain, out=self._Ab)
             np.matmul(self.A.T, self._Ab, out=c)
@@ -202,9 +285,16 @@ class RetargetSolver:
                 c += gain_w2 * task.residual(state)
         damping = self._singularity_damping()
         self._H_diag += self._diag_w2 + (damping + mu)
-        lower, upper = self.lower, self.upper
+        return self._finish_build(dt_s, damping, mend_box)
+
+    def _finish_build(self, dt_s: float, damping: float,
+                      mend_box: bool) -> tuple[float, FloatArray | None, FloatArray | None]:
+        """The step box and the collision rows (the rest of ``build``)."""
+        state = self.state
+        lower, upper = self.lower, self.upper      # upper: a view of self._caps[0]
         if self._fused is not None:
-            self._fused.bounds(self.q_rad, self.v_rad_s, dt_s, lower, upper)
+            self._fused.caps(self.q_rad, self.v_rad_s, dt_s, self._caps)
+            np.negative(self._negated_lower, out=lower)
         else:
             lower.fill(-np.inf)
             upper.fill(np.inf)
@@ -212,17 +302,46 @@ class RetargetSolver:
                 lo, up = limit.step_bounds(state, self.v_rad_s, dt_s)
                 np.maximum(lower, lo, out=lower)
                 np.minimum(upper, up, out=upper)
-        empty = lower > upper
-        if empty.any():
-            # only from a state this solver did not produce: brake, as the acceleration allows
-            mid = np.clip(0.0, lower, upper)
-            lower[empty] = upper[empty] = mid[empty]
+            np.negative(lower, out=self._negated_lower)
+        if mend_box:
+            self._mend_empty_box()
         G = h = None
         if self.collision is not None:
             G, h = self.collision.compute_qp_inequalities(state, dt_s)
             if G.shape[0] == 0:
                 G = h = None
         return damping, G, h
+
+    def _mend_empty_box(self) -> None:
+        lower, upper = self.lower, self.upper
+        empty = lower > upper
+        if empty.any():
+            # only from a state this solver did not produce: brake, as the acceleration allows
+            mid = np.clip(0.0, lower, upper)
+            lower[empty] = upper[empty] = mid[empty]
+            np.negative(lower, out=self._negated_lower)
+
+    def _unconstrained_step(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
+        """The QP's minimiser when no constraint is active, -H^-1 c, by one Cholesky solve.
+
+        H is positive definite (the damping), so the QP has one minimiser; when this point
+        lies in the box and meets every row it is that minimiser (the KKT conditions hold with
+        all multipliers zero), exactly rather than to an interior-point tolerance. Most steps
+        of a hand's motion bind no limit; None sends the others to PIQP.
+        """
+        _, x, info = dposv(self.H, self.c)      # x = H^-1 c, the step is -x
+        if info != 0:
+            return None
+        # [-x; x] <= [upper; -lower], both sides in one comparison; written so that NaN
+        # fails it (a comparison with NaN is False)
+        signed = self._signed_step
+        np.multiply(self._minus_plus, x, out=signed)
+        if not (signed <= self._caps).all():
+            return None
+        x = signed[0]
+        if G is not None and not (G @ x <= h).all():
+            return None
+        return x
 
     def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         s = self._solver
@@ -243,7 +362,7 @@ class RetargetSolver:
         status = s.solve()
         if status != piqp.PIQP_SOLVED:
             return None
-        x = np.array(s.result.x)
+        x = np.array(s.result.x)     # a copy: PIQP's own is read-only
         return x if np.isfinite(x).all() else None
 
     # -- one step -----------------------------------------------------------------------------
@@ -252,17 +371,19 @@ class RetargetSolver:
         dt = self.dt_s if dt_s is None else float(dt_s)
         if not math.isfinite(dt) or dt <= 0:
             raise ValueError("dt must be a positive number of seconds")
-        damping, G, h = self.build(dt)
-        if self.grasp is None:
-            dq = self._solve_qp(G, h)
-        else:
-            dq = self._solve_with_grasp(G, h, dt)
-        solved = dq is not None
+        damping, G, h = self.build(dt, mend_box=False)
+        solved = True
+        # while an object is held the grasp rows may bind: their slack needs PIQP
+        dq = self._unconstrained_step(G, h) if self.grasp is None else None
         if dq is None:
-            dq = np.clip(np.zeros(self.n), self.lower, self.upper)
-        # PIQP meets bounds to its tolerance; the command meets them exactly
-        np.maximum(dq, self.lower, out=dq)
-        np.minimum(dq, self.upper, out=dq)
+            self._mend_empty_box()
+            dq = self._solve_qp(G, h) if self.grasp is None else self._solve_with_grasp(G, h, dt)
+            solved = dq is not None
+            if dq is None:
+                dq = np.clip(np.zeros(self.n), self.lower, self.upper)
+            # PIQP meets bounds to its tolerance; the command meets them exactly
+            np.maximum(dq, self.lower, out=dq)
+            np.minimum(dq, self.upper, out=dq)
         q_next = self.q_rad + dq
         # the hard limits hold whatever happened above (an empty step box from a state this
         # solver did not produce settles on one of its sides, which may lie past a limit)

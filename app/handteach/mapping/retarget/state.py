@@ -29,6 +29,7 @@ class KinematicState:
         # Pinocchio's joint order equals the profile's for the arms shipped; keep the
         # general permutation for any other arm.
         self._perm: NDArray[np.int_] | None = None if np.array_equal(index, np.arange(index.size)) else index
+        self.pinocchio_order = self._perm is None     # Jacobian columns need no permutation
         self.q_rad = np.zeros(robot.dof)
         self._frame_ids: dict[str, int] = {}
         # per-configuration caches: tasks on one frame share its pose and Jacobian
@@ -59,8 +60,9 @@ class KinematicState:
     def _from_pin_cols(self, J: FloatArray) -> FloatArray:
         return J if self._perm is None else J[:, self._perm]
 
-    def update(self, q_rad: FloatArray) -> None:
-        self.q_rad = np.array(q_rad, dtype=float)
+    def update(self, q_rad: FloatArray, copy: bool = True) -> None:
+        """Kinematics at q; ``copy=False`` keeps the caller's array (it must not change it)."""
+        self.q_rad = np.array(q_rad, dtype=float) if copy else q_rad
         pin.computeJointJacobians(self.model, self.data, self._to_pin(self.q_rad))
         pin.updateFramePlacements(self.model, self.data)
         self._jacobians.clear()
@@ -100,8 +102,7 @@ class KinematicState:
         n . (v_o + w x r) = n . v_o + (r x n) . w, r from the joint origin to the point.
         """
         J = self.joint_jacobian(joint_id)
-        o = self.data.oMi[joint_id].translation
-        rx, ry, rz = float(point_m[0] - o[0]), float(point_m[1] - o[1]), float(point_m[2] - o[2])
-        nx, ny, nz = float(direction[0]), float(direction[1]), float(direction[2])
+        rx, ry, rz = (point_m - self.data.oMi[joint_id].translation).tolist()
+        nx, ny, nz = direction.tolist()
         weights = np.array([nx, ny, nz, ry * nz - rz * ny, rz * nx - rx * nz, rx * ny - ry * nx])
         return np.asarray(weights @ J)
