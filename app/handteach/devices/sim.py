@@ -33,6 +33,8 @@ from handteach.robot.trajectory import MotionPlan, QuinticSegment, plan_within_l
 # a URDF inertia this many times that of a solid box of the link's size is a placeholder
 PLACEHOLDER_INERTIA_RATIO = 3.0
 MIN_INERTIA_KG_M2 = 1e-6   # massless frames (a flange) get this, not zero
+# a joint's stop holds this many times the torque of all the arm's servos together
+HARD_STOP_FACTOR = 10.0
 
 
 @dataclass(frozen=True)
@@ -168,11 +170,6 @@ class SimDevice(Device):
         if missing:
             raise DeviceError(f"{self.profile.name} URDF lacks joints {missing}")
         self._arm_joint_ids = [names[j] for j in self.profile.arm_joints]
-        # PyBullet's joint stops at the profile's limits (the Panda's URDF ones are wider): a contact
-        # that folds the arm (pressed on the table) meets them, not only the servo's guard.
-        for joint_id, low, high in zip(self._arm_joint_ids, self.profile.lower_rad, self.profile.upper_rad,
-                                       strict=True):
-            c.changeDynamics(self.robot_id, joint_id, jointLowerLimit=float(low), jointUpperLimit=float(high))
         self._finger_joint_ids = [names[j] for j in self.profile.gripper.joints]
         # inverse dynamics works on the movable joints only, in joint-index order
         movable = [j for j in range(c.getNumJoints(self.robot_id))
@@ -196,6 +193,15 @@ class SimDevice(Device):
         # which puts 0.6 kg m^2 on joint 7: its 12 N m would not even reach 20 rad/s^2.)
         self._torque_limit = np.maximum(effort, self.config.torque_headroom * self._profile_torque_need())
         self._saturated = False
+        # PyBullet's joint stops at the profile's limits (the Panda's URDF ones are wider), with
+        # the force of a mechanical stop: more than all the arm's servos together can press on it
+        stop_torque_nm = HARD_STOP_FACTOR * float(np.sum(self._torque_limit))
+        for joint_id, low, high in zip(self._arm_joint_ids, self.profile.lower_rad, self.profile.upper_rad,
+                                       strict=True):
+            c.changeDynamics(self.robot_id, joint_id, jointLowerLimit=float(low), jointUpperLimit=float(high),
+                             jointLimitForce=stop_torque_nm)
+        self._stop_bounds = [(float(low), float(high)) for low, high in zip(self.profile.lower_rad,
+                                                                            self.profile.upper_rad, strict=True)]
         for link in self._finger_joint_ids:
             c.changeDynamics(self.robot_id, link, lateralFriction=1.0, spinningFriction=0.03,
                              frictionAnchor=True)
@@ -328,6 +334,7 @@ class SimDevice(Device):
             a_scaled = np.clip(self._feasible_scale(h, Ma, limit) * a_cmd, a_low, a_high)
             tau_arm = h + M @ a_scaled
         tau_arm = np.clip(tau_arm, -limit, limit)
+        self._engage_hard_stops(q, dq + a_cmd * dt)
         c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.TORQUE_CONTROL,
                                     forces=tau_arm.tolist())
         if self._gripper_motor_value != self._gripper_target_value:
@@ -345,6 +352,34 @@ class SimDevice(Device):
         self._sim_time_s += self.config.timestep_s
         for listener in self._step_listeners:
             listener()
+
+    def _engage_hard_stops(self, q: FloatArray, v_next: FloatArray) -> None:
+        """Hold joints at their limits the way a mechanical stop does, against any contact.
+
+        The servo's guard brakes with the servo's torque, and a contact can press harder than
+        that (the PX100's 1 N m wrist against a finger pushed on the table by the 2 N m
+        shoulder). PyBullet's joint-limit constraint is solved with the contacts, but only acts
+        once a joint is already past its bound, and then does not push it back: a pressed
+        joint stays folded past it. So near a limit, when the servo itself does not drive the
+        joint outwards, the bound is moved onto the joint: the constraint row is active and
+        the joint cannot move outwards in this step, whatever presses on it.
+        """
+        lower, upper = self.profile.lower_rad, self.profile.upper_rad
+        # where the limit guard brakes (from full speed): a contact shoves a light link tens of
+        # mrad in one step, so the stop must already hold a step before the limit is reached
+        v_max = self.profile.velocity_rad_s
+        band = v_max**2 / (2.0 * self.config.limit_braking_factor * self.profile.acceleration_rad_s2)
+        hold_high = (q >= upper) | ((q >= upper - band) & (v_next <= 0.0))
+        hold_low = (q <= lower) | ((q <= lower + band) & (v_next >= 0.0))
+        high = np.where(hold_high, np.minimum(q, upper), upper)
+        low = np.where(hold_low, np.maximum(q, lower), lower)
+        c = self.client
+        for i, joint_id in enumerate(self._arm_joint_ids):
+            bounds = (float(low[i]), float(high[i]))
+            if self._stop_bounds[i] != bounds:
+                # PyBullet moves its limit constraint's bounds without rebuilding it
+                c.changeDynamics(self.robot_id, joint_id, jointLowerLimit=bounds[0], jointUpperLimit=bounds[1])
+                self._stop_bounds[i] = bounds
 
     @staticmethod
     def _stoppable_speed(distance: FloatArray, decel: FloatArray, dt: float) -> FloatArray:
