@@ -195,7 +195,8 @@ class SimDevice(Device):
         self._saturated = False
         # PyBullet's joint stops at the profile's limits (the Panda's URDF ones are wider), with
         # the force of a mechanical stop: more than all the arm's servos together can press on it
-        stop_torque_nm = HARD_STOP_FACTOR * float(np.sum(self._torque_limit))
+        self._stop_torque_nm = stop_torque_nm = HARD_STOP_FACTOR * float(np.sum(self._torque_limit))
+        self._pinned = np.zeros(len(self._arm_joint_ids), dtype=bool)
         for joint_id, low, high in zip(self._arm_joint_ids, self.profile.lower_rad, self.profile.upper_rad,
                                        strict=True):
             c.changeDynamics(self.robot_id, joint_id, jointLowerLimit=float(low), jointUpperLimit=float(high),
@@ -374,6 +375,15 @@ class SimDevice(Device):
         high = np.where(hold_high, np.minimum(q, upper), upper)
         low = np.where(hold_low, np.maximum(q, lower), lower)
         c = self.client
+        # approaching a limit, the joint moves at the servo's own velocity for this step, held
+        # to it by a motor as strong as the stop: a contact cannot shove it past in between
+        pinned = (((q < upper) & (q >= upper - band) & (v_next > 0.0))
+                  | ((q > lower) & (q <= lower + band) & (v_next < 0.0)))
+        if np.any(pinned) or np.any(self._pinned):
+            c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.VELOCITY_CONTROL,
+                                        targetVelocities=np.where(pinned, v_next, 0.0).tolist(),
+                                        forces=np.where(pinned, self._stop_torque_nm, 0.0).tolist())
+        self._pinned = pinned
         for i, joint_id in enumerate(self._arm_joint_ids):
             bounds = (float(low[i]), float(high[i]))
             if self._stop_bounds[i] != bounds:
