@@ -54,6 +54,8 @@ class StepWatch:
         self.worst_rad = 0.0
         self.worst_free_rad = 0.0     # while no link has touched anything for CONTACT_MEMORY_S
         self.steps = 0
+        self.contact_steps = 0         # steps with an arm link touching the scene
+        self.nearest_limit_in_contact_rad = np.inf   # a joint's closest approach to a limit at such a step
         self._last_contact_s = -np.inf
         self.remove = device.add_step_listener(self._measure)
 
@@ -66,6 +68,10 @@ class StepWatch:
         self.worst_rad = max(self.worst_rad, out)
         if device.client.getContactPoints(device.robot_id):
             self._last_contact_s = device.sim_time_s
+            self.contact_steps += 1
+            q = device.state().q_rad
+            nearest = float(np.min(np.minimum(q - device.profile.lower_rad, device.profile.upper_rad - q)))
+            self.nearest_limit_in_contact_rad = min(self.nearest_limit_in_contact_rad, nearest)
         if device.sim_time_s - self._last_contact_s > self.CONTACT_MEMORY_S:
             self.worst_free_rad = max(self.worst_free_rad, out)
 
@@ -123,19 +129,20 @@ def test_fuzzed_targets_never_take_the_arm_past_its_limits_in_free_space(robot: 
     device.disconnect()
 
 
-@pytest.mark.parametrize("robot,seed", [("px100", 401), ("panda", 402)])
+@pytest.mark.parametrize("robot,seed", [("px100", 401), ("panda", 402), ("px100", 403)])
 def test_fuzzed_targets_in_the_scene_keep_the_limits_and_the_arm_answers(robot: str, seed: int) -> None:
-    """Fuzzed targets drive the arm into the table and the platform. Off contact it stays
-    within 5 mrad of its limits; pressed on an object, a light arm's joint can be folded a
-    little further (its servo torque is that of the real arm)."""
+    """Fuzzed targets drive the arm into the table and the platform, pressed there by its
+    servos: at every step, in contact too, no joint is more than 5 mrad past its limit (the
+    servo torque alone could not hold the PX100's wrist: it used to be folded 29 mrad past)."""
     profile = load_profile(robot)
     device = SimDevice(profile)
     device.connect()
     watch = StepWatch(device)
     fuzz_limits(device, np.random.default_rng(seed), moves=80, blocking_share=0.15)
     watch.remove()
-    assert watch.worst_free_rad <= BEYOND_LIMIT_TOLERANCE_RAD, f"{watch.worst_free_rad * 1e3:.2f} mrad"
-    assert watch.worst_rad <= 0.05, f"{watch.worst_rad * 1e3:.2f} mrad past a limit in contact"
+    assert watch.contact_steps >= 200, "the fuzz pressed the arm on the table or the platform"
+    assert watch.nearest_limit_in_contact_rad <= 1e-3, "in contact, a joint was pressed to its limit"
+    assert watch.worst_rad <= BEYOND_LIMIT_TOLERANCE_RAD, f"{watch.worst_rad * 1e3:.2f} mrad past a limit"
     device.move_to(profile.home_rad, 3.0, blocking=True)
     device.advance(0.3)
     assert np.max(np.abs(device.state().q_rad - profile.home_rad)) <= REACH_TOLERANCE_RAD
@@ -251,7 +258,8 @@ def test_the_sim_bench_section_prints_its_table_and_keys(capsys: pytest.CaptureF
                     "overshoot_rad", "realtime_factor"):
             assert np.isfinite(figures[key]), (robot, key)
         assert figures["reach_err_rad_max"] <= REACH_TOLERANCE_RAD, robot
-        assert figures["beyond_limit_free_rad_max"] <= BEYOND_LIMIT_TOLERANCE_RAD, robot
+        assert figures["beyond_limit_rad_max"] <= BEYOND_LIMIT_TOLERANCE_RAD, robot
+        assert figures["beyond_limit_free_rad_max"] <= figures["beyond_limit_rad_max"], robot
         assert 50.0 <= figures["stream_lag_ms"] <= 250.0, robot
         assert figures["realtime_factor"] > 0 and figures["moves"] == 6 and figures["fuzz_steps"] > 1000
     from handteach.bench import sim as bench
