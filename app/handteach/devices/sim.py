@@ -195,7 +195,10 @@ class SimDevice(Device):
         self._saturated = False
         # PyBullet's joint stops at the profile's limits (the Panda's URDF ones are wider), with
         # the force of a mechanical stop: more than all the arm's servos together can press on it
-        self._stop_torque_nm = stop_torque_nm = HARD_STOP_FACTOR * float(np.sum(self._torque_limit))
+        # ... and a joint pinned to its servo's velocity near a limit (see _engage_hard_stops)
+        # with all the servos' torque: what presses on it, not ten times that into an obstacle
+        self._pin_torque_nm = float(np.sum(self._torque_limit))
+        stop_torque_nm = HARD_STOP_FACTOR * self._pin_torque_nm
         self._pinned = np.zeros(len(self._arm_joint_ids), dtype=bool)
         for joint_id, low, high in zip(self._arm_joint_ids, self.profile.lower_rad, self.profile.upper_rad,
                                        strict=True):
@@ -332,10 +335,10 @@ class SimDevice(Device):
             h = tau_arm - Ma
             # ... but never the joint-limit guard's braking: a contact that loads the servo (the
             # arm pressed on the table) must not let a joint be pushed past its limit.
-            a_scaled = np.clip(self._feasible_scale(h, Ma, limit) * a_cmd, a_low, a_high)
-            tau_arm = h + M @ a_scaled
+            a_cmd = np.clip(self._feasible_scale(h, Ma, limit) * a_cmd, a_low, a_high)
+            tau_arm = h + M @ a_cmd
         tau_arm = np.clip(tau_arm, -limit, limit)
-        self._engage_hard_stops(q, dq + a_cmd * dt)
+        self._engage_hard_stops(q, dq + a_cmd * dt)   # the velocity the servo aims for
         c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.TORQUE_CONTROL,
                                     forces=tau_arm.tolist())
         if self._gripper_motor_value != self._gripper_target_value:
@@ -357,32 +360,40 @@ class SimDevice(Device):
     def _engage_hard_stops(self, q: FloatArray, v_next: FloatArray) -> None:
         """Hold joints at their limits the way a mechanical stop does, against any contact.
 
-        The servo's guard brakes with the servo's torque, and a contact can press harder than
-        that (the PX100's 1 N m wrist against a finger pushed on the table by the 2 N m
-        shoulder). PyBullet's joint-limit constraint is solved with the contacts, but only acts
-        once a joint is already past its bound, and then does not push it back: a pressed
-        joint stays folded past it. So near a limit, when the servo itself does not drive the
-        joint outwards, the bound is moved onto the joint: the constraint row is active and
-        the joint cannot move outwards in this step, whatever presses on it.
+        Why contact pushed joints past their limits: the guard brakes with the servo's torque,
+        and a contact can press harder than that (a PX100 finger pushed on the table by the
+        2 N m shoulder and elbow folds the 1 N m wrist). PyBullet's joint-limit constraint is
+        solved with the contacts, but it acts only once a joint is already past its bound,
+        after a whole step of the contact's push (tens of mrad on a light link), and then does
+        not push it back. So within the guard's braking distance of a limit:
+
+        - a joint the servo does not drive outwards gets the bound moved onto it: the
+          constraint row is active and the joint cannot move outwards in this step;
+        - a joint the servo drives towards the limit (at most at the guard's stoppable speed)
+          moves at exactly that velocity, held to it by a velocity motor with the torque of all
+          the servos together (no servo can press harder on it through a contact; the stop's
+          strength would drive the arm into an obstacle so hard that the solver lets the
+          joints next to it leak past their stops).
+
+        Both are solved with the contacts; the stop holds HARD_STOP_FACTOR x all the servos' torque.
         """
         lower, upper = self.profile.lower_rad, self.profile.upper_rad
-        # where the limit guard brakes (from full speed): a contact shoves a light link tens of
-        # mrad in one step, so the stop must already hold a step before the limit is reached
+        # where the limit guard brakes from full speed
         v_max = self.profile.velocity_rad_s
         band = v_max**2 / (2.0 * self.config.limit_braking_factor * self.profile.acceleration_rad_s2)
         hold_high = (q >= upper) | ((q >= upper - band) & (v_next <= 0.0))
         hold_low = (q <= lower) | ((q <= lower + band) & (v_next >= 0.0))
+        # past a limit the bound stays at it: the constraint's error correction pushes it back
         high = np.where(hold_high, np.minimum(q, upper), upper)
         low = np.where(hold_low, np.maximum(q, lower), lower)
         c = self.client
-        # approaching a limit, the joint moves at the servo's own velocity for this step, held
-        # to it by a motor as strong as the stop: a contact cannot shove it past in between
+        # (pinned both ways for this step: inside the band a contact cannot backdrive it either)
         pinned = (((q < upper) & (q >= upper - band) & (v_next > 0.0))
                   | ((q > lower) & (q <= lower + band) & (v_next < 0.0)))
         if np.any(pinned) or np.any(self._pinned):
             c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.VELOCITY_CONTROL,
                                         targetVelocities=np.where(pinned, v_next, 0.0).tolist(),
-                                        forces=np.where(pinned, self._stop_torque_nm, 0.0).tolist())
+                                        forces=np.where(pinned, self._pin_torque_nm, 0.0).tolist())
         self._pinned = pinned
         for i, joint_id in enumerate(self._arm_joint_ids):
             bounds = (float(low[i]), float(high[i]))
