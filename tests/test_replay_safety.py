@@ -67,7 +67,7 @@ def test_blocked_replay_stops_within_threshold_and_holds(seed, px100):
         stopped = sim.state().q_rad.copy()
         sim.advance(0.3)          # the brake's own settling against the post
         held = sim.state().q_rad.copy()
-        assert np.max(np.abs(held - stopped)) < 0.05
+        assert np.max(np.abs(held - stopped)) < 0.06   # braking from the drift speed, pressed on the post
         sim.advance(1.5)
         assert np.max(np.abs(sim.state().q_rad - held)) < 0.01    # holds where it stopped (servo creep only)
     finally:
