@@ -23,6 +23,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "validate": ("handteach.commands.validate", "Seed B's pick-and-place validation in simulation"),
     "track": ("handteach.commands.track", "track a hand in a camera, video, image or the demo hand"),
     "teleop": ("handteach.commands.teleop", "move the arm live with a tracked hand, no window"),
+    "calibrate": ("handteach.commands.calibrate", "calibrate camera → workspace from prompted hand places"),
 }
 
 

@@ -50,3 +50,33 @@ def shared_data_path() -> Path:
     """Reference videos beside the checkout (../shared/data); HANDTEACH_SHARED_DATA overrides."""
     override = os.environ.get("HANDTEACH_SHARED_DATA")
     return Path(override) if override else _PACKAGE_DIR.parents[2] / "shared" / "data"
+
+
+class UnwritableFolderError(OSError):
+    """A folder that cannot take a new file; the message names it and says why."""
+
+
+def check_writable_folder(folder: Path, create: bool = False) -> Path:
+    """Refuse a folder a file cannot be written into, before any work starts.
+
+    ``create``: a missing folder is made (the user's own data folders); otherwise it must
+    exist (an output path the user typed). The check writes and removes a probe file, which
+    is the only test that holds for every file system and user (root included).
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        if folder.exists():
+            raise UnwritableFolderError(f"{folder} is not a folder")
+        if not create:
+            raise UnwritableFolderError(f"folder {folder} does not exist")
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UnwritableFolderError(f"cannot create folder {folder}: {exc.strerror or exc}") from None
+    probe = folder / f".handteach-write-check-{os.getpid()}"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise UnwritableFolderError(f"cannot write into {folder}: {exc.strerror or exc}") from None
+    return folder

@@ -36,7 +36,7 @@ from handteach.robot.profile import RobotProfile
 FloatArray = NDArray[np.float64]
 
 __all__ = ["CalibrationError", "CalibrationPoint", "CalibrationPrompt", "CalibrationProfile", "JointFit",
-           "SteadyCapture", "default_prompts", "fit_seed_b", "fit_calibration"]
+           "SteadyCapture", "default_prompts", "fit_seed_b", "fit_calibration", "seed_b_joint_indices"]
 
 # the joints the Seed-B mapping drives, and the hand feature that drives each
 SEED_B_AXES = (("waist", "center_x"), ("shoulder", "prof"), ("elbow", "center_y"))
@@ -164,6 +164,13 @@ def _line_ends(a: float, b: float, q_lo: float, q_hi: float) -> tuple[tuple[floa
     return ((q_lo - a) / b, (q_hi - a) / b), (q_lo, q_hi)
 
 
+def seed_b_joint_indices(profile: RobotProfile) -> list[int]:
+    """Which arm joints are Seed B's waist, shoulder and elbow: the PX100's by name, other
+    arms' the first three joints in order."""
+    joint_index = {name: i for i, name in enumerate(profile.arm_joints)}
+    return [joint_index.get(name, k) for k, (name, _) in enumerate(SEED_B_AXES)]
+
+
 def fit_seed_b(points: list[CalibrationPoint], profile: RobotProfile,
                base: SeedBConfig | None = None) -> JointFit:
     """The Seed-B ranges that map the captured hand features onto the prompted joints."""
@@ -173,9 +180,7 @@ def fit_seed_b(points: list[CalibrationPoint], profile: RobotProfile,
     if len(sizes) != 1:
         raise CalibrationError("the points come from different image sizes: capture them all with one camera")
     image_size = sizes.pop()
-    joint_index = {name: i for i, name in enumerate(profile.arm_joints)}
-    # the PX100's names; other 4-joint arms: the first three joints in order
-    indices = [joint_index.get(name, k) for k, (name, _) in enumerate(SEED_B_AXES)]
+    indices = seed_b_joint_indices(profile)
     fitted: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {}
     residuals = np.zeros((len(points), 3))
     features = np.array([[p.feature(f) for _, f in SEED_B_AXES] for p in points])

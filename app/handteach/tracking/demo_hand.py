@@ -21,6 +21,7 @@ from handteach.hand.features import palm_center_px
 from handteach.hand.landmarks import HAND_CONNECTIONS, NUM_LANDMARKS, HandObservation, Landmark
 from handteach.mapping.seed_b import SeedBConfig, SeedBMapping
 from handteach.robot.pick_place import JointTarget, seed_b_pick_and_place_targets
+from handteach.robot.profile import RobotProfile
 
 FloatArray = NDArray[np.float64]
 BGRImage = NDArray[np.uint8]
@@ -216,3 +217,32 @@ def demo_script_from_joint_targets(
 def default_demo_script(image_size: tuple[int, int] = (640, 480)) -> list[DemoKeyframe]:
     """The demo hand's default act: Seed B's pick-and-place."""
     return demo_script_from_joint_targets(seed_b_pick_and_place_targets(), image_size=image_size)
+
+
+# -- the calibration act ----------------------------------------------------------------------
+def calibration_act_config(profile: RobotProfile, image_size: tuple[int, int] = (640, 480)) -> SeedBConfig:
+    """The Seed-B ranges the demo hand calibrates with: each joint's whole range over the
+    middle of the picture (so every prompt of any arm is a distinct, reachable place)."""
+    from handteach.mapping.calibration import seed_b_joint_indices
+
+    w, h = image_size
+    waist, shoulder, elbow = seed_b_joint_indices(profile)
+    lo, hi = profile.lower_rad, profile.upper_rad
+    return SeedBConfig(
+        image_size=(w, h),
+        center_x_px=(0.12 * w, 0.88 * w), waist_rad=(float(hi[waist]), float(lo[waist])),
+        prof_px=(70.0 * w / 640, 160.0 * w / 640), shoulder_rad=(float(lo[shoulder]), float(hi[shoulder])),
+        center_y_px=(0.12 * h, 0.88 * h), elbow_rad=(float(hi[elbow]), float(lo[elbow])),
+    )
+
+
+def calibration_place(q_rad: FloatArray, profile: RobotProfile,
+                      image_size: tuple[int, int] = (640, 480)) -> tuple[tuple[float, float], float]:
+    """Where the demo hand holds still for a calibration prompt: (centre [px], prof [px])."""
+    from handteach.mapping.calibration import seed_b_joint_indices
+
+    q = np.asarray(q_rad, dtype=float)
+    seed_q = q[seed_b_joint_indices(profile)]
+    center, prof = SeedBMapping(calibration_act_config(profile, image_size)).features_for_joints(
+        np.append(seed_q, 0.0), image_size)
+    return (float(center[0]), float(center[1])), float(prof)

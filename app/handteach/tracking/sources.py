@@ -7,6 +7,7 @@ thread that owns it, and closes cleanly. A camera that is missing or unplugged r
 
 from __future__ import annotations
 
+import threading
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Sequence
@@ -20,6 +21,9 @@ from numpy.typing import NDArray
 from handteach.hand.landmarks import HandObservation
 
 BGRImage = NDArray[np.uint8]
+
+_NO_CHANGE = "no change"       # DemoSource.direct: nothing new to apply
+_HOLD_FOREVER_S = 24 * 3600.0  # a directed demo hand holds its place this long
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff"}
 
@@ -258,6 +262,12 @@ class DemoSource(FrameSource):
         self._hand: Any = None
         self._count = 0
         self._start_s = 0.0
+        # direct(): a place to go to, handed over from another thread; the frame count at
+        # which the present script started (script time runs from there)
+        self._direct_lock = threading.Lock()
+        self._pending: tuple[tuple[float, float], float] | None | str = _NO_CHANGE
+        self._script_start_count = 0
+        self._move_s = 1.0
 
     @property
     def hand(self) -> Any:
@@ -268,13 +278,45 @@ class DemoSource(FrameSource):
 
         self._hand = DemoHand(self._script, image_size=self.image_size)
         self._count = 0
+        self._script_start_count = 0
         self._start_s = time.monotonic()
+
+    def direct(self, center_px: tuple[float, float] | None, prof_px: float = 0.0, move_s: float = 1.0) -> None:
+        """From any thread: the hand moves to this place and holds still there until told
+        otherwise (a calibration prompt); None: back to the source's own act."""
+        with self._direct_lock:
+            self._pending = None if center_px is None else ((float(center_px[0]), float(center_px[1])),
+                                                            float(prof_px))
+            self._move_s = float(move_s)
+
+    def _apply_direction(self, t_script: float) -> None:
+        from handteach.tracking.demo_hand import DemoHand, DemoKeyframe
+
+        with self._direct_lock:
+            pending, self._pending = self._pending, _NO_CHANGE
+            move_s = self._move_s
+        if isinstance(pending, str):
+            return
+        if pending is None:
+            self._hand = DemoHand(self._script, image_size=self.image_size)
+        else:
+            now = self._hand.state_at(t_script)
+            (cx, cy), prof = pending
+            here = DemoKeyframe((float(now.center_px[0]), float(now.center_px[1])), now.prof_px,
+                                now.pinch > 0.5, now.activation > 0.5, True, 0.0, 0.0)
+            # a long hold: the hand stays put until the next direction
+            there = DemoKeyframe((cx, cy), prof, False, True, True, move_s, _HOLD_FOREVER_S)
+            self._hand = DemoHand([here, there], image_size=self.image_size)
+        self._script_start_count = self._count
 
     def read(self) -> Frame | None:
         hand = self._hand
         if hand is None:
             raise SourceError("demo source is not open")
-        t_script = self._count / self.fps
+        if not isinstance(self._pending, str):
+            self._apply_direction((self._count - self._script_start_count) / self.fps)
+            hand = self._hand
+        t_script = (self._count - self._script_start_count) / self.fps
         if t_script > hand.duration_s:
             if not self.loop or hand.duration_s <= 0:   # a script of no length ends at once
                 return None
