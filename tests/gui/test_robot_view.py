@@ -42,7 +42,7 @@ def test_an_arm_with_stl_meshes_is_drawn(qtbot, tmp_path, monkeypatch) -> None:
                                                                                        'name = "stl_arm"'))
     # an ASCII STL tetrahedron (the other test writes binary STL)
     corners = ["0 0 0", "1 0 0", "0 1 0", "0 0 1"]
-    facets = "".join(f"facet normal 0 0 0\n outer loop\n" + "".join(f"  vertex {corners[i]}\n" for i in tri)
+    facets = "".join("facet normal 0 0 0\n outer loop\n" + "".join(f"  vertex {corners[i]}\n" for i in tri)
                      + " endloop\nendfacet\n" for tri in ((0, 2, 1), (0, 1, 3), (0, 3, 2), (1, 2, 3)))
     (folder / "upper.stl").write_text(f"solid upper\n{facets}endsolid upper\n")
     urdf = (folder / "px100.urdf").read_text()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import sys
 
 # section name -> module; the --gui section runs only when asked for
 SECTIONS: dict[str, str] = {
@@ -31,6 +32,12 @@ def run(args: argparse.Namespace) -> int:
     if args.gui:
         sections[GUI_SECTION[0]] = GUI_SECTION[1]
     if args.only:
+        unknown = [name for name in args.only if name not in sections]
+        if unknown:
+            known = ", ".join(sections) + ("" if args.gui else " (gui with --gui)")
+            print(f"handteach bench: no section {', '.join(repr(u) for u in unknown)} (sections: {known})",
+                  file=sys.stderr)
+            return 2
         sections = {k: v for k, v in sections.items() if k in args.only}
     results: dict[str, dict] = {}
     for name, module_name in sections.items():

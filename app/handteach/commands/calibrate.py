@@ -77,8 +77,8 @@ def run(args: argparse.Namespace) -> int:
                          "places (a camera, a video or demo)")
     demo = args.source == "demo"
     try:
-        # the demo hand runs on script time (unpaced): it acts the prompts out at once
-        source = open_source(args.source, paced=not demo, render=False) if demo else open_source(args.source)
+        # files and the demo hand run on their own clock (unpaced): no waiting on the wall clock
+        source = open_source(args.source, paced=False, render=False) if demo else open_source(args.source, paced=False)
     except SourceError as exc:
         return _fail(str(exc))
 

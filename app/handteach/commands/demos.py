@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 
@@ -39,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"deleted {args.name}")
         return 0
     except DemoFileError as exc:
-        print(f"error: {exc}")
+        print(f"handteach demos: {exc}", file=sys.stderr)
         return 2
 
 

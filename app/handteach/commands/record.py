@@ -14,6 +14,13 @@ import sys
 import time
 from pathlib import Path
 
+NAME = "handteach record"
+
+
+def _refuse(message: str) -> int:
+    print(f"{NAME}: {message}", file=sys.stderr)
+    return 2
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, or demo (default)")
@@ -38,27 +45,32 @@ def run(args: argparse.Namespace) -> int:
     from handteach.teach.machine import TeachMachine
     from handteach.teach.store import DemoFileError, DemoLibrary, DemoWriter, now_utc_iso
     from handteach.tracking.mediapipe_tracker import TrackerThread, TrackResult
+    from handteach.paths import UnwritableFolderError, check_writable_folder
     from handteach.tracking.sources import SourceError, open_source
 
+    # everything that can be refused is refused before the arm or the camera is touched
     out: Path | None = args.out
+    if args.duration is not None and not args.duration > 0:
+        return _refuse(f"--duration must be a positive number of seconds, not {args.duration:g}")
     if out is not None:
         if out.suffix != ".mcap":
             out = out.with_suffix(out.suffix + ".mcap") if out.suffix else out.with_suffix(".mcap")
         if out.exists():
-            print(f"error: {out} exists; a recording never overwrites another (choose a new --out)")
-            return 2
+            return _refuse(f"{out} exists; a recording never overwrites another (choose a new --out)")
+    try:
+        check_writable_folder(out.parent if out is not None else DemoLibrary().folder, create=out is None)
+    except UnwritableFolderError as exc:
+        return _refuse(f"cannot write the recording: {exc}")
     try:
         profile = load_profile(args.robot)
         extra = {"realtime": True} if args.device == "sim" else {}
         device = make_device(args.device, profile, **extra)
     except (ProfileError, ValueError) as exc:
-        print(f"error: {exc}")
-        return 2
+        return _refuse(str(exc))
     try:
         source = open_source(args.source, paced=not args.fast)
     except SourceError as exc:
-        print(f"error: {exc}")
-        return 2
+        return _refuse(str(exc))
 
     mapping = SeedBMapping(profile=profile)
     library = DemoLibrary()
@@ -88,10 +100,11 @@ def run(args: argparse.Namespace) -> int:
     tracker = TrackerThread(source, on_result=on_result)
     started = teach.press("R")
     if not started.accepted:
-        print(f"error: {started.reason}")
+        # the machine's reason is worded for the window's R key; say it as this command does
+        detail = started.reason.split(": ", 1)[-1]
         device.disconnect()
         source.close()
-        return 2
+        return _refuse(f"cannot start the recording: {detail}")
     # with --json, stdout carries only the summary; progress goes to stderr
     status_out = sys.stderr if args.json else sys.stdout
     print(f"{started.reason}", file=status_out, flush=True)

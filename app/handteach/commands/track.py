@@ -18,8 +18,19 @@ def parse_size(text: str | None) -> tuple[int, int] | None:
     except ValueError:
         raise argparse.ArgumentTypeError(f"size must look like 640x360, not '{text}'") from None
     if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError("size must be positive")
+        raise argparse.ArgumentTypeError(f"size must be positive, not '{text}'")
     return w, h
+
+
+def positive_seconds(text: str) -> float:
+    """An argparse type: a time span that must be more than zero."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number of seconds") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be more than 0 seconds, not '{text}'")
+    return value
 
 
 def add_source_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,7 +38,7 @@ def add_source_arguments(parser: argparse.ArgumentParser) -> None:
                         help="resize frames to this size (e.g. 640x360)")
     parser.add_argument("--fast", action="store_true",
                         help="read a video file as fast as it decodes (every frame) instead of at its own fps")
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
+    parser.add_argument("--duration", type=positive_seconds, default=None, metavar="S",
                         help="stop after this many seconds (a webcam runs until Ctrl-C otherwise)")
 
 

@@ -38,6 +38,14 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"handteach validate: {exc}", file=sys.stderr)
         return 2
+    if args.keep_demo is not None:
+        from handteach.paths import UnwritableFolderError, check_writable_folder
+
+        try:
+            check_writable_folder(args.keep_demo, create=True)
+        except UnwritableFolderError as exc:
+            print(f"handteach validate: --keep-demo: {exc}", file=sys.stderr)
+            return 2
     config = ValidationConfig(robot=args.robot, cycles=args.cycles, seed=args.seed,
                               placement_noise_m=args.placement_noise, playback=options, demo_dir=args.keep_demo)
     try:

@@ -13,7 +13,48 @@ def _no_display() -> bool:
             and not os.environ.get("WAYLAND_DISPLAY") and not os.environ.get("QT_QPA_PLATFORM"))
 
 
+def _refusal(args: argparse.Namespace) -> str | None:
+    """What is wrong with the command line, found before any window opens (None: nothing)."""
+    robot = getattr(args, "robot", None)
+    if robot is not None:
+        from handteach.robot.profile import ProfileError, load_profile
+
+        try:
+            load_profile(robot)
+        except ProfileError as exc:
+            return str(exc)
+    source = getattr(args, "source", None)
+    if source is not None and source not in ("demo", "auto"):
+        if source.startswith("webcam"):
+            index = source.partition(":")[2] or "0"
+            if not index.isdigit():
+                return f"bad camera index in '{source}' (use webcam:0, webcam:1, ...)"
+        elif not Path(source).is_file():
+            return f"no such file: {source} (a source is webcam:N, demo, or a video/image path)"
+    quit_after = getattr(args, "quit_after", None)
+    if quit_after is not None and not quit_after >= 0:
+        return f"--quit-after must be 0 or more seconds, not {quit_after:g}"
+    screenshot = getattr(args, "screenshot", None)
+    if screenshot:
+        from handteach.paths import UnwritableFolderError, check_writable_folder
+
+        path = Path(screenshot)
+        if path.suffix.lower() not in (".png", ".jpg", ".jpeg", ".bmp"):
+            return f"--screenshot {screenshot}: give a .png (or .jpg, .bmp) file name"
+        if path.is_dir():
+            return f"--screenshot {screenshot} is a folder: give a file name"
+        try:
+            check_writable_folder(path.parent, create=True)
+        except UnwritableFolderError as exc:
+            return f"--screenshot {screenshot}: {exc}"
+    return None
+
+
 def run_gui(args: argparse.Namespace) -> int:
+    refusal = _refusal(args)
+    if refusal is not None:
+        print(f"handteach gui: {refusal}", file=sys.stderr)
+        return 2
     if _no_display():
         print("handteach: no display found (DISPLAY is not set). Start it from a desktop session, or "
               "for screenshots on a headless machine:  xvfb-run -a handteach --screenshot out.png --quit-after 5",
@@ -37,7 +78,9 @@ def run_gui(args: argparse.Namespace) -> int:
         window = MainWindow(robot=getattr(args, "robot", None), source=getattr(args, "source", None),
                             start_source=True)
     except Exception as exc:  # a bad profile must read as a message, not a traceback
-        QtWidgets.QMessageBox.critical(None, "handteach", f"cannot open the window: {exc}")
+        if not (getattr(args, "screenshot", None) or getattr(args, "quit_after", None) is not None):
+            # started from a desktop: say it in a dialogue (a scripted run must never block on one)
+            QtWidgets.QMessageBox.critical(None, "handteach", f"cannot open the window: {exc}")
         print(f"handteach: {exc}", file=sys.stderr)
         return 1
     window.show()

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import datetime as dt
 import threading
+from collections.abc import Callable
 
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
@@ -20,23 +21,22 @@ from PySide6 import QtCore, QtGui, QtWidgets
 from handteach.gui.camera_view import CameraView
 from handteach.gui.robot_view import RobotView
 from handteach.gui.tracking_worker import TrackedFrame
-from handteach.robot.meshes import LinkMesh
 from handteach.hand.features import compute_features
 from handteach.hand.landmarks import HandObservation
 from handteach.mapping.calibration import (
     CalibrationError,
     CalibrationPoint,
     CalibrationProfile,
+    CalibrationPrompt,
     CalibrationResult,
-    SteadyCapture,
-    check_new_point,
     check_profile_name,
-    default_prompts,
     fit_calibration,
     save_profile,
 )
+from handteach.mapping.calibration_capture import CaptureSequence, PointResidual, point_residuals, seed_b_arm_pose
 from handteach.mapping.seed_b import SeedBMapping
 from handteach.robot.kinematics import RobotModel
+from handteach.robot.meshes import LinkMesh
 from handteach.robot.profile import RobotProfile, available_robots, load_profile
 
 ERROR_CSS = "color: #c62828; font-weight: bold;"
@@ -50,8 +50,12 @@ def link_poses_for(model: RobotModel, q_rad: np.ndarray) -> dict[str, np.ndarray
 _MESH_CACHE: dict[str, list[LinkMesh]] = {}
 
 
+# where the demo hand should go: a prompt's place (with the arm it is for), or None: its own act
+DemoDirector = Callable[[CalibrationPrompt | None, RobotProfile], None]
+
+
 class _Shared:
-    """State the pages share."""
+    """State the pages share. The capture sequence is the one ``handteach calibrate`` runs."""
 
     def __init__(self, profile: RobotProfile, source: str, meshes: list[LinkMesh] | None) -> None:
         self.profile = profile
@@ -59,11 +63,18 @@ class _Shared:
         if meshes is not None:
             _MESH_CACHE[profile.name] = meshes
         self.meshes = _MESH_CACHE.get(profile.name)
-        self.model = RobotModel(profile)
-        self.prompts = default_prompts(profile)
-        self.points: list[CalibrationPoint] = []
+        self.sequence = CaptureSequence(profile)
+        self.model = self.sequence.model
+        self.prompts = self.sequence.prompts
+        self.points: list[CalibrationPoint] = self.sequence.points
         self.result: CalibrationResult | None = None
+        self.residuals: list[PointResidual] = []
         self.last_observation: HandObservation | None = None
+        self.director: DemoDirector | None = None   # set when the frames come from the demo hand
+
+    def direct_demo_hand(self, prompt: CalibrationPrompt | None) -> None:
+        if self.director is not None:
+            self.director(prompt, self.profile)
 
 
 class SetupPage(QtWidgets.QWizardPage):
@@ -96,7 +107,6 @@ class CapturePage(QtWidgets.QWizardPage):
         self.shared = shared
         self._meshes_loaded.connect(self._on_meshes_loaded)
         self.setTitle("Capture the points")
-        self.steady = SteadyCapture(hold_s=1.0)
         layout = QtWidgets.QGridLayout(self)
         self.camera = CameraView()
         self.camera.show_overlay = False
@@ -158,12 +168,13 @@ class CapturePage(QtWidgets.QWizardPage):
 
     def _show_prompt(self) -> None:
         prompts = self.shared.prompts
-        self.steady.reset()
+        self.shared.sequence.steady.reset()
         if self.index >= len(prompts):
             self.prompt_label.setText(f"All {len(prompts)} points captured. Press Next for the fit.")
             self.countdown_label.setText("✓")
         else:
             prompt = prompts[self.index]
+            self.shared.direct_demo_hand(prompt)   # the demo hand goes there and holds still
             self.prompt_label.setText(f"Point {self.index + 1} of {len(prompts)}: hold your hand {prompt.text}, "
                                       "as the arm on the right stands, and keep it still.")
             self.target_view.set_link_poses(link_poses_for(self.shared.model, prompt.q_rad))
@@ -180,14 +191,13 @@ class CapturePage(QtWidgets.QWizardPage):
 
     @QtCore.Slot()
     def redo_last(self) -> None:
-        if self.shared.points:
-            self.shared.points.pop()
+        if self.shared.sequence.redo_last():
             self.show_message("the last point was removed: capture it again")
             self._show_prompt()
 
     @QtCore.Slot()
     def restart(self) -> None:
-        self.shared.points.clear()
+        self.shared.sequence.restart()
         self.show_message("")
         self._show_prompt()
 
@@ -195,46 +205,25 @@ class CapturePage(QtWidgets.QWizardPage):
         self.camera.set_frame(frame.image, frame.observation)  # type: ignore[arg-type]
         if self.isComplete():
             return
-        observation = frame.observation
-        valid = observation is not None and observation.is_valid()
-        features = compute_features(observation) if valid and observation is not None else None
-        status, left_s, captured = self.steady.update(features, frame.capture_time_s)
-        if captured is None:
-            self.countdown_label.setText(f"{left_s:.1f} s" if features is not None else "")
-            if features is None:
-                self.show_message(status, error=True)
+        event = self.shared.sequence.feed(frame.observation, frame.capture_time_s)
+        if event.refused:
+            self.show_message(event.refused, error=True)
+            return
+        if event.point is None:
+            self.countdown_label.setText(f"{event.seconds_left:.1f} s" if event.hand_seen else "")
+            if not event.hand_seen:
+                self.show_message(event.status, error=True)
             elif self.message_label.text().startswith("no hand"):
                 self.show_message("")
             return
-        assert observation is not None
-        mean, _ = captured
-        prompt = self.shared.prompts[self.index]
-        point = CalibrationPoint(prompt, mean[:2].copy(), float(mean[2]), observation.image_size,
-                                 self._wrist(observation), self.shared.model.frame_position(prompt.q_rad))
-        try:
-            check_new_point(self.shared.points, point)
-        except CalibrationError as exc:
-            self.show_message(str(exc), error=True)
-            return
-        self.shared.points.append(point)
-        self.show_message(f"point {self.index} captured")
+        self.show_message(event.status)
         self._show_prompt()
-
-    def _wrist(self, observation: HandObservation) -> np.ndarray | None:
-        """The wrist in the camera frame, for the Cartesian fit (None when it cannot be estimated)."""
-        try:
-            from handteach.hand.pose import HandPoseEstimator
-
-            pose = HandPoseEstimator().estimate(observation)
-        except Exception:
-            return None
-        return None if pose is None else np.asarray(pose.wrist_cam_m, dtype=float)
 
 
 class FitPage(QtWidgets.QWizardPage):
     """Runs the fit on a thread of its own (solvers are no GUI-thread work) and shows it."""
 
-    _fitted = QtCore.Signal(int, object, str)   # run, CalibrationResult or None, error
+    _fitted = QtCore.Signal(int, object, object, str)   # run, CalibrationResult or None, residuals, error
 
     def __init__(self, shared: _Shared) -> None:
         super().__init__()
@@ -245,8 +234,11 @@ class FitPage(QtWidgets.QWizardPage):
         self.setTitle("The fit")
         self.setSubTitle("How far each captured point lies from the fitted mapping.")
         layout = QtWidgets.QVBoxLayout(self)
-        self.table = QtWidgets.QTableWidget(0, 5)
-        self.table.setHorizontalHeaderLabels(["point", "waist [rad]", "shoulder [rad]", "elbow [rad]", "RMS [rad]"])
+        self.table = QtWidgets.QTableWidget(0, 7)
+        self.table.setHorizontalHeaderLabels(["point", "hand [px]", "gripper [mm]", "waist [rad]", "shoulder [rad]",
+                                              "elbow [rad]", "RMS [rad]"])
+        self.table.horizontalHeaderItem(1).setToolTip("how far the captured hand is from where the fit puts it")
+        self.table.horizontalHeaderItem(2).setToolTip("how far the gripper lands from the prompted pose")
         self.table.horizontalHeader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.Stretch)
         self.overall_label = QtWidgets.QLabel()
         self.overall_label.setStyleSheet("font-size: 13pt; font-weight: bold;")
@@ -274,17 +266,18 @@ class FitPage(QtWidgets.QWizardPage):
 
         def fit() -> None:
             try:
-                self._fitted.emit(run, fit_calibration(points, profile), "")
+                result = fit_calibration(points, profile)
+                self._fitted.emit(run, result, point_residuals(points, result, profile), "")
             except CalibrationError as exc:
-                self._fitted.emit(run, None, str(exc))
+                self._fitted.emit(run, None, [], str(exc))
             except Exception as exc:  # a solver failure is a message, not a dead thread
-                self._fitted.emit(run, None, f"the fit failed: {exc}")
+                self._fitted.emit(run, None, [], f"the fit failed: {exc}")
 
         threading.Thread(target=fit, name="calibration-fit", daemon=True).start()
         self.completeChanged.emit()
 
-    @QtCore.Slot(int, object, str)
-    def _on_fitted(self, run: int, result: object, error: str) -> None:
+    @QtCore.Slot(int, object, object, str)
+    def _on_fitted(self, run: int, result: object, point_figures: object, error: str) -> None:
         if run != self._run:
             return   # the operator went back and forth: an older fit
         self.fitting = False
@@ -294,12 +287,21 @@ class FitPage(QtWidgets.QWizardPage):
             self.completeChanged.emit()
             return
         self.shared.result = result
+        figures: list[PointResidual] = list(point_figures)  # type: ignore[call-overload]
+        self.shared.residuals = figures
         residuals = result.joint.residuals_rad
         self.table.setRowCount(len(residuals))
-        for row, (r, rms) in enumerate(zip(residuals, result.joint.per_point_rad, strict=True)):
-            for col, value in enumerate([f"{row + 1}", *(f"{v:.3f}" for v in r), f"{rms:.3f}"]):
-                self.table.setItem(row, col, QtWidgets.QTableWidgetItem(value))
-        self.overall_label.setText(f"overall: {result.joint.rms_rad:.3f} rad RMS (joint mapping)")
+        for row, (r, fig) in enumerate(zip(residuals, figures, strict=True)):
+            values = [f"{row + 1}", f"{fig.residual_px:.1f}", f"{fig.residual_mm:.1f}", *(f"{v:.3f}" for v in r),
+                      f"{fig.residual_rad:.3f}"]
+            for col, value in enumerate(values):
+                item = QtWidgets.QTableWidgetItem(value)
+                item.setToolTip(fig.prompt)
+                self.table.setItem(row, col, item)
+        worst_px = max(f.residual_px for f in figures)
+        worst_mm = max(f.residual_mm for f in figures)
+        self.overall_label.setText(f"overall: {result.joint.rms_rad:.3f} rad RMS (joint mapping); "
+                                   f"worst {worst_px:.1f} px, {worst_mm:.1f} mm")
         if result.cartesian is not None:
             c = result.cartesian
             self.cartesian_label.setText(
@@ -338,6 +340,7 @@ class LiveCheckPage(QtWidgets.QWizardPage):
         self.view.set_link_poses(link_poses_for(self.shared.model, self.shared.profile.home_rad))
         result = self.shared.result
         self.mapping = SeedBMapping(result.joint.config, self.shared.profile) if result is not None else None
+        self.shared.direct_demo_hand(None)   # the demo hand moves again: the ghost follows it
 
     def on_frame(self, frame: TrackedFrame) -> None:
         self.camera.set_frame(frame.image, frame.observation)  # type: ignore[arg-type]
@@ -345,7 +348,7 @@ class LiveCheckPage(QtWidgets.QWizardPage):
         if self.mapping is None or observation is None or not observation.is_valid():
             self.view.set_ghost_poses(None)
             return
-        q = self.mapping.joints_for_features(compute_features(observation))
+        q = seed_b_arm_pose(self.mapping, compute_features(observation), self.shared.profile)
         self.last_ghost_q = q
         self.view.set_ghost_poses(link_poses_for(self.shared.model, q))
 
@@ -447,6 +450,15 @@ class CalibrationWizard(QtWidgets.QWizard):
                 pass
         self._feed = feed
         feed.frame_ready.connect(self.on_frame)  # type: ignore[attr-defined]
+        direct = getattr(feed, "direct_demo_hand", None)
+        self.shared.director = None
+        if direct is not None:
+            def director(prompt: CalibrationPrompt | None, profile: RobotProfile) -> None:
+                direct(None if prompt is None else prompt.q_rad, profile)
+
+            self.shared.director = director
+            if self.currentPage() is self.capture_page:
+                self.shared.direct_demo_hand(self.shared.sequence.current_prompt)
 
     @QtCore.Slot(int)
     def _on_page(self, _page_id: int) -> None:
@@ -454,7 +466,9 @@ class CalibrationWizard(QtWidgets.QWizard):
             source = str(self.setup_page.source_combo.currentData())
             robot = str(self.setup_page.robot_combo.currentData())
             if robot != self.shared.profile.name:
+                director = self.shared.director
                 self.shared.__init__(load_profile(robot), source, None)  # type: ignore[misc]
+                self.shared.director = director
                 self.capture_page.initializePage()
             if source != self.shared.source:
                 self.shared.source = source
@@ -467,6 +481,10 @@ class CalibrationWizard(QtWidgets.QWizard):
             self.capture_page.on_frame(frame)
         elif page is self.live_page:
             self.live_page.on_frame(frame)
+
+    def done(self, result: int) -> None:
+        self.shared.direct_demo_hand(None)   # the demo hand goes back to its own act
+        super().done(result)
 
     @QtCore.Slot()
     def _on_accepted(self) -> None:

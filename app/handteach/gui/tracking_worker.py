@@ -62,6 +62,12 @@ class TrackingWorker(QtCore.QObject):
         self._frame_times: deque[float] = deque(maxlen=90)
         self.frames_tracked = 0
         self.frames_emitted = 0
+        self._source: Any = None
+        # the demo hand's latest direction (a calibration place, or None: its own act), kept
+        # for a source still opening; guarded by the lock (GUI thread writes, source opens)
+        self._direction_lock = threading.Lock()
+        self._direction: tuple[tuple[float, float], float] | None = None
+        self._direction_set = False
 
     def start(self) -> None:
         if self._thread is not None:
@@ -110,6 +116,10 @@ class TrackingWorker(QtCore.QObject):
         if self._stop.is_set():   # stopped while the camera opened
             source.close()
             return
+        with self._direction_lock:
+            self._source = source
+            if self._direction_set:
+                self._direct(source, self._direction)
         tracker = TrackerThread(source, on_result=self._on_result)
         try:
             tracker.start()
@@ -124,6 +134,34 @@ class TrackingWorker(QtCore.QObject):
             self.error.emit(str(exc))
         finally:
             tracker.stop()
+
+    def direct_demo_hand(self, q_rad: FloatArray | None, profile: Any) -> bool:
+        """The demo hand goes to where a calibration prompt wants it and holds still there
+        (None: back to its own act). False when the source is not the demo hand."""
+        from handteach.tracking.demo_hand import calibration_place
+
+        if self.spec not in ("demo", AUTO_SOURCE):
+            return False
+        size = (640, 480)
+        with self._direction_lock:
+            source = self._source
+            if source is not None and not hasattr(source, "direct"):
+                return False   # "auto" found a camera
+            if source is not None:
+                size = source.image_size
+            self._direction = None if q_rad is None else calibration_place(q_rad, profile, size)
+            self._direction_set = True
+            if source is not None:
+                self._direct(source, self._direction)
+        return True
+
+    @staticmethod
+    def _direct(source: Any, direction: tuple[tuple[float, float], float] | None) -> None:
+        if hasattr(source, "direct"):
+            if direction is None:
+                source.direct(None)
+            else:
+                source.direct(direction[0], direction[1])
 
     def _source_options(self, spec: str) -> dict[str, bool]:
         is_demo = spec == "demo"

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from handteach.hand.features import compute_features
+from handteach.hand.features import HandFeatures, compute_features
 from handteach.hand.landmarks import HandObservation
 from handteach.mapping.calibration import (
     SEED_B_AXES,
@@ -150,6 +150,15 @@ def point_residuals(points: list[CalibrationPoint], result: CalibrationResult, p
         d_m = float(np.linalg.norm(model.frame_position(q_fit) - model.frame_position(p.prompt.q_rad)))
         out.append(PointResidual(i, p.prompt.text, float(np.linalg.norm(d_px)), d_m * 1000.0, float(rms)))
     return out
+
+
+def seed_b_arm_pose(mapping: SeedBMapping, features: HandFeatures, profile: RobotProfile) -> FloatArray:
+    """The whole arm's pose a calibrated Seed-B mapping gives a hand: its waist, shoulder and
+    elbow on the arm's own joints, the other joints at home, clipped to the limits."""
+    line = SeedBMapping(mapping.config).joints_for_features(features)
+    q = profile.home_rad.copy()
+    q[seed_b_joint_indices(profile)] = line[:3]
+    return profile.clip(q)
 
 
 def _joints_from(mapping: SeedBMapping, point: CalibrationPoint) -> FloatArray:

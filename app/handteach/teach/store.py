@@ -257,7 +257,8 @@ def read_demonstration(path: Path) -> Demonstration:
     with f:
         head = f.read(len(_MAGIC))
         if head != _MAGIC:
-            raise DemoFileError(f"{label}: not an MCAP file (a handteach demonstration is MCAP)")
+            raise DemoFileError(f"{label}: not a demonstration file (handteach demonstrations are MCAP files; "
+                                "this is not an MCAP file)")
         f.seek(0)
         info: DemoInfo | None = None
         demo: Demonstration | None = None
@@ -367,7 +368,9 @@ class DemoLibrary:
     def resolve(self, name_or_path: str | Path) -> Path:
         """A library name, or a path to any file."""
         candidate = Path(name_or_path)
-        if candidate.suffix == SUFFIX and (candidate.is_file() or len(candidate.parts) > 1):
+        # a path (an existing file of any kind, or one with a folder in it) is read as it is:
+        # a text file is then "not a demonstration", not a bad name
+        if candidate.is_file() or len(candidate.parts) > 1:
             return candidate
         return self.path_of(str(name_or_path))
 

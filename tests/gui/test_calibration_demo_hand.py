@@ -1,0 +1,91 @@
+"""With no camera, the demo hand follows the calibration wizard: it goes to each prompted place
+and holds still, so a person clicking Next runs the wizard to a saved profile, on either arm."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from PySide6 import QtWidgets
+
+from handteach.gui.calibration_wizard import CalibrationWizard
+from handteach.gui.tracking_worker import TrackingWorker
+from handteach.mapping.calibration import calibrations_dir, load_profile_named
+
+pytest.importorskip("pytestqt")
+
+CAPTURE_TIMEOUT_MS = 40000   # 7 places, each about 1 s of moving and 1 s of holding
+
+
+def _click(wizard: QtWidgets.QWizard, which: QtWidgets.QWizard.WizardButton) -> None:
+    button = wizard.button(which)
+    assert button.isVisible() and button.isEnabled(), f"{which} cannot be clicked on {wizard.currentPage().title()}"
+    button.click()
+
+
+def _run_to_the_end(wiz: CalibrationWizard, qtbot, name: str) -> object:
+    Next = QtWidgets.QWizard.WizardButton.NextButton
+    _click(wiz, Next)
+    assert wiz.currentPage() is wiz.capture_page
+    qtbot.waitUntil(wiz.capture_page.isComplete, timeout=CAPTURE_TIMEOUT_MS)
+    # no capture was refused on the way: the hand went where each prompt asked
+    assert "where point" not in wiz.capture_page.message_label.text()
+    _click(wiz, Next)
+    qtbot.waitUntil(lambda: not wiz.fit_page.fitting, timeout=10000)
+    assert wiz.shared.result is not None, wiz.fit_page.error_label.text()
+    table = wiz.fit_page.table
+    assert table.rowCount() == len(wiz.shared.prompts)
+    # the residuals shown are the fit's: small for a hand that held still where it was asked
+    px = [float(table.item(r, 1).text()) for r in range(table.rowCount())]
+    mm = [float(table.item(r, 2).text()) for r in range(table.rowCount())]
+    assert max(px) < 3.0 and max(mm) < 15.0, (px, mm)
+    assert "worst" in wiz.fit_page.overall_label.text()
+    _click(wiz, Next)
+    assert wiz.currentPage() is wiz.live_page
+    # the demo hand acts again: the ghost follows it through the new mapping, within the limits
+    qtbot.waitUntil(lambda: wiz.live_page.last_ghost_q is not None, timeout=10000)
+    first = wiz.live_page.last_ghost_q.copy()
+    qtbot.waitUntil(lambda: np.max(np.abs(wiz.live_page.last_ghost_q - first)) > 0.05, timeout=10000)
+    profile = wiz.shared.profile
+    assert np.all(wiz.live_page.last_ghost_q >= profile.lower_rad - 1e-9)
+    assert np.all(wiz.live_page.last_ghost_q <= profile.upper_rad + 1e-9)
+    _click(wiz, Next)
+    wiz.save_page.name_edit.setText(name)
+    with qtbot.waitSignal(wiz.calibrated, timeout=5000) as signal:
+        _click(wiz, QtWidgets.QWizard.WizardButton.FinishButton)
+    return signal.args[0]
+
+
+def test_demo_hand_calibrates_the_px100_in_the_main_window(main_window, qtbot) -> None:
+    window = main_window
+    window.start_source("demo")
+    window.open_calibration()
+    wiz = window.wizard
+    assert isinstance(wiz, CalibrationWizard)
+    saved = _run_to_the_end(wiz, qtbot, "demo px100")
+    path = calibrations_dir() / "demo px100.json"
+    raw = json.loads(path.read_text())
+    assert raw["robot"] == "px100" and len(raw["points"]) == 7
+    assert load_profile_named("demo px100").seed_b == saved.seed_b
+    # the window takes the new calibration into use
+    qtbot.waitUntil(lambda: "demo px100" in window.calibration_label.text(), timeout=5000)
+
+
+def test_demo_hand_calibrates_the_panda_chosen_in_the_wizard(qtbot) -> None:
+    worker = TrackingWorker("demo")
+    wiz = CalibrationWizard("px100", "demo", feed=worker)
+    qtbot.addWidget(wiz)
+    wiz.show()
+    qtbot.waitExposed(wiz)
+    worker.start()
+    try:
+        combo = wiz.setup_page.robot_combo
+        combo.setCurrentIndex(combo.findData("panda"))
+        saved = _run_to_the_end(wiz, qtbot, "demo panda")
+        assert saved.robot == "panda"
+        profile = load_profile_named("demo panda")
+        assert profile.robot == "panda" and len(profile.points) == 7
+    finally:
+        worker.join()
+        wiz.close()
