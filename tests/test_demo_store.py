@@ -284,7 +284,7 @@ def test_the_demos_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert shown["duration_s"] == pytest.approx(11 / 30)
     assert main(["demos", "rename", "pick", "place"]) == 0
     assert main(["demos", "show", "pick"]) == 2
-    assert "no demonstration" in capsys.readouterr().out
+    assert "no demonstration" in capsys.readouterr().err
     assert main(["demos", "delete", "place"]) == 0
     assert main(["demos", "list", "--json"]) == 0
     out = capsys.readouterr().out

@@ -31,9 +31,14 @@ def test_missing_or_unreadable_files_give_clear_errors(tmp_path):
     with pytest.raises(SourceError, match="no such file"):
         open_source(str(tmp_path / "nothing.mp4"))
     fake = tmp_path / "broken.mp4"
-    fake.write_text("not a video")
+    fake.write_bytes(b"\x00\x01not a video" * 50)
     with pytest.raises(SourceError, match="cannot read video"):
         open_source(str(fake))
+    # FFmpeg would show a text file as a picture of its characters: it is refused first
+    notes = tmp_path / "notes.txt"
+    notes.write_text("these are notes, not a video\n" * 10)
+    with pytest.raises(SourceError, match="notes.txt is a text file, not a video"):
+        open_source(str(notes))
     fake_image = tmp_path / "broken.png"
     fake_image.write_text("not an image")
     with pytest.raises(SourceError, match="cannot read image"):

@@ -27,6 +27,11 @@ def run(args: argparse.Namespace) -> int:
     from handteach.teach.store import DemoFileError, DemoLibrary
 
     library = DemoLibrary(args.dir)
+    if args.dir is not None and not args.dir.is_dir():
+        # a folder the user named must be there (the default one is made by the first recording)
+        what = "is not a folder" if args.dir.exists() else "does not exist"
+        print(f"handteach demos: library folder {args.dir} {what}", file=sys.stderr)
+        return 2
     try:
         if args.action == "list":
             return _list(library, args.json)

@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"handteach play: {exc}", file=sys.stderr)
         return 2
     if args.loop < 1:
-        print("error: --loop needs at least 1 cycle")
+        print(f"handteach play: --loop needs at least 1 cycle, not {args.loop}", file=sys.stderr)
         return 2
     try:
         options = PlaybackOptions(approach_time_s=args.approach_time, step_time_s=args.step_time,

@@ -39,13 +39,13 @@ def run(args: argparse.Namespace) -> int:
     from handteach import __version__
     from handteach.devices import make_device
     from handteach.mapping.seed_b import SeedBMapping
+    from handteach.paths import UnwritableFolderError, check_writable_folder
     from handteach.robot.profile import ProfileError, load_profile
     from handteach.teach.demonstration import DemoInfo
     from handteach.teach.live import LiveController
     from handteach.teach.machine import TeachMachine
     from handteach.teach.store import DemoFileError, DemoLibrary, DemoWriter, now_utc_iso
     from handteach.tracking.mediapipe_tracker import TrackerThread, TrackResult
-    from handteach.paths import UnwritableFolderError, check_writable_folder
     from handteach.tracking.sources import SourceError, open_source
 
     # everything that can be refused is refused before the arm or the camera is touched
@@ -60,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         check_writable_folder(out.parent if out is not None else DemoLibrary().folder, create=out is None)
     except UnwritableFolderError as exc:
-        return _refuse(f"cannot write the recording: {exc}")
+        return _refuse(f"cannot write {out}: {exc}" if out is not None
+                       else f"cannot write into the demonstration library: {exc}")
     try:
         profile = load_profile(args.robot)
         extra = {"realtime": True} if args.device == "sim" else {}

@@ -5,14 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 
-import numpy as np
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np  # here, not at the top: every command's parser imports this module
+
     from handteach.robot.profile import available_robots, load_profile
 
     rows = []

@@ -28,10 +28,10 @@ def run(args: argparse.Namespace) -> int:
     from handteach.teach.playback import PlaybackOptions
 
     if args.cycles < 1:
-        print("handteach validate: --cycles needs at least 1", file=sys.stderr)
+        print(f"handteach validate: --cycles needs at least 1, not {args.cycles}", file=sys.stderr)
         return 2
     if args.placement_noise < 0 or args.placement_noise > 0.02:
-        print("handteach validate: --placement-noise is 0 … 0.02 m", file=sys.stderr)
+        print(f"handteach validate: --placement-noise is 0 … 0.02 m, not {args.placement_noise:g}", file=sys.stderr)
         return 2
     try:
         options = PlaybackOptions(step_time_s=args.step_time, waypoint_spacing_rad=args.waypoint_spacing)

@@ -29,8 +29,13 @@ def _refusal(args: argparse.Namespace) -> str | None:
             index = source.partition(":")[2] or "0"
             if not index.isdigit():
                 return f"bad camera index in '{source}' (use webcam:0, webcam:1, ...)"
-        elif not Path(source).is_file():
-            return f"no such file: {source} (a source is webcam:N, demo, or a video/image path)"
+        else:
+            from handteach.tracking.sources import SourceError, open_source
+
+            try:   # a file must be a video or an image (a quick look, before any window)
+                open_source(source, paced=False).close()
+            except SourceError as exc:
+                return str(exc)
     quit_after = getattr(args, "quit_after", None)
     if quit_after is not None and not quit_after >= 0:
         return f"--quit-after must be 0 or more seconds, not {quit_after:g}"

@@ -425,7 +425,7 @@ class DemoLibrary:
         source = self.path_of(old)
         target = self.path_of(new)
         if not source.is_file():
-            raise DemoFileError(f"no demonstration named '{old}'")
+            raise DemoFileError(f"no demonstration named '{old}' in {self.folder}")
         if target.exists():
             raise DemoFileError(f"a demonstration named '{self.check_name(new)}' exists already; not overwritten")
         try:
@@ -440,7 +440,7 @@ class DemoLibrary:
     def delete(self, name: str) -> None:
         path = self.path_of(name)
         if not path.is_file():
-            raise DemoFileError(f"no demonstration named '{name}'")
+            raise DemoFileError(f"no demonstration named '{name}' in {self.folder}")
         path.unlink()
 
 

@@ -168,6 +168,12 @@ class VideoSource(_CaptureSource):
         if not capture.isOpened():
             capture.release()
             raise SourceError(f"cannot read video {self.path} (not a video, or an unsupported codec)")
+        # some back ends "open" any file: a video must give its first frame (then rewind)
+        ok, _first = capture.read()
+        if not ok:
+            capture.release()
+            raise SourceError(f"cannot read video {self.path} (not a video, or an unsupported codec)")
+        capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
         fps = float(capture.get(cv2.CAP_PROP_FPS) or 0.0)
         self.fps = fps if fps > 0 else 30.0
         self.frame_count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
@@ -346,6 +352,23 @@ class DemoSource(FrameSource):
         return self._hand is not None
 
 
+def _is_text_file(path: Path) -> bool:
+    """True for a file whose start is plain text: every video and image format has binary
+    headers (NUL bytes), so this never refuses a real one."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return False   # unreadable: the source's own open says so
+    if not head or b"\x00" in head:
+        return False
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        return exc.start >= len(head) - 3   # a character cut at the 4 KiB boundary
+    return True
+
+
 def open_source(spec: str, paced: bool = True, size: tuple[int, int] | None = None, **options: Any) -> FrameSource:
     """Build (and open) a source: ``webcam:N``, ``demo``, or a video or image path."""
     if spec == "demo":
@@ -359,6 +382,9 @@ def open_source(spec: str, paced: bool = True, size: tuple[int, int] | None = No
         path = Path(spec)
         if not path.exists():
             raise SourceError(f"no such file: {spec} (a source is webcam:N, demo, or a video/image path)")
+        if _is_text_file(path):
+            # FFmpeg would "play" a text file as a picture of its characters
+            raise SourceError(f"{spec} is a text file, not a video or an image")
         if path.suffix.lower() in IMAGE_SUFFIXES:
             source = ImageSource(path, size=size, **options)
         else:
