@@ -40,7 +40,7 @@ def test_missing_or_unreadable_files_give_clear_errors(tmp_path):
     with pytest.raises(SourceError, match="notes.txt is a text file, not a video"):
         open_source(str(notes))
     fake_image = tmp_path / "broken.png"
-    fake_image.write_text("not an image")
+    fake_image.write_bytes(b"\x89PNG\x00 not an image")
     with pytest.raises(SourceError, match="cannot read image"):
         open_source(str(fake_image))
 
