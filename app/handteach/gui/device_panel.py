@@ -1,7 +1,9 @@
 """Device panel: backend, robot, connect/disconnect, live status and command latency.
 
 The big STOP lives in the main window's top bar so that it is visible whatever panel is
-shown; this panel carries a second one beside the connection controls.
+shown; this panel carries a second one beside the connection controls. The figures are
+rows of a :class:`FigureGrid` (``self.figures.add_row``): a long value is elided with its
+whole text in the tooltip, and the joints are a table that fits any arm.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import importlib.util
 from PySide6 import QtCore, QtWidgets
 
 from handteach.gui.device_worker import DeviceSnapshot
+from handteach.gui.figure_grid import FigureGrid, JointTable
 from handteach.robot.profile import available_robots, load_profile
 
 STOP_CSS = ("QPushButton { background: #d32f2f; color: white; font-size: 18pt; font-weight: bold;"
@@ -38,7 +41,8 @@ class DevicePanel(QtWidgets.QGroupBox):
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__("Arm", parent)
-        form = QtWidgets.QFormLayout(self)
+        layout = QtWidgets.QVBoxLayout(self)
+        self._joints_of: dict[str, list[str]] = {}
         self.backend_combo = QtWidgets.QComboBox()
         self.backend_combo.addItem("Simulated (PyBullet)", "sim")
         self.backend_combo.addItem("No arm (tracking only)", "null")
@@ -50,7 +54,9 @@ class DevicePanel(QtWidgets.QGroupBox):
         self.robot_combo = QtWidgets.QComboBox()
         for name in available_robots():
             try:
-                label = load_profile(name).display_name
+                profile = load_profile(name)
+                label = profile.display_name
+                self._joints_of[name] = list(profile.arm_joints)
             except Exception:  # a broken profile folder is listed but marked
                 label = f"{name} (profile error)"
             self.robot_combo.addItem(label, name)
@@ -60,25 +66,30 @@ class DevicePanel(QtWidgets.QGroupBox):
         buttons = QtWidgets.QHBoxLayout()
         buttons.addWidget(self.connect_button)
         buttons.addWidget(self.disconnect_button)
-        self.status_label = QtWidgets.QLabel("disconnected")
-        self.status_label.setStyleSheet("font-weight: bold;")
-        self.latency_label = QtWidgets.QLabel("–")
-        self.joints_label = QtWidgets.QLabel("–")
-        self.joints_label.setStyleSheet("font-family: monospace;")
         self.message_label = QtWidgets.QLabel("")
         self.message_label.setWordWrap(True)
         self.message_label.setStyleSheet("color: #c62828;")
-        form.addRow("Backend", self.backend_combo)
-        form.addRow("Robot", self.robot_combo)
-        form.addRow(buttons)
-        form.addRow("Status", self.status_label)
-        form.addRow("Command latency", self.latency_label)
-        form.addRow("Joints [rad]", self.joints_label)
-        form.addRow(self.message_label)
-        form.addRow(self.stop_button)
+        self.figures = FigureGrid()
+        self.figures.add_row("Backend", self.backend_combo)
+        self.figures.add_row("Robot", self.robot_combo)
+        self.status_label = self.figures.add_row("Status", "disconnected")
+        self.status_label.setStyleSheet("font-weight: bold;")
+        self.latency_label = self.figures.add_row("Command call", "–", "time the arm's command call takes")
+        self.capture_label = self.figures.add_row("Frame → arm", "–",
+                                                  "from the camera frame's capture to the command sent")
+        self.joint_table = JointTable()
+        layout.addWidget(self.figures)
+        layout.addLayout(buttons)
+        joints_title = QtWidgets.QLabel("Joints [rad]")
+        layout.addWidget(joints_title)
+        layout.addWidget(self.joint_table)
+        layout.addWidget(self.message_label)
+        layout.addWidget(self.stop_button)
         self._capture_to_command_ms: float | None = None
         self._description = ""
         self.connect_button.clicked.connect(self._on_connect)
+        self.robot_combo.currentIndexChanged.connect(
+            lambda _i: self.joint_table.set_joints(self._joints_of.get(self.robot, [])))
         self.disconnect_button.clicked.connect(self.disconnect_requested)
         self.stop_button.clicked.connect(self.stop_requested)
         self.set_connected(False)
@@ -98,6 +109,7 @@ class DevicePanel(QtWidgets.QGroupBox):
                 index = combo.findData(value)
                 if index >= 0:
                     combo.setCurrentIndex(index)
+        self.joint_table.set_joints(self._joints_of.get(self.robot, []))
 
     def _on_connect(self) -> None:
         self.message_label.clear()
@@ -115,7 +127,8 @@ class DevicePanel(QtWidgets.QGroupBox):
         self.status_label.setText(f"connected — {description}" if connected else "disconnected")
         if not connected:
             self.latency_label.setText("–")
-            self.joints_label.setText("–")
+            self.capture_label.setText("–")
+            self.joint_table.set_values(None)
 
     def show_error(self, text: str) -> None:
         self.message_label.setText(text)
@@ -131,11 +144,14 @@ class DevicePanel(QtWidgets.QGroupBox):
         # the live state first, then what is connected: one line that fits the panel
         self.status_label.setText(f"{status} — {self._description}" if self._description else status)
         latency = snapshot.command_latency_ms
-        text = "–" if latency is None else f"{latency:.1f} ms per call"
-        if self._capture_to_command_ms is not None:
-            text += f", {self._capture_to_command_ms:.0f} ms from frame capture"
-        self.latency_label.setText(text)
-        self.joints_label.setText(" ".join(f"{v:+.2f}" for v in state.q_rad))
+        self.latency_label.setText("–" if latency is None else f"{latency:.1f} ms")
+        capture = self._capture_to_command_ms
+        self.capture_label.setText("–" if capture is None else f"{capture:.0f} ms")
+        if len(self.joint_table.values) != len(state.q_rad):
+            names = self._joints_of.get(self.robot, [])
+            self.joint_table.set_joints(names if len(names) == len(state.q_rad)
+                                        else [f"joint {i + 1}" for i in range(len(state.q_rad))])
+        self.joint_table.set_values(state.q_rad)
 
     def show_capture_latency(self, ms: float | None) -> None:
         """Frame capture → command sent, from the live loop (what the operator feels)."""

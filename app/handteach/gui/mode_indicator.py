@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from PySide6 import QtCore, QtWidgets
+from PySide6 import QtCore, QtGui, QtWidgets
 
 GREEN, RED, BLUE, AMBER, GREY, PURPLE = "#2e9e4f", "#d63a3a", "#2f7de0", "#e09a1f", "#6d737d", "#8e5bd6"
 
@@ -28,6 +28,9 @@ class IndicatorState:
 
 
 class _Tile(QtWidgets.QLabel):
+    VALUE_PT = 22      # the word read from across the bench
+    MIN_VALUE_PT = 12  # a narrow window shrinks the word down to this rather than cutting it
+
     def __init__(self, caption: str) -> None:
         super().__init__()
         self.caption = caption
@@ -37,15 +40,45 @@ class _Tile(QtWidgets.QLabel):
         self.value = ""
         self.color = ""
         self.hint = ""
+        self.value_pt = self.VALUE_PT
 
-    def show_value(self, value: str, color: str, hint: str = "") -> None:
+    def show_value(self, value: str, color: str, hint: str = "", explanation: str = "") -> None:
         if (value, color, hint) == (self.value, self.color, self.hint):
             return
         self.value, self.color, self.hint = value, color, hint
-        hint_html = f"<div style='font-size:10pt; font-weight:bold'>{hint}</div>" if hint else ""
-        self.setText(f"<div style='font-size:11pt'>{self.caption}</div>"
-                     f"<div style='font-size:22pt; font-weight:bold'>{value}</div>{hint_html}")
+        # the hint is short enough for the narrowest tile; the tooltip says it in full
+        self.setToolTip(explanation or hint)
         self.setStyleSheet(f"QLabel {{ background: {color}; color: white; border-radius: 8px; padding: 4px; }}")
+        self._render()
+
+    def minimumSizeHint(self) -> QtCore.QSize:
+        return self.minimumSize()   # the word shrinks to fit: the tile never needs more
+
+    def resizeEvent(self, event: QtGui.QResizeEvent) -> None:
+        super().resizeEvent(event)
+        self._render()
+
+    def _fitting_pt(self) -> int:
+        room = self.contentsRect().width() - 6
+        font = QtGui.QFont(self.font())
+        font.setBold(True)
+        for pt in range(self.VALUE_PT, self.MIN_VALUE_PT - 1, -1):
+            font.setPointSize(pt)
+            if QtGui.QFontMetrics(font).horizontalAdvance(self.value) <= room:
+                return pt
+        return self.MIN_VALUE_PT
+
+    def _render(self) -> None:
+        pt = self._fitting_pt()
+        text = self._html(pt)
+        if text != self.text():
+            self.value_pt = pt
+            self.setText(text)
+
+    def _html(self, value_pt: int) -> str:
+        hint_html = f"<div style='font-size:10pt; font-weight:bold'>{self.hint}</div>" if self.hint else ""
+        return (f"<div style='font-size:11pt'>{self.caption}</div>"
+                f"<div style='font-size:{value_pt}pt; font-weight:bold'>{self.value}</div>{hint_html}")
 
 
 class ModeIndicator(QtWidgets.QWidget):
@@ -80,7 +113,8 @@ class ModeIndicator(QtWidgets.QWidget):
             self.control.show_value("ACTIVE", GREEN)
         elif state.control_paused:
             # after STOP the hand is still in the pose: say what re-arms the arm
-            self.control.show_value("PAUSED", AMBER, "make a fist, then fingers up")
+            self.control.show_value("PAUSED", AMBER, "fist, then fingers up",
+                                    "paused: make a fist, then raise the fingers to drive the arm again")
         else:
             self.control.show_value("OFF", GREY)
         self.mapping.show_value(state.mapping.upper(), PURPLE if state.mapping == "cartesian" else GREY)
