@@ -17,12 +17,15 @@ from handteach.gui.control_worker import ControlStatus, ControlWorker
 from handteach.gui.demos_panel import DemosPanel
 from handteach.gui.device_panel import DevicePanel, make_stop_button
 from handteach.gui.device_worker import DeviceSnapshot, DeviceWorker
+from handteach.gui.first_run_guide import FirstRunGuide
+from handteach.gui.help_menu import HelpMenu
 from handteach.gui.mode_indicator import IndicatorState, ModeIndicator
 from handteach.gui.robot_view import RobotView
 from handteach.gui.settings import GuiSettings, load_settings, save_settings
 from handteach.gui.source_panel import SourcePanel
 from handteach.gui.teach_controls import TeachControls
 from handteach.gui.tracking_worker import TrackedFrame, TrackingWorker
+from handteach.hand.features import compute_features
 
 GHOST_HIDE_RAD = 0.08   # closer than this to the commanded target, the arm hides its ghost
 TEACH_LABELS = {"idle": "Idle", "recording": "Recording", "playing": "Playing"}
@@ -129,7 +132,6 @@ class MainWindow(QtWidgets.QMainWindow):
         self.side_scroll.setFrameShape(QtWidgets.QFrame.Shape.NoFrame)
         self.side_scroll.setHorizontalScrollBarPolicy(QtCore.Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
         self.side_scroll.setFixedWidth(360 + self.side_scroll.verticalScrollBar().sizeHint().width())
-        side_widget.setMinimumHeight(side.minimumSize().height())
         body = QtWidgets.QHBoxLayout()
         body.addLayout(centre, 1)
         body.addWidget(self.side_scroll)
@@ -138,6 +140,12 @@ class MainWindow(QtWidgets.QMainWindow):
         self.setCentralWidget(central)
         self.status_label = QtWidgets.QLabel("")
         self.statusBar().addPermanentWidget(self.status_label)
+        # the first run: a guide over the camera pane until the first recording
+        self.guide = FirstRunGuide(self.camera_view)
+        self.guide.set_demo(self.source_spec in ("demo", "auto"))
+        self.guide.setVisible(not self.settings.guide_done)
+        self.help_menu = HelpMenu(self, self.menuBar())
+        self.help_menu.guide_toggled.connect(self.show_guide)
         if self.settings.geometry is not None:
             self.restoreGeometry(self.settings.geometry)
         else:
@@ -314,6 +322,10 @@ class MainWindow(QtWidgets.QMainWindow):
         if self._banner_source:
             self._show_banner(None)   # the new source works: the old source's error is history
         self.camera_view.set_frame(frame.image, frame.observation)  # type: ignore[arg-type]
+        if self.guide.isVisible():
+            observation = frame.observation
+            features = compute_features(observation) if observation is not None and observation.is_valid() else None
+            self.guide.show_hand(features, recording=self._teach_state == "Recording")
         self._update_overlay()
 
     @QtCore.Slot(str)
@@ -357,6 +369,9 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_teach(self, snapshot: object) -> None:
         state = getattr(snapshot, "state", None)
         self._teach_state = TEACH_LABELS.get(getattr(state, "value", "idle"), "Idle")
+        if self._teach_state == "Recording" and not self.settings.guide_done:
+            self.settings.guide_done = True   # the first recording: the guide has done its job
+            self.show_guide(False)
         self._teach_phase = getattr(snapshot, "phase", None)
         self._steps = int(getattr(snapshot, "steps_recorded", 0))
         self._loop = bool(getattr(snapshot, "loop", False))
@@ -479,6 +494,13 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_wizard_closed(self, _result: int) -> None:
         self.wizard = None
         self.control_worker.request_live_enabled.emit(True)   # armed once the hand re-takes the pose
+
+    # -- help ------------------------------------------------------------------------------------
+    @QtCore.Slot(bool)
+    def show_guide(self, visible: bool) -> None:
+        self.guide.set_demo(self.active_source_spec == "demo")
+        self.guide.setVisible(visible)
+        self.help_menu.set_guide_shown(visible)
 
     # -- banner, screenshot, close ------------------------------------------------------------
     def _show_banner(self, text: str | None, source: bool = False) -> None:

@@ -20,6 +20,7 @@ class GuiSettings:
     backend: str = "sim"
     calibration: str = ""            # name of the current calibration profile ("" = defaults)
     mapping: str = "joint"           # joint | cartesian
+    guide_done: bool = False         # the first-run guide was followed to a first recording
     geometry: QtCore.QByteArray | None = None
 
 
@@ -44,6 +45,7 @@ def load_settings() -> GuiSettings:
         backend=text("backend", defaults.backend),
         calibration=text("calibration", defaults.calibration),
         mapping=text("mapping", defaults.mapping),
+        guide_done=text("guide_done", "false").lower() in ("true", "1"),
         geometry=geometry if isinstance(geometry, QtCore.QByteArray) else None,
     )
 
@@ -55,6 +57,7 @@ def save_settings(settings: GuiSettings) -> None:
     s.setValue("backend", settings.backend)
     s.setValue("calibration", settings.calibration)
     s.setValue("mapping", settings.mapping)
+    s.setValue("guide_done", "true" if settings.guide_done else "false")
     if settings.geometry is not None:
         s.setValue("window/geometry", settings.geometry)
     s.sync()
