@@ -36,7 +36,7 @@ class HelpMenu(QtCore.QObject):
         self.menu = bar.addMenu("&Help")
         self.guide_action = self.menu.addAction("Getting started guide")
         self.guide_action.setCheckable(True)
-        self.guide_action.setChecked(getattr(window, "guide", None) is not None and window.guide.isVisible())
+        self.guide_action.setChecked(getattr(window, "guide", None) is not None and not window.guide.isHidden())
         self.guide_action.toggled.connect(self.guide_toggled)
         self.shortcuts_action = self.menu.addAction("Keyboard shortcuts and gestures…")
         self.shortcuts_action.triggered.connect(self.show_shortcuts)
