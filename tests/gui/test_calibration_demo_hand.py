@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from PySide6 import QtWidgets
+from PySide6 import QtCore, QtWidgets
 
 from handteach.gui.calibration_wizard import CalibrationWizard
 from handteach.gui.tracking_worker import TrackingWorker
@@ -57,19 +57,69 @@ def _run_to_the_end(wiz: CalibrationWizard, qtbot, name: str) -> object:
     return signal.args[0]
 
 
-def test_demo_hand_calibrates_the_px100_in_the_main_window(main_window, qtbot) -> None:
-    window = main_window
-    window.start_source("demo")
-    window.open_calibration()
-    wiz = window.wizard
-    assert isinstance(wiz, CalibrationWizard)
-    saved = _run_to_the_end(wiz, qtbot, "demo px100")
-    path = calibrations_dir() / "demo px100.json"
-    raw = json.loads(path.read_text())
-    assert raw["robot"] == "px100" and len(raw["points"]) == 7
-    assert load_profile_named("demo px100").seed_b == saved.seed_b
-    # the window takes the new calibration into use
-    qtbot.waitUntil(lambda: "demo px100" in window.calibration_label.text(), timeout=5000)
+@pytest.mark.parametrize("robot", ["px100", "panda"])
+def test_a_first_run_without_a_camera_from_guide_to_loop(qtbot, robot: str) -> None:
+    """The window on a fresh machine with the demo hand: guide → calibration → record → replay → loop."""
+    from gui_helpers import arm_q, wait_threads_gone
+
+    from handteach.gui.main_window import MainWindow
+
+    window = MainWindow(robot=robot, backend="sim", source="demo", connect=True, start_source=True)
+    qtbot.addWidget(window)
+    window.resize(1500, 900)
+    window.show()
+    qtbot.waitExposed(window)
+    window.activateWindow()
+    qtbot.waitUntil(window.isActiveWindow, timeout=3000)
+    try:
+        assert window.guide.isVisible()
+        qtbot.waitUntil(lambda: window.device_worker.device is not None and window.control_worker.teach is not None
+                        and window.control_worker.teach.player is not None, timeout=30000)
+        window.open_calibration()
+        wiz = window.wizard
+        assert isinstance(wiz, CalibrationWizard)
+        saved = _run_to_the_end(wiz, qtbot, f"demo {robot}")
+        raw = json.loads((calibrations_dir() / f"demo {robot}.json").read_text())
+        assert raw["robot"] == robot and len(raw["points"]) == 7
+        assert load_profile_named(f"demo {robot}").seed_b == saved.seed_b
+        # the window takes the new calibration into use, and the demo hand acts again
+        qtbot.waitUntil(lambda: f"demo {robot}" in window.calibration_label.text(), timeout=5000)
+        assert window.wizard is None
+
+        # record by the button, while the demo hand drives the arm
+        qtbot.waitUntil(lambda: window._control.control_active, timeout=20000)
+        window.teach_controls.record_button.click()
+        qtbot.waitUntil(lambda: window._teach_state == "Recording", timeout=5000)
+        assert not window.guide.isVisible(), "the guide is gone after the first recording"
+        qtbot.waitUntil(lambda: window._steps >= 20, timeout=15000)
+        window.teach_controls.record_button.click()
+        qtbot.waitUntil(lambda: window._teach_state == "Idle" and window._can_play, timeout=10000)
+
+        # replay with P, loop with L: the arm moves through the recording, within its limits
+        window.stop_source()
+        qtbot.wait(200)
+        q_before = arm_q(window)
+        qtbot.keyClick(window.robot_view, QtCore.Qt.Key.Key_L)
+        qtbot.waitUntil(lambda: window._loop, timeout=3000)
+        qtbot.keyClick(window.robot_view, QtCore.Qt.Key.Key_P)
+        qtbot.waitUntil(lambda: window._teach_state == "Playing", timeout=5000)
+        profile = window.device_worker.device.profile
+        moved = []
+
+        def moving_inside_limits() -> bool:
+            q = arm_q(window)
+            assert np.all(q >= profile.lower_rad - 1e-3) and np.all(q <= profile.upper_rad + 1e-3)
+            moved.append(float(np.max(np.abs(q - q_before))))
+            return moved[-1] > 0.05
+
+        qtbot.waitUntil(moving_inside_limits, timeout=15000)
+        window.stop()
+        qtbot.waitUntil(lambda: window._teach_state == "Idle", timeout=5000)
+        assert window.teach_controls.play_button.isEnabled()
+    finally:
+        window.close()
+    assert window.tracking_worker is None
+    assert wait_threads_gone() == []
 
 
 def test_demo_hand_calibrates_the_panda_chosen_in_the_wizard(qtbot) -> None:

@@ -94,7 +94,8 @@ class SetupPage(QtWidgets.QWizardPage):
         form.addRow("Camera", self.source_combo)
         form.addRow("Robot", self.robot_combo)
         hint = QtWidgets.QLabel(f"You will hold your hand still at {len(shared.prompts)} places. Each is "
-                                "captured automatically after about a second; a countdown shows how long.")
+                                "captured automatically after about a second; a countdown shows how long. "
+                                "With no camera, choose demo: the demo hand goes to each place by itself.")
         hint.setWordWrap(True)
         form.addRow(hint)
 
