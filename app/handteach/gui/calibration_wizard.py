@@ -19,6 +19,7 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from handteach.gui.camera_view import CameraView
+from handteach.gui.figure_grid import short_joint_names
 from handteach.gui.robot_view import RobotView
 from handteach.gui.tracking_worker import TrackedFrame
 from handteach.hand.features import compute_features
@@ -32,6 +33,7 @@ from handteach.mapping.calibration import (
     check_profile_name,
     fit_calibration,
     save_profile,
+    seed_b_joint_indices,
 )
 from handteach.mapping.calibration_capture import CaptureSequence, PointResidual, point_residuals, seed_b_arm_pose
 from handteach.mapping.seed_b import SeedBMapping
@@ -241,6 +243,7 @@ class FitPage(QtWidgets.QWizardPage):
         self.table.horizontalHeaderItem(1).setToolTip("how far the captured hand is from where the fit puts it")
         self.table.horizontalHeaderItem(2).setToolTip("how far the gripper lands from the prompted pose")
         self.table.horizontalHeader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.Stretch)
+        self.table.verticalHeader().setVisible(False)   # the "point" column numbers the rows
         self.overall_label = QtWidgets.QLabel()
         self.overall_label.setStyleSheet("font-size: 13pt; font-weight: bold;")
         self.cartesian_label = QtWidgets.QLabel()
@@ -256,6 +259,11 @@ class FitPage(QtWidgets.QWizardPage):
     def initializePage(self) -> None:
         self.shared.result = None
         self.table.setRowCount(0)
+        # the arm's own names for Seed B's waist, shoulder and elbow (the Panda's joint1..3)
+        profile = self.shared.profile
+        names = short_joint_names(profile.arm_joints)
+        for col, j in enumerate(seed_b_joint_indices(profile), start=3):
+            self.table.horizontalHeaderItem(col).setText(f"{names[j]} [rad]")
         self.error_label.clear()
         self.overall_label.clear()
         self.cartesian_label.clear()
