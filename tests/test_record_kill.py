@@ -78,5 +78,5 @@ def test_record_to_the_end_writes_a_complete_file(tmp_path: Path, capsys: pytest
     assert len(demo.observations) >= len(demo.steps)
     # a second recording to the same file is refused, the first one is kept
     assert main(["record", "--source", "demo", "--device", "null", "--duration", "1", "--out", str(out)]) == 2
-    assert "never overwrites" in capsys.readouterr().out
+    assert "never overwrites" in capsys.readouterr().err   # a refusal goes to stderr
     assert len(read_demonstration(out).steps) == summary["steps"]
