@@ -59,24 +59,29 @@ class UnwritableFolderError(OSError):
 def check_writable_folder(folder: Path, create: bool = False) -> Path:
     """Refuse a folder a file cannot be written into, before any work starts.
 
-    ``create``: a missing folder is made (the user's own data folders); otherwise it must
-    exist (an output path the user typed). The check writes and removes a probe file, which
-    is the only test that holds for every file system and user (root included).
+    ``create``: a missing folder is fine if it can be made (the user's own data folders,
+    made by the first file written there); otherwise it must exist (an output path the user
+    typed). Nothing is created here: the check writes and removes a probe file in the folder
+    or in its nearest existing ancestor, the only test that holds for every file system and
+    user (root included).
     """
     folder = Path(folder)
+    probe_in = folder
     if not folder.is_dir():
         if folder.exists():
             raise UnwritableFolderError(f"{folder} is not a folder")
         if not create:
             raise UnwritableFolderError(f"folder {folder} does not exist")
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UnwritableFolderError(f"cannot create folder {folder}: {exc.strerror or exc}") from None
-    probe = folder / f".handteach-write-check-{os.getpid()}"
+        probe_in = folder.parent
+        while not probe_in.exists() and probe_in != probe_in.parent:
+            probe_in = probe_in.parent
+        if not probe_in.is_dir():
+            raise UnwritableFolderError(f"cannot create folder {folder}: {probe_in} is a file, not a folder")
+    probe = probe_in / f".handteach-write-check-{os.getpid()}"
     try:
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
-        raise UnwritableFolderError(f"cannot write into {folder}: {exc.strerror or exc}") from None
+        where = f"into {folder}" if probe_in == folder else f"folder {folder}"
+        raise UnwritableFolderError(f"cannot write {where}: {exc.strerror or exc}") from None
     return folder
