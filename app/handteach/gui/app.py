@@ -24,7 +24,7 @@ def _refusal(args: argparse.Namespace) -> str | None:
         except ProfileError as exc:
             return str(exc)
     source = getattr(args, "source", None)
-    if source is not None and source not in ("demo", "auto"):
+    if source is not None and source not in ("demo", "auto") and not (source == "vr" or source.startswith("vr:")):
         if source.startswith("webcam"):
             index = source.partition(":")[2] or "0"
             if not index.isdigit():
