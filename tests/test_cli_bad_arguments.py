@@ -60,7 +60,7 @@ class Places:
         return self.regular_file / "inside"
 
 
-def _option_cases(option: str, p: Places) -> list[tuple[list[str], str]]:
+def _option_cases(command: str, option: str, p: Places) -> list[tuple[list[str], str]]:
     """(arguments, the bad value the message must name) for an option, by its name."""
     text, missing, under = str(p.text_file), str(p.missing_dir), str(p.under_file)
     table: dict[str, list[str]] = {
@@ -84,8 +84,21 @@ def _option_cases(option: str, p: Places) -> list[tuple[list[str], str]]:
         "--quit-after": ["-1"],
         "--placement-noise": ["5"],
         "--approach-time": ["99"],
+        "--trials": ["0"],
+        "--margin": ["5"],
+        "--grip-force": ["-1"],
+        "--fps": ["0"],
+        "--camera-size": ["big"],
+        "--replay": ["-1"],
     }
-    return [([option, value], value) for value in table.get(option, [])]
+    # where a command's option means something else: export --out is a new folder (made with
+    # its parents), so only a place under a regular file is wrong there
+    special: dict[tuple[str, str], list[str]] = {
+        ("export", "--out"): [f"{under}/dataset"],
+        ("report", "--out"): [f"{missing}/report.html", f"{under}/report.html"],
+    }
+    values = special.get((command, option), table.get(option, []))
+    return [([option, value], value) for value in values]
 
 
 def _positional_cases(command: list[str], p: Places) -> list[tuple[list[str], str]]:
@@ -94,6 +107,8 @@ def _positional_cases(command: list[str], p: Places) -> list[tuple[list[str], st
         ("play",): [([text], text), ([f"{missing}/take.mcap"], f"{missing}/take.mcap"),
                     (["no-such-demo"], "no-such-demo")],
         ("track",): [([text], text), ([f"{missing}/clip.mp4"], f"{missing}/clip.mp4")],
+        ("export",): [([text, "--out", str(p.root / "dataset")], text)],
+        ("report",): [([text, "--out", str(p.root / "report.html")], text)],
         ("demos", "show"): [([text], text), (["no-such-demo"], "no-such-demo")],
         ("demos", "delete"): [(["no-such-demo"], "no-such-demo")],
         ("demos", "rename"): [(["no-such-demo", "new-name"], "no-such-demo"), (["no-such-demo", "../up"], "../up")],
@@ -103,7 +118,11 @@ def _positional_cases(command: list[str], p: Places) -> list[tuple[list[str], st
 
 def _needs_positionals(command: list[str], p: Places) -> list[str]:
     """Valid fillers for required positionals, so an option's own refusal is what is tested."""
-    return {("play",): [str(p.good_demo)], ("track",): ["demo"], ("demos", "show"): ["some-demo"],
+    # (a later --out under test wins over the filler's: argparse keeps the last one)
+    return {("play",): [str(p.good_demo)],
+            ("export",): [str(p.good_demo), "--out", str(p.root / "dataset")],
+            ("report",): [str(p.good_demo), "--out", str(p.root / "report.html")],
+            ("track",): ["demo"], ("demos", "show"): ["some-demo"],
             ("demos", "delete"): ["some-demo"], ("demos", "rename"): ["some-demo", "new-name"]}.get(tuple(command), [])
 
 
@@ -122,7 +141,7 @@ def _all_cases(p: Places, unknown_commands: list[str]) -> dict[str, list[tuple[l
             fill = _needs_positionals(path, p)
             found: list[tuple[list[str], str]] = [([*path, *fill, "--no-such-option"], "--no-such-option")]
             for option in sorted(_options(sub_help) | (_options(help_text) if path != [name] else set())):
-                for args, bad in _option_cases(option, p):
+                for args, bad in _option_cases(name, option, p):
                     # options of the parent (demos --dir) go before the action
                     parent = option in _options(help_text) and path != [name]
                     found.append(([name, *args, *path[1:], *fill] if parent else [*path, *fill, *args], bad))

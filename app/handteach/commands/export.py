@@ -38,6 +38,9 @@ def run(args: argparse.Namespace) -> int:
     from handteach.teach.export.lerobot import DEFAULT_TASK, ExportError, ExportOptions, LeRobotExporter, NamedDemo
     from handteach.teach.store import DemoFileError, DemoLibrary
 
+    if args.dir is not None and not args.dir.is_dir():
+        print(f"error: library folder {args.dir} does not exist; nothing was written")
+        return 2
     library = DemoLibrary(args.dir)
     demos = []
     try:

@@ -36,6 +36,16 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not args.force:
         print(f"error: {out} exists; not replaced (--force replaces it)")
         return 2
+    from handteach.paths import UnwritableFolderError, check_writable_folder
+
+    if args.dir is not None and not args.dir.is_dir():
+        print(f"error: library folder {args.dir} does not exist")
+        return 2
+    try:   # the report's folder must be there and take a file, before any figure is computed
+        check_writable_folder(out.parent)
+    except UnwritableFolderError as exc:
+        print(f"error: cannot write {out}: {exc}")
+        return 2
     library = DemoLibrary(args.dir)
     names = list(args.demos) or library.names()
     if not names:
