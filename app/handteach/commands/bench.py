@@ -18,6 +18,8 @@ SECTIONS: dict[str, str] = {
     "export": "handteach.bench.export",
     "vr": "handteach.bench.vr",
     "modes": "handteach.bench.modes",
+    "sim": "handteach.bench.sim",
+    "ros": "handteach.bench.ros",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 

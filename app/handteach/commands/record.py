@@ -14,6 +14,8 @@ import sys
 import time
 from pathlib import Path
 
+from handteach.commands.device_options import add_device_arguments, device_options
+
 NAME = "handteach record"
 
 
@@ -26,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, "
                         "vr[:PORT][:lan] (a VR headset), or demo (default)")
     parser.add_argument("--robot", default="px100", help="arm profile (default px100)")
-    parser.add_argument("--device", default="sim", help="sim or null (default sim)")
+    add_device_arguments(parser)
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds (default: when the source ends)")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
@@ -66,8 +68,7 @@ def run(args: argparse.Namespace) -> int:
                        else f"cannot write into the demonstration library: {exc}")
     try:
         profile = load_profile(args.robot)
-        extra = {"realtime": True} if args.device == "sim" else {}
-        device = make_device(args.device, profile, **extra)
+        device = make_device(args.device, profile, **device_options(args, realtime=True))
     except (ProfileError, ValueError) as exc:
         return _refuse(str(exc))
     try:

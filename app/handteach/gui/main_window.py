@@ -34,7 +34,7 @@ TEACH_LABELS = {"idle": "Idle", "recording": "Recording", "playing": "Playing"}
 class MainWindow(QtWidgets.QMainWindow):
     def __init__(self, robot: str | None = None, backend: str | None = None, source: str | None = None,
                  connect: bool = True, start_source: bool = False, settings: GuiSettings | None = None,
-                 remember: bool = True) -> None:
+                 remember: bool = True, ros_master: str | None = None, ros_robot_name: str | None = None) -> None:
         super().__init__()
         self.setWindowTitle("handteach — teach by demonstration")
         self.settings = settings or load_settings()
@@ -58,6 +58,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._last_frame_s = 0.0
         self._q_rad: np.ndarray | None = None
         self._stopping_trackers: list[TrackingWorker] = []   # stopped, joined at close
+        self._device_hint = ""
         self._after_detach: list[tuple[str, str] | None] = []  # connect (backend, robot) or disconnect (None)
         self._banner_source = False    # the banner shows a source error (a working source clears it)
 
@@ -74,6 +75,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_panel.set_spec(self.source_spec)
         self.device_panel = DevicePanel()
         self.device_panel.select(self.backend, self.robot_name)
+        if ros_master:
+            self.device_panel.ros_master_edit.setText(ros_master)
+        if ros_robot_name:
+            self.device_panel.robot_name_edit.setText(ros_robot_name)
         self.demos_panel = DemosPanel()
         self.calibrate_button = QtWidgets.QPushButton("Calibrate camera → workspace…")
         self.calibrate_button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
@@ -210,7 +215,9 @@ class MainWindow(QtWidgets.QMainWindow):
     def connect_device(self, backend: str, robot: str) -> None:
         self.backend, self.robot_name = backend, robot
         self.device_panel.select(backend, robot)
+        self.device_worker.set_ros_options(self.device_panel.ros_options())
         self._device_status = "connecting"
+        self._device_hint = ""
         if self.device_worker.device is not None:
             # connecting replaces the device: the control loop lets go of the old one first
             self._detach_then((backend, robot))
@@ -278,6 +285,9 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_device_message(self, level: str, text: str) -> None:
         if level == "error":
             self._device_status = "error"
+            # a lost ROS master is the one loss an operator fixes elsewhere: say it on the ARM tile
+            self._device_hint = ("ROS master lost" if "lost the ROS master" in text
+                                 else "no ROS master" if "no ROS master" in text else "")
             self.device_panel.show_error(text)
             self._show_banner(text)
         self.statusBar().showMessage(text, 10000)
@@ -439,7 +449,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.mode_indicator.set_state(IndicatorState(
             self._teach_state, control.control_active, control.mapping, tracking_ok, self._device_status,
             control.paused, control.suspended, grasp_mode, None if playing else control.grasp_margin,
-            None if playing else control.grasp_object, not playing and control.grasp_feasible))
+            None if playing else control.grasp_object, not playing and control.grasp_feasible,
+            device_hint=self._device_hint))
 
     # -- calibration -----------------------------------------------------------------------
     def _calibration_text(self) -> str:
