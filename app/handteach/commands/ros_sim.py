@@ -19,7 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default="px100", help="arm profile (px100, panda, …)")
     add_device_arguments(parser, ros_only=True)
     parser.add_argument("--scene", default=None, help="scene (default: the arm's own)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    from handteach.commands.track import positive_seconds
+
+    parser.add_argument("--duration", type=positive_seconds, default=None, metavar="S", help="stop after S seconds")
 
 
 def run(args: argparse.Namespace) -> int:
