@@ -115,9 +115,12 @@ def test_every_arms_figures_fit_the_panels(qtbot, robot: str, tmp_path: Path) ->
             problems += cut_without_tooltip(window.mode_indicator)
             window._indicator_timer.start()
             assert not problems, f"{robot} at {size}: " + "; ".join(problems)
-            # every figure row of the arm panel is inside the panel, none runs off its edge
-            right = panel.mapTo(window, QtCore.QPoint(panel.width(), 0)).x()
-            for widget in [panel.status_label, panel.latency_label, panel.capture_label, *panel.joint_table.values]:
+            # every figure row of the arm panel is inside the panel and the visible side column
+            right = min(panel.mapTo(window, QtCore.QPoint(panel.width(), 0)).x(),
+                        window.side_scroll.viewport().mapTo(window, QtCore.QPoint(
+                            window.side_scroll.viewport().width(), 0)).x())
+            for widget in [panel.status_label, panel.latency_label, panel.capture_label, *panel.joint_table.values,
+                           panel.disconnect_button, panel.stop_button]:
                 assert widget.mapTo(window, QtCore.QPoint(widget.width(), 0)).x() <= right
     finally:
         window.close()

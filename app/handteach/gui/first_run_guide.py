@@ -68,6 +68,7 @@ class FirstRunGuide(QtWidgets.QFrame):
         self.lit = lit
         for key, label in self.step_labels.items():
             label.setStyleSheet(LIT_CSS if key == lit else IDLE_CSS)
+        self._place()   # a lit (bold) step can wrap onto one more line
 
     def eventFilter(self, watched: QtCore.QObject, event: QtCore.QEvent) -> bool:
         if watched is self.parent() and event.type() == QtCore.QEvent.Type.Resize:
@@ -86,6 +87,7 @@ class FirstRunGuide(QtWidgets.QFrame):
         width = max(parent.width() - 2 * margin, 200)
         layout = self.layout()
         # word-wrapped steps: their height for this width (bold text of a lit step included)
+        layout.activate()
         height = layout.totalHeightForWidth(width) + 8 if layout.hasHeightForWidth() else self.sizeHint().height()
         # the bottom of the pane: the state overlay is at the top left
         self.setGeometry(margin, max(parent.height() - height - margin - 28, margin), width, height)

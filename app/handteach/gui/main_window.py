@@ -131,6 +131,7 @@ class MainWindow(QtWidgets.QMainWindow):
         side.addWidget(self.demos_panel, 1)
         side_widget = QtWidgets.QWidget()
         side_widget.setLayout(side)
+        side_widget.setFixedWidth(360)   # the panels wrap and elide inside this; they never widen it
         # a short window scrolls the side panels instead of squashing their rows together
         self.side_scroll = QtWidgets.QScrollArea()
         self.side_scroll.setWidget(side_widget)
