@@ -26,6 +26,10 @@ class ElidedLabel(QtWidgets.QLabel):
     def full_text(self) -> str:
         return self._full_text
 
+    def text(self) -> str:  # type: ignore[override]
+        """The whole text (what is shown may end in "…": ``QLabel.text(label)``)."""
+        return self._full_text
+
     def setText(self, text: str) -> None:  # type: ignore[override]
         self._full_text = text
         self._refresh()
