@@ -28,6 +28,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "teleop": ("handteach.commands.teleop", "move the arm live with a tracked hand, no window"),
     "ros-sim": ("handteach.commands.ros_sim", "the simulated arm as a ROS arm (rehearsals, tests)"),
     "parity": ("handteach.commands.parity", "replay one demonstration on the sim and over ROS; compare"),
+    "calibrate": ("handteach.commands.calibrate", "calibrate camera → workspace from prompted hand places"),
 }
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 
@@ -40,6 +41,11 @@ def run(args: argparse.Namespace) -> int:
     from handteach.teach.store import DemoFileError, DemoLibrary
 
     library = DemoLibrary(args.dir)
+    if args.dir is not None and not args.dir.is_dir():
+        # a folder the user named must be there (the default one is made by the first recording)
+        what = "is not a folder" if args.dir.exists() else "does not exist"
+        print(f"handteach demos: library folder {args.dir} {what}", file=sys.stderr)
+        return 2
     try:
         if args.action == "list":
             return _list(library, args.json)
@@ -76,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"deleted {args.name}")
         return 0
     except DemoFileError as exc:
-        print(f"error: {exc}")
+        print(f"handteach demos: {exc}", file=sys.stderr)
         return 2
 
 

@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     except (DemoFileError, DemonstrationError) as exc:
         return _error(str(exc), args.json)
     if args.loop < 1:
-        return _error("--loop needs at least 1 cycle", args.json)
+        return _error(f"--loop needs at least 1 cycle, not {args.loop}", args.json)
     try:
         options = PlaybackOptions(approach_time_s=args.approach_time, step_time_s=args.step_time,
                                   timing=args.timing, waypoint_spacing_rad=args.waypoint_spacing,

@@ -16,6 +16,13 @@ from pathlib import Path
 
 from handteach.commands.device_options import add_device_arguments, device_options
 
+NAME = "handteach record"
+
+
+def _refuse(message: str) -> int:
+    print(f"{NAME}: {message}", file=sys.stderr)
+    return 2
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, "
@@ -35,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from handteach import __version__
     from handteach.devices import make_device
     from handteach.mapping.seed_b import SeedBMapping
+    from handteach.paths import UnwritableFolderError, check_writable_folder
     from handteach.robot.profile import ProfileError, load_profile
     from handteach.teach.demonstration import DemoInfo
     from handteach.teach.live import LiveController
@@ -44,24 +52,29 @@ def run(args: argparse.Namespace) -> int:
     from handteach.tracking.mediapipe_tracker import TrackerThread, TrackResult
     from handteach.tracking.sources import SourceError, open_source
 
+    # everything that can be refused is refused before the arm or the camera is touched
     out: Path | None = args.out
+    if args.duration is not None and not args.duration > 0:
+        return _refuse(f"--duration must be a positive number of seconds, not {args.duration:g}")
     if out is not None:
         if out.suffix != ".mcap":
             out = out.with_suffix(out.suffix + ".mcap") if out.suffix else out.with_suffix(".mcap")
         if out.exists():
-            print(f"error: {out} exists; a recording never overwrites another (choose a new --out)")
-            return 2
+            return _refuse(f"{out} exists; a recording never overwrites another (choose a new --out)")
+    try:
+        check_writable_folder(out.parent if out is not None else DemoLibrary().folder, create=out is None)
+    except UnwritableFolderError as exc:
+        return _refuse(f"cannot write {out}: {exc}" if out is not None
+                       else f"cannot write into the demonstration library: {exc}")
     try:
         profile = load_profile(args.robot)
         device = make_device(args.device, profile, **device_options(args, realtime=True))
     except (ProfileError, ValueError) as exc:
-        print(f"error: {exc}")
-        return 2
+        return _refuse(str(exc))
     try:
         source = open_source(args.source, paced=not args.fast)
     except SourceError as exc:
-        print(f"error: {exc}")
-        return 2
+        return _refuse(str(exc))
 
     mapping = SeedBMapping(profile=profile)
     library = DemoLibrary()
@@ -93,10 +106,11 @@ def run(args: argparse.Namespace) -> int:
     tracker = TrackerThread(source, on_result=on_result)
     started = teach.press("R")
     if not started.accepted:
-        print(f"error: {started.reason}")
+        # the machine's reason is worded for the window's R key; say it as this command does
+        detail = started.reason.split(": ", 1)[-1]
         device.disconnect()
         source.close()
-        return 2
+        return _refuse(f"cannot start the recording: {detail}")
     # with --json, stdout carries only the summary; progress goes to stderr
     status_out = sys.stderr if args.json else sys.stdout
     print(f"{started.reason}", file=status_out, flush=True)

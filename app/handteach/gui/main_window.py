@@ -17,6 +17,8 @@ from handteach.gui.control_worker import ControlStatus, ControlWorker
 from handteach.gui.demos_panel import DemosPanel
 from handteach.gui.device_panel import DevicePanel, make_stop_button
 from handteach.gui.device_worker import DeviceSnapshot, DeviceWorker
+from handteach.gui.first_run_guide import FirstRunGuide
+from handteach.gui.help_menu import HelpMenu
 from handteach.gui.latency_chart import LatencyChart
 from handteach.gui.mode_indicator import IndicatorState, ModeIndicator
 from handteach.gui.robot_view import RobotView
@@ -24,6 +26,7 @@ from handteach.gui.settings import GuiSettings, load_settings, save_settings
 from handteach.gui.source_panel import SourcePanel
 from handteach.gui.teach_controls import TeachControls
 from handteach.gui.tracking_worker import TrackedFrame, TrackingWorker
+from handteach.hand.features import compute_features
 
 GHOST_HIDE_RAD = 0.08   # closer than this to the commanded target, the arm hides its ghost
 TEACH_LABELS = {"idle": "Idle", "recording": "Recording", "playing": "Playing"}
@@ -131,15 +134,28 @@ class MainWindow(QtWidgets.QMainWindow):
         side.addWidget(self.demos_panel, 1)
         side_widget = QtWidgets.QWidget()
         side_widget.setLayout(side)
-        side_widget.setFixedWidth(360)
+        side_widget.setFixedWidth(360)   # the panels wrap and elide inside this; they never widen it
+        # a short window scrolls the side panels instead of squashing their rows together
+        self.side_scroll = QtWidgets.QScrollArea()
+        self.side_scroll.setWidget(side_widget)
+        self.side_scroll.setWidgetResizable(True)
+        self.side_scroll.setFrameShape(QtWidgets.QFrame.Shape.NoFrame)
+        self.side_scroll.setHorizontalScrollBarPolicy(QtCore.Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        self.side_scroll.setFixedWidth(360 + self.side_scroll.verticalScrollBar().sizeHint().width())
         body = QtWidgets.QHBoxLayout()
         body.addLayout(centre, 1)
-        body.addWidget(side_widget)
+        body.addWidget(self.side_scroll)
         central = QtWidgets.QWidget()
         central.setLayout(body)
         self.setCentralWidget(central)
         self.status_label = QtWidgets.QLabel("")
         self.statusBar().addPermanentWidget(self.status_label)
+        # the first run: a guide over the camera pane until the first recording
+        self.guide = FirstRunGuide(self.camera_view)
+        self.guide.set_demo(self.source_spec in ("demo", "auto"))
+        self.guide.setVisible(not self.settings.guide_done)
+        self.help_menu = HelpMenu(self, self.menuBar())
+        self.help_menu.guide_toggled.connect(self.show_guide)
         if self.settings.geometry is not None:
             self.restoreGeometry(self.settings.geometry)
         else:
@@ -334,6 +350,10 @@ class MainWindow(QtWidgets.QMainWindow):
         if self._banner_source:
             self._show_banner(None)   # the new source works: the old source's error is history
         self.camera_view.set_frame(frame.image, frame.observation)  # type: ignore[arg-type]
+        if self.guide.isVisible():
+            observation = frame.observation
+            features = compute_features(observation) if observation is not None and observation.is_valid() else None
+            self.guide.show_hand(features, recording=self._teach_state == "Recording")
         self._update_overlay()
 
     @QtCore.Slot(str)
@@ -384,6 +404,9 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_teach(self, snapshot: object) -> None:
         state = getattr(snapshot, "state", None)
         self._teach_state = TEACH_LABELS.get(getattr(state, "value", "idle"), "Idle")
+        if self._teach_state == "Recording" and not self.settings.guide_done:
+            self.settings.guide_done = True   # the first recording: the guide has done its job
+            self.show_guide(False)
         self._teach_phase = getattr(snapshot, "phase", None)
         self._teach_grasp_mode = getattr(snapshot, "grasp_mode", None)   # replayed from the recording
         self._steps = int(getattr(snapshot, "steps_recorded", 0))
@@ -515,6 +538,13 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_wizard_closed(self, _result: int) -> None:
         self.wizard = None
         self.control_worker.request_live_enabled.emit(True)   # armed once the hand re-takes the pose
+
+    # -- help ------------------------------------------------------------------------------------
+    @QtCore.Slot(bool)
+    def show_guide(self, visible: bool) -> None:
+        self.guide.set_demo(self.active_source_spec == "demo")
+        self.guide.setVisible(visible)
+        self.help_menu.set_guide_shown(visible)
 
     # -- banner, screenshot, close ------------------------------------------------------------
     def _show_banner(self, text: str | None, source: bool = False) -> None:

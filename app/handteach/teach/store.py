@@ -269,7 +269,8 @@ def read_demonstration(path: Path) -> Demonstration:
     with f:
         head = f.read(len(_MAGIC))
         if head != _MAGIC:
-            raise DemoFileError(f"{label}: not an MCAP file (a handteach demonstration is MCAP)")
+            raise DemoFileError(f"{label}: not a demonstration file (handteach demonstrations are MCAP files; "
+                                "this is not an MCAP file)")
         f.seek(0)
         info: DemoInfo | None = None
         demo: Demonstration | None = None
@@ -392,7 +393,9 @@ class DemoLibrary:
     def resolve(self, name_or_path: str | Path) -> Path:
         """A library name, or a path to any file."""
         candidate = Path(name_or_path)
-        if candidate.suffix == SUFFIX and (candidate.is_file() or len(candidate.parts) > 1):
+        # a path (an existing file of any kind, or one with a folder in it) is read as it is:
+        # a text file is then "not a demonstration", not a bad name
+        if candidate.is_file() or len(candidate.parts) > 1:
             return candidate
         return self.path_of(str(name_or_path))
 
@@ -529,7 +532,7 @@ class DemoLibrary:
         source = self.path_of(old)
         target = self.path_of(new)
         if not source.is_file():
-            raise DemoFileError(f"no demonstration named '{old}'")
+            raise DemoFileError(f"no demonstration named '{old}' in {self.folder}")
         if target.exists():
             raise DemoFileError(f"a demonstration named '{self.check_name(new)}' exists already; not overwritten")
         try:
@@ -546,7 +549,7 @@ class DemoLibrary:
     def delete(self, name: str) -> None:
         path = self.path_of(name)
         if not path.is_file():
-            raise DemoFileError(f"no demonstration named '{name}'")
+            raise DemoFileError(f"no demonstration named '{name}' in {self.folder}")
         path.unlink()
         review_path(path).unlink(missing_ok=True)
 

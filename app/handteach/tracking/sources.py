@@ -7,6 +7,7 @@ thread that owns it, and closes cleanly. A camera that is missing or unplugged r
 
 from __future__ import annotations
 
+import threading
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Sequence
@@ -20,6 +21,9 @@ from numpy.typing import NDArray
 from handteach.hand.landmarks import HandObservation
 
 BGRImage = NDArray[np.uint8]
+
+_NO_CHANGE = "no change"       # DemoSource.direct: nothing new to apply
+_HOLD_FOREVER_S = 24 * 3600.0  # a directed demo hand holds its place this long
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff"}
 
@@ -170,6 +174,12 @@ class VideoSource(_CaptureSource):
         if not capture.isOpened():
             capture.release()
             raise SourceError(f"cannot read video {self.path} (not a video, or an unsupported codec)")
+        # some back ends "open" any file: a video must give its first frame (then rewind)
+        ok, _first = capture.read()
+        if not ok:
+            capture.release()
+            raise SourceError(f"cannot read video {self.path} (not a video, or an unsupported codec)")
+        capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
         fps = float(capture.get(cv2.CAP_PROP_FPS) or 0.0)
         self.fps = fps if fps > 0 else 30.0
         self.frame_count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
@@ -264,6 +274,12 @@ class DemoSource(FrameSource):
         self._hand: Any = None
         self._count = 0
         self._start_s = 0.0
+        # direct(): a place to go to, handed over from another thread; the frame count at
+        # which the present script started (script time runs from there)
+        self._direct_lock = threading.Lock()
+        self._pending: tuple[tuple[float, float], float] | None | str = _NO_CHANGE
+        self._script_start_count = 0
+        self._move_s = 1.0
 
     @property
     def hand(self) -> Any:
@@ -274,13 +290,45 @@ class DemoSource(FrameSource):
 
         self._hand = DemoHand(self._script, image_size=self.image_size)
         self._count = 0
+        self._script_start_count = 0
         self._start_s = time.monotonic()
+
+    def direct(self, center_px: tuple[float, float] | None, prof_px: float = 0.0, move_s: float = 1.0) -> None:
+        """From any thread: the hand moves to this place and holds still there until told
+        otherwise (a calibration prompt); None: back to the source's own act."""
+        with self._direct_lock:
+            self._pending = None if center_px is None else ((float(center_px[0]), float(center_px[1])),
+                                                            float(prof_px))
+            self._move_s = float(move_s)
+
+    def _apply_direction(self, t_script: float) -> None:
+        from handteach.tracking.demo_hand import DemoHand, DemoKeyframe
+
+        with self._direct_lock:
+            pending, self._pending = self._pending, _NO_CHANGE
+            move_s = self._move_s
+        if isinstance(pending, str):
+            return
+        if pending is None:
+            self._hand = DemoHand(self._script, image_size=self.image_size)
+        else:
+            now = self._hand.state_at(t_script)
+            (cx, cy), prof = pending
+            here = DemoKeyframe((float(now.center_px[0]), float(now.center_px[1])), now.prof_px,
+                                now.pinch > 0.5, now.activation > 0.5, True, 0.0, 0.0)
+            # a long hold: the hand stays put until the next direction
+            there = DemoKeyframe((cx, cy), prof, False, True, True, move_s, _HOLD_FOREVER_S)
+            self._hand = DemoHand([here, there], image_size=self.image_size)
+        self._script_start_count = self._count
 
     def read(self) -> Frame | None:
         hand = self._hand
         if hand is None:
             raise SourceError("demo source is not open")
-        t_script = self._count / self.fps
+        if not isinstance(self._pending, str):
+            self._apply_direction((self._count - self._script_start_count) / self.fps)
+            hand = self._hand
+        t_script = (self._count - self._script_start_count) / self.fps
         if t_script > hand.duration_s:
             if not self.loop or hand.duration_s <= 0:   # a script of no length ends at once
                 return None
@@ -310,6 +358,23 @@ class DemoSource(FrameSource):
         return self._hand is not None
 
 
+def _is_text_file(path: Path) -> bool:
+    """True for a file whose start is plain text: every video and image format has binary
+    headers (NUL bytes), so this never refuses a real one."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return False   # unreadable: the source's own open says so
+    if not head or b"\x00" in head:
+        return False
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        return exc.start >= len(head) - 3   # a character cut at the 4 KiB boundary
+    return True
+
+
 def open_source(spec: str, paced: bool = True, size: tuple[int, int] | None = None, **options: Any) -> FrameSource:
     """Build (and open) a source: ``webcam:N``, ``demo``, ``vr[:PORT][:lan]``, or a video or image path."""
     if spec == "vr" or spec.startswith("vr:"):
@@ -328,6 +393,9 @@ def open_source(spec: str, paced: bool = True, size: tuple[int, int] | None = No
         path = Path(spec)
         if not path.exists():
             raise SourceError(f"no such file: {spec} (a source is webcam:N, demo, vr:PORT, or a video/image path)")
+        if _is_text_file(path):
+            # FFmpeg would "play" a text file as a picture of its characters
+            raise SourceError(f"{spec} is a text file, not a video or an image")
         if path.suffix.lower() in IMAGE_SUFFIXES:
             source = ImageSource(path, size=size, **options)
         else:
