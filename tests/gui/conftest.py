@@ -16,6 +16,19 @@ QtCore.QCoreApplication.setAttribute(QtCore.Qt.ApplicationAttribute.AA_ShareOpen
 from gui_helpers import live_worker_threads, wait_threads_gone  # noqa: E402
 
 
+@pytest.fixture(autouse=True)
+def _garbage_on_the_gui_thread(qapp) -> Iterator[None]:
+    """As the application does: cyclic garbage (closed widgets among it) is collected on the GUI
+    thread, never by whichever worker thread happens to allocate."""
+    import gc
+
+    from handteach.gui.gui_thread_gc import collect_garbage_on_gui_thread
+
+    collect_garbage_on_gui_thread()
+    yield
+    gc.collect()
+
+
 @pytest.fixture
 def main_window(qtbot) -> Iterator[object]:
     """A connected window (sim PX100), no source running; closed and checked afterwards."""

@@ -106,6 +106,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     QtCore.QCoreApplication.setAttribute(QtCore.Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
     sys.setswitchinterval(0.001)   # as handteach gui does
     QtWidgets.QApplication.instance() or QtWidgets.QApplication(["handteach-bench"])
+    from handteach.gui.gui_thread_gc import collect_garbage_on_gui_thread
+
+    collect_garbage_on_gui_thread()   # as the application does
     quick = bool(getattr(args, "quick", False))
     seconds, warmup_s = QUICK_RUN_S if quick else RUN_S
     from handteach.native_output import native_stdout_to_stderr

@@ -76,6 +76,9 @@ def run_gui(args: argparse.Namespace) -> int:
     # the default 5 ms would show as stutter in the window
     sys.setswitchinterval(0.001)
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
+    from handteach.gui.gui_thread_gc import collect_garbage_on_gui_thread
+
+    collect_garbage_on_gui_thread()
     app.setApplicationName("handteach")
     app.setOrganizationName("handteach")
     try:
