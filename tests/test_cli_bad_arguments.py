@@ -112,6 +112,9 @@ def _positional_cases(command: list[str], p: Places) -> list[tuple[list[str], st
         ("demos", "show"): [([text], text), (["no-such-demo"], "no-such-demo")],
         ("demos", "delete"): [(["no-such-demo"], "no-such-demo")],
         ("demos", "rename"): [(["no-such-demo", "new-name"], "no-such-demo"), (["no-such-demo", "../up"], "../up")],
+        ("demos", "tag"): [(["no-such-demo", "success"], "no-such-demo"), (["some-demo", "maybe"], "maybe")],
+        ("demos", "trim"): [(["no-such-demo", "--start", "1"], "no-such-demo")],
+        ("demos", "note"): [(["no-such-demo", "a note"], "no-such-demo")],
     }
     return by_command.get(tuple(command), [])
 
@@ -123,7 +126,9 @@ def _needs_positionals(command: list[str], p: Places) -> list[str]:
             ("export",): [str(p.good_demo), "--out", str(p.root / "dataset")],
             ("report",): [str(p.good_demo), "--out", str(p.root / "report.html")],
             ("track",): ["demo"], ("demos", "show"): ["some-demo"],
-            ("demos", "delete"): ["some-demo"], ("demos", "rename"): ["some-demo", "new-name"]}.get(tuple(command), [])
+            ("demos", "delete"): ["some-demo"], ("demos", "rename"): ["some-demo", "new-name"],
+            ("demos", "tag"): ["some-demo", "success"], ("demos", "trim"): ["some-demo"],
+            ("demos", "note"): ["some-demo", "a note"]}.get(tuple(command), [])
 
 
 def _all_cases(p: Places, unknown_commands: list[str]) -> dict[str, list[tuple[list[str], str]]]:
