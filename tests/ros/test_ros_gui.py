@@ -33,7 +33,7 @@ def test_master_loss_shows_on_the_arm_tile_and_a_new_master_connects(ros_master,
     qtbot.mouseClick(panel.connect_button, QtCore.Qt.MouseButton.LeftButton)
     qtbot.waitUntil(lambda: w.device_worker.device is not None and w.device_worker.device.connected, timeout=20000)
     qtbot.waitUntil(lambda: w.mode_indicator.device.value in ("CONNECTED", "MOVING"), timeout=5000)
-    qtbot.waitUntil(lambda: "ms per call" in panel.latency_label.text(), timeout=10000)   # the home move's call
+    qtbot.waitUntil(lambda: panel.latency_label.text().endswith(" ms"), timeout=10000)   # the home move's call
 
     ros_master.kill()
     qtbot.waitUntil(lambda: w.mode_indicator.device.value == "ERROR", timeout=5000)
