@@ -33,7 +33,7 @@ uv run --with "pyinstaller>=6.10" pyinstaller \
   --hidden-import pybullet_data \
   --add-data "$pybullet_data/franka_panda:pybullet_data/franka_panda" \
   --collect-all pinocchio --collect-all coal \
-  --collect-binaries piqp \
+  --collect-all piqp \
   --add-data "$PWD/robots:handteach/_share/robots" \
   --add-data "$PWD/resources:handteach/_share/resources" \
   --add-data "$PWD/app/handteach/devices/ros/agent.py:handteach/devices/ros" \

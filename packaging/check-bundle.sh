@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Check a built bundle the way an operator without Python would run it: copied elsewhere, with a
-# clean environment (no uv, no venv, no project folder).
+# clean environment (no uv, no venv, no project folder); any traceback fails the check.
 #   bash packaging/check-bundle.sh dist/handteach [VIDEO]
 set -euo pipefail
 bundle=$(cd "${1:-dist/handteach}" && pwd)
@@ -19,7 +19,11 @@ echo "== track";      run track clip.mp4 --fast --json | tee track.json
 grep -q '"detected": [1-9]' track.json
 echo "== validate";   run validate --cycles 2 --json > validate.json; tail -c 400 validate.json; echo
 grep -q '"successes": 2' validate.json
+echo "== teleop (Panda, Cartesian retargeting: PIQP)"
+run teleop --source demo --robot panda --device sim --mapping cartesian --duration 3 --json | tee teleop.json
+grep -q '"commands": [1-9]' teleop.json
 echo "== gui";        env -i PATH=/usr/bin:/bin HOME="$work/home" xvfb-run -a -s "-screen 0 1600x1000x24" \
-                        "$work/handteach/handteach" gui --screenshot "$work/window.png" --quit-after 8
+                        "$work/handteach/handteach" gui --screenshot "$work/window.png" --quit-after 8 2> gui.err
 test -s "$work/window.png"
+if grep -q "Traceback" gui.err; then cat gui.err >&2; echo "the window raised an exception" >&2; exit 1; fi
 echo "bundle checks passed ($(du -sh "$work/handteach" | cut -f1))"
