@@ -65,15 +65,20 @@ class _Tile(QtWidgets.QLabel):
         super().resizeEvent(event)
         self._render()
 
-    def _fitting_pt(self) -> int:
+    def _fitting_pt(self, text: str | None = None, largest_pt: int | None = None,
+                    smallest_pt: int | None = None) -> int:
+        """The largest point size, down to the smallest, at which the text fits the tile's width."""
+        text = self.value if text is None else text
+        largest_pt = self.VALUE_PT if largest_pt is None else largest_pt
+        smallest_pt = self.MIN_VALUE_PT if smallest_pt is None else smallest_pt
         room = self.contentsRect().width() - 6
         font = QtGui.QFont(self.font())
         font.setBold(True)
-        for pt in range(self.VALUE_PT, self.MIN_VALUE_PT - 1, -1):
+        for pt in range(largest_pt, smallest_pt - 1, -1):
             font.setPointSize(pt)
-            if QtGui.QFontMetrics(font).horizontalAdvance(self.value) <= room:
+            if QtGui.QFontMetrics(font).horizontalAdvance(text) <= room:
                 return pt
-        return self.MIN_VALUE_PT
+        return smallest_pt
 
     def _render(self) -> None:
         pt = self._fitting_pt()
@@ -83,7 +88,9 @@ class _Tile(QtWidgets.QLabel):
             self.setText(text)
 
     def _html(self, value_pt: int) -> str:
-        hint_html = f"<div style='font-size:10pt; font-weight:bold'>{self.hint}</div>" if self.hint else ""
+        # the hint shrinks like the word (10 pt down to 7 pt) rather than run past the tile's edge
+        hint_pt = self._fitting_pt(self.hint, 10, 7) if self.hint else 10
+        hint_html = f"<div style='font-size:{hint_pt}pt; font-weight:bold'>{self.hint}</div>" if self.hint else ""
         return (f"<div style='font-size:11pt'>{self.caption}</div>"
                 f"<div style='font-size:{value_pt}pt; font-weight:bold'>{self.value}</div>{hint_html}")
 
