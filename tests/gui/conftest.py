@@ -56,19 +56,3 @@ def main_window(qtbot) -> Iterator[object]:
     assert wait_threads_gone() == []
 
 
-@pytest.fixture(scope="session", autouse=True)
-def _release_qt_at_the_end():
-    """Delete the closed windows while the QApplication still exists: left to the interpreter's
-    exit, their GL views would be torn down after Qt's GL context and crash the process."""
-    yield
-    import gc
-
-    from PySide6 import QtWidgets
-
-    app = QtWidgets.QApplication.instance()
-    if app is not None:
-        for widget in QtWidgets.QApplication.topLevelWidgets():
-            widget.deleteLater()
-        QtCore.QCoreApplication.sendPostedEvents(None, QtCore.QEvent.Type.DeferredDelete)
-        app.processEvents()
-    gc.collect()
