@@ -504,6 +504,15 @@ class ControlWorker(QtCore.QObject):
         self._refresh(select=name)
         self._emit_episode(name)
 
+    def _forget_selection(self, name: str) -> None:
+        """A removed demonstration that was selected: nothing is selected, its path, figures and review go."""
+        teach = self._teach
+        if teach is not None and teach.snapshot().selected == name:  # type: ignore[attr-defined]
+            teach.select(None)  # type: ignore[attr-defined]
+            self.path_ready.emit(None)
+            self.figures_ready.emit(None)
+            self.episode_loaded.emit(None, [], None, None, "")
+
     @QtCore.Slot()
     def _delete_last(self) -> None:
         try:
@@ -511,11 +520,7 @@ class ControlWorker(QtCore.QObject):
         except Exception as exc:
             self.message.emit("error", str(exc))
             return
-        teach = self._teach
-        if teach is not None and teach.snapshot().selected == name:  # type: ignore[attr-defined]
-            teach.select(None)  # type: ignore[attr-defined]
-            self.path_ready.emit(None)
-            self.episode_loaded.emit(None, [], None, None, "")
+        self._forget_selection(name)
         self.message.emit("info", f"moved '{name}' to the .deleted folder of the library")
         self._refresh()
 
@@ -604,11 +609,7 @@ class ControlWorker(QtCore.QObject):
         except Exception as exc:
             self.message.emit("error", str(exc))
             return
-        teach = self._teach
-        if teach is not None and teach.snapshot().selected == name:  # type: ignore[attr-defined]
-            teach.select(None)  # type: ignore[attr-defined]
-            self.path_ready.emit(None)
-            self.figures_ready.emit(None)
+        self._forget_selection(name)
         self.message.emit("info", f"deleted '{name}'")
         self._refresh()
 
