@@ -196,6 +196,27 @@ def test_the_live_stream_is_followed_with_bounded_lag_and_no_ringing(robot: str,
     assert result.settled_error_rad <= 1e-3, result
 
 
+@pytest.mark.parametrize("robot,seed", [("px100", 511), ("panda", 512)])
+def test_the_live_stream_is_followed_in_the_arms_scene(robot: str, seed: int) -> None:
+    """The same stream with the ground and the scene's objects in the physics (ramps drawn
+    2 cm clear of them): gravity compensation, contacts and stops must not make it lag or ring."""
+    profile = load_profile(robot)
+    device = SimDevice(profile)
+    device.connect()
+    checker = PathChecker(profile, device.scene, device.config)
+    assert checker.has_obstacles, "the arm's scene has a ground at least"
+    watch = StepWatch(device)
+    result = stream_follow(device, np.random.default_rng(seed), trials=3, checker=checker)
+    checker.close()
+    device.disconnect()
+    assert result.contact_steps == 0, f"the streamed arm touched the scene: {result}"
+    assert 0.05 <= result.lag_s <= 0.25, result
+    assert result.overshoot_rad <= 3e-3, result
+    assert result.reversals <= 1, result
+    assert result.settled_error_rad <= 1e-3, result
+    assert watch.worst_rad <= BEYOND_LIMIT_TOLERANCE_RAD
+
+
 def test_the_seed_b_cube_stays_in_the_pandas_gripper_during_a_1_s_move() -> None:
     """Seed B's cube on Seed B's platform (raised to the Panda's hand at home), grasped,
     lifted 10 cm, then carried by a 1 s move of the waist and the elbow."""
@@ -255,12 +276,14 @@ def test_the_sim_bench_section_prints_its_table_and_keys(capsys: pytest.CaptureF
     assert set(result) == set(ROBOTS)
     for robot, figures in result.items():
         for key in ("reach_err_rad_p50", "reach_err_rad_max", "beyond_limit_rad_max", "stream_lag_ms",
-                    "overshoot_rad", "realtime_factor"):
+                    "overshoot_rad", "stream_lag_scene_ms", "overshoot_scene_rad", "realtime_factor"):
             assert np.isfinite(figures[key]), (robot, key)
         assert figures["reach_err_rad_max"] <= REACH_TOLERANCE_RAD, robot
         assert figures["beyond_limit_rad_max"] <= BEYOND_LIMIT_TOLERANCE_RAD, robot
         assert figures["beyond_limit_free_rad_max"] <= figures["beyond_limit_rad_max"], robot
         assert 50.0 <= figures["stream_lag_ms"] <= 250.0, robot
+        assert figures["stream_lag_scene_ms"] <= figures["stream_lag_ms"], robot
+        assert figures["overshoot_scene_rad"] <= figures["overshoot_rad"] <= 3e-3, robot
         assert figures["realtime_factor"] > 0 and figures["moves"] == 6 and figures["fuzz_steps"] > 1000
     from handteach.bench import sim as bench
 

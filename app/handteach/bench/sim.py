@@ -8,14 +8,15 @@ Per arm (see :mod:`handteach.runs.sim_follow` for the measurements):
 - fuzz: fuzzed targets (beyond the limits, huge, NaN/inf, at and just past the limits;
   blocking and not), in free space and in the scene; the furthest any joint was measured
   past its limit after any physics step, overall and with the arm off contact;
-- stream: the live loop's 30 Hz stream of small steps (moving time 0.3 s): lag behind the
-  hand [ms] and overshoot past its final position [mrad];
+- stream: the live loop's 30 Hz stream of small steps (moving time 0.3 s), in free space and
+  in the scene (ramps 2 cm clear of it): lag behind the hand [ms] and overshoot past its
+  final position [mrad], the worse of the two, and the scene's alone;
 - speed: sim time / wall time over the reach moves (and per CPU second: these machines
   are shared, the wall clock also counts other processes).
 
 Keys under ``sim.<robot>``: reach_err_rad_p50, reach_err_rad_max, beyond_limit_rad_max,
-beyond_limit_free_rad_max, stream_lag_ms, overshoot_rad, realtime_factor, realtime_factor_cpu,
-moves, fuzz_steps.
+beyond_limit_free_rad_max, stream_lag_ms, overshoot_rad, stream_lag_scene_ms,
+overshoot_scene_rad, realtime_factor, realtime_factor_cpu, moves, fuzz_steps.
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ def _measure_robot(robot: str, quick: bool, seed: int) -> dict[str, Any]:
     from handteach.devices.sim import SimConfig, SimDevice
     from handteach.robot.profile import load_profile
     from handteach.runs.sim_follow import (
+        PathChecker,
+        StreamResult,
         fuzz_limits,
         limit_excursion_rad,
         middle_of_range,
@@ -50,7 +53,7 @@ def _measure_robot(robot: str, quick: bool, seed: int) -> dict[str, Any]:
     errors: list[float] = []
     worst = worst_free = 0.0
     fuzz_steps = 0
-    stream = None
+    streams: dict[str, StreamResult] = {}
     for where in ("free", "scene"):
         config = SimConfig(with_ground=False) if where == "free" else SimConfig()
         scene = "table" if where == "free" else None
@@ -73,22 +76,26 @@ def _measure_robot(robot: str, quick: bool, seed: int) -> dict[str, Any]:
         wall_s += time.perf_counter() - t0_wall
         cpu_s += time.process_time() - t0_cpu
         sim_s += device.sim_time_s - t0_sim
+        # the stream before the fuzz: it starts from a pose clear of the scene (the last target)
+        checker = None if where == "free" else PathChecker(profile, scene, config)
+        streams[where] = stream_follow(device, rng, trials=1 if quick else 4, checker=checker)
+        if checker is not None:
+            checker.close()
         remove = device.add_step_listener(off_contact)
         fuzz = fuzz_limits(device, rng, fuzz_moves, blocking_share=0.1)
         remove()
         worst, fuzz_steps = max(worst, fuzz.worst_rad), fuzz_steps + fuzz.steps
-        if where == "free":
-            stream = stream_follow(device, rng, trials=1 if quick else 4)
         device.disconnect()
-    assert stream is not None
     err = np.array(errors)
     return {
         "reach_err_rad_p50": float(np.median(err)),
         "reach_err_rad_max": float(np.max(err)),
         "beyond_limit_rad_max": worst,
         "beyond_limit_free_rad_max": worst_free,
-        "stream_lag_ms": 1e3 * stream.lag_s,
-        "overshoot_rad": stream.overshoot_rad,
+        "stream_lag_ms": 1e3 * max(s.lag_s for s in streams.values()),
+        "overshoot_rad": max(s.overshoot_rad for s in streams.values()),
+        "stream_lag_scene_ms": 1e3 * streams["scene"].lag_s,
+        "overshoot_scene_rad": streams["scene"].overshoot_rad,
         "realtime_factor": sim_s / wall_s,
         "realtime_factor_cpu": sim_s / max(cpu_s, 1e-9),
         "moves": int(err.size),
@@ -109,6 +116,8 @@ def table(result: dict[str, Any]) -> str:
         ("  ... off contact [mrad]", "beyond_limit_free_rad_max", 1e3, "{:.2f}"),
         ("stream lag [ms]", "stream_lag_ms", 1.0, "{:.0f}"),
         ("stream overshoot [mrad]", "overshoot_rad", 1e3, "{:.2f}"),
+        ("  ... in the scene: lag [ms]", "stream_lag_scene_ms", 1.0, "{:.0f}"),
+        ("  ... overshoot [mrad]", "overshoot_scene_rad", 1e3, "{:.2f}"),
         ("sim speed [x real time]", "realtime_factor", 1.0, "{:.1f}"),
         ("  ... per CPU second [x]", "realtime_factor_cpu", 1.0, "{:.1f}"),
         ("reach moves", "moves", 1, "{:d}"),

@@ -35,6 +35,9 @@ PLACEHOLDER_INERTIA_RATIO = 3.0
 MIN_INERTIA_KG_M2 = 1e-6   # massless frames (a flange) get this, not zero
 # a joint's stop holds this many times the torque of all the arm's servos together
 HARD_STOP_FACTOR = 10.0
+# a pinned joint that something blocks pushes on it with what its servo has left, at least this
+# share of its torque limit (a pin with no force would not hold it against a sudden shove)
+PIN_FLOOR = 0.1
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,12 @@ class SimConfig:
     torque_headroom: float = 1.5        # torque limit >= this x the model's need for the profile
     limit_braking_factor: float = 2.0   # the joint-limit guard brakes at this multiple of the profile acceleration
     stop_time_s: float = 0.025          # braking time of stop(); a servo's emergency deceleration
+    # Collision reflex (a real arm's: Franka's stops on its external-torque thresholds): an arm
+    # that pushes into something with saturated torque while it falls this far behind its
+    # reference (a free arm follows within a few mrad), with a joint this close to its stop,
+    # for reflex_time_s stops and holds there
+    reflex_error_rad: float = 0.05
+    reflex_time_s: float = 0.05
     with_ground: bool = True            # False: the arm in free space (limit tests, no table)
 
 
@@ -193,6 +202,9 @@ class SimDevice(Device):
         # which puts 0.6 kg m^2 on joint 7: its 12 N m would not even reach 20 rad/s^2.)
         self._torque_limit = np.maximum(effort, self.config.torque_headroom * self._profile_torque_need())
         self._saturated = False
+        self._pushing_s = 0.0          # how long the arm has pushed, saturated, into a contact
+        self._reflexes = 0             # collision reflexes so far (a blocking move reports its own)
+        self.last_reflex: str | None = None   # what the last reflex stopped on
         # PyBullet's joint stops at the profile's limits (the Panda's URDF ones are wider), with
         # the force of a mechanical stop: more than all the arm's servos together can press on it
         # ... and a joint pinned to its servo's velocity near a limit (see _engage_hard_stops)
@@ -200,6 +212,8 @@ class SimDevice(Device):
         self._pin_torque_nm = float(np.sum(self._torque_limit))
         stop_torque_nm = HARD_STOP_FACTOR * self._pin_torque_nm
         self._pinned = np.zeros(len(self._arm_joint_ids), dtype=bool)
+        self._pin_force_nm = np.zeros(len(self._arm_joint_ids))   # each pin motor's force in the last step
+        self._pin_blocked = np.zeros(len(self._arm_joint_ids), dtype=bool)   # ... cut to the servo's own
         for joint_id, low, high in zip(self._arm_joint_ids, self.profile.lower_rad, self.profile.upper_rad,
                                        strict=True):
             c.changeDynamics(self.robot_id, joint_id, jointLowerLimit=float(low), jointUpperLimit=float(high),
@@ -276,6 +290,7 @@ class SimDevice(Device):
         self._stream_end = None
         self._integral_error = np.zeros(len(self._arm_joint_ids))
         self._saturated = False
+        self._pushing_s = 0.0
 
     # -- stepping --------------------------------------------------------------------------
     def _step_once(self) -> None:
@@ -298,6 +313,7 @@ class SimDevice(Device):
         arm = c.getJointStates(self.robot_id, self._arm_joint_ids)
         q = np.array([s[0] for s in arm])
         dq = np.array([s[1] for s in arm])
+        motor_torque = np.array([s[3] for s in arm])   # a pinned joint's: its pin motor's, last step
         error = p - q
         w = cfg.servo_bandwidth_rad_s
         # Far from the reference (blocked, after a collision, a teleport) the servo returns at
@@ -338,7 +354,9 @@ class SimDevice(Device):
             a_cmd = np.clip(self._feasible_scale(h, Ma, limit) * a_cmd, a_low, a_high)
             tau_arm = h + M @ a_cmd
         tau_arm = np.clip(tau_arm, -limit, limit)
-        self._engage_hard_stops(q, dq + a_cmd * dt)   # the velocity the servo aims for
+        if self._collision_reflex(q, np.abs(p - q), dt):
+            self._hold_here(q, dq)   # from the next step: the arm stops pushing
+        self._engage_hard_stops(q, dq + a_cmd * dt, tau_arm, motor_torque)   # v: what the servo aims for
         c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.TORQUE_CONTROL,
                                     forces=tau_arm.tolist())
         if self._gripper_motor_value != self._gripper_target_value:
@@ -357,7 +375,49 @@ class SimDevice(Device):
         for listener in self._step_listeners:
             listener()
 
-    def _engage_hard_stops(self, q: FloatArray, v_next: FloatArray) -> None:
+    def _collision_reflex(self, q: FloatArray, error_rad: FloatArray, dt: float) -> bool:
+        """True when the arm has pushed into a contact against its own stops long enough: stop it.
+
+        Why: an arm whose servos press it, saturated, on the table with its joints at their
+        stops (a fuzzed target below the table top, all joints at a limit) loads the contact
+        with kilonewtons where the levers are short, and PyBullet's joint stops then give way
+        by over 10 mrad (the Panda's wrist, levered by the waist dragging the hand over the
+        table). A real arm does not keep pushing: its collision reflex stops it. Blocked here
+        means saturated torque, far behind the reference, touching something and a joint
+        within reflex_error_rad of its stop, for reflex_time_s. (An arm pushing into an
+        obstacle away from its stops keeps pushing: it cannot lever a joint past a stop, and
+        a move along an obstacle, e.g. the PX100 brushing past Seed B's platform, goes on.)
+        """
+        cfg = self.config
+        zone = cfg.reflex_error_rad
+        near_stop = bool(np.any((q - self.profile.lower_rad < zone) | (self.profile.upper_rad - q < zone)))
+        pushing = self._saturated and near_stop and float(np.max(error_rad)) > zone
+        contacts = self.client.getContactPoints(self.robot_id) if pushing else ()
+        if not contacts:
+            self._pushing_s = 0.0
+            return False
+        self._pushing_s += dt
+        if self._pushing_s < cfg.reflex_time_s - 1e-9:
+            return False
+        names = {body: name for name, body in self.object_ids.items()}
+        links = {index: link for link, index in self.link_ids.items()}
+        strongest = max(contacts, key=lambda point: point[9])
+        self.last_reflex = (f"{links.get(strongest[3], 'a link')} on {names.get(strongest[2], 'an object')} "
+                            f"({strongest[9]:.0f} N)")
+        self._reflexes += 1
+        self._pushing_s = 0.0
+        return True
+
+    def _hold_here(self, q: FloatArray, dq: FloatArray) -> None:
+        """Brake to rest within stop_time_s from the measured motion and hold there (no wind-up)."""
+        T = self.config.stop_time_s
+        rest = np.clip(q + 0.5 * dq * T, self.profile.lower_rad, self.profile.upper_rad)
+        self._segment = MotionPlan((QuinticSegment.plan(self._sim_time_s, q, dq, np.zeros_like(q), rest, T),))
+        self._stream_end = None
+        self._integral_error[:] = 0.0
+
+    def _engage_hard_stops(self, q: FloatArray, v_next: FloatArray, tau_servo: FloatArray,
+                           motor_torque: FloatArray) -> None:
         """Hold joints at their limits the way a mechanical stop does, against any contact.
 
         Why contact pushed joints past their limits: the guard brakes with the servo's torque,
@@ -375,6 +435,14 @@ class SimDevice(Device):
           strength would drive the arm into an obstacle so hard that the solver lets the
           joints next to it leak past their stops).
 
+        The pin motor holds back a joint that a contact shoves towards its limit; it must not
+        push one towards the limit that something blocks: a blocked Panda wrist pinned with all
+        the servos' 470 N m pressed its hand on the table with 2.6 kN, which levered the joint
+        next to it 10 mrad past its stop. So a pin that pushed towards the limit with more than
+        what the joint's own servo has left (its torque limit less the servo's torque) pushes
+        with no more than that in the next step: the joint presses on an obstacle as its servo
+        would, and the full force returns once the motor no longer has to push it there.
+
         Both are solved with the contacts; the stop holds HARD_STOP_FACTOR x all the servos' torque.
         """
         lower, upper = self.profile.lower_rad, self.profile.upper_rad
@@ -388,12 +456,22 @@ class SimDevice(Device):
         low = np.where(hold_low, np.maximum(q, lower), lower)
         c = self.client
         # (pinned both ways for this step: inside the band a contact cannot backdrive it either)
-        pinned = (((q < upper) & (q >= upper - band) & (v_next > 0.0))
-                  | ((q > lower) & (q <= lower + band) & (v_next < 0.0)))
+        towards_upper = (q < upper) & (q >= upper - band) & (v_next > 0.0)
+        towards_lower = (q > lower) & (q <= lower + band) & (v_next < 0.0)
+        pinned = towards_upper | towards_lower
         if np.any(pinned) or np.any(self._pinned):
+            limit_side = np.where(towards_upper, 1.0, -1.0)
+            # what the joint's own servo has left to push with (a little at least: a held joint)
+            servo_left_nm = np.maximum(self._torque_limit - np.abs(tau_servo), PIN_FLOOR * self._torque_limit)
+            pushed_nm = np.where(self._pinned, limit_side * motor_torque, 0.0)   # towards the limit
+            still_blocked = self._pin_blocked & (pushed_nm >= 0.99 * self._pin_force_nm)
+            newly_blocked = ~self._pin_blocked & (pushed_nm > servo_left_nm)
+            blocked = pinned & self._pinned & (still_blocked | newly_blocked)
+            force = np.where(pinned, np.where(blocked, servo_left_nm, self._pin_torque_nm), 0.0)
             c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.VELOCITY_CONTROL,
                                         targetVelocities=np.where(pinned, v_next, 0.0).tolist(),
-                                        forces=np.where(pinned, self._pin_torque_nm, 0.0).tolist())
+                                        forces=force.tolist())
+            self._pin_force_nm, self._pin_blocked = force, blocked
         self._pinned = pinned
         for i, joint_id in enumerate(self._arm_joint_ids):
             bounds = (float(low[i]), float(high[i]))
@@ -490,6 +568,7 @@ class SimDevice(Device):
                 raise DeviceError(self._error)
             assert self._segment is not None
             t = self._sim_time_s
+            reflexes = self._reflexes
             p0, v0, a0 = self._segment.sample(t)
             self._stream_end = None
             self._segment = plan_within_limits(t, p0, v0, a0, target, moving_time_s,
@@ -500,6 +579,8 @@ class SimDevice(Device):
                 notes.append(f"slowed to {duration:.2f} s to respect velocity/acceleration limits")
         if blocking and not self.wait_for_motion(duration + 1.0):
             notes.append("did not settle at the target (blocked, or the simulation stopped)")
+        if blocking and self._reflexes != reflexes:
+            notes.append(f"blocked: stopped by the collision reflex, {self.last_reflex}; holding there")
         return CommandReport(requested, target, duration, clipped, notes=tuple(notes))
 
     def stream_to(self, q_rad: FloatArray, v_rad_s: FloatArray, period_s: float) -> CommandReport:
@@ -556,26 +637,31 @@ class SimDevice(Device):
             return self._segment.sample(self._sim_time_s)
 
     def wait_for_motion(self, timeout_s: float = 10.0) -> bool:
-        """Block until the current move has ended and the joints have settled."""
+        """Block until the current move has ended and the joints have settled.
+
+        The move's end is read again at every step: a collision reflex (or stop()) replaces
+        it with a short brake, and the wait ends with that."""
         with self._lock:
             if self._segment is None:
                 return True
-            end = self._segment.end_time_s
-        deadline_sim = end + timeout_s
         if not self.realtime:
             with self._lock:
-                while self._sim_time_s < end:
+                while self._sim_time_s < self._move_end_s():
                     self._step_once()
-                while self._sim_time_s < deadline_sim and not self._settled():
+                while self._sim_time_s < self._move_end_s() + timeout_s and not self._settled():
                     self._step_once()
-            return self._settled()
-        deadline_wall = time.monotonic() + (end - self._sim_time_s) + timeout_s
+                return self._settled()
+        deadline_wall = time.monotonic() + (self._move_end_s() - self._sim_time_s) + timeout_s
         while time.monotonic() < deadline_wall:
             with self._lock:
-                if self._sim_time_s >= end and self._settled():
+                if self._sim_time_s >= self._move_end_s() and self._settled():
                     return True
             time.sleep(0.002)
         return False
+
+    def _move_end_s(self) -> float:
+        assert self._segment is not None
+        return self._segment.end_time_s
 
     def _settled(self) -> bool:
         assert self._segment is not None
@@ -605,11 +691,7 @@ class SimDevice(Device):
             if self._client is None or self._segment is None:
                 return
             q, dq, _ = self._read_joints()
-            T = self.config.stop_time_s
-            rest = np.clip(q + 0.5 * dq * T, self.profile.lower_rad, self.profile.upper_rad)
-            self._segment = MotionPlan((QuinticSegment.plan(self._sim_time_s, q, dq, np.zeros_like(q), rest, T),))
-            self._stream_end = None
-            self._integral_error[:] = 0.0
+            self._hold_here(q, dq)
 
     # -- scene access (validation, tests, the 3D view) ------------------------------------
     def object_pose(self, name: str) -> tuple[FloatArray, FloatArray]:

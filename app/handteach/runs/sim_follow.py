@@ -13,7 +13,8 @@ The measurements behind ``handteach bench --only sim``; every one drives a real
   with the profile's limits after every physics step.
 - Stream: the live loop's 30 Hz stream of small steps (``moving_time_s`` 0.3 s) following a
   hand that moves every joint at a steady speed and then stops. Lag: how far the arm is
-  behind the hand, as time; overshoot: how far it runs past the hand's final position.
+  behind the hand, as time; overshoot: how far it runs past the hand's final position. In a
+  scene only ramps whose joint path keeps clear of it are drawn (the same PathChecker).
 """
 
 from __future__ import annotations
@@ -179,23 +180,55 @@ class StreamResult:
     overshoot_rad: float     # furthest past the hand's final position after it stops
     reversals: int           # velocity sign changes after the stop (oscillation), worst joint
     settled_error_rad: float  # distance from the final command 1 s after the hand stopped
+    contact_steps: int = 0   # physics steps with the arm touching the scene while streamed
+
+
+def _stream_ramp(profile: RobotProfile, rng: np.random.Generator,
+                 speed_rad_s: tuple[float, float]) -> tuple[FloatArray, FloatArray]:
+    """A ramp's start pose and per-joint speed [rad/s]."""
+    # from the middle 40 % of each range: the ramp (<= 0.6 rad) stays well inside the limits
+    span = profile.upper_rad - profile.lower_rad
+    start = profile.lower_rad + span * (0.3 + 0.4 * rng.random(profile.dof))
+    speed = rng.uniform(*speed_rad_s, profile.dof) * rng.choice([-1.0, 1.0], profile.dof)
+    return np.asarray(start), np.asarray(speed)
 
 
 def stream_follow(device: SimDevice, rng: np.random.Generator, trials: int = 3, ramp_s: float = 1.2,
-                  hold_s: float = 1.0, speed_rad_s: tuple[float, float] = (0.1, 0.5)) -> StreamResult:
-    """The live loop's stream: a target every 1/30 s, moving_time 0.3 s, small steps."""
+                  hold_s: float = 1.0, speed_rad_s: tuple[float, float] = (0.1, 0.5),
+                  checker: PathChecker | None = None, margin_m: float = 0.02,
+                  max_draws: int = 2000) -> StreamResult:
+    """The live loop's stream: a target every 1/30 s, moving_time 0.3 s, small steps.
+
+    With a `checker` (the device's scene) only ramps are drawn whose joint path, and the move
+    to their start, keep margin_m clear of the ground and the objects: the arm follows a hand
+    that moves above the table, it is not pressed on it.
+    """
     dt = device.config.timestep_s
     steps_per_frame = max(int(round(1.0 / STREAM_FRAME_HZ / dt)), 1)
     frame_s = steps_per_frame * dt
+    frames = int(round(ramp_s / frame_s))
     lags, overshoots, reversals, settled = [], [], [], []
+    touching = [0]
     for _ in range(trials):
-        # from the middle 40 % of each range: the ramp (<= 0.6 rad) stays well inside the limits
-        span = device.profile.upper_rad - device.profile.lower_rad
-        start = device.profile.lower_rad + span * (0.3 + 0.4 * rng.random(device.profile.dof))
+        for _ in range(max_draws):
+            start, speed = _stream_ramp(device.profile, rng, speed_rad_s)
+            if checker is None or not checker.has_obstacles:
+                break
+            # a little past the final pose too: the arm may run beyond it before it stops
+            past_end = start + speed * (frames + 3) * frame_s
+            if (checker.path_clear(device.state().q_rad, start, margin_m)
+                    and checker.path_clear(start, past_end, margin_m)):
+                break
+        else:
+            raise RuntimeError(f"no stream ramp clear of the scene in {max_draws} draws "
+                               "(is the arm itself clear of it now?)")
         device.move_to(start, 2.0, blocking=True)
         device.advance(0.3)
-        speed = rng.uniform(*speed_rad_s, device.profile.dof) * rng.choice([-1.0, 1.0], device.profile.dof)
-        frames = int(round(ramp_s / frame_s))
+
+        def count_contact() -> None:
+            touching[0] += bool(device.client.getContactPoints(device.robot_id))
+
+        remove = device.add_step_listener(count_contact)
         behind: list[FloatArray] = []
         for k in range(1, frames + 1):
             hand = start + speed * k * frame_s      # the hand, sampled at this frame
@@ -215,6 +248,7 @@ def stream_follow(device: SimDevice, rng: np.random.Generator, trials: int = 3, 
                 state = device.state()
                 past.append(direction * (state.q_rad - final))
                 velocities.append(state.dq_rad_s)
+        remove()
         overshoots.append(max(float(np.max(past)), 0.0))
         # sign changes of a velocity that is clearly non-zero (1 mrad/s): ringing, not noise
         v = np.array(velocities)
@@ -222,4 +256,4 @@ def stream_follow(device: SimDevice, rng: np.random.Generator, trials: int = 3, 
         changes = [int(np.sum(np.abs(np.diff(col[col != 0])) > 0)) for col in signs.T]
         reversals.append(max(changes))
         settled.append(float(np.max(np.abs(device.state().q_rad - final))))
-    return StreamResult(max(lags), max(overshoots), max(reversals), max(settled))
+    return StreamResult(max(lags), max(overshoots), max(reversals), max(settled), touching[0])
