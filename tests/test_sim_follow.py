@@ -16,7 +16,7 @@ import pytest
 from handteach.devices.sim import SimConfig, SimDevice
 from handteach.robot.ik import solve_ik
 from handteach.robot.kinematics import RobotModel
-from handteach.robot.profile import load_profile
+from handteach.robot.profile import RobotProfile, load_profile
 from handteach.robot.scene import Scene, load_scene
 from handteach.runs.sim_follow import (
     PathChecker,
@@ -129,7 +129,10 @@ def test_fuzzed_targets_never_take_the_arm_past_its_limits_in_free_space(robot: 
     device.disconnect()
 
 
-@pytest.mark.parametrize("robot,seed", [("px100", 401), ("panda", 402), ("px100", 403)])
+# 1001 and 1022: the Panda's hand pressed on the table with its joints at their stops, which
+# levered the wrist 10 and 16 mrad past its stop before the blocked pin and the reflex
+@pytest.mark.parametrize("robot,seed", [("px100", 401), ("panda", 402), ("px100", 403), ("panda", 1001),
+                                        ("panda", 1022)])
 def test_fuzzed_targets_in_the_scene_keep_the_limits_and_the_arm_answers(robot: str, seed: int) -> None:
     """Fuzzed targets drive the arm into the table and the platform, pressed there by its
     servos: at every step, in contact too, no joint is more than 5 mrad past its limit (the
@@ -181,6 +184,43 @@ def test_the_panda_pressed_into_the_table_reports_it_and_answers() -> None:
     report = device.move_to(profile.home_rad, 3.0, blocking=True)
     assert not report.notes, report.message()
     assert np.max(np.abs(device.state().q_rad - profile.home_rad)) <= 1e-3
+    device.disconnect()
+
+
+def _all_at_a_stop(profile: RobotProfile) -> np.ndarray:
+    """A pose with every joint at a limit that folds the Panda's hand down into the table from home."""
+    return np.where(np.array([1, 0, 0, 1, 0, 1, 0], dtype=bool), profile.upper_rad, profile.lower_rad)
+
+
+def test_the_panda_driven_into_the_table_against_its_stops_is_stopped_by_its_reflex_and_answers() -> None:
+    profile = load_profile("panda")
+    device = SimDevice(profile)
+    device.connect()
+    watch = StepWatch(device)
+    start_s = device.sim_time_s
+    report = device.move_to(_all_at_a_stop(profile), 0.5, blocking=True)
+    assert "collision reflex" in report.message() and device.last_reflex is not None, report.message()
+    assert "ground" in device.last_reflex
+    assert device.sim_time_s - start_s < report.moving_time_s, "the blocking move ended when the reflex stopped it"
+    assert device.client.getContactPoints(device.robot_id, device.object_ids["ground"])
+    stopped = device.state().q_rad
+    device.advance(0.5)
+    assert np.max(np.abs(device.state().q_rad - stopped)) <= 5e-3, "it holds where the reflex stopped it"
+    assert watch.worst_rad <= BEYOND_LIMIT_TOLERANCE_RAD, f"{watch.worst_rad * 1e3:.2f} mrad past a limit"
+    report = device.move_to(profile.home_rad, 3.0, blocking=True)
+    assert not report.notes, report.message()
+    assert np.max(np.abs(device.state().q_rad - profile.home_rad)) <= 1e-3
+    device.disconnect()
+
+
+def test_the_same_move_in_free_space_is_not_stopped() -> None:
+    """The reflex needs the contact: without the table the move reaches its stops."""
+    device = _free_space("panda")
+    target = _all_at_a_stop(device.profile)
+    report = device.move_to(target, 0.5, blocking=True)
+    assert report.sent and not any("reflex" in n or "settle" in n for n in report.notes), report.message()
+    assert device.last_reflex is None
+    assert np.max(np.abs(device.state().q_rad - target)) <= REACH_TOLERANCE_RAD
     device.disconnect()
 
 

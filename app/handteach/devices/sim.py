@@ -577,10 +577,11 @@ class SimDevice(Device):
             duration = self._segment.duration_s
             if duration > moving_time_s + 1e-9:
                 notes.append(f"slowed to {duration:.2f} s to respect velocity/acceleration limits")
-        if blocking and not self.wait_for_motion(duration + 1.0):
-            notes.append("did not settle at the target (blocked, or the simulation stopped)")
+        settled = self.wait_for_motion(duration + 1.0) if blocking else True
         if blocking and self._reflexes != reflexes:
             notes.append(f"blocked: stopped by the collision reflex, {self.last_reflex}; holding there")
+        elif not settled:
+            notes.append("did not settle at the target (blocked, or the simulation stopped)")
         return CommandReport(requested, target, duration, clipped, notes=tuple(notes))
 
     def stream_to(self, q_rad: FloatArray, v_rad_s: FloatArray, period_s: float) -> CommandReport:
@@ -640,22 +641,25 @@ class SimDevice(Device):
         """Block until the current move has ended and the joints have settled.
 
         The move's end is read again at every step: a collision reflex (or stop()) replaces
-        it with a short brake, and the wait ends with that."""
+        it with a short brake. After a reflex's brake the wait ends (False unless settled):
+        the move is over, the arm holds where it was stopped."""
         with self._lock:
             if self._segment is None:
                 return True
+            reflexes = self._reflexes
         if not self.realtime:
             with self._lock:
                 while self._sim_time_s < self._move_end_s():
                     self._step_once()
-                while self._sim_time_s < self._move_end_s() + timeout_s and not self._settled():
+                while (self._sim_time_s < self._move_end_s() + timeout_s and not self._settled()
+                       and self._reflexes == reflexes):
                     self._step_once()
                 return self._settled()
         deadline_wall = time.monotonic() + (self._move_end_s() - self._sim_time_s) + timeout_s
         while time.monotonic() < deadline_wall:
             with self._lock:
-                if self._sim_time_s >= self._move_end_s() and self._settled():
-                    return True
+                if self._sim_time_s >= self._move_end_s() and (self._settled() or self._reflexes != reflexes):
+                    return self._settled()
             time.sleep(0.002)
         return False
 
