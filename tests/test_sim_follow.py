@@ -130,7 +130,7 @@ def test_fuzzed_targets_never_take_the_arm_past_its_limits_in_free_space(robot: 
 
 
 # 1001 and 1022: the Panda's hand pressed on the table with its joints at their stops, which
-# levered the wrist 10 and 16 mrad past its stop before the blocked pin and the reflex
+# levered the wrist 10 and 21 mrad past its stop before the blocked pin and the reflex
 @pytest.mark.parametrize("robot,seed", [("px100", 401), ("panda", 402), ("px100", 403), ("panda", 1001),
                                         ("panda", 1022)])
 def test_fuzzed_targets_in_the_scene_keep_the_limits_and_the_arm_answers(robot: str, seed: int) -> None:
@@ -187,26 +187,35 @@ def test_the_panda_pressed_into_the_table_reports_it_and_answers() -> None:
     device.disconnect()
 
 
-def _all_at_a_stop(profile: RobotProfile) -> np.ndarray:
-    """A pose with every joint at a limit that folds the Panda's hand down into the table from home."""
-    return np.where(np.array([1, 0, 0, 1, 0, 1, 0], dtype=bool), profile.upper_rad, profile.lower_rad)
+def _at_stops(profile: RobotProfile, at_upper: list[int]) -> np.ndarray:
+    return np.where(np.array(at_upper, dtype=bool), profile.upper_rad, profile.lower_rad)
 
 
-def test_the_panda_driven_into_the_table_against_its_stops_is_stopped_by_its_reflex_and_answers() -> None:
+def _folded_and_swept_into_the_table(profile: RobotProfile) -> tuple[np.ndarray, np.ndarray]:
+    """Every joint at a stop, then a move to other stops that sweeps the hand into the table
+    (from fuzz seed 1022): without the reflex it pressed the Panda's wrist 3 mrad past its stop."""
+    return _at_stops(profile, [0, 1, 0, 1, 1, 1, 1]), _at_stops(profile, [1, 0, 0, 0, 0, 0, 1])
+
+
+def test_the_panda_pressing_a_stop_through_the_table_is_stopped_by_its_reflex_and_answers() -> None:
     profile = load_profile("panda")
     device = SimDevice(profile)
     device.connect()
+    start, target = _folded_and_swept_into_the_table(profile)
+    device.set_joint_positions_now(start)
+    device.advance(0.3)
+    assert not device.client.getContactPoints(device.robot_id), "it starts clear of the table"
     watch = StepWatch(device)
     start_s = device.sim_time_s
-    report = device.move_to(_all_at_a_stop(profile), 0.5, blocking=True)
-    assert "collision reflex" in report.message() and device.last_reflex is not None, report.message()
-    assert "ground" in device.last_reflex
+    report = device.move_to(target, 0.7, blocking=True)
+    assert "collision reflex" in report.message() and "did not settle" not in report.message(), report.message()
+    assert device.last_reflex is not None and "on ground" in device.last_reflex
     assert device.sim_time_s - start_s < report.moving_time_s, "the blocking move ended when the reflex stopped it"
-    assert device.client.getContactPoints(device.robot_id, device.object_ids["ground"])
+    assert np.max(np.abs(device.state().q_rad - target)) > 0.1, "stopped short of the target"
+    assert watch.worst_rad <= 2e-3, f"the reflex let a stop yield {watch.worst_rad * 1e3:.2f} mrad"
     stopped = device.state().q_rad
     device.advance(0.5)
-    assert np.max(np.abs(device.state().q_rad - stopped)) <= 5e-3, "it holds where the reflex stopped it"
-    assert watch.worst_rad <= BEYOND_LIMIT_TOLERANCE_RAD, f"{watch.worst_rad * 1e3:.2f} mrad past a limit"
+    assert np.max(np.abs(device.state().q_rad - stopped)) <= 2e-3, "it holds where the reflex stopped it"
     report = device.move_to(profile.home_rad, 3.0, blocking=True)
     assert not report.notes, report.message()
     assert np.max(np.abs(device.state().q_rad - profile.home_rad)) <= 1e-3
@@ -216,8 +225,9 @@ def test_the_panda_driven_into_the_table_against_its_stops_is_stopped_by_its_ref
 def test_the_same_move_in_free_space_is_not_stopped() -> None:
     """The reflex needs the contact: without the table the move reaches its stops."""
     device = _free_space("panda")
-    target = _all_at_a_stop(device.profile)
-    report = device.move_to(target, 0.5, blocking=True)
+    start, target = _folded_and_swept_into_the_table(device.profile)
+    device.set_joint_positions_now(start)
+    report = device.move_to(target, 0.7, blocking=True)
     assert report.sent and not any("reflex" in n or "settle" in n for n in report.notes), report.message()
     assert device.last_reflex is None
     assert np.max(np.abs(device.state().q_rad - target)) <= REACH_TOLERANCE_RAD

@@ -55,12 +55,10 @@ class SimConfig:
     torque_headroom: float = 1.5        # torque limit >= this x the model's need for the profile
     limit_braking_factor: float = 2.0   # the joint-limit guard brakes at this multiple of the profile acceleration
     stop_time_s: float = 0.025          # braking time of stop(); a servo's emergency deceleration
-    # Collision reflex (a real arm's: Franka's stops on its external-torque thresholds): an arm
-    # that pushes into something with saturated torque while it falls this far behind its
-    # reference (a free arm follows within a few mrad), with a joint this close to its stop,
-    # for reflex_time_s stops and holds there
-    reflex_error_rad: float = 0.05
-    reflex_time_s: float = 0.05
+    # Collision reflex (a real arm's: Franka's stops when a joint passes its limit): an arm that
+    # pushes into something with saturated torque so that a stop yields by this much stops
+    # and holds there (a free arm stays within 0.01 mrad of its stops)
+    reflex_past_stop_rad: float = 5e-4
     with_ground: bool = True            # False: the arm in free space (limit tests, no table)
 
 
@@ -202,7 +200,6 @@ class SimDevice(Device):
         # which puts 0.6 kg m^2 on joint 7: its 12 N m would not even reach 20 rad/s^2.)
         self._torque_limit = np.maximum(effort, self.config.torque_headroom * self._profile_torque_need())
         self._saturated = False
-        self._pushing_s = 0.0          # how long the arm has pushed, saturated, into a contact
         self._reflexes = 0             # collision reflexes so far (a blocking move reports its own)
         self.last_reflex: str | None = None   # what the last reflex stopped on
         # PyBullet's joint stops at the profile's limits (the Panda's URDF ones are wider), with
@@ -290,7 +287,6 @@ class SimDevice(Device):
         self._stream_end = None
         self._integral_error = np.zeros(len(self._arm_joint_ids))
         self._saturated = False
-        self._pushing_s = 0.0
 
     # -- stepping --------------------------------------------------------------------------
     def _step_once(self) -> None:
@@ -354,7 +350,7 @@ class SimDevice(Device):
             a_cmd = np.clip(self._feasible_scale(h, Ma, limit) * a_cmd, a_low, a_high)
             tau_arm = h + M @ a_cmd
         tau_arm = np.clip(tau_arm, -limit, limit)
-        if self._collision_reflex(q, np.abs(p - q), dt):
+        if self._collision_reflex(q):
             self._hold_here(q, dq)   # from the next step: the arm stops pushing
         self._engage_hard_stops(q, dq + a_cmd * dt, tau_arm, motor_torque)   # v: what the servo aims for
         c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.TORQUE_CONTROL,
@@ -375,29 +371,26 @@ class SimDevice(Device):
         for listener in self._step_listeners:
             listener()
 
-    def _collision_reflex(self, q: FloatArray, error_rad: FloatArray, dt: float) -> bool:
-        """True when the arm has pushed into a contact against its own stops long enough: stop it.
+    def _collision_reflex(self, q: FloatArray) -> bool:
+        """True when the arm pushes into a contact so hard that a stop yields: stop it.
 
         Why: an arm whose servos press it, saturated, on the table with its joints at their
         stops (a fuzzed target below the table top, all joints at a limit) loads the contact
         with kilonewtons where the levers are short, and PyBullet's joint stops then give way
         by over 10 mrad (the Panda's wrist, levered by the waist dragging the hand over the
-        table). A real arm does not keep pushing: its collision reflex stops it. Blocked here
-        means saturated torque, far behind the reference, touching something and a joint
-        within reflex_error_rad of its stop, for reflex_time_s. (An arm pushing into an
-        obstacle away from its stops keeps pushing: it cannot lever a joint past a stop, and
-        a move along an obstacle, e.g. the PX100 brushing past Seed B's platform, goes on.)
+        table). A real arm does not keep pushing: its reflex stops it when a joint passes its
+        limit. Here: saturated torque, a contact, and a joint more than reflex_past_stop_rad
+        past its stop. The stop recovers within a few steps once the arm holds. (An arm that
+        pushes on an obstacle without yielding a stop, e.g. one dragging its hand back over
+        the table, goes on, and a blocking move reports "did not settle".)
         """
-        cfg = self.config
-        zone = cfg.reflex_error_rad
-        near_stop = bool(np.any((q - self.profile.lower_rad < zone) | (self.profile.upper_rad - q < zone)))
-        pushing = self._saturated and near_stop and float(np.max(error_rad)) > zone
-        contacts = self.client.getContactPoints(self.robot_id) if pushing else ()
-        if not contacts:
-            self._pushing_s = 0.0
+        if not self._saturated:
             return False
-        self._pushing_s += dt
-        if self._pushing_s < cfg.reflex_time_s - 1e-9:
+        past_stop_rad = float(np.max(np.maximum(q - self.profile.upper_rad, self.profile.lower_rad - q)))
+        if past_stop_rad <= self.config.reflex_past_stop_rad:
+            return False
+        contacts = self.client.getContactPoints(self.robot_id)
+        if not contacts:
             return False
         names = {body: name for name, body in self.object_ids.items()}
         links = {index: link for link, index in self.link_ids.items()}
@@ -405,7 +398,6 @@ class SimDevice(Device):
         self.last_reflex = (f"{links.get(strongest[3], 'a link')} on {names.get(strongest[2], 'an object')} "
                             f"({strongest[9]:.0f} N)")
         self._reflexes += 1
-        self._pushing_s = 0.0
         return True
 
     def _hold_here(self, q: FloatArray, dq: FloatArray) -> None:
