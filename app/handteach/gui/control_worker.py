@@ -16,6 +16,7 @@ from handteach.gui.worker_thread import MAX_SIGNAL_HZ, LatestValue, end_worker_t
 from handteach.hand.landmarks import HandObservation
 
 FloatArray = NDArray[np.float64]
+REHEARSAL_GHOST_HZ = 30.0   # the rehearsal's ghost reaches the GUI thread at most this often
 
 # -- teach + live control ----------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -65,6 +66,7 @@ class ControlWorker(QtCore.QObject):
     episode_loaded = QtCore.Signal(object, object, object, object, str)  # name, step times, tag, trim_s, note
     latency_sample = QtCore.Signal(float, object)   # time, per-stage durations [s] of a command sent
     preview_ready = QtCore.Signal(object)          # link poses of the step under the review cursor
+    rehearsal_ghost = QtCore.Signal(object)        # link poses of the rehearsing twin (≤ 30 Hz), None at its end
     preflight_marker = QtCore.Signal(object)       # (position [m], why) of a refused step, or None
     request_device = QtCore.Signal(object)         # Device or None
     request_source_name = QtCore.Signal(str)
@@ -105,6 +107,10 @@ class ControlWorker(QtCore.QObject):
         self._last_ghost: dict[str, FloatArray] | None = None
         self._last_ghost_s = 0.0
         self._watchdog_timer: QtCore.QTimer | None = None
+        # the rehearsal's ghost: its own model (it runs on the playback thread), wall-clock throttled
+        self._rehearsal_model: object = None
+        self._rehearsal_ghost_s = 0.0
+        self._rehearsal_interval_s = max(self._status_interval_s, 1.0 / REHEARSAL_GHOST_HZ)
         self.seed_b_config: object = None   # SeedBConfig from the current calibration; None: defaults
         self.workspace: object = None       # WorkspaceTransform from the current calibration; None: defaults
         self.calibration_name = ""
@@ -218,6 +224,31 @@ class ControlWorker(QtCore.QObject):
                 self.request_refresh.emit()   # queued back onto the worker thread
 
             threading.Thread(target=refresh_when_written, name="demo-writer-wait", daemon=True).start()
+
+    def _on_rehearsal_pose(self, q_rad: FloatArray | None) -> None:
+        """A pose of the rehearsing twin (the playback thread): the ghost, at a capped rate."""
+        if q_rad is None:
+            self._rehearsal_ghost_s = 0.0
+            self.rehearsal_ghost.emit(None)
+            return
+        now = time.monotonic()
+        if now - self._rehearsal_ghost_s < self._rehearsal_interval_s:
+            return
+        device = self._device
+        if device is None:
+            return
+        try:
+            from handteach.robot.kinematics import RobotModel
+
+            model = self._rehearsal_model
+            if model is None or model.profile.name != device.profile.name:  # type: ignore[attr-defined]
+                model = self._rehearsal_model = RobotModel(device.profile)
+            poses = {name: model.frame_pose(q_rad, name)  # type: ignore[attr-defined]
+                     for name in model.frame_names()}  # type: ignore[attr-defined]
+        except Exception:
+            return   # no kinematic model of this arm: the rehearsal runs unseen
+        self._rehearsal_ghost_s = time.monotonic()   # the emission's time: the cap holds between signals
+        self.rehearsal_ghost.emit(poses)
 
     def _log_replay(self, name: str | None) -> None:
         """Keep the outcome (a refusal, a drift stop and its reason) beside the recording."""
@@ -349,7 +380,9 @@ class ControlWorker(QtCore.QObject):
         from handteach.teach.playback import PlaybackOptions
 
         # a new arm keeps the operator's replay speed
-        teach.player = Player(device, PlaybackOptions(speed_scale=getattr(self, "_speed_scale", 1.0)))  # type: ignore[attr-defined]
+        player = Player(device, PlaybackOptions(speed_scale=getattr(self, "_speed_scale", 1.0)))
+        player.rehearsal_observer = self._on_rehearsal_pose
+        teach.player = player  # type: ignore[attr-defined]
         teach.probe = device_probe(device)  # type: ignore[attr-defined]
         self._model = None
         self._live = self._make_live_control(device)

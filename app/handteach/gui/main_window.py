@@ -62,6 +62,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self._device_hint = ""
         self._after_detach: list[tuple[str, str] | None] = []  # connect (backend, robot) or disconnect (None)
         self._banner_source = False    # the banner shows a source error (a working source clears it)
+        self._rehearsal_ghost = False  # the ghost shows a rehearsal in simulation, not the live target
+        self.rehearsal_ghost_frames = 0   # rehearsal poses drawn (a figure for tests and benchmarks)
 
         # -- widgets -------------------------------------------------------------------------
         self.mode_indicator = ModeIndicator()
@@ -206,6 +208,7 @@ class MainWindow(QtWidgets.QMainWindow):
         review.speed_changed.connect(self.control_worker.request_speed)
         self.control_worker.episode_loaded.connect(review.show_episode)
         self.control_worker.preview_ready.connect(self.robot_view.set_ghost_poses)
+        self.control_worker.rehearsal_ghost.connect(self._on_rehearsal_ghost)
         self.control_worker.latency_sample.connect(self.latency_chart.add_sample)
         self.control_worker.preflight_marker.connect(self.robot_view.set_marker)
         self.reset_view_button.clicked.connect(self.robot_view.reset_view)
@@ -428,7 +431,8 @@ class MainWindow(QtWidgets.QMainWindow):
                 and len(self._q_rad) == len(status.ghost_q_rad) \
                 and float(np.max(np.abs(self._q_rad - status.ghost_q_rad))) < GHOST_HIDE_RAD:
             ghost = None   # the arm is on its target: a ghost inside it would only flicker
-        self.robot_view.set_ghost_poses(ghost)
+        if not self._rehearsal_ghost:   # a rehearsal's ghost is not the live target's to hide
+            self.robot_view.set_ghost_poses(ghost)
         if status.grasp_center_m is not None:
             T = np.eye(4)
             T[:3, 3] = status.grasp_center_m
@@ -436,6 +440,14 @@ class MainWindow(QtWidgets.QMainWindow):
         else:
             self.robot_view.set_grasp(None)
         self._update_overlay()
+
+    @QtCore.Slot(object)
+    def _on_rehearsal_ghost(self, poses: object) -> None:
+        """The rehearsing twin as the ghost arm; None: the rehearsal ended, the ghost goes."""
+        self._rehearsal_ghost = poses is not None
+        if poses is not None:
+            self.rehearsal_ghost_frames += 1
+        self.robot_view.set_ghost_poses(poses)  # type: ignore[arg-type]
 
     @QtCore.Slot(str, str)
     def _on_control_message(self, level: str, text: str) -> None:
@@ -449,7 +461,7 @@ class MainWindow(QtWidgets.QMainWindow):
         if state == "Playing" and self._teach_phase == "approach":
             state = "Playing (approach)"
         elif state == "Playing" and self._teach_phase == "rehearsal":
-            state = "Playing (rehearsal in the simulator)"
+            state = "Playing (rehearsing in simulation…)"
         self.camera_view.set_overlay(CameraOverlay(state, self._steps, self._loop, self._fps, hand,
                                                    self._control.control_active))
 

@@ -454,9 +454,9 @@ class TeachMachine:
                 self._grasp_mode = event.mode
             elif event.kind == "rehearsal":
                 self._phase = "rehearsal"
-                self._message = "rehearsing in the simulator first; the arm waits"
+                self._message = "rehearsing in simulation… (the arm waits)"
             elif event.kind == "rehearsal_done":
-                self._message = "rehearsal ok; the arm approaches the first pose"
+                self._message = f"{event.message}; the arm approaches the first pose"
             else:
                 return
         self._notify()

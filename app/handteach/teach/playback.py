@@ -129,9 +129,11 @@ class WallClock:
 class FastSimClock:
     """The simulator's fast clock: sleeping steps the physics, in slices so stop() is prompt."""
 
-    def __init__(self, device: Device, slice_s: float = 0.05) -> None:
+    def __init__(self, device: Device, slice_s: float = 0.05,
+                 on_slice: Callable[[], None] | None = None) -> None:
         self.device = device
         self.slice_s = slice_s
+        self.on_slice = on_slice     # after every slice of physics (the rehearsal's ghost)
 
     def now_s(self) -> float:
         return float(self.device.state().time_s)
@@ -146,6 +148,8 @@ class FastSimClock:
             if stop.is_set():
                 return False
             advance(max(min(self.slice_s, remaining), step_s))
+            if self.on_slice is not None:
+                self.on_slice()
         return not stop.is_set()
 
 
@@ -246,6 +250,9 @@ class Player:
         self._clearance: ClearanceModel | None = None      # built once per player (coal geometry)
         self._rehearsed: set[tuple[str, int, float]] = set()  # demonstrations this arm has rehearsed
         self.last_rehearsal: Rehearsal | None = None         # its ghost trace, for the 3D view
+        # called with each pose of the simulated twin while a rehearsal runs (on the playback
+        # thread, at every slice of its physics), then once with None when it has ended
+        self.rehearsal_observer: Callable[[FloatArray | None], None] | None = None
 
     @property
     def playing(self) -> bool:
@@ -427,20 +434,27 @@ class Player:
         key = (demo.info.created_utc, len(demo.steps), demo.steps[-1].t_s)
         if key in self._rehearsed:
             return
-        emit(PlaybackEvent("rehearsal", 0, -1, self.clock.now_s(), message="rehearsing in the simulator"))
+        emit(PlaybackEvent("rehearsal", 0, -1, self.clock.now_s(), message="rehearsing in simulation…"))
         from dataclasses import replace
 
-        rehearsal = rehearse(demo, self.device, self.scene or getattr(self.device, "scene", None),
-                             replace(self.options, preflight=False))
+        observer = self.rehearsal_observer
+        try:
+            rehearsal = rehearse(demo, self.device, self.scene or getattr(self.device, "scene", None),
+                                 replace(self.options, preflight=False),
+                                 on_pose=(lambda _t, q: observer(q)) if observer is not None else None,
+                                 stop=self._stop)
+        finally:
+            if observer is not None:
+                observer(None)     # the ghost goes with the rehearsal, whatever its end
         self.last_rehearsal = rehearsal
         result.rehearsal = rehearsal.result
         if self._stop.is_set():
             raise _StoppedError
         if not rehearsal.ok:
-            raise _PlaybackFailedError(f"the rehearsal in the simulator failed: {rehearsal.result.failed}; "
+            raise _PlaybackFailedError(f"the rehearsal in simulation failed: {rehearsal.result.failed}; "
                                        "the arm did not move")
         self._rehearsed.add(key)
-        emit(PlaybackEvent("rehearsal_done", 0, -1, self.clock.now_s(), message="rehearsal ok"))
+        emit(PlaybackEvent("rehearsal_done", 0, -1, self.clock.now_s(), message=rehearsal.verdict()))
 
     def _preflight(self, demo: Demonstration) -> PreflightReport:
         """The demonstration against the arm as it is now (limits, measured pose) and its scene."""
@@ -596,6 +610,17 @@ class Rehearsal:
     def ok(self) -> bool:
         return self.result.ok
 
+    def verdict(self) -> str:
+        """One line for the operator: how the simulated twin did."""
+        result = self.result
+        if result.stopped:
+            return "rehearsal in simulation stopped"
+        if not result.ok:
+            return f"rehearsal in simulation failed: {result.failed}"
+        sim_s = self.trace_t_s[-1] - self.trace_t_s[0] if len(self.trace_t_s) >= 2 else 0.0
+        return (f"rehearsal in simulation ok ({len(result.step_errors_rad)} steps, {sim_s:.1f} s simulated, "
+                f"worst step error {result.max_step_error_rad:.3f} rad)")
+
 
 def is_real_arm(device: Device) -> bool:
     """A device that moves hardware: everything but the simulator and the no-arm device."""
@@ -603,9 +628,14 @@ def is_real_arm(device: Device) -> bool:
 
 
 def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
-             options: PlaybackOptions | None = None, trace_every_s: float = 0.05) -> Rehearsal:
+             options: PlaybackOptions | None = None, trace_every_s: float = 0.05,
+             on_pose: Callable[[float, FloatArray], None] | None = None,
+             stop: threading.Event | None = None) -> Rehearsal:
     """Play demo once in the simulator (fast clock), from the connected arm's measured pose and with
-    its profile, before the real arm moves. scene: the connected scene (a Scene or a name)."""
+    its profile, before the real arm moves. scene: the connected scene (a Scene or a name).
+
+    on_pose(sim time, q) gets the twin's pose after every slice of its physics (the ghost in the
+    3D view); stop, once set, ends the rehearsal at its next slice."""
     from handteach.devices.sim import SimDevice
 
     twin = SimDevice(device.profile, scene=scene, realtime=False)  # type: ignore[arg-type]
@@ -613,17 +643,21 @@ def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
     try:
         twin.set_joint_positions_now(device.state().q_rad)
         rehearsal = Rehearsal(PlaybackResult())
-        player = Player(twin, options)
         next_trace = [0.0]
 
-        def trace(event: PlaybackEvent) -> None:
+        def trace() -> None:
             state = twin.state()
             if state.time_s >= next_trace[0]:
                 rehearsal.trace_t_s.append(float(state.time_s))
                 rehearsal.trace_q_rad.append(state.q_rad.copy())
                 next_trace[0] = state.time_s + trace_every_s
+            if on_pose is not None:
+                on_pose(float(state.time_s), state.q_rad.copy())
+            if stop is not None and stop.is_set():
+                player.stop()
 
-        rehearsal.result = player.play(demo, cycles=1, on_event=trace)
+        player = Player(twin, options, clock=FastSimClock(twin, on_slice=trace))
+        rehearsal.result = player.play(demo, cycles=1, on_event=lambda _event: trace())
         return rehearsal
     finally:
         twin.disconnect()
