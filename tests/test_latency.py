@@ -32,9 +32,10 @@ def test_window_figures_match_numpy_and_forget_old_samples(seed):
 def test_stage_latencies_add_up():
     rng = np.random.default_rng(4)
     for _ in range(50):
-        stamps = np.cumsum(rng.uniform(0, 0.05, 5))
+        stamps = np.cumsum(rng.uniform(0, 0.05, 4))
         stages = stage_latencies(*stamps)
-        assert set(stages) == set(STAGES)
+        # the stages known when the command leaves; "state" comes when the joints show it
+        assert set(stages) == set(STAGES) - {"state"}
         assert sum(stages.values()) == pytest.approx(stamps[-1] - stamps[0])
 
 
@@ -61,7 +62,10 @@ def test_live_loop_on_real_video_records_stage_latencies(shared_data):
                              lambda info, on_error: library.create_writer(info, "latency", on_error=on_error))
         controller = LiveController(device, SeedBMapping(profile=profile))
         controller.add_observer(teach.on_command)
+        controller.add_state_observer(teach.on_state_seen)
         controller.add_observer(events.append)
+        states = []
+        controller.add_state_observer(states.append)
         assert teach.press("R").accepted
         with MediaPipeTracker() as tracker, VideoSource(shared_data / "mediapipe_samples_hand.mp4", paced=False,
                                                         max_frames=60) as source:
@@ -70,21 +74,28 @@ def test_live_loop_on_real_video_records_stage_latencies(shared_data):
                 frame = dataclasses.replace(frame, image=cv2.rotate(frame.image, cv2.ROTATE_180),
                                             capture_time_s=time.monotonic())
                 controller.step(tracker.track(frame))
+        controller.hold()
         assert teach.press("R").accepted
         assert teach.wait_recorder_closed(10.0)
     finally:
         device.disconnect()
     assert len(events) >= 10
     for event in events:
-        assert set(event.stages_s) == set(STAGES) and min(event.stages_s.values()) >= 0
+        assert set(event.stages_s) == set(STAGES) - {"state"} and min(event.stages_s.values()) >= 0
         assert event.stages_s["landmarks"] > 0          # MediaPipe takes time
-        # the stages end where the command was sent plus the state read back
+        # the stages end where the command was sent
         assert sum(event.stages_s[s] for s in ("landmarks", "mapping", "command")) == pytest.approx(
             event.latency_s, abs=1e-6)
+    # every command's last stage: when the joints showed it, or why they never did
+    assert sorted(s.seq for s in states) == [e.seq for e in events]
+    seen = {s.seq: s.state_s for s in states if s.state_s is not None}
+    assert seen and min(seen.values()) > 0
     demo = read_demonstration(teach.last_path)
     assert len(demo.steps) == len(events)
     for step, event in zip(demo.steps, events, strict=True):
-        assert step.latency_s == pytest.approx(event.stages_s, abs=1e-6)
+        expected = dict(event.stages_s, **({"state": seen[event.seq]} if event.seq in seen else {}))
+        assert step.latency_s == pytest.approx(expected, abs=1e-6)
+        assert (step.state_unseen is None) == (event.seq in seen)
 
 
 def test_strip_chart_shows_every_stage(qtbot):

@@ -97,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
     announce_vr(source, "record")
     controller = LiveController(device, mapping)
     controller.add_observer(teach.on_command)
+    controller.add_state_observer(teach.on_state_seen)
 
     def on_result(result: TrackResult) -> None:
         if result.observation is not None:

@@ -64,7 +64,9 @@ class ControlWorker(QtCore.QObject):
     request_speed = QtCore.Signal(float)           # replay speed scale for P and L, 0.1–1.0
     request_preview = QtCore.Signal(int)           # step index of the selected demonstration, for the ghost
     episode_loaded = QtCore.Signal(object, object, object, object, str)  # name, step times, tag, trim_s, note
-    latency_sample = QtCore.Signal(float, object)   # time, per-stage durations [s] of a command sent
+    # time, per-stage durations [s]: a command's first three stages when it is sent, its "state"
+    # stage when the joints show it
+    latency_sample = QtCore.Signal(float, object)
     preview_ready = QtCore.Signal(object)          # link poses of the step under the review cursor
     rehearsal_ghost = QtCore.Signal(object)        # link poses of the rehearsing twin (≤ 30 Hz), None at its end
     preflight_marker = QtCore.Signal(object)       # (position [m], why) of a refused step, or None
@@ -402,6 +404,7 @@ class ControlWorker(QtCore.QObject):
             return None
         self._modes = self._make_modes(device, mapping)
         live.add_observer(self._on_live_command)
+        live.add_state_observer(self._on_state_seen)
         return live
 
     def _make_modes(self, device: Device, mapping: object) -> object:
@@ -466,6 +469,15 @@ class ControlWorker(QtCore.QObject):
             teach.on_command(event)  # type: ignore[attr-defined]
         if stages:
             self.latency_sample.emit(time.monotonic(), stages)
+
+    def _on_state_seen(self, seen: object) -> None:
+        """Live-loop state observer (this thread): a command's last stage, for the step and the chart."""
+        teach = self._teach
+        if teach is not None:
+            teach.on_state_seen(seen)  # type: ignore[attr-defined]
+        state_s = getattr(seen, "state_s", None)
+        if state_s is not None:
+            self.latency_sample.emit(time.monotonic(), {"state": float(state_s)})
 
     @QtCore.Slot(str)
     def _press(self, key: str) -> None:

@@ -46,6 +46,7 @@ def record_on_sim(path: Path, seed: int, targets: int | list[JointTarget] = 3, f
     teach = TeachMachine(lambda: info, lambda i, on_error: DemoWriter(path, i, on_error=on_error),
                          probe=device_probe(device))
     controller.add_observer(teach.on_command)
+    controller.add_state_observer(teach.on_state_seen)
     started = teach.press("R")
     if not started.accepted:
         device.disconnect()

@@ -203,6 +203,7 @@ def record_demonstration(profile: RobotProfile, scene: Scene, folder: Path, fps:
     try:
         controller = LiveController(live_arm, mapping, clock=lambda: live_arm.sim_time_s)
         controller.add_observer(teach.on_command)
+        controller.add_state_observer(teach.on_state_seen)
         if not teach.press("R").accepted:
             raise RuntimeError(teach.snapshot().message)
         frames = int(hand.duration_s * fps) + 1
@@ -290,6 +291,7 @@ def record_cartesian_demonstration(profile: RobotProfile, scene: Scene, folder: 
 
         controller.add_observer(update_modes)        # before the recorder: the step gets this mode
         controller.add_observer(teach.on_command)
+        controller.add_state_observer(teach.on_state_seen)
         tool_start = mapping.robot.frame_pose(live_arm.state().q_rad)[:3, 3]
         hand = CartesianDemoHand(cartesian_pick_and_place_targets(scene), tool_start, transform)
         if not teach.press("R").accepted:

@@ -10,7 +10,7 @@ creation time.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -66,8 +66,10 @@ class DemoStep:
     # machine; None in recordings without it (older files, the joint mapping without a scene)
     mode: str | None = None
     grasp_margin: float | None = None   # the GWS margin during transport, where known
-    # per-stage latency of the command [s] (landmarks, mapping, command, state); empty if unknown
+    # per-stage latency of the command [s] (landmarks, mapping, command, state); empty if unknown.
+    # "state" ends when the measured joints first showed the command; missing when they never did
     latency_s: dict[str, float] = field(default_factory=dict)
+    state_unseen: str | None = None     # why the joints never showed it (teach.latency.UNSEEN_REASONS)
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"t_s": float(self.t_s), "q_rad": [float(v) for v in self.q_rad],
@@ -85,6 +87,8 @@ class DemoStep:
             out["grasp_margin"] = float(self.grasp_margin)
         if self.latency_s:
             out["latency_s"] = {k: round(float(v), 6) for k, v in self.latency_s.items() if math.isfinite(v)}
+        if self.state_unseen is not None:
+            out["state_unseen"] = self.state_unseen
         return out
 
     @classmethod
@@ -107,12 +111,21 @@ class DemoStep:
         latency = raw.get("latency_s", {})
         if not isinstance(latency, dict):
             raise DemonstrationError("latency_s must be an object")
+        unseen = raw.get("state_unseen")
+        if unseen is not None and not isinstance(unseen, str):
+            raise DemonstrationError(f"state_unseen must be a reason, not {unseen!r}")
         return cls(float(raw["t_s"]), q, closed,
                    None if measured is None else np.asarray(measured, dtype=float),
                    None if width is None else float(width),
                    {str(name): ObjectPose.from_json(pose) for name, pose in objects.items()},
                    mode=mode, grasp_margin=None if margin is None else float(margin),
-                   latency_s={str(k): float(v) for k, v in latency.items()})
+                   latency_s={str(k): float(v) for k, v in latency.items()}, state_unseen=unseen)
+
+    def with_state_seen(self, state_s: float | None, unseen: str | None) -> DemoStep:
+        """This step once its command's last stage is known: its latency, or why it was never seen."""
+        if state_s is not None:
+            return replace(self, latency_s={**self.latency_s, "state": float(state_s)}, state_unseen=None)
+        return replace(self, state_unseen=unseen or "unknown")
 
 
 @dataclass(frozen=True)

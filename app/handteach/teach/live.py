@@ -31,7 +31,7 @@ from handteach.hand.features import HandFeatures, HandPresence, compute_features
 from handteach.hand.filters import LandmarkFilter
 from handteach.hand.landmarks import HandObservation
 from handteach.mapping.base import FloatArray, Mapping
-from handteach.teach.latency import stage_latencies
+from handteach.teach.latency import CommandEffectWatch, StateSeen, stage_latencies
 
 
 @dataclass(frozen=True)
@@ -62,8 +62,10 @@ class CommandEvent:
     sent_time_s: float                  # time.monotonic() after the device took it
     frame_index: int
     report: CommandReport
-    # per-stage durations [s]: landmarks, mapping, command, state (see teach.latency)
+    # per-stage durations [s] known when it left: landmarks, mapping, command (see teach.latency);
+    # the last stage ("state") comes later, to the state observers, as a StateSeen of this seq
     stages_s: dict[str, float] = field(default_factory=dict)
+    seq: int = -1                       # this command's number in its live loop
 
     @property
     def latency_s(self) -> float:
@@ -89,6 +91,8 @@ class LiveStats:
     refused: int = 0
     rate_limited: int = 0
     observer_errors: int = 0
+    states_seen: int = 0                # commands the measured joints showed
+    states_unseen: dict[str, int] = field(default_factory=dict)   # by reason (teach.latency.UNSEEN_REASONS)
     latencies_s: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
 
     def latency_ms(self) -> dict[str, float | None]:
@@ -112,6 +116,9 @@ class LiveController:
         self.presence = HandPresence()
         self.stats = LiveStats()
         self._observers: list[Callable[[CommandEvent], None]] = []
+        self._state_observers: list[Callable[[StateSeen], None]] = []
+        self.effects = CommandEffectWatch()   # when the joints first show each command
+        self._seq = 0
         self._lock = threading.RLock()     # step() and watchdog() may come from different threads
         self._last_q: FloatArray | None = None         # last sent target; None = holding
         self._last_capture_s: float | None = None
@@ -129,6 +136,32 @@ class LiveController:
     def remove_observer(self, callback: Callable[[CommandEvent], None]) -> None:
         if callback in self._observers:
             self._observers.remove(callback)
+
+    def add_state_observer(self, callback: Callable[[StateSeen], None]) -> None:
+        """Called (on the stepping thread) when the joints first show a sent command, or when
+        it is known they never will (superseded, held, no motion); keep it short."""
+        self._state_observers.append(callback)
+
+    def _publish_states(self, resolved: list[StateSeen]) -> None:
+        for seen in resolved:
+            if seen.state_s is not None:
+                self.stats.states_seen += 1
+            else:
+                reason = seen.unseen or "unknown"
+                self.stats.states_unseen[reason] = self.stats.states_unseen.get(reason, 0) + 1
+            for callback in list(self._state_observers):
+                try:
+                    callback(seen)
+                except Exception:  # a failing observer must not stop the arm's control
+                    self.stats.observer_errors += 1
+
+    def poll_state(self) -> None:
+        """Read the measured joints now, so a waiting command's "state seen" is not left to the
+        next frame (the watchdog's tick calls it)."""
+        with self._lock:
+            if self.effects.pending:
+                q = self.device.state().q_rad
+                self._publish_states(self.effects.observe(self.clock(), q))
 
     @property
     def commanding(self) -> bool:
@@ -171,22 +204,27 @@ class LiveController:
                 return StepResult("refused", features, presence_event=event)
             self._command_gripper(command.gripper_closed, command.gripper_width_m)
             sent = self.clock()
-            self.device.state()            # the feedback path: how long the arm takes to answer
-            state_seen = self.clock()
+            # the feedback path: this read may show earlier commands; this one waits for later reads
+            measured = np.asarray(self.device.state().q_rad, dtype=float)
+            shown = self.effects.observe(self.clock(), measured)
+            seq = self._seq
+            self._seq += 1
+            shown += self.effects.sent(seq, sent, measured, np.asarray(report.sent_rad, dtype=float))
             stages = stage_latencies(observation.capture_time_s, observation.extras.get("landmarks_time_s"),
-                                     mapped, sent, state_seen)
+                                     mapped, sent)
             self._last_q = np.asarray(report.sent_rad, dtype=float).copy()
             self._last_capture_s = observation.capture_time_s
             self.stats.commands += 1
             self.stats.latencies_s.append(sent - observation.capture_time_s)
             cmd_event = CommandEvent(self._last_q.copy(), np.asarray(command.q_rad, dtype=float),
                                      command.gripper_closed, observation.capture_time_s, sent,
-                                     observation.frame_index, report, stages)
+                                     observation.frame_index, report, stages, seq)
             for callback in list(self._observers):
                 try:
                     callback(cmd_event)
                 except Exception:  # a failing observer must not stop the arm's control
                     self.stats.observer_errors += 1
+            self._publish_states(shown)
             return StepResult("sent", features, cmd_event, event)
 
     def watchdog(self) -> bool:
@@ -195,6 +233,7 @@ class LiveController:
             if self._last_q is None or self._last_seen_s is None:
                 return False
             if self.clock() - self._last_seen_s <= self.config.loss_timeout_s:
+                self.poll_state()
                 return False
             self._hold()
             return True
@@ -233,6 +272,7 @@ class LiveController:
     def _hold(self) -> None:
         if self._last_q is None:
             return
+        self._publish_states(self.effects.drop_all("held"))
         self.device.stop()
         self.stats.holds += 1
         self._last_q = None

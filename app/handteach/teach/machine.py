@@ -16,6 +16,7 @@ Wiring (as ``handteach record`` does it; a window does the same from its key han
     teach = TeachMachine(make_info, lambda info, on_error: library.create_writer(info, on_error=on_error),
                          player=Player(device))
     controller.add_observer(teach.on_command)       # LiveController: every command sent
+    controller.add_state_observer(teach.on_state_seen)  # ... and when the joints showed it
     # per observation: teach.on_observation(obs); controller.step(obs)
     teach.add_listener(show)                        # gets a TeachSnapshot after every change
     teach.press("R")  # or "P", "L", "stop"
@@ -38,6 +39,7 @@ import numpy as np
 from handteach.hand.landmarks import HandObservation
 from handteach.mapping.base import FloatArray
 from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep, RecordedObservation
+from handteach.teach.latency import StateSeen
 from handteach.teach.playback import PlaybackEvent, PlaybackResult, Player
 from handteach.teach.step_probe import StepContext, StepProbe
 
@@ -154,6 +156,7 @@ class TeachMachine:
         self._recording: Demonstration | None = None
         self._recorder: Recorder | None = None
         self._t0_s: float | None = None
+        self._step_of_command: dict[int, int] = {}   # live command seq → its step in the recording
         self._selected: Demonstration | None = None
         self._selected_name: str | None = None
         self.last_path: Path | None = None
@@ -297,6 +300,7 @@ class TeachMachine:
         self._recording = Demonstration(info)
         self._recorder = recorder
         self._t0_s = None
+        self._step_of_command = {}
         self._state = TeachState.RECORDING
         where = f" to {recorder.path.name}" if recorder is not None else ""
         return self._accepted(Key.RECORD, f"recording{where}: steps are added while the hand is active")
@@ -376,9 +380,28 @@ class TeachMachine:
             if self._recorder is not None:
                 self._recorder.add_step(step)
             count = len(self._recording.steps)
+            seq = getattr(command, "seq", -1)
+            if isinstance(seq, int) and seq >= 0:
+                self._step_of_command[seq] = count - 1
+                if len(self._step_of_command) > 1024:   # a live loop that never resolves its commands
+                    self._step_of_command.pop(next(iter(self._step_of_command)))
         # the overlay needs the count; at most every 5th step to keep listeners cheap
         if count == 1 or count % 5 == 0:
             self._notify()
+
+    def on_state_seen(self, seen: StateSeen) -> None:
+        """Live-loop state observer: a recorded command's last latency stage is known now."""
+        with self._lock:
+            if self._state is not TeachState.RECORDING or self._recording is None:
+                return
+            index = self._step_of_command.pop(seen.seq, None)
+            if index is None or index >= len(self._recording.steps):
+                return
+            steps = self._recording.steps
+            steps[index] = steps[index].with_state_seen(seen.state_s, seen.unseen)
+            add = getattr(self._recorder, "add_step_state", None)
+            if add is not None:
+                add(index, seen.state_s, seen.unseen)
 
     def _probe_context(self) -> StepContext:
         if self.probe is None:

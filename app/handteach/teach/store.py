@@ -44,7 +44,10 @@ TOPIC_INFO = "/handteach/info"
 TOPIC_STEP = "/handteach/step"
 TOPIC_OBSERVATION = "/handteach/observation"
 TOPIC_INTEGRITY = "/handteach/integrity"    # written once, at save: rates, gaps, clock jumps
-_TOPICS = (TOPIC_INFO, TOPIC_STEP, TOPIC_OBSERVATION, TOPIC_INTEGRITY)
+# a step's last latency stage, known only once the joints showed its command (after the step
+# was written): {"step": i, "state_s": x} or {"step": i, "unseen": reason}; the reader merges it
+TOPIC_STEP_STATE = "/handteach/step_state"
+_TOPICS = (TOPIC_INFO, TOPIC_STEP, TOPIC_OBSERVATION, TOPIC_INTEGRITY, TOPIC_STEP_STATE)
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9 ._+-]{0,99}$")
 
 
@@ -142,6 +145,16 @@ class DemoWriter:
         if self._error is None and not self._closing:
             self._queue.put(("obs", record))
 
+    def add_step_state(self, index: int, state_s: float | None, unseen: str | None) -> None:
+        """Step index's command was seen after state_s (or never, for the reason unseen); never blocks."""
+        if self._error is None and not self._closing:
+            body: dict[str, Any] = {"step": int(index)}
+            if state_s is not None:
+                body["state_s"] = round(float(state_s), 6)
+            else:
+                body["unseen"] = str(unseen or "unknown")
+            self._queue.put(("step_state", body))
+
     def close(self, wait: bool = True, timeout_s: float = 10.0) -> str | None:
         """Finish the file (summary and footer); returns the error, if any."""
         if not self._closing:
@@ -188,6 +201,8 @@ class DemoWriter:
                     write(TOPIC_STEP, item.to_json(), item.t_s)
                     self.steps_written += 1
                     self._step_times.append(item.t_s)
+                elif kind == "step_state":
+                    write(TOPIC_STEP_STATE, item, self._step_times[-1] if self._step_times else 0.0)
                 elif kind == "obs":
                     write(TOPIC_OBSERVATION, item.to_json(), item.t_s)
                     self._observation_times.append(observation_stamp(item.t_s, item.observation))
@@ -309,6 +324,8 @@ def read_demonstration(path: Path) -> Demonstration:
                         demo.append(DemoStep.from_json(body))
                     elif topic == TOPIC_INTEGRITY:
                         demo.saved_integrity = body
+                    elif topic == TOPIC_STEP_STATE:
+                        _merge_step_state(demo, body)
                     else:
                         demo.observations.append(RecordedObservation.from_json(body))
                 elif isinstance(record, DataEnd):
@@ -332,6 +349,17 @@ def read_demonstration(path: Path) -> Demonstration:
         demo.recovered = True
         demo.damage = damage or _NO_SUMMARY
     return demo
+
+
+def _merge_step_state(demo: Demonstration, body: dict[str, Any]) -> None:
+    index = body.get("step")
+    if not isinstance(index, int) or not 0 <= index < len(demo.steps):
+        raise ValueError(f"a step state for step {index!r}, which the file does not hold")
+    state = body.get("state_s")
+    if state is not None and not (isinstance(state, int | float) and state >= 0):
+        raise ValueError(f"a step state of {state!r} s")
+    demo.steps[index] = demo.steps[index].with_state_seen(None if state is None else float(state),
+                                                          None if state is not None else str(body.get("unseen")))
 
 
 _NO_SUMMARY = "the file ends without a summary (the recording was interrupted)"
