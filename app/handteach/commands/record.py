@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from handteach.paths import UnwritableFolderError, check_writable_folder
     from handteach.robot.profile import ProfileError, load_profile
     from handteach.teach.demonstration import DemoInfo
-    from handteach.teach.live import LiveController
+    from handteach.teach.live import LiveControlConfig, LiveController
     from handteach.teach.machine import TeachMachine
     from handteach.teach.step_probe import device_probe
     from handteach.teach.store import DemoFileError, DemoLibrary, DemoWriter, now_utc_iso
@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     def make_info() -> DemoInfo:
         return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source=args.source,
                         mapping={"name": mapping.name, **mapping.config.to_json()}, scene=device.scene_name,
-                        nominal_rate_hz=source.fps)
+                        nominal_rate_hz=source.fps or 1.0 / LiveControlConfig().nominal_dt_s)
 
     def make_recorder(info: DemoInfo, on_error):  # type: ignore[no-untyped-def]
         if out is not None:

@@ -72,6 +72,7 @@ class ControlWorker(QtCore.QObject):
     preflight_marker = QtCore.Signal(object)       # (position [m], why) of a refused step, or None
     request_device = QtCore.Signal(object)         # Device or None
     request_source_name = QtCore.Signal(str)
+    request_source_rate = QtCore.Signal(float)     # the source's nominal frame rate [Hz]; 0: it has none
     request_mapping = QtCore.Signal(str)           # joint | cartesian
     request_calibration = QtCore.Signal(object)    # CalibrationProfile, a profile name, or None (defaults)
     calibration_changed = QtCore.Signal(str, str)  # name ("" = defaults), error ("" = none)
@@ -91,6 +92,7 @@ class ControlWorker(QtCore.QObject):
         self._mailbox = LatestValue()
         self._device: Device | None = None
         self._source_name = ""
+        self._source_rate_hz: float | None = None   # the running source's nominal frame rate
         self._teach: object = None
         self._library: object = None
         self._live: object = None
@@ -131,6 +133,7 @@ class ControlWorker(QtCore.QObject):
         self.request_speed.connect(self._set_speed)
         self.request_device.connect(self._set_device)
         self.request_source_name.connect(self._set_source_name)
+        self.request_source_rate.connect(self._set_source_rate)
         self.request_mapping.connect(self._set_mapping)
         self.request_calibration.connect(self._set_calibration)
         self.request_live_enabled.connect(self._set_live_enabled)
@@ -173,7 +176,7 @@ class ControlWorker(QtCore.QObject):
                 calibration["workspace"] = self.workspace.to_dict()  # type: ignore[attr-defined]
             scene = self._device.scene_name if isinstance(self._device, Device) else ""
             return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), self._source_name,
-                            {"name": self.mapping_name}, calibration, scene)
+                            {"name": self.mapping_name}, calibration, scene, nominal_rate_hz=self._nominal_rate_hz())
 
         def make_recorder(info: DemoInfo, on_error: Callable[[str], None]) -> object:
             return library.create_writer(info, on_error=on_error)  # type: ignore[attr-defined]
@@ -292,8 +295,23 @@ class ControlWorker(QtCore.QObject):
             return
         self.preflight_marker.emit((np.asarray(position, dtype=float), first.message()))
 
+    def _nominal_rate_hz(self) -> float:
+        """What a recording promises: the source's frame rate, or the live loop's own rate without one."""
+        if self._source_rate_hz is not None:
+            return self._source_rate_hz
+        from handteach.teach.live import LiveControlConfig
+
+        config = getattr(self._live, "config", None) or LiveControlConfig()
+        return 1.0 / float(config.nominal_dt_s)
+
+    @QtCore.Slot(float)
+    def _set_source_rate(self, rate_hz: float) -> None:
+        self._source_rate_hz = float(rate_hz) if rate_hz > 0 else None
+
     @QtCore.Slot(str)
     def _set_source_name(self, name: str) -> None:
+        if name != self._source_name:
+            self._source_rate_hz = None    # a new source: its rate comes once it has opened
         self._source_name = name
         self._disarm()   # a new hand (or camera) must take the activation pose before it drives the arm
 

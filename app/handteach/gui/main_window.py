@@ -327,6 +327,7 @@ class MainWindow(QtWidgets.QMainWindow):
         worker.ended.connect(self._on_source_ended)
         worker.resolved.connect(self._on_source_resolved)
         worker.vr_status.connect(self._on_vr_status)
+        worker.opened.connect(self._on_source_opened)
         self.control_worker.request_source_name.emit(spec)
         self.tracking_worker = worker
         worker.start()
@@ -377,6 +378,12 @@ class MainWindow(QtWidgets.QMainWindow):
         # the default source stood in for a missing camera: the panel says so while it runs
         self.source_panel.show_active(spec, "no camera found" if spec == "demo" else "")
         self.statusBar().showMessage(note, 15000)
+
+    @QtCore.Slot(object)
+    def _on_source_opened(self, rate_hz: object) -> None:
+        """The running source's promised frame rate: recordings state it as their nominal rate."""
+        if self.sender() is self.tracking_worker:
+            self.control_worker.request_source_rate.emit(float(rate_hz) if isinstance(rate_hz, float) else 0.0)
 
     @QtCore.Slot(object)
     def _on_vr_status(self, status: object) -> None:

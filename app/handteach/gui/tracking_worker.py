@@ -61,6 +61,7 @@ class TrackingWorker(QtCore.QObject):
     resolved = QtCore.Signal(str, str)    # "auto" became this source spec; a note for the operator
     ended = QtCore.Signal(str)            # the source ran out (a video's end)
     vr_status = QtCore.Signal(object)     # VrStatus, for a VR headset source
+    opened = QtCore.Signal(object)        # the source's nominal frame rate [Hz], or None: it has none
 
     def __init__(self, spec: str, sink: ObservationSink | None = None, max_hz: float = MAX_SIGNAL_HZ,
                  loop_demo: bool = True, loop_video: bool = False,
@@ -137,6 +138,8 @@ class TrackingWorker(QtCore.QObject):
             self._source = source
             if self._direction_set:
                 self._direct(source, self._direction)
+        fps = getattr(source, "fps", None)
+        self.opened.emit(float(fps) if isinstance(fps, int | float) and fps > 0 else None)
         tracker = TrackerThread(source, on_result=self._on_result)
         server = getattr(source, "server", None)
         next_status_s = 0.0
