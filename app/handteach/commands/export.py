@@ -58,9 +58,10 @@ def run(args: argparse.Namespace) -> int:
             if review.tag == "failure" and not args.include_failures:
                 left_out.append(name)
                 continue
-            refusal = export_refusal(demo.integrity(), args.fps)
+            integrity = demo.integrity()
+            refusal = export_refusal(integrity, args.fps)
             if refusal is not None:
-                print(f"error: {name}: {refusal}; nothing was written")
+                print(f"error: {name} ({integrity.rate_text()}): {refusal}; nothing was written")
                 return 2
             demos.append(NamedDemo(name, demo))
     except (DemoFileError, DemonstrationError) as exc:
@@ -96,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     result = {"out": str(summary.out_dir), "format": "LeRobotDataset v3.0", "episodes": summary.episodes,
               "frames": summary.frames, "fps": options.fps, "tasks": summary.tasks, "videos": summary.video_keys,
-              "notes": summary.notes, "left_out_failures": left_out}
+              "notes": summary.notes, "resampling": summary.resampling, "left_out_failures": left_out}
     if args.json:
         print(json.dumps(result, indent=2))
     else:

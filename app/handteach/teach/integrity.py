@@ -47,6 +47,12 @@ class RecordingIntegrity:
         error = self.rate_error
         return error is not None and abs(error) > RATE_TOLERANCE
 
+    def rate_text(self) -> str:
+        """Its rates in words: 'measured 15.1 Hz, nominal 30.0 Hz'."""
+        measured = "-" if self.measured_rate_hz is None else f"{self.measured_rate_hz:.1f} Hz"
+        nominal = "unknown" if self.nominal_rate_hz is None else f"{self.nominal_rate_hz:.1f} Hz"
+        return f"measured {measured}, nominal {nominal}"
+
     def warnings(self) -> list[str]:
         out = []
         if self.rate_off and self.rate_error is not None:

@@ -84,6 +84,35 @@ class ExportSummary:
     tasks: list[str]
     video_keys: list[str]
     notes: list[str] = field(default_factory=list)
+    # per episode: how its recorded steps went onto the frame grid (see resampling_figures)
+    resampling: list[dict[str, Any]] = field(default_factory=list)
+
+
+RESAMPLING_FILE = "meta/handteach_export.json"   # the export's own account; LeRobot readers ignore it
+
+
+def resampling_figures(name: str, demo: Demonstration, episode: EpisodeFrames) -> dict[str, Any]:
+    """How one recording went onto the fps grid: its nominal and measured rates, and how many
+    frames each recorded step's command lasts there."""
+    integrity = demo.integrity()
+    frames_per_step = episode.length / len(demo.steps) if demo.steps else None
+    return {"name": name, "steps": len(demo.steps), "frames": episode.length, "fps": episode.fps,
+            "nominal_rate_hz": integrity.nominal_rate_hz, "measured_rate_hz": integrity.measured_rate_hz,
+            "rate_error": integrity.rate_error, "rate_off": integrity.rate_off,
+            "frames_per_step": None if frames_per_step is None else round(frames_per_step, 3),
+            "resampled": True}
+
+
+def resampling_note(figures: dict[str, Any]) -> str | None:
+    """The summary's line for a recording whose rate is off (or unknown): it was resampled, from what."""
+    measured, nominal = figures["measured_rate_hz"], figures["nominal_rate_hz"]
+    if measured is None or (nominal is not None and not figures["rate_off"]):
+        return None
+    against = (f"against a nominal {nominal:.1f} Hz ({figures['rate_error'] * 100:+.0f} %)" if nominal is not None
+               else "(its nominal rate is unknown)")
+    return (f"{figures['name']}: measured {measured:.1f} Hz {against}; resampled onto the {figures['fps']} fps "
+            f"grid from its recorded step times (each command held for {figures['frames_per_step']:.1f} frames "
+            "on average, the measured state interpolated)")
 
 
 # -- checks before anything is written ------------------------------------------------------
@@ -273,6 +302,11 @@ class LeRobotExporter:
             stats[SCENE_KEY] = image_stats(all_frames)
             for i, frames in enumerate(frames_per_episode):
                 episode_stats[i][SCENE_KEY] = image_stats(frames)
+        resampling = [resampling_figures(item.name, item.demo, e) for item, e in zip(demos, episodes, strict=True)]
+        for figures in resampling:
+            note = resampling_note(figures)
+            if note is not None:
+                notes.append(note)
         for item, e in zip(demos, episodes, strict=True):
             if not e.state_measured:
                 notes.append(f"{item.name}: no measured arm state recorded; observation.state holds the commands")
@@ -325,7 +359,8 @@ class LeRobotExporter:
             "features": features,
         }
         (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
-        return ExportSummary(root, len(episodes), total, tasks, video_keys, notes)
+        (root / RESAMPLING_FILE).write_text(json.dumps({"fps": int(fps), "episodes": resampling}, indent=2))
+        return ExportSummary(root, len(episodes), total, tasks, video_keys, notes, resampling)
 
     def _write_video(self, root: Path, demos: Sequence[NamedDemo],
                      episodes: list[EpisodeFrames]) -> list[NDArray[np.uint8]]:
