@@ -39,9 +39,11 @@ from handteach.devices.base import Device, FloatArray
 from handteach.robot.scene import Scene
 from handteach.robot.trajectory import MotionPlan, plan_within_limits
 from handteach.teach.demonstration import Demonstration
+from handteach.teach.drift import judge_drift
 from handteach.teach.preflight import ClearanceModel, PreflightOptions, PreflightReport, preflight
 
 Timing = Literal["fixed", "recorded"]
+DRIFT_WINDOW_S = 0.3     # how far back the drift watchdog looks to tell a blocked arm from a slipping one
 
 
 @dataclass(frozen=True)
@@ -246,7 +248,9 @@ class Player:
         self._step_index = -1
         self._result: PlaybackResult | None = None
         self._fk: Callable[[FloatArray], FloatArray] | None = None
-        self._history: deque[tuple[float, FloatArray, FloatArray]] = deque(maxlen=8)  # (t, measured, planned)
+        # (t, measured, planned) over the last ~0.3 s: what the drift judgement looks back on
+        self._history: deque[tuple[float, FloatArray, FloatArray]] = deque(
+            maxlen=max(2, int(round(DRIFT_WINDOW_S / self.options.watch_interval_s))))
         self._clearance: ClearanceModel | None = None      # built once per player (coal geometry)
         self._rehearsed: set[tuple[str, int, float]] = set()  # demonstrations this arm has rehearsed
         self.last_rehearsal: Rehearsal | None = None         # its ghost trace, for the 3D view
@@ -411,19 +415,17 @@ class Player:
         except Exception:
             pass
         name = self.device.profile.arm_joints[j]
-        # how much of its planned motion the joint furthest off made lately: a blocked joint
-        # makes little or none (the others may go on), a slipping controller moves but elsewhere
-        _, q_then, planned_then = self._history[0] if self._history else (t, q, candidates[0])
-        planned_move = float(candidates[0][j] - planned_then[j])
-        progress = float(q[j] - q_then[j]) / planned_move if abs(planned_move) > 1e-4 else 0.0
+        # what the arm did lately against the plan: a blocked arm makes little of the plan's
+        # motion; a slipping or weak controller moves by itself, or along the plan but not as planned
+        t_then, q_then, planned_then = self._history[0] if self._history else (t, q, candidates[0])
+        judgement = judge_drift(self.device.profile.arm_joints, j, t - t_then, q - q_then, candidates[0] - planned_then)
         what = (f"{name} off the plan by {joint_drift:.3f} rad, the end effector by {ee_drift * 1000:.0f} mm "
                 f"(limits {self.options.drift_joint_rad or float('nan'):.3f} rad, "
-                f"{(self.options.drift_ee_m or float('nan')) * 1000:.0f} mm)")
-        if progress < 0.3:
-            cause: Literal["blocked", "off_plan"] = "blocked"
+                f"{(self.options.drift_ee_m or float('nan')) * 1000:.0f} mm); {judgement.detail}")
+        cause = judgement.cause
+        if cause == "blocked":
             reason = f"the arm is blocked (a collision or an obstacle holding it): {what}; stopped and holding"
         else:
-            cause = "off_plan"
             reason = f"the arm does not follow the plan (a slipping or saturated controller?): {what}; stopped"
         raise _DriftError(DriftReport(self._step_index, t, name, joint_drift, ee_drift, cause, reason,
                                       tuple(float(v) for v in planned), tuple(float(v) for v in q)))
