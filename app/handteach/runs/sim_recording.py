@@ -42,7 +42,7 @@ def record_on_sim(path: Path, seed: int, targets: int | list[JointTarget] = 3, f
     now = [0.0]
     controller = LiveController(device, mapping, clock=lambda: now[0])
     info = DemoInfo(profile.name, profile.arm_joints, "test", now_utc_iso(), source=source,
-                    mapping={"name": mapping.name}, scene=device.scene_name)
+                    mapping={"name": mapping.name}, scene=device.scene_name, nominal_rate_hz=fps)
     teach = TeachMachine(lambda: info, lambda i, on_error: DemoWriter(path, i, on_error=on_error),
                          probe=device_probe(device))
     controller.add_observer(teach.on_command)

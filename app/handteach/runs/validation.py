@@ -195,7 +195,7 @@ def record_demonstration(profile: RobotProfile, scene: Scene, folder: Path, fps:
 
     def make_info() -> DemoInfo:
         return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source="demo",
-                        mapping={"name": mapping.name, **mapping.config.to_json()})
+                        mapping={"name": mapping.name, **mapping.config.to_json()}, nominal_rate_hz=fps)
 
     teach = TeachMachine(make_info, lambda info, on_error: library.create_writer(info, stem, on_error=on_error))
     live_arm = SimDevice(profile, scene=scene)
@@ -264,7 +264,7 @@ def record_cartesian_demonstration(profile: RobotProfile, scene: Scene, folder: 
     def make_info() -> DemoInfo:
         return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source="demo",
                         mapping={"name": mapping.name, "scene": scene.name, "motion_scale": transform.scale},
-                        calibration=transform.to_dict())
+                        calibration=transform.to_dict(), nominal_rate_hz=fps)
 
     live_arm = SimDevice(profile, scene=scene)
     live_arm.connect()
