@@ -653,12 +653,16 @@ def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
                 rehearsal.trace_t_s.append(float(state.time_s))
                 rehearsal.trace_q_rad.append(state.q_rad.copy())
                 next_trace[0] = state.time_s + trace_every_s
+
+        def after_slice() -> None:
+            trace()
             if on_pose is not None:
+                state = twin.state()
                 on_pose(float(state.time_s), state.q_rad.copy())
             if stop is not None and stop.is_set():
                 player.stop()
 
-        player = Player(twin, options, clock=FastSimClock(twin, on_slice=trace))
+        player = Player(twin, options, clock=FastSimClock(twin, on_slice=after_slice))
         rehearsal.result = player.play(demo, cycles=1, on_event=lambda _event: trace())
         return rehearsal
     finally:
