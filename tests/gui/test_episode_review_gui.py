@@ -110,7 +110,7 @@ def test_p_refuses_a_path_through_the_platform_and_marks_the_step(main_window, q
 
     assert np.allclose(position, RobotModel(profile).frame_position(demo.steps[bad].q_rad))
     assert "preflight refused" in w.control_worker.teach.snapshot().message
-    qtbot.waitUntil(lambda: getattr(w.robot_view, "_marker_item", None) is not None, timeout=3000)
+    qtbot.waitUntil(lambda: w.robot_view.marker is not None, timeout=3000)
     # no approach began: the first pose needs the waist at -1 rad, the arm's waist stays where it was
     # (the other joints may still be settling from the connect)
     assert abs(arm_q(w)[0] - before[0]) < 0.01 and abs(demo.steps[0].q_rad[0] - before[0]) > 0.5

@@ -46,7 +46,7 @@ def test_keys_drive_recording_play_loop_stop_from_any_widget(main_window, qtbot)
     qtbot.waitUntil(lambda: len(w.demos_panel.names()) == 1, timeout=5000)
     assert w.teach_controls.play_button.isEnabled()
     # the selected demonstration's end-effector path is drawn in the 3D view
-    qtbot.waitUntil(lambda: w.robot_view._path_item is not None, timeout=3000)
+    qtbot.waitUntil(lambda: w.robot_view.path_points_m is not None, timeout=3000)
 
     # L toggles the loop from a combo box and from the 3D view
     _key(qtbot, targets[2], QtCore.Qt.Key.Key_L)
@@ -273,17 +273,17 @@ def test_device_panel_switches_to_the_panda(main_window, qtbot) -> None:
 def test_mouse_orbits_the_3d_view_and_reset_restores_it(main_window, qtbot) -> None:
     from PySide6.QtTest import QTest
 
-    view = main_window.robot_view.gl
-    start = dict(view.opts)
+    view = main_window.robot_view
+    start = dict(view.camera.opts)
     centre = QtCore.QPoint(view.width() // 2, view.height() // 2)
     QTest.mousePress(view, QtCore.Qt.MouseButton.LeftButton, QtCore.Qt.KeyboardModifier.NoModifier, centre)
     for dx in range(10, 110, 10):
         QTest.mouseMove(view, centre + QtCore.QPoint(dx, 0))
     QTest.mouseRelease(view, QtCore.Qt.MouseButton.LeftButton, QtCore.Qt.KeyboardModifier.NoModifier,
                        centre + QtCore.QPoint(100, 0))
-    assert abs(view.opts["azimuth"] - start["azimuth"]) > 20
+    assert abs(view.camera.opts["azimuth"] - start["azimuth"]) > 20
     main_window.reset_view_button.click()
-    assert view.opts["azimuth"] == start["azimuth"] and view.opts["distance"] == start["distance"]
+    assert view.camera.opts["azimuth"] == start["azimuth"] and view.camera.opts["distance"] == start["distance"]
 
 
 def test_no_arm_backend_still_shows_the_commanded_arm(main_window, qtbot) -> None:

@@ -494,6 +494,8 @@ class CalibrationWizard(QtWidgets.QWizard):
     def done(self, result: int) -> None:
         self.shared.direct_demo_hand(None)   # the demo hand goes back to its own act
         super().done(result)
+        for view in self.findChildren(RobotView):
+            view.shutdown()   # each wizard is made anew: its views' render threads end with it
 
     @QtCore.Slot()
     def _on_accepted(self) -> None:

@@ -588,6 +588,8 @@ class MainWindow(QtWidgets.QMainWindow):
         for tracker in self._stopping_trackers:
             tracker.join(5.0)
         self._stopping_trackers = []
+        for view in self.findChildren(RobotView):
+            view.shutdown()
 
     def closeEvent(self, event: QtGui.QCloseEvent) -> None:
         self.shutdown()

@@ -1,165 +1,67 @@
-"""3D view of the arm in its scene (pyqtgraph.opengl).
+"""3D view of the arm in its scene.
 
 Link meshes are built once from the URDF; each frame only their transforms change
 (``set_link_poses``). Scene objects, a translucent ghost of the commanded target, the
 recommended grasp and the recorded path of a demonstration are optional overlays.
+
+The GUI thread only records what to draw and paints finished images: the drawing itself
+runs on the view's render thread (``robot_render``), because without a GPU a frame costs
+the CPU several milliseconds, and the window must not stall for them.
 """
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
-import pyqtgraph as pg
-import pyqtgraph.opengl as gl
 from numpy.typing import NDArray
-from OpenGL import GL
-from pyqtgraph.opengl import shaders
 from pyqtgraph.opengl.GLViewWidget import GLViewMixin
-from PySide6 import QtCore, QtGui, QtOpenGL, QtWidgets
+from PySide6 import QtCore, QtGui, QtWidgets
 
-from handteach.robot.meshes import (
-    VIEW_FACES_PER_LINK,
-    LinkMesh,
-    TriMesh,
-    box_mesh,
-    disc_mesh,
-    load_link_meshes,
-    sphere_mesh,
+from handteach.gui.robot_render import (
+    BACKGROUND,
+    GHOST_RGBA,
+    GRASP_RGBA,
+    MAX_REDRAW_HZ,
+    PATH_RGBA,
+    Camera,
+    RobotRenderer,
+    SharedViewState,
+    surface_format,
 )
+from handteach.gui.worker_thread import end_worker_thread
+from handteach.robot.meshes import VIEW_FACES_PER_LINK, LinkMesh, load_link_meshes
 from handteach.robot.profile import RobotProfile
-from handteach.robot.scene import Scene, SceneObject
+from handteach.robot.scene import Scene
+
+__all__ = ["GHOST_RGBA", "GRASP_RGBA", "MAX_REDRAW_HZ", "PATH_RGBA", "RobotView"]
 
 FloatArray = NDArray[np.float64]
 
-GHOST_RGBA = (0.3, 0.75, 1.0, 0.18)
-GRASP_RGBA = (1.0, 0.85, 0.1, 0.9)
-PATH_RGBA = (1.0, 0.55, 0.1, 1.0)
-BACKGROUND = (206, 211, 218)
-# No multisampling: with a software renderer (no GPU, Xvfb) 4x MSAA costs the GUI thread
-# ~10 ms a frame; jagged edges are the cheaper price.
-GL_SAMPLES = 0
-# The view redraws at most this often, and only when something moved: every frame is drawn
-# on the GUI thread (by the CPU where there is no GPU), and an arm needs no more.
-MAX_REDRAW_HZ = 30.0
-# the PX100 is black: lift dark links off the floor so their shading stays readable
-MIN_LINK_RGB = 0.2
 
+class _CameraRig(GLViewMixin, QtCore.QObject):
+    """pyqtgraph's orbit camera and its mouse handling, on the GUI thread; the renderer gets copies."""
 
-# pyqtgraph's "shaded" lights from behind the camera's right shoulder with little ambient
-# light, which leaves the black PX100 a silhouette; this one is a soft headlight.
-# A compiled program belongs to one GL context; each view makes its own (see lit_shader).
-_LIT_VERTEX = """
-        uniform mat4 u_mvp;
-        uniform mat3 u_normal;
-        attribute vec4 a_position;
-        attribute vec3 a_normal;
-        attribute vec4 a_color;
-        varying vec4 v_color;
-        varying vec3 v_normal;
-        void main() {
-            v_normal = normalize(u_normal * a_normal);
-            v_color = a_color;
-            gl_Position = u_mvp * a_position;
-        }
-"""
-_LIT_FRAGMENT = """
-        #ifdef GL_ES
-        precision mediump float;
-        #endif
-        varying vec4 v_color;
-        varying vec3 v_normal;
-        void main() {
-            float key = max(dot(v_normal, normalize(vec3(0.35, 0.6, 1.0))), 0.0);
-            float fill = max(dot(v_normal, normalize(vec3(-0.6, -0.2, 0.4))), 0.0);
-            vec3 rgb = v_color.rgb * (0.35 + 0.6 * key + 0.2 * fill);
-            gl_FragColor = vec4(min(rgb, vec3(1.0)), v_color.a);
-        }
-"""
-_shader_count = 0
-
-
-def lit_shader() -> shaders.ShaderProgram:
-    global _shader_count
-    _shader_count += 1
-    return shaders.ShaderProgram(f"handteach_lit_{_shader_count}", [
-        shaders.VertexShader(_LIT_VERTEX), shaders.FragmentShader(_LIT_FRAGMENT)])
-
-
-def transform3d(T: FloatArray) -> pg.Transform3D:
-    """A 4x4 homogeneous matrix (row-major numpy) as a pyqtgraph transform."""
-    return pg.Transform3D(*np.asarray(T, dtype=float).reshape(-1).tolist())
-
-
-# The ghost is drawn over everything, without depth test: where it nearly coincides with
-# the arm, depth-tested translucent faces would flicker in stripes.
-GHOST_GL_OPTIONS = {
-    GL.GL_DEPTH_TEST: False,
-    GL.GL_BLEND: True,
-    GL.GL_CULL_FACE: False,
-    "glBlendFunc": (GL.GL_SRC_ALPHA, GL.GL_ONE_MINUS_SRC_ALPHA),
-}
-
-
-def _mesh_item(mesh: TriMesh, rgba: tuple[float, ...], shader: shaders.ShaderProgram,
-               translucent: bool = False, gl_options: object = None) -> gl.GLMeshItem:
-    item = gl.GLMeshItem(
-        vertexes=np.asarray(mesh.vertices_m, dtype=np.float32),
-        faces=np.asarray(mesh.faces, dtype=np.uint32),
-        color=tuple(rgba),
-        smooth=False,
-        shader=shader,
-        glOptions=gl_options or ("translucent" if translucent else "opaque"),
-    )
-    return item
-
-
-class _GLWindow(GLViewMixin, QtOpenGL.QOpenGLWindow):
-    """pyqtgraph's 3D view on a QOpenGLWindow of its own.
-
-    A QOpenGLWidget makes Qt compose the whole main window through OpenGL on every repaint,
-    which costs tens of milliseconds per frame with a software renderer; a native GL window
-    in a container leaves the rest of the window raster-painted.
-    """
-
-    def __init__(self) -> None:
+    def __init__(self, view: RobotView) -> None:
+        self._owner: RobotView | None = None
         super().__init__()
-        surface = QtGui.QSurfaceFormat.defaultFormat()
-        surface.setDepthBufferSize(24)   # a QOpenGLWindow has none unless asked
-        surface.setSamples(GL_SAMPLES)
-        self.setFormat(surface)
-        # never take the keyboard: R/P/L/Space/Esc must reach the main window's shortcuts
-        self.setFlag(QtCore.Qt.WindowType.WindowDoesNotAcceptFocus, True)
-        # items call update() on every change (a link, the ghost, the grasp marker…); the
-        # changes of one interval are drawn together in one frame
-        self._redraw_pending = False
-        self._redraw_timer = QtCore.QTimer(self)
-        self._redraw_timer.setSingleShot(True)
-        self._redraw_timer.setInterval(int(1000.0 / MAX_REDRAW_HZ))
-        self._redraw_timer.timeout.connect(self._redraw_due)
-        self._last_redraw_s = 0.0
+        self._owner = view
 
-    def update(self) -> None:  # type: ignore[override]
-        """Ask for a redraw: now if the last one is an interval ago, else at the interval's end."""
-        if not hasattr(self, "_redraw_timer"):   # called while the base classes set up
-            super().update()
-            return
-        if self._redraw_pending:
-            return
-        wait_s = self._last_redraw_s + 1.0 / MAX_REDRAW_HZ - time.monotonic()
-        if wait_s <= 0.0:
-            self._redraw_due()
-        else:
-            self._redraw_pending = True
-            self._redraw_timer.start(max(1, int(wait_s * 1000.0)))
+    def width(self) -> int:
+        return max(self._owner.width(), 1) if self._owner is not None else 1
 
-    def _redraw_due(self) -> None:
-        self._redraw_pending = False
-        self._last_redraw_s = time.monotonic()
-        super().update()
+    def height(self) -> int:
+        return max(self._owner.height(), 1) if self._owner is not None else 1
 
-    def devicePixelRatioF(self) -> float:
-        return float(self.devicePixelRatio())
+    def devicePixelRatioF(self) -> float:  # noqa: N802 (Qt's name)
+        return self._owner.devicePixelRatioF() if self._owner is not None else 1.0
+
+    def update(self) -> None:
+        if self._owner is not None:
+            self._owner._camera_moved()
+
+    def camera(self) -> Camera:
+        centre = self.opts["center"]
+        return Camera((centre.x(), centre.y(), centre.z()), float(self.opts["distance"]),
+                      float(self.opts["elevation"]), float(self.opts["azimuth"]), float(self.opts["fov"]))
 
 
 class RobotView(QtWidgets.QWidget):
@@ -167,172 +69,129 @@ class RobotView(QtWidgets.QWidget):
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
-        self.gl = _GLWindow()
-        self.gl.setBackgroundColor(BACKGROUND)
-        container = QtWidgets.QWidget.createWindowContainer(self.gl, self)
-        container.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
-        layout = QtWidgets.QVBoxLayout(self)
-        layout.setContentsMargins(0, 0, 0, 0)
-        layout.addWidget(container)
         self.setFocusPolicy(QtCore.Qt.FocusPolicy.ClickFocus)
+        self.setAttribute(QtCore.Qt.WidgetAttribute.WA_OpaquePaintEvent)
         self.setMinimumSize(320, 240)
-        self._shader = lit_shader()
-        self._links: dict[str, gl.GLMeshItem] = {}
-        self._last_poses: dict[str, FloatArray] = {}
-        self._last_ghost_poses: dict[str, FloatArray] = {}
-        self._last_object_poses: dict[str, FloatArray] = {}
-        self._ghost: dict[str, gl.GLMeshItem] = {}
-        self._objects: dict[str, gl.GLMeshItem] = {}
+        self._shared = SharedViewState()
+        self._image: QtGui.QImage | None = None
         self._profile: RobotProfile | None = None
-        self._path_item: gl.GLLinePlotItem | None = None
-        self._grasp_item: gl.GLMeshItem | None = None
-        self._grasp_radius_m = 0.0
-        self.frames_drawn = 0
-        grid = gl.GLGridItem()
-        grid.setSize(1.0, 1.0)
-        grid.setSpacing(0.05, 0.05)
-        grid.setColor((90, 95, 110, 140))
-        self.addItem(grid)
-        self._grid = grid
+        self._link_names: list[str] = []
+        self._last_poses: dict[str, FloatArray] = {}
+        self._last_ghost_poses: dict[str, FloatArray] | None = None
+        self._last_object_poses: dict[str, FloatArray] = {}
+        self._grasp_shown = False
+        self.path_points_m: FloatArray | None = None
+        self.marker: object = None
+        self.error = ""
+        self.frames_drawn = 0          # link-pose changes: what the arm did
+        self.frames_shown = 0          # rendered images painted
+        self.camera = _CameraRig(self)
+        # Qt wants offscreen surfaces made on the GUI thread; the render thread draws on it
+        self._surface = QtGui.QOffscreenSurface()
+        self._surface.setFormat(surface_format())
+        self._surface.create()
+        self._thread = QtCore.QThread()
+        self._thread.setObjectName("robot-view-render")
+        self.renderer = RobotRenderer(self._shared, self._surface)
+        self.renderer.moveToThread(self._thread)
+        self._thread.started.connect(self.renderer.start)
+        self.renderer.frame_ready.connect(self._on_frame)
+        self.renderer.failed.connect(self._on_failed)
+        self._thread.start()
+        self._closed = False
+        # a view deleted without shutdown() (its window destroyed) still ends its thread:
+        # a QThread destroyed while running aborts the process
+        thread, renderer = self._thread, self.renderer
+        self.destroyed.connect(lambda *_: end_worker_thread(renderer, thread, 3000))
         self.reset_view()
-
-    def addItem(self, item: gl.GLGraphicsItem.GLGraphicsItem) -> None:
-        self.gl.addItem(item)
-
-    def removeItem(self, item: gl.GLGraphicsItem.GLGraphicsItem) -> None:
-        self.gl.removeItem(item)
-
-    def set_arm_visible(self, visible: bool) -> None:
-        for item in self._links.values():
-            item.setVisible(visible)
-        self.gl.update()
 
     # -- content ---------------------------------------------------------------------------
     def set_robot(self, profile: RobotProfile, meshes: list[LinkMesh] | None = None) -> None:
         """Build the link meshes (once per arm) and a hidden ghost copy."""
-        for item in (*self._links.values(), *self._ghost.values()):
-            self.removeItem(item)
-        self._links.clear()
-        self._ghost.clear()
-        self._last_poses.clear()
-        self._last_ghost_poses.clear()
         self._profile = profile
         if meshes is None:
             meshes = load_link_meshes(profile.urdf_path, profile.package_dir, VIEW_FACES_PER_LINK)
-        for link_mesh in meshes:
-            # pure white meshes (the Panda) would vanish against the background; tone them down
-            rgba = tuple(min(max(c, MIN_LINK_RGB), 0.8) for c in link_mesh.rgba[:3]) + (1.0,)
-            item = _mesh_item(link_mesh.mesh, rgba, self._shader)
-            self.addItem(item)
-            self._links[link_mesh.link] = item
-            ghost = _mesh_item(link_mesh.mesh, GHOST_RGBA, self._shader, gl_options=GHOST_GL_OPTIONS)
-            ghost.setDepthValue(10)   # after the opaque scene
-            ghost.setVisible(False)
-            self.addItem(ghost)
-            self._ghost[link_mesh.link] = ghost
+        self._link_names = [m.link for m in meshes]
+        self._last_poses = {}
+        self._last_ghost_poses = None
+        self._shared.update(meshes=tuple(meshes), link_poses={}, ghost_poses=None)
         self.reset_view()
 
     def set_scene(self, scene: Scene | None) -> None:
-        for item in self._objects.values():
-            self.removeItem(item)
-        self._objects.clear()
-        self._last_object_poses.clear()
-        if scene is None:
-            return
-        for obj in scene.objects:
-            # opaque: overlapping translucent faces of flat markers draw as streaks
-            item = _mesh_item(self._object_mesh(obj), (*obj.color_rgba[:3], 1.0), self._shader)
-            item.setTransform(transform3d(obj.pose()))
-            self.addItem(item)
-            self._objects[obj.name] = item
+        self._last_object_poses = {}
+        self._shared.update(scene=scene, object_poses={})
 
-    @staticmethod
-    def _object_mesh(obj: SceneObject) -> TriMesh:
-        if obj.role == "target":
-            # a flat disc just above the table so the grid does not hide it
-            return disc_mesh(obj.size_m[0]).transformed(_translation((0.0, 0.0, 0.001)))
-        return box_mesh(obj.size_m)
+    def set_arm_visible(self, visible: bool) -> None:
+        self._shared.update(arm_visible=bool(visible))
 
     @property
     def link_names(self) -> list[str]:
-        return list(self._links)
+        return list(self._link_names)
 
     # -- per-frame updates -----------------------------------------------------------------
     def set_link_poses(self, poses: dict[str, FloatArray]) -> None:
         """Move every link by its T_link_to_base; a still arm costs no redraw."""
-        changed = False
-        for name, T in poses.items():
-            item = self._links.get(name)
-            if item is None:
-                continue
-            if _same_pose(self._last_poses.get(name), T):
-                continue
-            item.setTransform(transform3d(T))
-            self._last_poses[name] = np.array(T, copy=True)
-            changed = True
-        if changed:
-            self.frames_drawn += 1
+        known = {name: T for name, T in poses.items() if name in self._link_names}
+        if not known or all(_same_pose(self._last_poses.get(name), T) for name, T in known.items()):
+            return
+        self._last_poses = {**self._last_poses, **{name: np.array(T, copy=True) for name, T in known.items()}}
+        self._shared.update(link_poses=self._last_poses)
+        self.frames_drawn += 1
 
     def set_object_poses(self, poses: dict[str, FloatArray]) -> None:
         """T_object_to_base of movable scene objects (the cube while it is carried)."""
-        for name, T in poses.items():
-            item = self._objects.get(name)
-            if item is not None and not _same_pose(self._last_object_poses.get(name), T):
-                item.setTransform(transform3d(T))
-                self._last_object_poses[name] = np.array(T, copy=True)
+        if not poses or all(_same_pose(self._last_object_poses.get(name), T) for name, T in poses.items()):
+            return
+        self._last_object_poses = {**self._last_object_poses,
+                                   **{name: np.array(T, copy=True) for name, T in poses.items()}}
+        self._shared.update(object_poses=self._last_object_poses)
 
     def set_ghost_poses(self, poses: dict[str, FloatArray] | None) -> None:
         """The commanded target as a translucent arm; None hides it."""
-        for name, item in self._ghost.items():
-            if poses is None or name not in poses:
-                if item.visible():
-                    item.setVisible(False)
-                continue
-            if not _same_pose(self._last_ghost_poses.get(name), poses[name]):
-                item.setTransform(transform3d(poses[name]))
-                self._last_ghost_poses[name] = np.array(poses[name], copy=True)
-            if not item.visible():
-                item.setVisible(True)
+        last = self._last_ghost_poses
+        if poses is None:
+            if last is not None:
+                self._last_ghost_poses = None
+                self._shared.update(ghost_poses=None)
+            return
+        if last is not None and poses.keys() == last.keys() \
+                and all(_same_pose(last[name], T) for name, T in poses.items()):
+            return
+        self._last_ghost_poses = {name: np.array(T, copy=True) for name, T in poses.items()}
+        self._shared.update(ghost_poses=self._last_ghost_poses)
+
+    @property
+    def ghost_shown(self) -> bool:
+        return self._last_ghost_poses is not None
 
     def set_path(self, points_m: FloatArray | None) -> None:
         """The end-effector path of the selected demonstration, (n, 3) in the base frame."""
-        if self._path_item is not None:
-            self.removeItem(self._path_item)
-            self._path_item = None
-        if points_m is None or len(points_m) < 2:
-            return
-        self._path_item = gl.GLLinePlotItem(pos=np.asarray(points_m, dtype=np.float32), color=PATH_RGBA,
-                                            width=2.0, antialias=True, mode="line_strip")
-        self.addItem(self._path_item)
+        points = None if points_m is None or len(points_m) < 2 else np.array(points_m, dtype=float)
+        self.path_points_m = points
+        self._shared.update(path_points_m=points)
 
     def set_marker(self, marker: object) -> None:
         """Mark a point of the path (a step the preflight refused): (position [m], text), or None."""
-        item = getattr(self, "_marker_item", None)
-        if item is not None:
-            self.removeItem(item)
-            self._marker_item = None
-        if marker is None:
-            return
-        position = np.asarray(marker[0] if isinstance(marker, tuple) else marker, dtype=np.float32).reshape(1, 3)
-        self._marker_item = gl.GLScatterPlotItem(pos=position, color=(0.9, 0.1, 0.1, 1.0), size=14.0, pxMode=True)
-        self.addItem(self._marker_item)
+        self.marker = marker
+        position = None
+        if marker is not None:
+            position = np.asarray(marker[0] if isinstance(marker, tuple) else marker, dtype=float).reshape(3)
+        self._shared.update(marker_m=position)
 
     def set_grasp(self, T_grasp_to_base: FloatArray | None, radius_m: float = 0.012) -> None:
-        """Highlight the recommended grasp point; None hides it. The sphere is built once (per
-        radius) and then only moved: this runs on every control status (30 Hz)."""
+        """Highlight the recommended grasp point; None hides it (this runs on every 30 Hz status)."""
         if T_grasp_to_base is None:
-            if self._grasp_item is not None and self._grasp_item.visible():
-                self._grasp_item.setVisible(False)
+            if self._grasp_shown:
+                self._grasp_shown = False
+                self._shared.update(grasp_pose=None)
             return
-        if self._grasp_item is None or self._grasp_radius_m != radius_m:
-            if self._grasp_item is not None:
-                self.removeItem(self._grasp_item)
-            self._grasp_item = _mesh_item(sphere_mesh(radius_m), GRASP_RGBA, self._shader, translucent=True)
-            self._grasp_radius_m = radius_m
-            self.addItem(self._grasp_item)
-        self._grasp_item.setTransform(transform3d(T_grasp_to_base))
-        if not self._grasp_item.visible():
-            self._grasp_item.setVisible(True)
+        state = self._shared.state
+        if state.grasp_radius_m != radius_m:
+            self._shared.update(grasp_radius_m=float(radius_m))
+        if self._grasp_shown and state.grasp_pose is not None and _same_pose(state.grasp_pose, T_grasp_to_base):
+            return
+        self._grasp_shown = True
+        self._shared.update(grasp_pose=np.array(T_grasp_to_base, dtype=float, copy=True))
 
     # -- camera ----------------------------------------------------------------------------
     def reset_view(self) -> None:
@@ -340,22 +199,88 @@ class RobotView(QtWidgets.QWidget):
         reach, centre_height, distance = 0.35, 0.2, 2.0
         if self._profile is not None and self._profile.dof > 5:
             reach, centre_height, distance = 0.9, 0.45, 1.6   # a Panda-sized arm stands about 1 m tall
-        self.gl.setCameraPosition(pos=QtGui.QVector3D(reach * 0.4, 0.0, reach * centre_height),
-                                  distance=reach * distance, elevation=30, azimuth=-40)
-        self._grid.setSize(reach * 3.0, reach * 3.0)
-        self._grid.setSpacing(0.05 if reach < 0.5 else 0.1, 0.05 if reach < 0.5 else 0.1)
+        self.camera.setCameraPosition(pos=QtGui.QVector3D(reach * 0.4, 0.0, reach * centre_height),
+                                      distance=reach * distance, elevation=30, azimuth=-40)
+        spacing = 0.05 if reach < 0.5 else 0.1
+        self._shared.update(grid_size_m=reach * 3.0, grid_spacing_m=spacing)
+
+    def _camera_moved(self) -> None:
+        if hasattr(self, "_shared"):
+            self._shared.update(camera=self.camera.camera())
+
+    def mousePressEvent(self, event: QtGui.QMouseEvent) -> None:  # noqa: N802 (Qt's name)
+        self.camera.mousePressEvent(event)
+
+    def mouseMoveEvent(self, event: QtGui.QMouseEvent) -> None:  # noqa: N802 (Qt's name)
+        self.camera.mouseMoveEvent(event)
+
+    def mouseReleaseEvent(self, event: QtGui.QMouseEvent) -> None:  # noqa: N802 (Qt's name)
+        self.camera.mouseReleaseEvent(event)
+
+    def wheelEvent(self, event: QtGui.QWheelEvent) -> None:  # noqa: N802 (Qt's name)
+        self.camera.wheelEvent(event)
+
+    # -- the rendered image ----------------------------------------------------------------
+    def resizeEvent(self, event: QtGui.QResizeEvent) -> None:  # noqa: N802 (Qt's name)
+        super().resizeEvent(event)
+        self._shared.update(size_px=(self.width(), self.height()), pixel_ratio=float(self.devicePixelRatioF()))
+
+    def showEvent(self, event: QtGui.QShowEvent) -> None:  # noqa: N802 (Qt's name)
+        super().showEvent(event)
+        self._shared.update(visible=True, size_px=(self.width(), self.height()),
+                            pixel_ratio=float(self.devicePixelRatioF()))
+
+    def hideEvent(self, event: QtGui.QHideEvent) -> None:  # noqa: N802 (Qt's name)
+        super().hideEvent(event)
+        self._shared.update(visible=False)
+
+    @QtCore.Slot(QtGui.QImage)
+    def _on_frame(self, image: QtGui.QImage) -> None:
+        self._image = image
+        self.frames_shown += 1
+        self.update()
+
+    @QtCore.Slot(str)
+    def _on_failed(self, message: str) -> None:
+        self.error = message
+        self.update()
+
+    def paintEvent(self, event: QtGui.QPaintEvent) -> None:  # noqa: N802 (Qt's name)
+        painter = QtGui.QPainter(self)
+        image = self._image
+        if image is None:
+            painter.fillRect(self.rect(), QtGui.QColor(*BACKGROUND))
+            if self.error:
+                painter.drawText(self.rect(), int(QtCore.Qt.AlignmentFlag.AlignCenter), self.error)
+        elif image.deviceIndependentSize().toSize() == self.size():
+            painter.drawImage(0, 0, image)    # the usual case: a copy, no scaling
+        else:
+            painter.fillRect(self.rect(), QtGui.QColor(*BACKGROUND))
+            painter.drawImage(QtCore.QRectF(self.rect()), image)   # while a resize is being drawn
+        painter.end()
 
     def grab_image(self) -> QtGui.QImage:
-        """The rendered view (QWidget.grab may leave GL areas black)."""
-        return self.gl.grabFramebuffer()
+        """The latest rendered view."""
+        if self._image is None:
+            blank = QtGui.QImage(self.size(), QtGui.QImage.Format.Format_RGB32)
+            blank.fill(QtGui.QColor(*BACKGROUND))
+            return blank
+        return self._image.copy()
+
+    # -- end -------------------------------------------------------------------------------
+    def shutdown(self) -> None:
+        """Release the GL context and end the render thread (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        end_worker_thread(self.renderer, self._thread, 3000)
+        self._surface.destroy()
+
+    def closeEvent(self, event: QtGui.QCloseEvent) -> None:  # noqa: N802 (Qt's name)
+        self.shutdown()
+        super().closeEvent(event)
 
 
 def _same_pose(last: FloatArray | None, T: FloatArray) -> bool:
     """Moved by less than 10 µm / 10 µrad: not worth a frame."""
     return last is not None and bool(np.max(np.abs(last - T)) < 1e-5)
-
-
-def _translation(xyz: tuple[float, float, float]) -> FloatArray:
-    T = np.eye(4)
-    T[:3, 3] = xyz
-    return T
