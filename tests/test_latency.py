@@ -102,5 +102,9 @@ def test_strip_chart_shows_every_stage(qtbot):
         assert name in text
     figures = chart.window.figures()
     assert f"{figures['landmarks'].p50_s * 1000:.0f}/{figures['landmarks'].p99_s * 1000:.0f} ms" in text
+    # the lines are made a few times a second, off the paint: one per stage, in their colours
+    qtbot.waitUntil(lambda: len(chart._lines) == len(STAGES), timeout=2000)
     image = chart.grab().toImage()
     assert not image.isNull() and image.width() >= 220
+    colours = {image.pixelColor(x, y).name() for x in range(0, image.width(), 2) for y in range(image.height() - 16)}
+    assert len(colours) > 4, "no lines drawn"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import time
 
 from PySide6 import QtCore, QtWidgets
 
@@ -17,6 +18,7 @@ from handteach.gui.device_worker import DeviceSnapshot
 from handteach.gui.figure_grid import FigureGrid, JointTable
 from handteach.robot.profile import available_robots, load_profile
 
+FIGURES_HZ = 5.0   # the panel's figures and joint angles are redrawn at most this often
 STOP_CSS = ("QPushButton { background: #d32f2f; color: white; font-size: 18pt; font-weight: bold;"
             " border-radius: 8px; padding: 10px 22px; } QPushButton:pressed { background: #8e1b1b; }")
 
@@ -95,6 +97,11 @@ class DevicePanel(QtWidgets.QGroupBox):
         layout.addWidget(self.message_label)
         layout.addWidget(self.stop_button)
         self._capture_to_command_ms: float | None = None
+        self._pending_snapshot: DeviceSnapshot | None = None
+        self._figures_shown_s = 0.0
+        self._figures_timer = QtCore.QTimer(self)
+        self._figures_timer.setSingleShot(True)
+        self._figures_timer.timeout.connect(self._show_figures)
         self._description = ""
         self.connect_button.clicked.connect(self._on_connect)
         self.robot_combo.currentIndexChanged.connect(
@@ -159,11 +166,26 @@ class DevicePanel(QtWidgets.QGroupBox):
         return self.message_label.text()
 
     def show_snapshot(self, snapshot: DeviceSnapshot) -> None:
+        """The status at once; the figures and joints at most ``FIGURES_HZ`` times a second
+        (nobody reads numbers at 30 Hz, and each new text costs the GUI thread a layout pass)."""
         state = snapshot.state
         status = "error" if state.error else ("moving" if state.moving else "holding")
         # the connection stays in view: which arm, which backend, and what it does now
         # the live state first, then what is connected: one line that fits the panel
         self.status_label.setText(f"{status} — {self._description}" if self._description else status)
+        self._pending_snapshot = snapshot
+        wait_s = self._figures_shown_s + 1.0 / FIGURES_HZ - time.monotonic()
+        if wait_s <= 0.0:
+            self._show_figures()
+        elif not self._figures_timer.isActive():
+            self._figures_timer.start(max(1, int(wait_s * 1000.0)))   # the newest one is shown then
+
+    def _show_figures(self) -> None:
+        snapshot, self._pending_snapshot = self._pending_snapshot, None
+        if snapshot is None:
+            return
+        self._figures_shown_s = time.monotonic()
+        state = snapshot.state
         latency = snapshot.command_latency_ms
         self.latency_label.setText("–" if latency is None else f"{latency:.1f} ms")
         capture = self._capture_to_command_ms

@@ -156,8 +156,10 @@ class JointTable(QtWidgets.QWidget):
             value = QtWidgets.QLabel("–")
             value.setFont(mono)
             value.setAlignment(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
-            # room for "-3.14" whatever the value: the table never shifts as the arm moves
-            value.setMinimumWidth(QtGui.QFontMetrics(mono).horizontalAdvance("+0.00") + 4)
+            # room for "-3.14" whatever the value: the table never shifts as the arm moves, and a
+            # fixed size spares the window a layout pass for each new value
+            metrics = QtGui.QFontMetrics(mono)
+            value.setFixedSize(metrics.horizontalAdvance("+0.00") + 4, metrics.height() + 2)
             self.grid.addWidget(name, row, 2 * col)
             self.grid.addWidget(value, row, 2 * col + 1)
             self.names.append(name)

@@ -1,11 +1,13 @@
 """A small strip chart of the live loop's per-stage latency, p50/p99 of the last 10 s.
 
 It is fed one sample per command sent (stage durations from the control worker) and
-repaints at most ten times a second, so a slow stage shows without costing the GUI thread.
+repaints at most five times a second, with polylines made before the paint and thinned to
+one point per 2 px: a slow stage shows without costing the GUI thread.
 """
 
 from __future__ import annotations
 
+import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from handteach.teach.latency import STAGES, LatencyWindow
@@ -20,8 +22,12 @@ class LatencyChart(QtWidgets.QWidget):
         self.setMinimumSize(220, 64)
         self.setToolTip("\n".join(f"{name}: {text}" for name, text in STAGES.items()))
         self._dirty = False
+        self._summary = ""
+        self._lines: list[tuple[QtGui.QColor, QtGui.QPolygonF]] = []
+        self._font = self.font()
+        self._font.setPointSizeF(7.5)
         self._timer = QtCore.QTimer(self)
-        self._timer.setInterval(100)
+        self._timer.setInterval(200)
         self._timer.timeout.connect(self._repaint_if_needed)
         self._timer.start()
 
@@ -36,34 +42,39 @@ class LatencyChart(QtWidgets.QWidget):
         return "  ".join(f"{name} {f.p50_s * 1000:.0f}/{f.p99_s * 1000:.0f} ms" for name, f in figures.items())
 
     def _repaint_if_needed(self) -> None:
-        if self._dirty:
-            self._dirty = False
-            self.update()
-
-    def paintEvent(self, event: QtGui.QPaintEvent) -> None:  # noqa: N802 (Qt's name)
-        painter = QtGui.QPainter(self)
-        painter.setRenderHint(QtGui.QPainter.RenderHint.Antialiasing)
-        rect = self.rect().adjusted(2, 2, -2, -16)
-        painter.fillRect(self.rect(), QtGui.QColor("#fafafa"))
+        """Figures and polylines are made here, a few times a second; a paint only draws them."""
+        if not self._dirty:
+            return
+        self._dirty = False
+        self._summary = self.summary()
         figures = self.window.figures()
         peak_s = max([f.p99_s for f in figures.values()] + [1e-3])
+        rect = QtCore.QRectF(self.rect().adjusted(2, 2, -2, -16))
+        max_points = max(int(rect.width() / 2), 2)   # a point every 2 px is all a line can show
+        self._lines = []
         for name in STAGES:
             times, values = self.window.series(name)
             if times.size < 2:
                 continue
-            t_end = float(times[-1])
-            pen = QtGui.QPen(QtGui.QColor(_COLOURS[name]))
+            step = max(int(np.ceil(times.size / max_points)), 1)
+            times, values = times[::step], values[::step]
+            xs = rect.left() + rect.width() * (1.0 - (times[-1] - times) / self.window.window_s)
+            ys = rect.bottom() - rect.height() * np.minimum(values / peak_s, 1.0)
+            polygon = QtGui.QPolygonF([QtCore.QPointF(x, y) for x, y in zip(xs.tolist(), ys.tolist(), strict=True)])
+            self._lines.append((QtGui.QColor(_COLOURS[name]), polygon))
+        self.update()
+
+    def paintEvent(self, event: QtGui.QPaintEvent) -> None:  # noqa: N802 (Qt's name)
+        painter = QtGui.QPainter(self)
+        painter.fillRect(self.rect(), QtGui.QColor("#fafafa"))
+        for colour, polygon in self._lines:
+            pen = QtGui.QPen(colour)
             pen.setWidthF(1.2)
             painter.setPen(pen)
-            points = [QtCore.QPointF(rect.left() + rect.width() * (1 - (t_end - t) / self.window.window_s),
-                                     rect.bottom() - rect.height() * min(v / peak_s, 1.0))
-                      for t, v in zip(times, values, strict=True)]
-            painter.drawPolyline(QtGui.QPolygonF(points))
+            painter.drawPolyline(polygon)
         painter.setPen(QtGui.QColor("#333"))
-        font = painter.font()
-        font.setPointSizeF(7.5)
-        painter.setFont(font)
-        text = self.summary() or "latency p50/p99: no commands yet"
+        painter.setFont(self._font)
+        text = self._summary or "latency p50/p99: no commands yet"
         painter.drawText(QtCore.QRectF(2, self.height() - 15, self.width() - 4, 14),
                          int(QtCore.Qt.AlignmentFlag.AlignLeft), text)
         painter.end()
