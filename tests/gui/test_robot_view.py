@@ -50,7 +50,6 @@ def test_an_arm_with_stl_meshes_is_drawn(qtbot, tmp_path, monkeypatch) -> None:
     """The 3D view draws links whose visuals are STL files (read through Pinocchio's visual model)."""
     import shutil
 
-    from handteach.gui.robot_view import RobotView
     from handteach.robot.profile import load_profile
 
     folder = tmp_path / "robots" / "stl_arm"

@@ -63,7 +63,7 @@ def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
     tracking_after_s = time.perf_counter() - started_s
     _spin(app, warmup_s)
     frames_before = window.camera_view.frames_shown
-    robot_before = window.robot_view.frames_drawn
+    robot_before = window.robot_view.renderer.frames_rendered
     ticks: list[float] = []
     timer = QtCore.QTimer()
     timer.setTimerType(QtCore.Qt.TimerType.PreciseTimer)
@@ -73,7 +73,7 @@ def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
     _spin(app, seconds)
     timer.stop()
     frames = window.camera_view.frames_shown - frames_before
-    robot_frames = window.robot_view.frames_drawn - robot_before
+    robot_frames = window.robot_view.renderer.frames_rendered - robot_before
     tracked = window.tracking_worker.frames_tracked if window.tracking_worker is not None else 0
     error = window.camera_view.message
     window.close()

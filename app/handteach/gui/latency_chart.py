@@ -46,14 +46,16 @@ class LatencyChart(QtWidgets.QWidget):
         if not self._dirty:
             return
         self._dirty = False
-        self._summary = self.summary()
-        figures = self.window.figures()
-        peak_s = max([f.p99_s for f in figures.values()] + [1e-3])
+        series = {name: self.window.series(name) for name in STAGES}
+        figures = {name: (float(np.percentile(v, 50)), float(np.percentile(v, 99)))
+                   for name, (_, v) in series.items() if v.size}
+        self._summary = "  ".join(f"{name} {p50 * 1000:.0f}/{p99 * 1000:.0f} ms"
+                                  for name, (p50, p99) in figures.items())
+        peak_s = max([p99 for _, p99 in figures.values()] + [1e-3])
         rect = QtCore.QRectF(self.rect().adjusted(2, 2, -2, -16))
         max_points = max(int(rect.width() / 2), 2)   # a point every 2 px is all a line can show
         self._lines = []
-        for name in STAGES:
-            times, values = self.window.series(name)
+        for name, (times, values) in series.items():
             if times.size < 2:
                 continue
             step = max(int(np.ceil(times.size / max_points)), 1)
