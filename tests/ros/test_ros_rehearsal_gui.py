@@ -89,7 +89,7 @@ def test_p_shows_the_rehearsal_as_a_moving_ghost_before_the_arm_moves(ros_master
         assert float(np.min(np.diff(emitted_s))) >= 1.0 / 30.0 - 0.008   # a thread switch's jitter in the stamps
         # the rehearsal's end takes the ghost away
         assert frames[-1][1] is None or any(pose is None for _, pose, _ in frames[len(ghosts):])
-        assert not any(item.visible() for item in w.robot_view._ghost.values())
+        assert not w.robot_view.ghost_shown
         assert any("rehearsing in simulation" in m for m in messages)
         assert messages.index(next(m for m in messages if "rehearsing in simulation" in m)) < messages.index(
             next(m for m in messages if m.startswith("rehearsal in simulation ok")))
@@ -100,6 +100,6 @@ def test_p_shows_the_rehearsal_as_a_moving_ghost_before_the_arm_moves(ros_master
         assert result is not None and result.ok, result.failed if result else None
         assert result.rehearsal is not None and result.rehearsal.ok
         assert np.max(np.abs(device.state().q_rad - demo.steps[-1].q_rad)) < 0.03
-        assert not any(item.visible() for item in w.robot_view._ghost.values())
+        assert not w.robot_view.ghost_shown
     finally:
         w.close()
