@@ -39,9 +39,11 @@ from handteach.devices.base import Device, FloatArray
 from handteach.robot.scene import Scene
 from handteach.robot.trajectory import MotionPlan, plan_within_limits
 from handteach.teach.demonstration import Demonstration
+from handteach.teach.drift import judge_drift
 from handteach.teach.preflight import ClearanceModel, PreflightOptions, PreflightReport, preflight
 
 Timing = Literal["fixed", "recorded"]
+DRIFT_WINDOW_S = 0.3     # how far back the drift watchdog looks to tell a blocked arm from a slipping one
 
 
 @dataclass(frozen=True)
@@ -129,9 +131,11 @@ class WallClock:
 class FastSimClock:
     """The simulator's fast clock: sleeping steps the physics, in slices so stop() is prompt."""
 
-    def __init__(self, device: Device, slice_s: float = 0.05) -> None:
+    def __init__(self, device: Device, slice_s: float = 0.05,
+                 on_slice: Callable[[], None] | None = None) -> None:
         self.device = device
         self.slice_s = slice_s
+        self.on_slice = on_slice     # after every slice of physics (the rehearsal's ghost)
 
     def now_s(self) -> float:
         return float(self.device.state().time_s)
@@ -146,6 +150,8 @@ class FastSimClock:
             if stop.is_set():
                 return False
             advance(max(min(self.slice_s, remaining), step_s))
+            if self.on_slice is not None:
+                self.on_slice()
         return not stop.is_set()
 
 
@@ -242,10 +248,15 @@ class Player:
         self._step_index = -1
         self._result: PlaybackResult | None = None
         self._fk: Callable[[FloatArray], FloatArray] | None = None
-        self._history: deque[tuple[float, FloatArray, FloatArray]] = deque(maxlen=8)  # (t, measured, planned)
+        # (t, measured, planned) over the last ~0.3 s: what the drift judgement looks back on
+        self._history: deque[tuple[float, FloatArray, FloatArray]] = deque(
+            maxlen=max(2, int(round(DRIFT_WINDOW_S / self.options.watch_interval_s))))
         self._clearance: ClearanceModel | None = None      # built once per player (coal geometry)
         self._rehearsed: set[tuple[str, int, float]] = set()  # demonstrations this arm has rehearsed
         self.last_rehearsal: Rehearsal | None = None         # its ghost trace, for the 3D view
+        # called with each pose of the simulated twin while a rehearsal runs (on the playback
+        # thread, at every slice of its physics), then once with None when it has ended
+        self.rehearsal_observer: Callable[[FloatArray | None], None] | None = None
 
     @property
     def playing(self) -> bool:
@@ -404,19 +415,17 @@ class Player:
         except Exception:
             pass
         name = self.device.profile.arm_joints[j]
-        # how much of its planned motion the joint furthest off made lately: a blocked joint
-        # makes little or none (the others may go on), a slipping controller moves but elsewhere
-        _, q_then, planned_then = self._history[0] if self._history else (t, q, candidates[0])
-        planned_move = float(candidates[0][j] - planned_then[j])
-        progress = float(q[j] - q_then[j]) / planned_move if abs(planned_move) > 1e-4 else 0.0
+        # what the arm did lately against the plan: a blocked arm makes little of the plan's
+        # motion; a slipping or weak controller moves by itself, or along the plan but not as planned
+        t_then, q_then, planned_then = self._history[0] if self._history else (t, q, candidates[0])
+        judgement = judge_drift(self.device.profile.arm_joints, j, t - t_then, q - q_then, candidates[0] - planned_then)
         what = (f"{name} off the plan by {joint_drift:.3f} rad, the end effector by {ee_drift * 1000:.0f} mm "
                 f"(limits {self.options.drift_joint_rad or float('nan'):.3f} rad, "
-                f"{(self.options.drift_ee_m or float('nan')) * 1000:.0f} mm)")
-        if progress < 0.3:
-            cause: Literal["blocked", "off_plan"] = "blocked"
+                f"{(self.options.drift_ee_m or float('nan')) * 1000:.0f} mm); {judgement.detail}")
+        cause = judgement.cause
+        if cause == "blocked":
             reason = f"the arm is blocked (a collision or an obstacle holding it): {what}; stopped and holding"
         else:
-            cause = "off_plan"
             reason = f"the arm does not follow the plan (a slipping or saturated controller?): {what}; stopped"
         raise _DriftError(DriftReport(self._step_index, t, name, joint_drift, ee_drift, cause, reason,
                                       tuple(float(v) for v in planned), tuple(float(v) for v in q)))
@@ -427,20 +436,27 @@ class Player:
         key = (demo.info.created_utc, len(demo.steps), demo.steps[-1].t_s)
         if key in self._rehearsed:
             return
-        emit(PlaybackEvent("rehearsal", 0, -1, self.clock.now_s(), message="rehearsing in the simulator"))
+        emit(PlaybackEvent("rehearsal", 0, -1, self.clock.now_s(), message="rehearsing in simulation…"))
         from dataclasses import replace
 
-        rehearsal = rehearse(demo, self.device, self.scene or getattr(self.device, "scene", None),
-                             replace(self.options, preflight=False))
+        observer = self.rehearsal_observer
+        try:
+            rehearsal = rehearse(demo, self.device, self.scene or getattr(self.device, "scene", None),
+                                 replace(self.options, preflight=False),
+                                 on_pose=(lambda _t, q: observer(q)) if observer is not None else None,
+                                 stop=self._stop)
+        finally:
+            if observer is not None:
+                observer(None)     # the ghost goes with the rehearsal, whatever its end
         self.last_rehearsal = rehearsal
         result.rehearsal = rehearsal.result
         if self._stop.is_set():
             raise _StoppedError
         if not rehearsal.ok:
-            raise _PlaybackFailedError(f"the rehearsal in the simulator failed: {rehearsal.result.failed}; "
+            raise _PlaybackFailedError(f"the rehearsal in simulation failed: {rehearsal.result.failed}; "
                                        "the arm did not move")
         self._rehearsed.add(key)
-        emit(PlaybackEvent("rehearsal_done", 0, -1, self.clock.now_s(), message="rehearsal ok"))
+        emit(PlaybackEvent("rehearsal_done", 0, -1, self.clock.now_s(), message=rehearsal.verdict()))
 
     def _preflight(self, demo: Demonstration) -> PreflightReport:
         """The demonstration against the arm as it is now (limits, measured pose) and its scene."""
@@ -596,6 +612,17 @@ class Rehearsal:
     def ok(self) -> bool:
         return self.result.ok
 
+    def verdict(self) -> str:
+        """One line for the operator: how the simulated twin did."""
+        result = self.result
+        if result.stopped:
+            return "rehearsal in simulation stopped"
+        if not result.ok:
+            return f"rehearsal in simulation failed: {result.failed}"
+        sim_s = self.trace_t_s[-1] - self.trace_t_s[0] if len(self.trace_t_s) >= 2 else 0.0
+        return (f"rehearsal in simulation ok ({len(result.step_errors_rad)} steps, {sim_s:.1f} s simulated, "
+                f"worst step error {result.max_step_error_rad:.3f} rad)")
+
 
 def is_real_arm(device: Device) -> bool:
     """A device that moves hardware: everything but the simulator and the no-arm device."""
@@ -603,9 +630,14 @@ def is_real_arm(device: Device) -> bool:
 
 
 def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
-             options: PlaybackOptions | None = None, trace_every_s: float = 0.05) -> Rehearsal:
+             options: PlaybackOptions | None = None, trace_every_s: float = 0.05,
+             on_pose: Callable[[float, FloatArray], None] | None = None,
+             stop: threading.Event | None = None) -> Rehearsal:
     """Play demo once in the simulator (fast clock), from the connected arm's measured pose and with
-    its profile, before the real arm moves. scene: the connected scene (a Scene or a name)."""
+    its profile, before the real arm moves. scene: the connected scene (a Scene or a name).
+
+    on_pose(sim time, q) gets the twin's pose after every slice of its physics (the ghost in the
+    3D view); stop, once set, ends the rehearsal at its next slice."""
     from handteach.devices.sim import SimDevice
 
     twin = SimDevice(device.profile, scene=scene, realtime=False)  # type: ignore[arg-type]
@@ -613,17 +645,25 @@ def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
     try:
         twin.set_joint_positions_now(device.state().q_rad)
         rehearsal = Rehearsal(PlaybackResult())
-        player = Player(twin, options)
         next_trace = [0.0]
 
-        def trace(event: PlaybackEvent) -> None:
+        def trace() -> None:
             state = twin.state()
             if state.time_s >= next_trace[0]:
                 rehearsal.trace_t_s.append(float(state.time_s))
                 rehearsal.trace_q_rad.append(state.q_rad.copy())
                 next_trace[0] = state.time_s + trace_every_s
 
-        rehearsal.result = player.play(demo, cycles=1, on_event=trace)
+        def after_slice() -> None:
+            trace()
+            if on_pose is not None:
+                state = twin.state()
+                on_pose(float(state.time_s), state.q_rad.copy())
+            if stop is not None and stop.is_set():
+                player.stop()
+
+        player = Player(twin, options, clock=FastSimClock(twin, on_slice=after_slice))
+        rehearsal.result = player.play(demo, cycles=1, on_event=lambda _event: trace())
         return rehearsal
     finally:
         twin.disconnect()
