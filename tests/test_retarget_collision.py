@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from handteach.devices.sim import SimDevice
-from handteach.mapping.retarget import RetargetConfig, Retargeter
+from handteach.mapping.retarget import CollisionLimit, RetargetConfig, Retargeter
+from handteach.mapping.retarget.state import KinematicState
 from handteach.robot.ik import solve_ik
 from handteach.robot.kinematics import RobotModel
 from handteach.robot.profile import load_profile
@@ -134,3 +135,38 @@ def test_panda_hand_driven_into_its_own_shoulder_keeps_self_clearance() -> None:
     assert closest_table >= CLEARANCE_M
     # it stopped short of the goal rather than passing through itself
     assert np.linalg.norm(model.frame_position(retargeter.q_rad) - goal) > 0.05
+
+
+def test_panda_mesh_distances_never_exceed_the_closest_vertices() -> None:
+    """A distance between two convex hulls is at most that of their closest vertices; carried
+    along a random walk (the GJK solver starts from its last support points), the measure
+    is the same as from a fresh start. Both failed on the Panda's link 6 (by up to 15 cm)
+    while its hull kept the mesh's interior vertices."""
+    import pinocchio as pin
+
+    profile = load_profile("panda")
+    model = RobotModel(profile)
+    limit = CollisionLimit(model, None, include_table=False)
+    gm = limit.geometry_model
+    vertices = [np.asarray(o.geometry.points()) for o in gm.geometryObjects]
+    state = KinematicState(model)
+    walked = pin.GeometryData(gm)
+    rng = np.random.default_rng(17)
+    q = rng.uniform(profile.lower_rad, profile.upper_rad)
+    checked = 0
+    for _ in range(40):
+        q = np.clip(q + rng.normal(size=profile.dof) * 0.3, profile.lower_rad, profile.upper_rad)
+        state.update(q)
+        fresh = limit._compute_distances(state)
+        pin.updateGeometryPlacements(model.model, state.data, gm, walked)
+        pin.computeDistances(gm, walked)
+        for k, (a, b) in enumerate(limit._pair_ids):
+            if not limit._active[k] or fresh[k] <= 0.0:
+                continue
+            A = vertices[a] @ limit.geometry_data.oMg[a].rotation.T + limit.geometry_data.oMg[a].translation
+            B = vertices[b] @ limit.geometry_data.oMg[b].rotation.T + limit.geometry_data.oMg[b].translation
+            closest = float(np.sqrt(((A[:, None] - B[None]) ** 2).sum(-1).min()))
+            assert fresh[k] <= closest + 1e-6, f"{limit.pairs[k]}: {fresh[k]:.4f} m > {closest:.4f} m"
+            assert walked.distanceResults[k].min_distance == pytest.approx(fresh[k], abs=1e-5)
+            checked += 1
+    assert checked > 100

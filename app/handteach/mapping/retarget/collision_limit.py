@@ -52,6 +52,21 @@ def _link_of(geometry_name: str) -> str:
     return geometry_name.rsplit("_", 1)[0]
 
 
+def _convex_hull(points: FloatArray) -> coal.Convex:
+    """The convex hull of a mesh's vertices, its own vertices and neighbours only.
+
+    coal's ``buildConvexRepresentation`` keeps every vertex of the mesh, interior ones too,
+    with the mesh's neighbour graph: GJK's hill-climbing support then stops at a vertex that
+    is no extreme point, and a distance came out up to 15 cm too large (the Panda's link 6:
+    942 mesh vertices, 260 on the hull). Rebuilt by qhull, every distance lies at or below
+    the closest pair of vertices, as a hull's must.
+    """
+    vertices = coal.StdVec_Vec3s()
+    for p in np.asarray(points, dtype=float):
+        vertices.append(p)
+    return coal.Convex.convexHull(vertices, True, "")
+
+
 class CollisionLimit:
     """Rows ``G dq <= h`` that keep every arm link ``clearance_m`` away from the scene."""
 
@@ -83,7 +98,7 @@ class CollisionLimit:
             if isinstance(obj.geometry, coal.BVHModelBase):
                 # PyBullet collides a mesh as its convex hull; so does this (and GJK is fast on it)
                 obj.geometry.buildConvexRepresentation(False)
-                obj.geometry = obj.geometry.convex
+                obj.geometry = _convex_hull(obj.geometry.convex.points())
         self.arm_geometries = [o.name for o in gm.geometryObjects]
         ignored_set = {frozenset(p) for p in ignored}
         self._object_ids: dict[str, int] = {}
