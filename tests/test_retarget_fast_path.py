@@ -112,26 +112,3 @@ def test_built_qp_equals_the_sum_of_the_tasks_pieces(robot: str) -> None:
             c += c_task if task.identity_jacobian else g * c_task
         np.testing.assert_allclose(solver.H, H, rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(solver.c, c, rtol=1e-10, atol=1e-12)
-
-
-@pytest.mark.parametrize("robot", ["px100", "panda"])
-def test_broad_phase_bounds_lie_below_the_exact_distances(robot: str) -> None:
-    """The bounding-sphere bounds that decide which pairs get an exact distance never exceed
-    that distance, at random poses (else a near pair could be skipped)."""
-    import pinocchio as pin
-
-    from handteach.mapping.retarget.collision_limit import CollisionLimit
-    from handteach.mapping.retarget.state import KinematicState
-
-    profile = load_profile(robot)
-    model = RobotModel(profile)
-    limit = CollisionLimit(model, load_scene("seed_b"))
-    state = KinematicState(model)
-    rng = np.random.default_rng(11)
-    for _ in range(40):
-        state.update(rng.uniform(profile.lower_rad, profile.upper_rad))
-        pin.updateGeometryPlacements(limit.model, state.data, limit.geometry_model, limit.geometry_data)
-        bounds = limit._lower_bounds()
-        exact = limit._compute_distances(state)
-        assert np.all(bounds <= exact + 1e-9)
-        assert np.any(bounds > 0.0)     # not trivially low

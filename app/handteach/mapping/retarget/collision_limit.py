@@ -5,8 +5,13 @@ convex collision meshes), the same shapes PyBullet simulates, so the clearance t
 is the one the simulator measures; GJK/EPA gives signed distances, witness points and the
 normal, all from one C++ call for every pair. Scene objects are boxes, the table a half-space.
 
-A broad phase first bounds every pair's distance from bounding spheres (one vector
-operation); only pairs that may lie within ``influence_m`` get the exact distance.
+A broad phase keeps a lower bound of every pair's distance from step to step, so only pairs
+that may lie within ``influence_m`` get the exact distance (see :meth:`CollisionLimit._cull`):
+a point of a link turns about joint i by at most ``|dq_i|`` times its distance from the joint,
+which the model bounds once (link lengths plus the geometry's bounding sphere); one
+matrix-vector product then says how far each pair may have come closer since its distance
+was last measured. The active pairs, and so the rows, are the same as with every distance
+computed (the tests compare both).
 
 Each pair closer than ``influence_m`` gets one row (Faverjon-Tournassoud damper, per step):
 
@@ -143,7 +148,7 @@ class CollisionLimit:
         self._pair_ids = [(int(p.first), int(p.second)) for p in gm.collisionPairs]
         self._active = np.ones(len(pairs), dtype=bool)
         self._clearance = np.full(len(pairs), self.clearance_m)   # per pair, see set_clearance
-        self._set_up_broad_phase()
+        self._set_up_broad_phase(KinematicState(robot))
         if self_collision:
             self._drop_resting_self_pairs(robot, [profile.home_rad, profile.sleep_rad, *reference_poses_rad])
         # a fixed number of rows keeps the QP's size constant (one PIQP set-up, then updates);
@@ -152,7 +157,7 @@ class CollisionLimit:
         self.G = np.zeros((self.max_rows, robot.dof), order="F")
         self.h = np.ones(self.max_rows)
         self.row_pairs: list[int] = []      # the pair (index into ``pairs``) of each filled row
-        self.distances_m = np.full(len(pairs), np.inf)
+        self._filled_rows = 0
 
     # -- set-up ---------------------------------------------------------------------------
     @staticmethod
@@ -173,66 +178,90 @@ class CollisionLimit:
             d = self._compute_distances(state)
             for k, pair in enumerate(self.pairs):
                 if pair.self_collision and d[k] < self.clearance_m + 0.01:
-                    self._active[k] = False
+                    self._set_active(k, False)
 
-    def _set_up_broad_phase(self) -> None:
-        gm = self.geometry_model
-        centres, radii = [], []
-        for obj in gm.geometryObjects:
-            geometry = obj.geometry
-            if isinstance(geometry, coal.Halfspace):
-                centres.append(np.zeros(3))
-                radii.append(0.0)
-                continue
-            geometry.computeLocalAABB()
-            centres.append(np.asarray(geometry.aabb_center, dtype=float))
-            radii.append(float(geometry.aabb_radius))
-        # meshes make exact distances costly (GJK over hull vertices): then the sphere test
-        # first pays; for boxes alone one C++ pass over all pairs is cheaper
-        self._broad_phase = any(isinstance(o.geometry, coal.ConvexBase) for o in gm.geometryObjects)
-        self._local_centres = np.array(centres)
-        self._radii = np.array(radii)
-        self._table_id = self._object_ids.get(TABLE, -1)
+    def _set_active(self, k: int, active: bool) -> None:
+        # a pair left out reads +inf (never near); taken back in, it is measured afresh
+        if active != self._active[k]:
+            self._active[k] = active
+            self._bound_m[k] = -np.inf if active else np.inf
+
+    def _set_up_broad_phase(self, state: KinematicState) -> None:
+        """The motion bound of every pair and the buffers of the per-step rows."""
+        gm, model = self.geometry_model, self.model
+        dof = state.dof
         first = np.array([a for a, _ in self._pair_ids], dtype=int)
         second = np.array([b for _, b in self._pair_ids], dtype=int)
-        self._first, self._second = first, second
-        self._is_table_pair = second == self._table_id
-        self._pair_radii = self._radii[first] + self._radii[second]
-        self._moving = sorted({int(g) for g in np.concatenate([first, second]) if self._geom_joint[g] > 0})
-        self._centres = np.zeros((len(gm.geometryObjects), 3))
-        self._update_fixed_centres()
+        self._first_joint = np.array([self._geom_joint[g] for g in first], dtype=int)
+        self._second_joint = np.array([self._geom_joint[g] for g in second], dtype=int)
+        self._pair_joints = np.stack([self._second_joint, self._first_joint], axis=1)   # row weights' order
+        # support[j]: the joints that move joint j's body (profile column order), none for the base
+        support_pin = np.zeros((model.njoints, model.nv))
+        for j in range(1, model.njoints):
+            for i in model.supports[j]:
+                if i > 0:
+                    support_pin[j, model.idx_vs[i]] = 1.0
+        self._support = np.ascontiguousarray(state.from_pin_columns(support_pin))
+        # reach[g, i]: the largest distance of any point of geometry g from joint i's origin,
+        # for each joint i that moves it; a turn dq_i moves the point by at most |dq_i| reach
+        reach_pin = np.zeros((len(gm.geometryObjects), model.nv))
+        revolute = all(model.nqs[j] == 1 and model.nvs[j] == 1 and model.joints[j].shortname().startswith(
+            "JointModelR") for j in range(1, model.njoints))
+        for g, obj in enumerate(gm.geometryObjects):
+            j = self._geom_joint[g]
+            if j == 0:
+                continue
+            geometry = obj.geometry
+            geometry.computeLocalAABB()
+            # the bounding sphere in the joint's frame: its centre's distance plus its radius
+            centre = obj.placement.act(np.asarray(geometry.aabb_center, dtype=float))
+            reach_m = float(np.linalg.norm(centre)) + float(geometry.aabb_radius)
+            k = j
+            while k > 0:
+                reach_pin[g, model.idx_vs[k]] = reach_m
+                # one joint up: the link between them adds its (fixed) length
+                reach_m += float(np.linalg.norm(model.jointPlacements[k].translation))
+                k = model.parents[k]
+        reach = state.from_pin_columns(reach_pin)
+        # a joint that moves both geometries of a pair moves them as one body: only the
+        # joints that move one side alone change the pair's distance
+        s1, s2 = self._support[self._first_joint], self._support[self._second_joint]
+        motion = reach[first] * (1.0 - s2) + reach[second] * (1.0 - s1)
+        # other joint kinds (prismatic, free) have no such bound: every pair measured each step
+        self.culling = revolute
+        self._motion = np.ascontiguousarray(motion)
+        # lower bound of each active pair's distance (-inf: not measured yet); +inf when left out
+        self._bound_m = np.where(self._active, -np.inf, np.inf)
+        self._clearance_list = self._clearance.tolist()
+        self._q_bound: FloatArray | None = None                 # the q the bounds hold at
+        self._dq_abs = np.zeros(dof)
+        self.exact_pairs = 0          # pairs measured exactly in the last step
+        # per row: [n, p_2 x n] and -[n, p_1 x n] side by side, against the two sides' Jacobians
+        self._weights = np.zeros((max(1, len(self._pair_ids)), 1, 12))
+        self._masked_J = np.zeros((model.njoints, 6, dof))
+        self._support_3d = self._support[:, None, :]
 
-    def _update_fixed_centres(self) -> None:
-        for g, obj in enumerate(self.geometry_model.geometryObjects):
-            if self._geom_joint[g] == 0:
-                self._centres[g] = obj.placement.act(self._local_centres[g])
-
-    def _lower_bounds(self) -> FloatArray:
-        """Distance lower bounds of every pair from bounding spheres (geometry placements current)."""
-        oMg = self.geometry_data.oMg
-        centres = self._centres
-        for g in self._moving:
-            centres[g] = oMg[g].act(self._local_centres[g])
-        diff = centres[self._first] - centres[self._second]
-        bound = np.sqrt(np.einsum("ij,ij->i", diff, diff)) - self._pair_radii
-        if self._table_id >= 0:
-            # a sphere over the table plane z = 0: its height minus its radius
-            table = self._is_table_pair
-            bound[table] = centres[self._first[table], 2] - self._radii[self._first[table]]
-        return bound
+    @property
+    def distances_m(self) -> FloatArray:
+        """Each pair's distance at the last step: exact for the active pairs within
+        ``influence_m``, a lower bound (at least ``influence_m``) for the other active ones,
+        +inf for pairs left out."""
+        return self._bound_m.copy()
 
     def set_object_pose(self, name: str, T_object_to_base: FloatArray) -> None:
         """Move a scene object (a carried or pushed cube)."""
         gid = self._object_ids[name]
         self.geometry_model.geometryObjects[gid].placement = pin.SE3(
             np.asarray(T_object_to_base[:3, :3]), np.asarray(T_object_to_base[:3, 3]))
-        self._update_fixed_centres()
+        # the motion bound covers the arm only: the object's pairs are measured afresh
+        moved = [k for k, (a, b) in enumerate(self._pair_ids) if gid in (a, b) and self._active[k]]
+        self._bound_m[moved] = -np.inf
 
     def set_pair_enabled(self, link: str, object_name: str, enabled: bool) -> None:
         """Allow contact between one link and one object (the fingers and the cube while grasping)."""
         for k, pair in enumerate(self.pairs):
             if _link_of(pair.first) == link and pair.second == object_name:
-                self._active[k] = enabled
+                self._set_active(k, enabled)
 
     def set_clearance(self, links: Iterable[str], object_name: str, clearance_m: float) -> None:
         """Another clearance for some links against one object (the hand over the surface it
@@ -241,6 +270,7 @@ class CollisionLimit:
         for k, pair in enumerate(self.pairs):
             if _link_of(pair.first) in chosen and pair.second == object_name:
                 self._clearance[k] = float(clearance_m)
+        self._clearance_list = self._clearance.tolist()
 
     def clearance_of(self, pair_index: int) -> float:
         return float(self._clearance[pair_index])
@@ -264,6 +294,40 @@ class CollisionLimit:
         pin.computeDistances(gm, gd)
         return np.array([r.min_distance for r in gd.distanceResults])
 
+    def _cull(self, state: KinematicState) -> list[tuple[float, int]]:
+        """(distance, pair) of the active pairs within influence, measured exactly; the other
+        pairs keep lower bounds (geometry placements current).
+
+        A pair's bound is its distance when last measured, less the most the arm's motion
+        since then can have brought it closer (``motion @ |q - q_then|``, summed step by
+        step); a pair is measured again once its bound drops below ``influence_m``.
+        """
+        gm, gd = self.geometry_model, self.geometry_data
+        bound = self._bound_m
+        q = state.q_rad
+        if self._q_bound is None:
+            self._q_bound = np.array(q, dtype=float)
+        elif self.culling:
+            dq_abs = self._dq_abs
+            np.subtract(q, self._q_bound, out=dq_abs)
+            np.abs(dq_abs, out=dq_abs)
+            bound -= self._motion @ dq_abs
+            self._q_bound[:] = q
+        if not self.culling:
+            bound[self._active] = -np.inf       # every active pair measured (the reference)
+        influence = self.influence_m
+        near: list[tuple[float, int]] = []
+        measured = np.flatnonzero(bound < influence).tolist()
+        # GJK from its default guess: a distance depends on the pose alone, not on which steps
+        # measured it before (a guess cached from the last measure moves the result within
+        # GJK's tolerance), so culled and full measures agree to the bit
+        for k in measured:
+            d = bound[k] = pin.computeDistance(gm, gd, k).min_distance
+            if d < influence:
+                near.append((d, k))
+        self.exact_pairs = len(measured)
+        return near
+
     def compute_qp_inequalities(self, state: KinematicState, dt_s: float) -> tuple[FloatArray, FloatArray]:
         """(G, h): one row for each of the ``max_rows`` closest pairs within influence.
 
@@ -271,49 +335,50 @@ class CollisionLimit:
         """
         gm, gd = self.geometry_model, self.geometry_data
         pin.updateGeometryPlacements(self.model, state.data, gm, gd)
-        if self._broad_phase:
-            # exact distances only where the bounding spheres come within the influence
-            # distance; elsewhere the sphere bound stands in (it is below the true distance)
-            d_all = self._lower_bounds()
-            near = np.flatnonzero(self._active & (d_all < self.influence_m)).tolist()
-            for k in near:
-                d_all[k] = pin.computeDistance(gm, gd, k).min_distance
-        else:
-            pin.computeDistances(gm, gd)
-            d_all = np.array([r.min_distance for r in gd.distanceResults])
-            near = np.flatnonzero(self._active & (d_all < self.influence_m)).tolist()
-        self.distances_m = d_all
+        near = self._cull(state)
+        if len(near) > self.max_rows:
+            near = sorted(near)[: self.max_rows]
         G, h = self.G, self.h
-        G.fill(0.0)
-        h.fill(1.0)
-        xi = min(1.0, self.damping_per_s * dt_s)
-        results = self.geometry_data.distanceResults
-        candidates = np.array([k for k in near if d_all[k] < self.influence_m], dtype=int)
-        if candidates.size > self.max_rows:
-            candidates = candidates[np.argsort(d_all[candidates])[: self.max_rows]]
-        row_index = 0
+        m = len(near)
+        if self._filled_rows > m:             # spare rows read 0 <= 1
+            G[m:self._filled_rows] = 0.0
+            h[m:self._filled_rows] = 1.0
+        self._filled_rows = m
         self.row_pairs = []
-        for k in candidates.tolist():
+        if m == 0:
+            return G, h
+        # every row at once: n^T (J(p_2) - J(p_1)) with the base-frame Jacobian of all
+        # joints, n^T v(p) = [n, p x n] . (v_0, w), each side's columns masked to the joints
+        # that move it
+        results = gd.distanceResults
+        weights = self._weights[:m]
+        xi = min(1.0, self.damping_per_s * dt_s)
+        clearance, margin, push = self._clearance_list, self.safety_margin_m, -self.push_out_m
+        pairs: list[int] = []
+        h_rows: list[float] = []
+        for i, (d, k) in enumerate(near):
             res = results[k]
-            d = d_all[k]
-            first, second = self._pair_ids[k]
-            n = res.normal                      # from the first geometry to the second
-            j1 = self._geom_joint[first]
-            j2 = self._geom_joint[second]
-            if j1 > 0 and j2 > 0:
-                row = (state.point_direction_row(j2, res.getNearestPoint2(), n)
-                       - state.point_direction_row(j1, res.getNearestPoint1(), n))
-            elif j1 > 0:
-                row = -state.point_direction_row(j1, res.getNearestPoint1(), n)
-            elif j2 > 0:
-                row = state.point_direction_row(j2, res.getNearestPoint2(), n)
-            else:
-                continue
-            if float(row @ row) < 1e-12:
-                continue  # no joint moves this pair (a link turning in place over the table)
+            # scalar cross products: numpy's per-call cost exceeds the arithmetic at 3 values
+            nx, ny, nz = res.normal.tolist()         # from the first geometry to the second
+            ax, ay, az = res.getNearestPoint1().tolist()
+            bx, by, bz = res.getNearestPoint2().tolist()
+            weights[i, 0] = (nx, ny, nz, by * nz - bz * ny, bz * nx - bx * nz, bx * ny - by * nx,
+                             -nx, -ny, -nz, az * ny - ay * nz, ax * nz - az * nx, ay * nx - ax * ny)
+            pairs.append(k)
             # dd = row @ dq >= -xi (d - clearance), at most a small push when already inside
-            G[row_index] = -row
-            h[row_index] = max(xi * (d - self._clearance[k] - self.safety_margin_m), -self.push_out_m)
-            self.row_pairs.append(k)
-            row_index += 1
+            h_rows.append(max(xi * (d - clearance[k] - margin), push))
+        masked = self._masked_J
+        np.multiply(state.world_jacobian(), self._support_3d, out=masked)
+        sides = masked[self._pair_joints[pairs]].reshape(m, 12, -1)
+        rows = np.matmul(weights, sides).reshape(m, -1)
+        if (np.einsum("ij,ij->i", rows, rows) < 1e-12).any():
+            # no joint moves a pair (a link turning in place over the table): no row for it
+            keep = [i for i in range(m) if float(rows[i] @ rows[i]) >= 1e-12]
+            rows, pairs, h_rows = rows[keep], [pairs[i] for i in keep], [h_rows[i] for i in keep]
+            G[len(keep):m] = 0.0
+            h[len(keep):m] = 1.0
+        r = len(pairs)
+        np.negative(rows, out=G[:r])
+        h[:r] = h_rows
+        self.row_pairs = pairs
         return G, h

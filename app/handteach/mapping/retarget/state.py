@@ -60,6 +60,10 @@ class KinematicState:
     def _from_pin_cols(self, J: FloatArray) -> FloatArray:
         return J if self._perm is None else J[:, self._perm]
 
+    def from_pin_columns(self, M: FloatArray) -> FloatArray:
+        """Columns in Pinocchio's velocity order (a Jacobian's) put in profile joint order."""
+        return self._from_pin_cols(M)
+
     def update(self, q_rad: FloatArray, copy: bool = True) -> None:
         """Kinematics at q; ``copy=False`` keeps the caller's array (it must not change it)."""
         self.q_rad = np.array(q_rad, dtype=float) if copy else q_rad
@@ -95,6 +99,14 @@ class KinematicState:
         """Jacobian of a joint frame's origin (base-aligned axes)."""
         return self._from_pin_cols(pin.getJointJacobian(self.model, self.data, joint_id, _LWA))
 
+
+    def world_jacobian(self) -> FloatArray:
+        """All joints' Jacobian columns, 6 x dof [v at the base origin; w], base frame.
+
+        A point p of a body moves at ``v + w x p`` when only the joints that carry the body
+        turn: the caller masks out the other columns. Read-only (Pinocchio's own array).
+        """
+        return self._from_pin_cols(self.data.J)
 
     def point_direction_row(self, joint_id: int, point_m: FloatArray, direction: FloatArray) -> FloatArray:
         """n^T J_point: the rate of a point's motion along a direction (1 x dof), in one product.
