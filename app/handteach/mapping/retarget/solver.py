@@ -21,6 +21,7 @@ import piqp
 from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv, dpotrf
 
+from handteach.mapping.retarget.active_set import ActiveSetStep
 from handteach.mapping.retarget.collision_limit import CollisionLimit
 from handteach.mapping.retarget.grasp_limit import GraspWrenchLimit
 from handteach.mapping.retarget.joint_limits import FusedJointLimits
@@ -131,6 +132,10 @@ class RetargetSolver:
         self._G_slack = np.zeros((0, 0))
         self._c_slack = np.zeros(0)
         self._smoothness = [t for t in self.tasks if isinstance(t, SmoothnessTask)]
+        # the exact step's Cholesky factor and H^-1 c, for the active set when it declines
+        self._factor: FloatArray | None = None
+        self._H_inv_c = np.zeros(n)
+        self._active_set = ActiveSetStep(n, 0 if collision is None else collision.max_rows)
         self._prepare_rows()
         self._fused = FusedJointLimits.from_limits(self.limits)
 
@@ -329,9 +334,11 @@ class RetargetSolver:
         all multipliers zero), exactly rather than to an interior-point tolerance. Most steps
         of a hand's motion bind no limit; None sends the others to PIQP.
         """
-        _, x, info = dposv(self.H, self.c)      # x = H^-1 c, the step is -x
+        factor, x, info = dposv(self.H, self.c)      # x = H^-1 c, the step is -x
         if info != 0:
+            self._factor = None
             return None
+        self._factor, self._H_inv_c = factor, x
         # [-x; x] <= [upper; -lower], both sides in one comparison; written so that NaN
         # fails it (a comparison with NaN is False)
         signed = self._signed_step
@@ -342,6 +349,13 @@ class RetargetSolver:
         if G is not None and not (G @ x <= h).all():
             return None
         return x
+
+    def _constrained_step(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
+        """The minimiser by the active set (see :mod:`.active_set`) after the exact step declined;
+        None when it does not settle (PIQP then solves the step)."""
+        if self._factor is None:
+            return None
+        return self._active_set.solve(self._factor, -self._H_inv_c, self.lower, self.upper, G, h)
 
     def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         s = self._solver
@@ -377,7 +391,13 @@ class RetargetSolver:
         dq = self._unconstrained_step(G, h) if self.grasp is None else None
         if dq is None:
             self._mend_empty_box()
-            dq = self._solve_qp(G, h) if self.grasp is None else self._solve_with_grasp(G, h, dt)
+            if self.grasp is None:
+                # a few binding constraints: exact in a few small solves; else PIQP
+                dq = self._constrained_step(G, h)
+                if dq is None:
+                    dq = self._solve_qp(G, h)
+            else:
+                dq = self._solve_with_grasp(G, h, dt)
             solved = dq is not None
             if dq is None:
                 dq = np.clip(np.zeros(self.n), self.lower, self.upper)
