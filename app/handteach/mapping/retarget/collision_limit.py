@@ -57,6 +57,21 @@ def _link_of(geometry_name: str) -> str:
     return geometry_name.rsplit("_", 1)[0]
 
 
+def _vertical_joints(model: pin.Model) -> set[int]:
+    """Joints that turn about a vertical axis in every pose: their own axis is vertical and so
+    is every joint's above them (turning about vertical axes keeps an axis vertical)."""
+    data = model.createData()
+    pin.forwardKinematics(model, data, pin.neutral(model))
+    vertical: set[int] = set()
+    for j in range(1, model.njoints):
+        axis = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}.get(model.joints[j].shortname())
+        parent = int(model.parents[j])
+        if axis is not None and abs(float(data.oMi[j].rotation[2, axis])) > 1.0 - 1e-12 and (
+                parent == 0 or parent in vertical):
+            vertical.add(j)
+    return vertical
+
+
 def _convex_hull(points: FloatArray) -> coal.Convex:
     """The convex hull of a mesh's vertices, its own vertices and neighbours only.
 
@@ -120,13 +135,17 @@ class CollisionLimit:
             self_collision = robot.dof >= 6
         pairs: list[PairInfo] = []
         arm_ids = [gm.getGeometryId(n) for n in self.arm_geometries]
+        vertical = _vertical_joints(robot.model)
         for i in arm_ids:
             gi = gm.geometryObjects[i]
             if gi.parentJoint == 0:
                 continue  # the base never moves
             link = _link_of(gi.name)
+            # a link only turned about vertical axes (the waist's) keeps its height over the
+            # table: no joint changes that distance, so it could give no row
+            level = all(int(k) in vertical for k in robot.model.supports[gi.parentJoint] if k > 0)
             for name, j in self._object_ids.items():
-                if frozenset((link, name)) in ignored_set:
+                if frozenset((link, name)) in ignored_set or (name == TABLE and level):
                     continue
                 gm.addCollisionPair(pin.CollisionPair(i, j))
                 pairs.append(PairInfo(gi.name, name, False))
@@ -194,7 +213,6 @@ class CollisionLimit:
         second = np.array([b for _, b in self._pair_ids], dtype=int)
         self._first_joint = np.array([self._geom_joint[g] for g in first], dtype=int)
         self._second_joint = np.array([self._geom_joint[g] for g in second], dtype=int)
-        self._pair_joints = np.stack([self._second_joint, self._first_joint], axis=1)   # row weights' order
         # support[j]: the joints that move joint j's body (profile column order), none for the base
         support_pin = np.zeros((model.njoints, model.nv))
         for j in range(1, model.njoints):
@@ -236,10 +254,10 @@ class CollisionLimit:
         self._q_bound: FloatArray | None = None                 # the q the bounds hold at
         self._dq_abs = np.zeros(dof)
         self.exact_pairs = 0          # pairs measured exactly in the last step
-        # per row: [n, p_2 x n] and -[n, p_1 x n] side by side, against the two sides' Jacobians
-        self._weights = np.zeros((max(1, len(self._pair_ids)), 1, 12))
-        self._masked_J = np.zeros((model.njoints, 6, dof))
-        self._support_3d = self._support[:, None, :]
+        # per row [n, p x n]; the columns of a pair's joints: +1 moving the second side alone,
+        # -1 the first alone, 0 both or neither (they move the pair as one body)
+        self._weights = np.zeros((max(1, len(self._pair_ids)), 6))
+        self._relative_support = np.ascontiguousarray(s2 - s1)
 
     @property
     def distances_m(self) -> FloatArray:
@@ -347,9 +365,10 @@ class CollisionLimit:
         self.row_pairs = []
         if m == 0:
             return G, h
-        # every row at once: n^T (J(p_2) - J(p_1)) with the base-frame Jacobian of all
-        # joints, n^T v(p) = [n, p x n] . (v_0, w), each side's columns masked to the joints
-        # that move it
+        # every row at once: n^T (J_2(p_2) - J_1(p_1)) with the base-frame Jacobian of all
+        # joints, n^T v(p) = [n, p x n] . (v_0, w). The witness points differ along the
+        # normal (p_2 = p_1 + d n), so p_2 x n = p_1 x n: one weight vector serves both sides,
+        # and the pair's relative support picks the joints (and signs) that move it
         results = gd.distanceResults
         weights = self._weights[:m]
         xi = min(1.0, self.damping_per_s * dt_s)
@@ -360,18 +379,14 @@ class CollisionLimit:
             res = results[k]
             # scalar cross products: numpy's per-call cost exceeds the arithmetic at 3 values
             nx, ny, nz = res.normal.tolist()         # from the first geometry to the second
-            ax, ay, az = res.getNearestPoint1().tolist()
-            bx, by, bz = res.getNearestPoint2().tolist()
-            weights[i, 0] = (nx, ny, nz, by * nz - bz * ny, bz * nx - bx * nz, bx * ny - by * nx,
-                             -nx, -ny, -nz, az * ny - ay * nz, ax * nz - az * nx, ay * nx - ax * ny)
+            px, py, pz = res.getNearestPoint1().tolist()
+            weights[i] = (nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx)
             pairs.append(k)
             # dd = row @ dq >= -xi (d - clearance), at most a small push when already inside
             h_rows.append(max(xi * (d - clearance[k] - margin), push))
-        masked = self._masked_J
-        np.multiply(state.world_jacobian(), self._support_3d, out=masked)
-        sides = masked[self._pair_joints[pairs]].reshape(m, 12, -1)
-        rows = np.matmul(weights, sides).reshape(m, -1)
-        if (np.einsum("ij,ij->i", rows, rows) < 1e-12).any():
+        rows = weights @ state.world_jacobian()
+        rows *= self._relative_support[pairs]
+        if np.multiply(rows, rows).sum(axis=1).min() < 1e-12:
             # no joint moves a pair (a link turning in place over the table): no row for it
             keep = [i for i in range(m) if float(rows[i] @ rows[i]) >= 1e-12]
             rows, pairs, h_rows = rows[keep], [pairs[i] for i in keep], [h_rows[i] for i in keep]
