@@ -26,9 +26,10 @@ Holding: ours on the Panda with an object in the gripper (the grasp-wrench rows 
 slack on); with nothing held the QP is the same as without them.
 
 Keys: ours_us_p50, ours_us_p99, pink_us_p50, speedup (pink p50 / ours p50), ours_err_mm,
-pink_err_mm, collision_us_p99, steps, per_robot (the Panda's with holding_us_p50/p99,
-holding_err_mm); the same in thread CPU time: ours_cpu_us_p50, ours_cpu_us_p99,
-pink_cpu_us_p50, pink_cpu_us_p99, speedup_cpu, collision_cpu_us_p99 (and per robot).
+pink_err_mm, collision_us_p50, collision_us_p99, steps, per_robot (each arm's collision_us_p50/p99
+and collision_err_mm; the Panda's with holding_us_p50/p99, holding_err_mm); the same in thread
+CPU time: ours_cpu_us_p50, ours_cpu_us_p99, pink_cpu_us_p50, pink_cpu_us_p99, speedup_cpu,
+collision_cpu_us_p50, collision_cpu_us_p99 (and per robot).
 Goals: speedup >= 4 with error no worse than pink's; collision p99 <= 150 us.
 """
 
@@ -360,6 +361,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             f"pink{tag}_us_p50": float(np.median(p)),
             f"pink{tag}_us_p99": float(np.percentile(p, 99)),
             f"speedup{tag}": float(np.median(p) / np.median(o)),
+            f"collision{tag}_us_p50": float(np.median(c)),
             f"collision{tag}_us_p99": float(np.percentile(c, 99)),
         })
     result.update({
@@ -384,8 +386,8 @@ def table(result: dict[str, Any]) -> str:
     lines += [
         f"{'speedup':10s} {result['speedup']:21.2f}   {result['speedup_cpu']:21.2f}   (goal >= 4)",
         f"{'err [mm]':10s} {result['ours_err_mm']:10.2f} {result['pink_err_mm']:10.2f}",
-        f"collision on: p99 {result['collision_us_p99']:.1f} us wall, {result['collision_cpu_us_p99']:.1f} us "
-        f"CPU (goal <= 150)",
+        f"collision on: p50 {result['collision_us_p50']:.1f} us wall, {result['collision_cpu_us_p50']:.1f} us CPU; "
+        f"p99 {result['collision_us_p99']:.1f} us wall, {result['collision_cpu_us_p99']:.1f} us CPU (goal <= 150)",
     ]
     for robot, r in result["per_robot"].items():
         lines.append(
