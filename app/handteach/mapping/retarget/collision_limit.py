@@ -312,7 +312,7 @@ class CollisionLimit:
         pin.computeDistances(gm, gd)
         return np.array([r.min_distance for r in gd.distanceResults])
 
-    def _cull(self, state: KinematicState) -> list[tuple[float, int]]:
+    def _cull(self, state: KinematicState) -> list[tuple[float, int, coal.DistanceResult]]:
         """(distance, pair) of the active pairs within influence, measured exactly; the other
         pairs keep lower bounds (geometry placements current).
 
@@ -334,15 +334,16 @@ class CollisionLimit:
         if not self.culling:
             bound[self._active] = -np.inf       # every active pair measured (the reference)
         influence = self.influence_m
-        near: list[tuple[float, int]] = []
+        near: list[tuple[float, int, coal.DistanceResult]] = []
         measured = np.flatnonzero(bound < influence).tolist()
         # GJK from its default guess: a distance depends on the pose alone, not on which steps
         # measured it before (a guess cached from the last measure moves the result within
         # GJK's tolerance), so culled and full measures agree to the bit
         for k in measured:
-            d = bound[k] = pin.computeDistance(gm, gd, k).min_distance
+            result = pin.computeDistance(gm, gd, k)
+            d = bound[k] = result.min_distance
             if d < influence:
-                near.append((d, k))
+                near.append((d, k, result))
         self.exact_pairs = len(measured)
         return near
 
@@ -355,7 +356,7 @@ class CollisionLimit:
         pin.updateGeometryPlacements(self.model, state.data, gm, gd)
         near = self._cull(state)
         if len(near) > self.max_rows:
-            near = sorted(near)[: self.max_rows]
+            near = sorted(near, key=lambda item: (item[0], item[1]))[: self.max_rows]
         G, h = self.G, self.h
         m = len(near)
         if self._filled_rows > m:             # spare rows read 0 <= 1
@@ -369,14 +370,12 @@ class CollisionLimit:
         # joints, n^T v(p) = [n, p x n] . (v_0, w). The witness points differ along the
         # normal (p_2 = p_1 + d n), so p_2 x n = p_1 x n: one weight vector serves both sides,
         # and the pair's relative support picks the joints (and signs) that move it
-        results = gd.distanceResults
         weights = self._weights[:m]
         xi = min(1.0, self.damping_per_s * dt_s)
         clearance, margin, push = self._clearance_list, self.safety_margin_m, -self.push_out_m
         pairs: list[int] = []
         h_rows: list[float] = []
-        for i, (d, k) in enumerate(near):
-            res = results[k]
+        for i, (d, k, res) in enumerate(near):
             # scalar cross products: numpy's per-call cost exceeds the arithmetic at 3 values
             nx, ny, nz = res.normal.tolist()         # from the first geometry to the second
             px, py, pz = res.getNearestPoint1().tolist()

@@ -346,8 +346,11 @@ class RetargetSolver:
         if not (signed <= self._caps).all():
             return None
         x = signed[0]
-        if G is not None and not (G @ x <= h).all():
-            return None
+        if G is not None and h is not None:
+            # the collision rows filled this step (spare rows read 0 <= 1 and always hold)
+            rows = G.shape[0] if self.collision is None else len(self.collision.row_pairs)
+            if rows and not (G[:rows] @ x <= h[:rows]).all():
+                return None
         return x
 
     def _active_set_suits(self) -> bool:
