@@ -20,7 +20,7 @@ def test_selected_demonstration_shows_figures_and_speed_plot(main_window, qtbot)
     panel = w.demos_panel
     assert panel.figures is None and not panel.speed_plot.isVisible()
     w.start_source("demo")
-    qtbot.waitUntil(lambda: w._control.control_active, timeout=10000)
+    qtbot.waitUntil(lambda: w._control.control_active, timeout=40000)   # arms on the act's fist
     w.press_key("r")
     qtbot.waitUntil(lambda: w._steps >= 30, timeout=15000)
     w.press_key("r")

@@ -28,7 +28,7 @@ def test_keys_drive_recording_play_loop_stop_from_any_widget(main_window, qtbot)
     targets = _focus_targets(w)
     w.start_source("demo")
     # the demo hand comes up after a one-second fist; wait for live control
-    qtbot.waitUntil(lambda: w._control.control_active, timeout=10000)
+    qtbot.waitUntil(lambda: w._control.control_active, timeout=40000)   # arms on the act's fist
 
     # R (3D view focused) starts a recording; buttons and overlay follow
     _key(qtbot, targets[0], QtCore.Qt.Key.Key_R)
@@ -85,7 +85,7 @@ def test_keys_drive_recording_play_loop_stop_from_any_widget(main_window, qtbot)
 def test_escape_ends_a_recording_and_stops_playback_from_a_text_field(main_window, qtbot) -> None:
     w = main_window
     w.start_source("demo")
-    qtbot.waitUntil(lambda: w._control.control_active, timeout=10000)
+    qtbot.waitUntil(lambda: w._control.control_active, timeout=40000)   # arms on the act's fist
     _key(qtbot, w.robot_view, QtCore.Qt.Key.Key_R)
     qtbot.waitUntil(lambda: w._steps >= 10, timeout=10000)
     # Esc works while a text field has focus (letters there would go to the text)
@@ -220,7 +220,7 @@ def test_demos_panel_rename_delete_and_settings_remembered(main_window, qtbot) -
 
     w = main_window
     w.start_source("demo")
-    qtbot.waitUntil(lambda: w._control.control_active, timeout=10000)
+    qtbot.waitUntil(lambda: w._control.control_active, timeout=40000)   # arms on the act's fist
     w.press_key("r")
     qtbot.waitUntil(lambda: w._steps >= 5, timeout=10000)
     w.press_key("r")
@@ -297,7 +297,7 @@ def test_no_arm_backend_still_shows_the_commanded_arm(main_window, qtbot) -> Non
                     timeout=5000)
     drawn = w.robot_view.frames_drawn
     w.start_source("demo")
-    qtbot.waitUntil(lambda: w._control.control_active, timeout=10000)
+    qtbot.waitUntil(lambda: w._control.control_active, timeout=40000)   # arms on the act's fist
     # the links follow the joint state (forward kinematics), as they would for a real arm
     qtbot.waitUntil(lambda: w.robot_view.frames_drawn > drawn + 5, timeout=5000)
     assert panel.error_text == ""

@@ -42,7 +42,7 @@ def test_window_shows_the_live_grasp_mode_and_records_it(main_window, qtbot) -> 
     qtbot.waitUntil(lambda: getattr(getattr(w.control_worker._live, "mapping", None), "name", "") == "cartesian",
                     timeout=10000)
     w.start_source("demo")
-    qtbot.waitUntil(lambda: w._control.control_active, timeout=15000)
+    qtbot.waitUntil(lambda: w._control.control_active, timeout=40000)
     qtbot.waitUntil(lambda: w.mode_indicator.state.grasp_mode == "approach"
                     and w.mode_indicator.grasp.hint == "→ cube", timeout=5000)
     w.press_key("r")

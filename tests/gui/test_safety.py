@@ -17,7 +17,7 @@ pytest.importorskip("pytestqt")
 def _start_driving(w, qtbot) -> None:
     """The demo hand takes the activation pose and drives the arm (it stays active for ~12 s)."""
     w.start_source("demo")
-    qtbot.waitUntil(lambda: w._control.control_active, timeout=10000)
+    qtbot.waitUntil(lambda: w._control.control_active, timeout=40000)   # arms on the act's fist
 
 
 def _arm_motion_rad(w, qtbot, seconds: float) -> float:
