@@ -16,6 +16,7 @@ from handteach.gui.worker_thread import MAX_SIGNAL_HZ, LatestValue, end_worker_t
 from handteach.hand.landmarks import HandObservation
 
 FloatArray = NDArray[np.float64]
+REHEARSAL_GHOST_HZ = 30.0   # the rehearsal's ghost reaches the GUI thread at most this often
 
 # -- teach + live control ----------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -63,11 +64,15 @@ class ControlWorker(QtCore.QObject):
     request_speed = QtCore.Signal(float)           # replay speed scale for P and L, 0.1–1.0
     request_preview = QtCore.Signal(int)           # step index of the selected demonstration, for the ghost
     episode_loaded = QtCore.Signal(object, object, object, object, str)  # name, step times, tag, trim_s, note
-    latency_sample = QtCore.Signal(float, object)   # time, per-stage durations [s] of a command sent
+    # time, per-stage durations [s]: a command's first three stages when it is sent, its "state"
+    # stage when the joints show it
+    latency_sample = QtCore.Signal(float, object)
     preview_ready = QtCore.Signal(object)          # link poses of the step under the review cursor
+    rehearsal_ghost = QtCore.Signal(object)        # link poses of the rehearsing twin (≤ 30 Hz), None at its end
     preflight_marker = QtCore.Signal(object)       # (position [m], why) of a refused step, or None
     request_device = QtCore.Signal(object)         # Device or None
     request_source_name = QtCore.Signal(str)
+    request_source_rate = QtCore.Signal(float)     # the source's nominal frame rate [Hz]; 0: it has none
     request_mapping = QtCore.Signal(str)           # joint | cartesian
     request_calibration = QtCore.Signal(object)    # CalibrationProfile, a profile name, or None (defaults)
     calibration_changed = QtCore.Signal(str, str)  # name ("" = defaults), error ("" = none)
@@ -87,6 +92,7 @@ class ControlWorker(QtCore.QObject):
         self._mailbox = LatestValue()
         self._device: Device | None = None
         self._source_name = ""
+        self._source_rate_hz: float | None = None   # the running source's nominal frame rate
         self._teach: object = None
         self._library: object = None
         self._live: object = None
@@ -105,6 +111,10 @@ class ControlWorker(QtCore.QObject):
         self._last_ghost: dict[str, FloatArray] | None = None
         self._last_ghost_s = 0.0
         self._watchdog_timer: QtCore.QTimer | None = None
+        # the rehearsal's ghost: its own model (it runs on the playback thread), wall-clock throttled
+        self._rehearsal_model: object = None
+        self._rehearsal_ghost_s = 0.0
+        self._rehearsal_interval_s = max(self._status_interval_s, 1.0 / REHEARSAL_GHOST_HZ)
         self.seed_b_config: object = None   # SeedBConfig from the current calibration; None: defaults
         self.workspace: object = None       # WorkspaceTransform from the current calibration; None: defaults
         self.calibration_name = ""
@@ -123,6 +133,7 @@ class ControlWorker(QtCore.QObject):
         self.request_speed.connect(self._set_speed)
         self.request_device.connect(self._set_device)
         self.request_source_name.connect(self._set_source_name)
+        self.request_source_rate.connect(self._set_source_rate)
         self.request_mapping.connect(self._set_mapping)
         self.request_calibration.connect(self._set_calibration)
         self.request_live_enabled.connect(self._set_live_enabled)
@@ -165,7 +176,7 @@ class ControlWorker(QtCore.QObject):
                 calibration["workspace"] = self.workspace.to_dict()  # type: ignore[attr-defined]
             scene = self._device.scene_name if isinstance(self._device, Device) else ""
             return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), self._source_name,
-                            {"name": self.mapping_name}, calibration, scene)
+                            {"name": self.mapping_name}, calibration, scene, nominal_rate_hz=self._nominal_rate_hz())
 
         def make_recorder(info: DemoInfo, on_error: Callable[[str], None]) -> object:
             return library.create_writer(info, on_error=on_error)  # type: ignore[attr-defined]
@@ -219,6 +230,31 @@ class ControlWorker(QtCore.QObject):
 
             threading.Thread(target=refresh_when_written, name="demo-writer-wait", daemon=True).start()
 
+    def _on_rehearsal_pose(self, q_rad: FloatArray | None) -> None:
+        """A pose of the rehearsing twin (the playback thread): the ghost, at a capped rate."""
+        if q_rad is None:
+            self._rehearsal_ghost_s = 0.0
+            self.rehearsal_ghost.emit(None)
+            return
+        now = time.monotonic()
+        if now - self._rehearsal_ghost_s < self._rehearsal_interval_s:
+            return
+        device = self._device
+        if device is None:
+            return
+        try:
+            from handteach.robot.kinematics import RobotModel
+
+            model = self._rehearsal_model
+            if model is None or model.profile.name != device.profile.name:  # type: ignore[attr-defined]
+                model = self._rehearsal_model = RobotModel(device.profile)
+            poses = {name: model.frame_pose(q_rad, name)  # type: ignore[attr-defined]
+                     for name in model.frame_names()}  # type: ignore[attr-defined]
+        except Exception:
+            return   # no kinematic model of this arm: the rehearsal runs unseen
+        self._rehearsal_ghost_s = time.monotonic()   # the emission's time: the cap holds between signals
+        self.rehearsal_ghost.emit(poses)
+
     def _log_replay(self, name: str | None) -> None:
         """Keep the outcome (a refusal, a drift stop and its reason) beside the recording."""
         teach = self._teach
@@ -259,8 +295,23 @@ class ControlWorker(QtCore.QObject):
             return
         self.preflight_marker.emit((np.asarray(position, dtype=float), first.message()))
 
+    def _nominal_rate_hz(self) -> float:
+        """What a recording promises: the source's frame rate, or the live loop's own rate without one."""
+        if self._source_rate_hz is not None:
+            return self._source_rate_hz
+        from handteach.teach.live import LiveControlConfig
+
+        config = getattr(self._live, "config", None) or LiveControlConfig()
+        return 1.0 / float(config.nominal_dt_s)
+
+    @QtCore.Slot(float)
+    def _set_source_rate(self, rate_hz: float) -> None:
+        self._source_rate_hz = float(rate_hz) if rate_hz > 0 else None
+
     @QtCore.Slot(str)
     def _set_source_name(self, name: str) -> None:
+        if name != self._source_name:
+            self._source_rate_hz = None    # a new source: its rate comes once it has opened
         self._source_name = name
         self._disarm()   # a new hand (or camera) must take the activation pose before it drives the arm
 
@@ -349,7 +400,9 @@ class ControlWorker(QtCore.QObject):
         from handteach.teach.playback import PlaybackOptions
 
         # a new arm keeps the operator's replay speed
-        teach.player = Player(device, PlaybackOptions(speed_scale=getattr(self, "_speed_scale", 1.0)))  # type: ignore[attr-defined]
+        player = Player(device, PlaybackOptions(speed_scale=getattr(self, "_speed_scale", 1.0)))
+        player.rehearsal_observer = self._on_rehearsal_pose
+        teach.player = player  # type: ignore[attr-defined]
         teach.probe = device_probe(device)  # type: ignore[attr-defined]
         self._model = None
         self._live = self._make_live_control(device)
@@ -369,6 +422,7 @@ class ControlWorker(QtCore.QObject):
             return None
         self._modes = self._make_modes(device, mapping)
         live.add_observer(self._on_live_command)
+        live.add_state_observer(self._on_state_seen)
         return live
 
     def _make_modes(self, device: Device, mapping: object) -> object:
@@ -433,6 +487,15 @@ class ControlWorker(QtCore.QObject):
             teach.on_command(event)  # type: ignore[attr-defined]
         if stages:
             self.latency_sample.emit(time.monotonic(), stages)
+
+    def _on_state_seen(self, seen: object) -> None:
+        """Live-loop state observer (this thread): a command's last stage, for the step and the chart."""
+        teach = self._teach
+        if teach is not None:
+            teach.on_state_seen(seen)  # type: ignore[attr-defined]
+        state_s = getattr(seen, "state_s", None)
+        if state_s is not None:
+            self.latency_sample.emit(time.monotonic(), {"state": float(state_s)})
 
     @QtCore.Slot(str)
     def _press(self, key: str) -> None:
