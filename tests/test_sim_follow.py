@@ -16,7 +16,7 @@ import pytest
 from handteach.devices.sim import SimConfig, SimDevice
 from handteach.robot.ik import solve_ik
 from handteach.robot.kinematics import RobotModel
-from handteach.robot.profile import load_profile
+from handteach.robot.profile import RobotProfile, load_profile
 from handteach.robot.scene import Scene, load_scene
 from handteach.runs.sim_follow import (
     PathChecker,
@@ -129,7 +129,10 @@ def test_fuzzed_targets_never_take_the_arm_past_its_limits_in_free_space(robot: 
     device.disconnect()
 
 
-@pytest.mark.parametrize("robot,seed", [("px100", 401), ("panda", 402), ("px100", 403)])
+# 1001 and 1022: the Panda's hand pressed on the table with its joints at their stops, which
+# levered the wrist 10 and 21 mrad past its stop before the blocked pin and the reflex
+@pytest.mark.parametrize("robot,seed", [("px100", 401), ("panda", 402), ("px100", 403), ("panda", 1001),
+                                        ("panda", 1022)])
 def test_fuzzed_targets_in_the_scene_keep_the_limits_and_the_arm_answers(robot: str, seed: int) -> None:
     """Fuzzed targets drive the arm into the table and the platform, pressed there by its
     servos: at every step, in contact too, no joint is more than 5 mrad past its limit (the
@@ -184,6 +187,53 @@ def test_the_panda_pressed_into_the_table_reports_it_and_answers() -> None:
     device.disconnect()
 
 
+def _at_stops(profile: RobotProfile, at_upper: list[int]) -> np.ndarray:
+    return np.where(np.array(at_upper, dtype=bool), profile.upper_rad, profile.lower_rad)
+
+
+def _folded_and_swept_into_the_table(profile: RobotProfile) -> tuple[np.ndarray, np.ndarray]:
+    """Every joint at a stop, then a move to other stops that sweeps the hand into the table
+    (from fuzz seed 1022): without the reflex it pressed the Panda's wrist 3 mrad past its stop."""
+    return _at_stops(profile, [0, 1, 0, 1, 1, 1, 1]), _at_stops(profile, [1, 0, 0, 0, 0, 0, 1])
+
+
+def test_the_panda_pressing_a_stop_through_the_table_is_stopped_by_its_reflex_and_answers() -> None:
+    profile = load_profile("panda")
+    device = SimDevice(profile)
+    device.connect()
+    start, target = _folded_and_swept_into_the_table(profile)
+    device.set_joint_positions_now(start)
+    device.advance(0.3)
+    assert not device.client.getContactPoints(device.robot_id), "it starts clear of the table"
+    watch = StepWatch(device)
+    start_s = device.sim_time_s
+    report = device.move_to(target, 0.7, blocking=True)
+    assert "collision reflex" in report.message() and "did not settle" not in report.message(), report.message()
+    assert device.last_reflex is not None and "on ground" in device.last_reflex
+    assert device.sim_time_s - start_s < report.moving_time_s, "the blocking move ended when the reflex stopped it"
+    assert np.max(np.abs(device.state().q_rad - target)) > 0.1, "stopped short of the target"
+    assert watch.worst_rad <= 2e-3, f"the reflex let a stop yield {watch.worst_rad * 1e3:.2f} mrad"
+    stopped = device.state().q_rad
+    device.advance(0.5)
+    assert np.max(np.abs(device.state().q_rad - stopped)) <= 2e-3, "it holds where the reflex stopped it"
+    report = device.move_to(profile.home_rad, 3.0, blocking=True)
+    assert not report.notes, report.message()
+    assert np.max(np.abs(device.state().q_rad - profile.home_rad)) <= 1e-3
+    device.disconnect()
+
+
+def test_the_same_move_in_free_space_is_not_stopped() -> None:
+    """The reflex needs the contact: without the table the move reaches its stops."""
+    device = _free_space("panda")
+    start, target = _folded_and_swept_into_the_table(device.profile)
+    device.set_joint_positions_now(start)
+    report = device.move_to(target, 0.7, blocking=True)
+    assert report.sent and not any("reflex" in n or "settle" in n for n in report.notes), report.message()
+    assert device.last_reflex is None
+    assert np.max(np.abs(device.state().q_rad - target)) <= REACH_TOLERANCE_RAD
+    device.disconnect()
+
+
 @pytest.mark.parametrize("robot,seed", [("px100", 501), ("panda", 502)])
 def test_the_live_stream_is_followed_with_bounded_lag_and_no_ringing(robot: str, seed: int) -> None:
     device = _free_space(robot)
@@ -194,6 +244,27 @@ def test_the_live_stream_is_followed_with_bounded_lag_and_no_ringing(robot: str,
     assert result.overshoot_rad <= 3e-3, result
     assert result.reversals <= 1, result
     assert result.settled_error_rad <= 1e-3, result
+
+
+@pytest.mark.parametrize("robot,seed", [("px100", 511), ("panda", 512)])
+def test_the_live_stream_is_followed_in_the_arms_scene(robot: str, seed: int) -> None:
+    """The same stream with the ground and the scene's objects in the physics (ramps drawn
+    2 cm clear of them): gravity compensation, contacts and stops must not make it lag or ring."""
+    profile = load_profile(robot)
+    device = SimDevice(profile)
+    device.connect()
+    checker = PathChecker(profile, device.scene, device.config)
+    assert checker.has_obstacles, "the arm's scene has a ground at least"
+    watch = StepWatch(device)
+    result = stream_follow(device, np.random.default_rng(seed), trials=3, checker=checker)
+    checker.close()
+    device.disconnect()
+    assert result.contact_steps == 0, f"the streamed arm touched the scene: {result}"
+    assert 0.05 <= result.lag_s <= 0.25, result
+    assert result.overshoot_rad <= 3e-3, result
+    assert result.reversals <= 1, result
+    assert result.settled_error_rad <= 1e-3, result
+    assert watch.worst_rad <= BEYOND_LIMIT_TOLERANCE_RAD
 
 
 def test_the_seed_b_cube_stays_in_the_pandas_gripper_during_a_1_s_move() -> None:
@@ -255,12 +326,14 @@ def test_the_sim_bench_section_prints_its_table_and_keys(capsys: pytest.CaptureF
     assert set(result) == set(ROBOTS)
     for robot, figures in result.items():
         for key in ("reach_err_rad_p50", "reach_err_rad_max", "beyond_limit_rad_max", "stream_lag_ms",
-                    "overshoot_rad", "realtime_factor"):
+                    "overshoot_rad", "stream_lag_scene_ms", "overshoot_scene_rad", "realtime_factor"):
             assert np.isfinite(figures[key]), (robot, key)
         assert figures["reach_err_rad_max"] <= REACH_TOLERANCE_RAD, robot
         assert figures["beyond_limit_rad_max"] <= BEYOND_LIMIT_TOLERANCE_RAD, robot
         assert figures["beyond_limit_free_rad_max"] <= figures["beyond_limit_rad_max"], robot
         assert 50.0 <= figures["stream_lag_ms"] <= 250.0, robot
+        assert figures["stream_lag_scene_ms"] <= figures["stream_lag_ms"], robot
+        assert figures["overshoot_scene_rad"] <= figures["overshoot_rad"] <= 3e-3, robot
         assert figures["realtime_factor"] > 0 and figures["moves"] == 6 and figures["fuzz_steps"] > 1000
     from handteach.bench import sim as bench
 
