@@ -86,7 +86,9 @@ def test_p_shows_the_rehearsal_as_a_moving_ghost_before_the_arm_moves(ros_master
         # at most 30 ghost frames a second go to the window: no signal per physics step
         assert len(emitted_s) == len(ghosts)
         assert (len(emitted_s) - 1) / (emitted_s[-1] - emitted_s[0]) <= 30.0
-        assert float(np.min(np.diff(emitted_s))) >= 1.0 / 30.0 - 0.008   # a thread switch's jitter in the stamps
+        # uncapped, the twin's slices would come a few ms apart; a stamp taken after the emit can be
+        # late by a thread switch on a busy machine (one interval of 15 ms was seen), so allow 20 ms
+        assert float(np.min(np.diff(emitted_s))) >= 1.0 / 30.0 - 0.020
         # the rehearsal's end takes the ghost away
         assert frames[-1][1] is None or any(pose is None for _, pose, _ in frames[len(ghosts):])
         assert not w.robot_view.ghost_shown
