@@ -6,8 +6,11 @@ Two clocks:
   ``move_to``), as fast as the machine allows (validation, tests, benchmarks).
 
 The arm's joints follow the quintic time profile of :mod:`handteach.robot.trajectory`
-through stiff position motors; the fingers are position motors with a force limit, so a
-closing gripper stops on an object and squeezes it with that force.
+through a computed-torque servo (the mass matrix from the model, torque limits from the
+URDF); near a joint limit the joint is pinned by a velocity motor, and a collision reflex
+holds the arm where a stop starts to give way under a saturated push into a contact. The
+fingers are position motors with a force limit, so a closing gripper stops on an object and
+squeezes it with that force.
 """
 
 from __future__ import annotations
