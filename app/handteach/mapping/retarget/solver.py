@@ -353,18 +353,15 @@ class RetargetSolver:
                 return None
         return x
 
-    def _active_set_suits(self) -> bool:
-        """With a few clearance rows the active set is exact and quicker than PIQP; on the box
-        alone PIQP is quicker, and with more rows than joints + 1 they tend to depend on each
-        other (fingers and hand against one face) and the active set gives up: PIQP's case."""
-        rows = 0 if self.collision is None else len(self.collision.row_pairs)
-        return 0 < rows <= self.n + 1
-
     def _constrained_step(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
-        """The minimiser by the active set (see :mod:`.active_set`) after the exact step declined;
-        None when it does not settle (PIQP then solves the step)."""
+        """The minimiser by the active set (see :mod:`.active_set`) after the exact step declined:
+        the box and the clearance rows filled this step, dependent rows too; None when it does
+        not settle (PIQP then solves the step)."""
         if self._factor is None:
             return None
+        if G is not None and h is not None and self.collision is not None:
+            rows = len(self.collision.row_pairs)      # the spare rows (0 <= 1) never bind
+            G, h = (G[:rows], h[:rows]) if rows else (None, None)
         return self._active_set.solve(self._factor, -self._H_inv_c, self.lower, self.upper, G, h)
 
     def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
@@ -402,7 +399,7 @@ class RetargetSolver:
         if dq is None:
             self._mend_empty_box()
             if self.grasp is None:
-                dq = self._constrained_step(G, h) if self._active_set_suits() else None
+                dq = self._constrained_step(G, h)
                 if dq is None:
                     dq = self._solve_qp(G, h)
             else:
