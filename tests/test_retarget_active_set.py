@@ -148,10 +148,11 @@ def _dependent_rows(rng: np.random.Generator, n: int, centre: np.ndarray) -> tup
 
 def test_active_set_on_random_qps_with_dependent_rows_and_active_bounds() -> None:
     """Dependent rows (copies, multiples, combinations, rows along a joint) with the optimum
-    pushed out of the box: the active set settles nine in ten or more, every answer meets the
-    KKT conditions and costs no more than PIQP's, and it is PIQP's minimiser."""
+    pushed out of the box, cold and from a random start set: the active set settles nine in
+    ten or more, every answer meets the KKT conditions, costs no more than PIQP's and is
+    PIQP's minimiser."""
     rng = np.random.default_rng(11)
-    solved = regularised = bounds_binding = trials = 0
+    solved = regularised = bounds_binding = trials = warm_started = 0
     for _trial in range(300):
         n = int(rng.integers(2, 8))
         M = rng.normal(size=(n, n))
@@ -178,6 +179,15 @@ def test_active_set_on_random_qps_with_dependent_rows_and_active_bounds() -> Non
         assert gap >= -1e-8 * max(1.0, abs(_objective(H, c, reference)))
         d = reference - x
         assert 0.5 * d @ H @ d <= max(gap, 0.0) + 1e-7
+        # started from a random set (a last step's, partly stale): the same minimiser
+        start = rng.choice(2 * n + len(G), size=int(rng.integers(1, n + 1)), replace=False).astype(np.intp)
+        warm = step.solve(factor, -H_inv_c, lower, upper, G, h, start)
+        if warm is not None:
+            warm_started += 1
+            _assert_kkt(H, c, lower, upper, G, h, warm, REGULARISED_FEASIBLE_TOL)
+            d = warm - x
+            assert 0.5 * d @ H @ d <= 1e-7 * max(1.0, abs(_objective(H, c, x)))
+    assert warm_started >= 0.8 * solved
     # crowded random rows now and then make the simple active set cycle (PIQP then solves them);
     # the solver's own steps settle all but a few (the test above)
     assert solved >= 0.9 * trials

@@ -51,10 +51,16 @@ class ActiveSetStep:
         self._work = np.zeros(2 * n + max_rows, dtype=np.intp)
         self.iterations = 0          # of the last call (tests, profiling)
         self.regularised = False     # the last call needed the Tikhonov term (tests, profiling)
+        self.working = np.zeros(0, dtype=np.intp)   # the last answer's binding rows
 
     def solve(self, factor: FloatArray, x_free: FloatArray, lower: FloatArray, upper: FloatArray,
-              G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
+              G: FloatArray | None, h: FloatArray | None,
+              start: NDArray[np.intp] | None = None) -> FloatArray | None:
         """The minimiser, or None; ``factor`` is H's upper Cholesky factor (LAPACK dposv's).
+
+        ``start``: rows to begin the working set with (the last step's, on a smooth motion
+        most of them bind again): those that do not bind get a negative multiplier and leave,
+        so the answer is the same, in fewer iterations. ``working`` holds the final set.
 
         Every row's ``A H^-1`` and ``A H^-1 A^T`` are formed once (n <= 7: two small products):
         an iteration then works on the multipliers alone, ``A x - b = r_0 - S[:, W] lam`` with
@@ -83,18 +89,26 @@ class ActiveSetStep:
         # with a list); W = work[:count]
         work = self._work
         count = 0
+        if start is not None and start.size:
+            start = start[start < rows]
+            count = start.size
+            work[:count] = start
+        settle = count > 0        # the start set's multipliers first, then the usual iteration
         lam = np.zeros(0)
         self.regularised = regularised = False
         for iteration in range(self.max_iterations):
-            if count:
-                broken[work[:count]] = -np.inf
-            j = int(broken.argmax())
-            if not broken[j] > FEASIBLE_TOL:      # NaN fails too
-                self.iterations = iteration
-                self.regularised = regularised
-                return self._checked(A, b, x_free, AH_inv, work[:count], lam)
-            work[count] = j
-            count += 1
+            if not settle:
+                if count:
+                    broken[work[:count]] = -np.inf
+                j = int(broken.argmax())
+                if not broken[j] > FEASIBLE_TOL:      # NaN fails too
+                    self.iterations = iteration
+                    self.regularised = regularised
+                    self.working = work[:count].copy()
+                    return self._checked(A, b, x_free, AH_inv, work[:count], lam)
+                work[count] = j
+                count += 1
+            settle = False
             while True:
                 W = work[:count]
                 residual = r0.take(W)

@@ -136,6 +136,7 @@ class RetargetSolver:
         self._factor: FloatArray | None = None
         self._H_inv_c = np.zeros(n)
         self._active_set = ActiveSetStep(n, 0 if collision is None else collision.max_rows)
+        self._last_binding: list[int] = []    # the active set's last binding rows (see _constrained_step)
         self._prepare_rows()
         self._fused = FusedJointLimits.from_limits(self.limits)
 
@@ -359,10 +360,28 @@ class RetargetSolver:
         not settle (PIQP then solves the step)."""
         if self._factor is None:
             return None
+        pairs: list[int] = []
         if G is not None and h is not None and self.collision is not None:
-            rows = len(self.collision.row_pairs)      # the spare rows (0 <= 1) never bind
+            pairs = self.collision.row_pairs
+            rows = len(pairs)                         # the spare rows (0 <= 1) never bind
             G, h = (G[:rows], h[:rows]) if rows else (None, None)
-        return self._active_set.solve(self._factor, -self._H_inv_c, self.lower, self.upper, G, h)
+        x = self._active_set.solve(self._factor, -self._H_inv_c, self.lower, self.upper, G, h,
+                                   self._start_rows(pairs))
+        # the binding set for the next step: box rows by index, clearance rows by their pair
+        # (rows are ordered by distance and change places from step to step)
+        box = 2 * self.n
+        self._last_binding = [] if x is None else [
+            i if i < box else -1 - pairs[i - box] for i in self._active_set.working.tolist()]
+        return x
+
+    def _start_rows(self, pairs: list[int]) -> NDArray[np.intp] | None:
+        """The last step's binding set as this step's rows (its clearance pairs still filled)."""
+        if not self._last_binding:
+            return None
+        box = 2 * self.n
+        row_of = {p: box + k for k, p in enumerate(pairs)}
+        rows = [key if key >= 0 else row_of.get(-1 - key, -1) for key in self._last_binding]
+        return np.array([r for r in rows if r >= 0], dtype=np.intp)
 
     def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         s = self._solver
@@ -396,7 +415,9 @@ class RetargetSolver:
         solved = True
         # while an object is held the grasp rows may bind: their slack needs PIQP
         dq = self._unconstrained_step(G, h) if self.grasp is None else None
-        if dq is None:
+        if dq is not None:
+            self._last_binding = []        # nothing bound: the next binding set starts afresh
+        else:
             self._mend_empty_box()
             if self.grasp is None:
                 dq = self._constrained_step(G, h)
