@@ -1,4 +1,6 @@
-"""The retargeting QP, built from tasks and limits and solved by PIQP (dense) each step.
+"""The retargeting QP, built from tasks and limits and solved each step: exactly when no
+constraint binds (one Cholesky solve) or a few do (the active set on the same factor), else
+by PIQP (dense); while an object is held, by PIQP with a slack on the grasp rows.
 
     min_dq  1/2 dq^T H dq + c^T dq     (sum of the tasks' pieces + singularity damping)
     s.t.    lower <= dq <= upper        (position with margin + braking, velocity, acceleration)
@@ -333,7 +335,7 @@ class RetargetSolver:
         H is positive definite (the damping), so the QP has one minimiser; when this point
         lies in the box and meets every row it is that minimiser (the KKT conditions hold with
         all multipliers zero), exactly rather than to an interior-point tolerance. Most steps
-        of a hand's motion bind no limit; None sends the others to PIQP.
+        of a hand's motion bind no limit; None sends the others to the active set.
         """
         factor, x, info = dposv(self.H, self.c)      # x = H^-1 c, the step is -x
         if info != 0:
