@@ -148,6 +148,7 @@ class RetargetSolver:
             raise ValueError(f"reset needs {self.n} finite joint values")
         self.q_rad = self.robot.profile.clip(q)
         self.v_rad_s = np.zeros(self.n) if v_rad_s is None else np.asarray(v_rad_s, dtype=float).copy()
+        self._last_binding = []       # a new state: the last binding set says nothing about it
 
     # -- QP assembly ------------------------------------------------------------------------
     def _prepare_rows(self) -> None:
