@@ -134,14 +134,20 @@ class ActiveSetStep:
                 count -= 1
                 if not count:
                     break
-            broken = r0 - lam @ S.take(work[:count], 0) if count else r0.copy()
+            if count == 1:           # the common case: one row of S (symmetric), no gather
+                broken = r0 - float(lam[0]) * S[int(work[0])]
+            else:
+                broken = r0 - lam @ S.take(work[:count], 0) if count else r0.copy()
         return None
 
     def _checked(self, A: FloatArray, b: FloatArray, x_free: FloatArray, AH_inv: FloatArray,
                  working: NDArray[np.intp], lam: FloatArray) -> FloatArray | None:
         """x from the multipliers, if it meets every row (the working ones to eps lam when
         regularised, or to the rounding of a nearly singular solve): the KKT check."""
-        x = x_free - lam @ AH_inv.take(working, 0) if working.size else x_free.copy()
+        if working.size == 1:
+            x = x_free - float(lam[0]) * AH_inv[int(working[0])]
+        else:
+            x = x_free - lam @ AH_inv.take(working, 0) if working.size else x_free.copy()
         if not (A @ x - b).max() <= REGULARISED_FEASIBLE_TOL:    # NaN fails too
             return None
         return x
