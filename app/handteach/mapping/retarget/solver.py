@@ -1,4 +1,6 @@
-"""The retargeting QP, built from tasks and limits and solved by PIQP (dense) each step.
+"""The retargeting QP, built from tasks and limits and solved each step: exactly when no
+constraint binds (one Cholesky solve) or a few do (the active set on the same factor), else
+by PIQP (dense); while an object is held, by PIQP with a slack on the grasp rows.
 
     min_dq  1/2 dq^T H dq + c^T dq     (sum of the tasks' pieces + singularity damping)
     s.t.    lower <= dq <= upper        (position with margin + braking, velocity, acceleration)
@@ -136,6 +138,7 @@ class RetargetSolver:
         self._factor: FloatArray | None = None
         self._H_inv_c = np.zeros(n)
         self._active_set = ActiveSetStep(n, 0 if collision is None else collision.max_rows)
+        self._last_binding: list[int] = []    # the active set's last binding rows (see _constrained_step)
         self._prepare_rows()
         self._fused = FusedJointLimits.from_limits(self.limits)
 
@@ -145,6 +148,7 @@ class RetargetSolver:
             raise ValueError(f"reset needs {self.n} finite joint values")
         self.q_rad = self.robot.profile.clip(q)
         self.v_rad_s = np.zeros(self.n) if v_rad_s is None else np.asarray(v_rad_s, dtype=float).copy()
+        self._last_binding = []       # a new state: the last binding set says nothing about it
 
     # -- QP assembly ------------------------------------------------------------------------
     def _prepare_rows(self) -> None:
@@ -332,7 +336,7 @@ class RetargetSolver:
         H is positive definite (the damping), so the QP has one minimiser; when this point
         lies in the box and meets every row it is that minimiser (the KKT conditions hold with
         all multipliers zero), exactly rather than to an interior-point tolerance. Most steps
-        of a hand's motion bind no limit; None sends the others to PIQP.
+        of a hand's motion bind no limit; None sends the others to the active set.
         """
         factor, x, info = dposv(self.H, self.c)      # x = H^-1 c, the step is -x
         if info != 0:
@@ -353,19 +357,34 @@ class RetargetSolver:
                 return None
         return x
 
-    def _active_set_suits(self) -> bool:
-        """With a few clearance rows the active set is exact and quicker than PIQP; on the box
-        alone PIQP is quicker, and with more rows than joints + 1 they tend to depend on each
-        other (fingers and hand against one face) and the active set gives up: PIQP's case."""
-        rows = 0 if self.collision is None else len(self.collision.row_pairs)
-        return 0 < rows <= self.n + 1
-
     def _constrained_step(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
-        """The minimiser by the active set (see :mod:`.active_set`) after the exact step declined;
-        None when it does not settle (PIQP then solves the step)."""
+        """The minimiser by the active set (see :mod:`.active_set`) after the exact step declined:
+        the box and the clearance rows filled this step, dependent rows too; None when it does
+        not settle (PIQP then solves the step)."""
         if self._factor is None:
             return None
-        return self._active_set.solve(self._factor, -self._H_inv_c, self.lower, self.upper, G, h)
+        pairs: list[int] = []
+        if G is not None and h is not None and self.collision is not None:
+            pairs = self.collision.row_pairs
+            rows = len(pairs)                         # the spare rows (0 <= 1) never bind
+            G, h = (G[:rows], h[:rows]) if rows else (None, None)
+        x = self._active_set.solve(self._factor, -self._H_inv_c, self.lower, self.upper, G, h,
+                                   self._start_rows(pairs))
+        # the binding set for the next step: box rows by index, clearance rows by their pair
+        # (rows are ordered by distance and change places from step to step)
+        box = 2 * self.n
+        self._last_binding = [] if x is None else [
+            i if i < box else -1 - pairs[i - box] for i in self._active_set.working.tolist()]
+        return x
+
+    def _start_rows(self, pairs: list[int]) -> NDArray[np.intp] | None:
+        """The last step's binding set as this step's rows (its clearance pairs still filled)."""
+        if not self._last_binding:
+            return None
+        box = 2 * self.n
+        row_of = {p: box + k for k, p in enumerate(pairs)}
+        rows = [key if key >= 0 else row_of.get(-1 - key, -1) for key in self._last_binding]
+        return np.array([r for r in rows if r >= 0], dtype=np.intp)
 
     def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         s = self._solver
@@ -399,10 +418,12 @@ class RetargetSolver:
         solved = True
         # while an object is held the grasp rows may bind: their slack needs PIQP
         dq = self._unconstrained_step(G, h) if self.grasp is None else None
-        if dq is None:
+        if dq is not None:
+            self._last_binding = []        # nothing bound: the next binding set starts afresh
+        else:
             self._mend_empty_box()
             if self.grasp is None:
-                dq = self._constrained_step(G, h) if self._active_set_suits() else None
+                dq = self._constrained_step(G, h)
                 if dq is None:
                     dq = self._solve_qp(G, h)
             else:
