@@ -10,8 +10,8 @@ One run, both solvers fed the same end-effector targets, for both arms:
 - scripted paths: a circle and a figure of eight about the home pose, and for the PX100 the
   Seed-B arc through the platform.
 
-Ours: :class:`handteach.mapping.retarget.Retargeter` (PIQP dense, one solver object updated
-per step). Pink: pin-pink with PIQP, the same tasks (frame position + orientation, or
+Ours: :class:`handteach.mapping.retarget.Retargeter` (the exact step when no row binds, else
+an active-set step on the same Cholesky factor, PIQP dense only where that fails its KKT check). Pink: pin-pink with PIQP, the same tasks (frame position + orientation, or
 position + pitch through a small pink task; posture; low acceleration), the same costs,
 gains and Levenberg-Marquardt damping, and its configuration, velocity and acceleration
 limits. Timed per step: target set-up, QP build and solve, integration, forward kinematics;
