@@ -248,3 +248,34 @@ def test_thread_can_be_stopped_from_its_own_callback(shared_data):
     thread.stop()
     assert thread.error is None and not thread.running and not source.is_open
     assert thread.stats.tracked < 10
+
+
+def test_results_reach_the_callback_in_order_on_their_own_thread_while_the_next_frame_is_tracked(shared_data):
+    """The control step runs beside the tracker, not after it: the tracker is on the next frame
+    while the callback still handles the last one, and a lossless run delivers every result in order."""
+    tracked_at: list[tuple[int, float]] = []
+
+    class StampingTracker(SlowTracker):
+        def track(self, frame):
+            tracked_at.append((frame.index, time.monotonic()))
+            return super().track(frame)
+
+    handled: list[tuple[int, str, float, float]] = []
+
+    def slow_callback(result):
+        start = time.monotonic()
+        time.sleep(0.03)                                        # a control step that takes its time
+        handled.append((result.frame.index, threading.current_thread().name, start, time.monotonic()))
+
+    source = VideoSource(shared_data / "mediapipe_samples_hand.mp4", paced=False, size=(320, 180), max_frames=25)
+    thread = TrackerThread(source, StampingTracker(), on_result=slow_callback, lossless=True)  # type: ignore[arg-type]
+    thread.start()
+    assert thread.wait(20.0)
+    thread.stop()
+    assert thread.error is None
+    assert [index for index, *_ in handled] == list(range(25))   # every result, in order, once finished
+    assert {name for _, name, *_ in handled} == {"handteach-results"}
+    starts = dict(tracked_at)
+    overlapped = sum(1 for index, _, _, end in handled if index + 1 in starts and starts[index + 1] < end)
+    assert overlapped >= 20, f"the tracker waited for the callback on {25 - overlapped} frames"
+    assert thread.stats.results_dropped == 0

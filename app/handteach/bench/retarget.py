@@ -11,9 +11,10 @@ One run, both solvers fed the same end-effector targets, for both arms:
   Seed-B arc through the platform.
 
 Ours: :class:`handteach.mapping.retarget.Retargeter` (the exact step when no row binds, else
-an active-set step on the same Cholesky factor, PIQP dense only where that fails its KKT check). Pink: pin-pink with PIQP, the same tasks (frame position + orientation, or
-position + pitch through a small pink task; posture; low acceleration), the same costs,
-gains and Levenberg-Marquardt damping, and its configuration, velocity and acceleration
+an active-set step on the same Cholesky factor, PIQP dense only where that fails its KKT check).
+Pink: pin-pink with PIQP, the same tasks (frame position + orientation, or position + pitch
+through a small pink task; posture; low acceleration), the same costs, gains and
+Levenberg-Marquardt damping, and its configuration, velocity and acceleration
 limits. Timed per step: target set-up, QP build and solve, integration, forward kinematics;
 each step's time is the faster of two identical runs (see ``run``). Every step is timed twice
 over: by the wall clock and by the thread's CPU time (``time.thread_time``), which does not

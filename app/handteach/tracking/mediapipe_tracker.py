@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
@@ -21,6 +22,7 @@ from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
 from handteach.tracking.sources import Frame, FrameSource, SourceError
 
 T = TypeVar("T")
+MAX_QUEUED_RESULTS = 8   # live: results waiting for a slow callback beyond this lose the oldest
 STARTUP_FRAMES = 3     # drops before the tracker has finished this many frames count as start-up
 
 
@@ -182,14 +184,18 @@ class TrackerStats:
     # frames replaced while the tracker ran its first frames (each model's first run is slow):
     # a start-up cost, counted apart from the drops of a tracker too slow for its source
     dropped_at_start: int = 0
+    results_dropped: int = 0             # live only: results a slow callback never got (see TrackerThread)
 
 
 class TrackerThread:
-    """Source → newest-frame mailbox → tracker, on two threads; results go to a callback.
+    """Source → newest-frame mailbox → tracker → results, on three threads.
 
-    ``on_result`` runs on the tracking thread (keep it short: the live control step is). With
-    ``lossless=True`` the source waits for the tracker instead of dropping frames (benchmarks
-    of throughput, offline processing of a file).
+    ``on_result`` runs on a results thread of its own, in order, so the tracker starts on the
+    next frame at once instead of waiting for the control step or the frame's scaling (on 2
+    cores that wait cost a tenth of the tracker's throughput). With ``lossless=True`` the
+    source waits for the tracker instead of dropping frames, and every result is delivered
+    (benchmarks of throughput, offline processing of a file); live, a results queue longer
+    than ``MAX_QUEUED_RESULTS`` loses its oldest (counted in ``stats.results_dropped``).
     """
 
     def __init__(self, source: FrameSource, tracker: MediaPipeTracker | None = None,
@@ -210,12 +216,19 @@ class TrackerThread:
         self._lock = threading.Lock()
         self._capture_thread: threading.Thread | None = None
         self._track_thread: threading.Thread | None = None
+        self._result_thread: threading.Thread | None = None
+        self._results: deque[TrackResult] = deque()
+        self._results_cond = threading.Condition()
+        self._tracking_done = False
 
     def start(self) -> None:
         if self._capture_thread is not None:
             raise RuntimeError("tracker thread already started")
         self._capture_thread = threading.Thread(target=self._capture_loop, name="handteach-capture", daemon=True)
         self._track_thread = threading.Thread(target=self._track_loop, name="handteach-tracker", daemon=True)
+        if self.on_result is not None:
+            self._result_thread = threading.Thread(target=self._result_loop, name="handteach-results", daemon=True)
+            self._result_thread.start()
         self._track_thread.start()
         self._capture_thread.start()
 
@@ -225,7 +238,8 @@ class TrackerThread:
 
     @property
     def running(self) -> bool:
-        return any(t is not None and t.is_alive() for t in (self._capture_thread, self._track_thread))
+        return any(t is not None and t.is_alive()
+                   for t in (self._capture_thread, self._track_thread, self._result_thread))
 
     def wait(self, timeout_s: float | None = None) -> bool:
         """Wait for the end of a finite source; True if it ended."""
@@ -235,9 +249,11 @@ class TrackerThread:
         """Stop both threads, release the source (and the tracker if it owns it)."""
         self._stop.set()
         self._mailbox.close()
+        with self._results_cond:
+            self._results_cond.notify_all()
         self.source.interrupt()     # a source waiting for the network returns now
-        for thread in (self._capture_thread, self._track_thread):
-            # stop() may come from on_result, i.e. from the tracking thread itself
+        for thread in (self._capture_thread, self._track_thread, self._result_thread):
+            # stop() may come from on_result, i.e. from the results thread itself
             if thread is not None and thread is not threading.current_thread():
                 thread.join(timeout_s)
         if self._capture_thread is None:   # never started: still release what we hold
@@ -304,11 +320,43 @@ class TrackerThread:
                 with self._lock:
                     self._latest = result
                 if self.on_result is not None:
-                    self.on_result(result)
+                    self._queue_result(result)
         except Exception as exc:
             self.error = f"tracker: {exc}"
             self._stop.set()
             self._mailbox.close()
         finally:
             self._ready.set()
+            with self._results_cond:
+                self._tracking_done = True
+                self._results_cond.notify_all()
+            if self.on_result is None:
+                self.finished.set()
+
+    def _queue_result(self, result: TrackResult) -> None:
+        with self._results_cond:
+            if not self.lossless and len(self._results) >= MAX_QUEUED_RESULTS:
+                self._results.popleft()       # live: the newest results matter, not a backlog
+                self.stats.results_dropped += 1
+            self._results.append(result)
+            self._results_cond.notify_all()
+
+    def _result_loop(self) -> None:
+        assert self.on_result is not None
+        try:
+            while True:
+                with self._results_cond:
+                    self._results_cond.wait_for(lambda: bool(self._results) or self._tracking_done
+                                                or self._stop.is_set())
+                    if not self._results or self._stop.is_set():
+                        if self._tracking_done or self._stop.is_set():
+                            break
+                        continue
+                    result = self._results.popleft()
+                self.on_result(result)
+        except Exception as exc:   # a failing callback ends the tracking, as it says
+            self.error = f"tracker: {exc}"
+            self._stop.set()
+            self._mailbox.close()
+        finally:
             self.finished.set()
