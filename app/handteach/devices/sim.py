@@ -32,6 +32,7 @@ from handteach.devices.base import CommandReport, Device, DeviceError, DeviceSta
 from handteach.robot.profile import RobotProfile
 from handteach.robot.scene import Scene, SceneObject, load_scene
 from handteach.robot.trajectory import MotionPlan, QuinticSegment, plan_within_limits
+from handteach.thread_priority import PHYSICS_NICE, lower_this_threads_priority
 
 # a URDF inertia this many times that of a solid box of the link's size is a placeholder
 PLACEHOLDER_INERTIA_RATIO = 3.0
@@ -506,6 +507,8 @@ class SimDevice(Device):
                 self._step_once()
 
     def _realtime_loop(self) -> None:
+        # the tracker goes first when the cores are busy: the sim keeps its clock by catching up
+        lower_this_threads_priority(PHYSICS_NICE)
         wall_start = time.perf_counter()
         sim_start = self._sim_time_s
         max_catch_up_steps = 20  # after a stall, slow the sim down rather than spiral

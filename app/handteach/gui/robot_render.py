@@ -10,7 +10,6 @@ something changed.
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -26,6 +25,7 @@ from PySide6 import QtCore, QtGui, QtOpenGL
 
 from handteach.robot.meshes import LinkMesh, TriMesh, box_mesh, disc_mesh, sphere_mesh
 from handteach.robot.scene import Scene, SceneObject
+from handteach.thread_priority import RENDER_NICE, lower_this_threads_priority
 
 FloatArray = NDArray[np.float64]
 
@@ -236,7 +236,7 @@ class RobotRenderer(QtCore.QObject):
     # -- thread entry and exit ---------------------------------------------------------------
     @QtCore.Slot()
     def start(self) -> None:
-        _lower_this_threads_priority()   # before the context: the rasteriser threads it starts inherit it
+        lower_this_threads_priority(RENDER_NICE)   # before the context: its rasteriser threads inherit it
         context = QtGui.QOpenGLContext()
         context.setFormat(surface_format())
         share = QtGui.QOpenGLContext.globalShareContext()
@@ -406,21 +406,6 @@ class RobotRenderer(QtCore.QObject):
             self._add(self._grasp_item)
         self._grasp_item.setTransform(transform3d(T_grasp_to_base))
         self._grasp_item.setVisible(True)
-
-
-# Drawing yields to the GUI thread and the hand tracker when the cores are busy: a 3D frame
-# late by a few ms is not seen, a stalled window or a dropped camera frame is.
-RENDER_NICE = 4
-
-
-def _lower_this_threads_priority() -> None:
-    if not hasattr(os, "setpriority"):
-        return
-    try:
-        # on Linux a thread is a task of its own: its id takes a nice value of its own
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), RENDER_NICE)
-    except OSError:
-        pass   # not allowed here: draw at the normal priority
 
 
 def _move(items: dict[str, gl.GLMeshItem], poses: dict[str, FloatArray]) -> None:

@@ -19,6 +19,7 @@ from typing import Any, Generic, TypeVar
 import numpy as np
 
 from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
+from handteach.thread_priority import CAPTURE_NICE, lower_this_threads_priority
 from handteach.tracking.sources import Frame, FrameSource, SourceError
 
 T = TypeVar("T")
@@ -270,6 +271,8 @@ class TrackerThread:
 
     # -- threads ------------------------------------------------------------------------
     def _capture_loop(self) -> None:
+        # before the source opens: a video's decoder threads start from this thread and inherit it
+        lower_this_threads_priority(CAPTURE_NICE)
         try:
             # no frames while the model loads: they would all be dropped or wait for seconds
             while not self._ready.wait(0.05):

@@ -1,0 +1,35 @@
+"""Which of the application's threads yield when both cores are busy.
+
+On a 2-core machine the hand tracker (MediaPipe's threads), the window and the physics all
+want a core at once. The tracker and the window are what an operator feels; the physics
+keeps its own clock (it catches up in larger steps), a frame decoded a few ms later is not
+seen, and a 3D frame drawn a few ms later neither. Those threads lower their own priority.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+
+# how much nicer than the process (nice values: 0 normal, 19 the lowest): enough to yield,
+# not so much as to starve
+PHYSICS_NICE = 5
+CAPTURE_NICE = 3
+RENDER_NICE = 4
+
+
+def lower_this_threads_priority(nicer_by: int) -> bool:
+    """Make the calling thread (and the threads it starts from now on) this much nicer.
+
+    False where the system has no per-thread priority or does not allow it: the thread then
+    runs at the normal priority, which is correct, only less kind to the tracker.
+    """
+    if not hasattr(os, "setpriority"):
+        return False
+    try:
+        # on Linux a thread is a task of its own: its id takes a nice value of its own
+        thread_id = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, thread_id, min(os.getpriority(os.PRIO_PROCESS, thread_id) + int(nicer_by), 19))
+    except OSError:
+        return False
+    return True

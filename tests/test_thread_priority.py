@@ -1,0 +1,62 @@
+"""The threads that may yield (physics, frame capture, 3D drawing) run below the tracker's priority."""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+
+import pytest
+
+from handteach.thread_priority import PHYSICS_NICE, lower_this_threads_priority
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread nice values are Linux's")
+
+
+def _nice_of(thread_id: int) -> int:
+    stat = open(f"/proc/self/task/{thread_id}/stat").read()
+    return int(stat[stat.rindex(")") + 2:].split()[16])   # field 19 of proc(5): nice
+
+
+def test_a_thread_lowers_only_itself_and_what_it_starts() -> None:
+    seen: dict[str, int] = {}
+
+    def child() -> None:
+        seen["child"] = _nice_of(threading.get_native_id())
+
+    def lowered() -> None:
+        assert lower_this_threads_priority(4)
+        seen["self"] = _nice_of(threading.get_native_id())
+        worker = threading.Thread(target=child)
+        worker.start()
+        worker.join()
+
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    thread = threading.Thread(target=lowered)
+    thread.start()
+    thread.join()
+    assert seen == {"self": base + 4, "child": base + 4}
+    assert _nice_of(threading.get_native_id()) == base        # the caller's thread is untouched
+
+
+def test_the_realtime_physics_thread_yields_to_the_tracker() -> None:
+    from handteach.devices.sim import SimDevice
+    from handteach.robot.profile import load_profile
+
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    device = SimDevice(load_profile("px100"), realtime=True)
+    device.connect()
+    try:
+        thread = device._thread
+        assert thread is not None and thread.native_id is not None
+        deadline = time.monotonic() + 5.0
+        while _nice_of(thread.native_id) != min(base + PHYSICS_NICE, 19) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert _nice_of(thread.native_id) == min(base + PHYSICS_NICE, 19)
+        # and it still keeps the sim's clock with the wall's
+        start_sim, start_wall = device.sim_time_s, time.monotonic()
+        time.sleep(0.5)
+        assert device.sim_time_s - start_sim == pytest.approx(time.monotonic() - start_wall, abs=0.1)
+    finally:
+        device.disconnect()
