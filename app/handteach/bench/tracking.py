@@ -24,7 +24,7 @@ import numpy as np
 VIDEO = "dexretargeting_human_hand.mp4"
 SIZE = (640, 360)
 QUICK_FRAMES = 150
-ROUNDS = 3
+ROUNDS = 5   # pairs of (MediaPipe alone, pipeline): the median of five rides out a neighbour's burst
 
 
 def _video_path() -> Path:
