@@ -60,3 +60,35 @@ def test_the_realtime_physics_thread_yields_to_the_tracker() -> None:
         assert device.sim_time_s - start_sim == pytest.approx(time.monotonic() - start_wall, abs=0.1)
     finally:
         device.disconnect()
+
+
+def _mediapipe_nices() -> list[int]:
+    import glob
+
+    nices = []
+    for task in glob.glob("/proc/self/task/*"):
+        try:
+            if open(f"{task}/comm").read().startswith("mediapipe"):
+                nices.append(_nice_of(int(task.rsplit("/", 1)[1])))
+        except OSError:
+            pass   # a thread that just ended
+    return nices
+
+
+@pytest.mark.parametrize("nicer_by", [0, 2])
+def test_the_windows_tracker_and_mediapipes_threads_yield_by_what_is_asked(shared_data, nicer_by) -> None:
+    """The window's tracker runs just below the GUI thread; MediaPipe's threads start from it and follow."""
+    from handteach.tracking.mediapipe_tracker import TrackerThread
+    from handteach.tracking.sources import VideoSource
+
+    seen: list[list[int]] = []
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    source = VideoSource(shared_data / "mediapipe_samples_hand.mp4", paced=False, size=(320, 180), max_frames=40)
+    thread = TrackerThread(source, on_result=lambda _result: seen.append(_mediapipe_nices()),
+                           lossless=True, tracker_nicer_by=nicer_by)
+    thread.start()
+    assert thread.wait(60.0)
+    thread.stop()
+    assert thread.error is None and thread.stats.tracked == 40
+    nices = {n for during in seen for n in during}
+    assert nices == {min(base + nicer_by, 19)}, nices

@@ -3,7 +3,8 @@
 On a 2-core machine the hand tracker (MediaPipe's threads), the window and the physics all
 want a core at once. The tracker and the window are what an operator feels; the physics
 keeps its own clock (it catches up in larger steps), a frame decoded a few ms later is not
-seen, and a 3D frame drawn a few ms later neither. Those threads lower their own priority.
+seen, and a 3D frame drawn a few ms later neither. Those threads lower their own priority;
+in the window, so does the tracker, just below the GUI thread.
 """
 
 from __future__ import annotations
@@ -13,6 +14,10 @@ import threading
 
 # how much nicer than the process (nice values: 0 normal, 19 the lowest): enough to yield,
 # not so much as to starve
+# In the window, the tracker (and MediaPipe's threads, started from it) yields to the GUI thread,
+# which wakes for a few ms at a time: interleaved under Xvfb, the window's stall p99 went from
+# 17-37 ms to 7-11 ms with it, at the same 30 fps tracked. Headless runs keep the tracker first.
+TRACKER_IN_WINDOW_NICE = 2
 PHYSICS_NICE = 5
 CAPTURE_NICE = 3
 RENDER_NICE = 4

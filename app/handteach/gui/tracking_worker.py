@@ -117,6 +117,7 @@ class TrackingWorker(QtCore.QObject):
         return self._thread is not None and self._thread.is_alive()
 
     def _run(self) -> None:
+        from handteach.thread_priority import TRACKER_IN_WINDOW_NICE
         from handteach.tracking.mediapipe_tracker import TrackerThread
         from handteach.tracking.sources import open_source
 
@@ -140,7 +141,7 @@ class TrackingWorker(QtCore.QObject):
                 self._direct(source, self._direction)
         fps = getattr(source, "fps", None)
         self.opened.emit(float(fps) if isinstance(fps, int | float) and fps > 0 else None)
-        tracker = TrackerThread(source, on_result=self._on_result)
+        tracker = TrackerThread(source, on_result=self._on_result, tracker_nicer_by=TRACKER_IN_WINDOW_NICE)
         server = getattr(source, "server", None)
         next_status_s = 0.0
         try:

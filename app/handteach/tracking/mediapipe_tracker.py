@@ -201,11 +201,12 @@ class TrackerThread:
 
     def __init__(self, source: FrameSource, tracker: MediaPipeTracker | None = None,
                  on_result: Callable[[TrackResult], None] | None = None, lossless: bool = False,
-                 close_tracker: bool = True) -> None:
+                 close_tracker: bool = True, tracker_nicer_by: int = 0) -> None:
         self.source = source
         self.tracker = tracker or MediaPipeTracker()
         self.on_result = on_result
         self.lossless = lossless
+        self.tracker_nicer_by = tracker_nicer_by   # the window's tracker yields to the GUI thread
         self.close_tracker = close_tracker or tracker is None
         self.stats = TrackerStats()
         self.error: str | None = None
@@ -303,6 +304,9 @@ class TrackerThread:
             self._mailbox.close()
 
     def _track_loop(self) -> None:
+        if self.tracker_nicer_by:
+            # before the model loads: MediaPipe's own threads start from this one and inherit it
+            lower_this_threads_priority(self.tracker_nicer_by)
         try:
             if not self.source.provides_landmarks:
                 self.tracker.load()
