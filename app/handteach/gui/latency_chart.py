@@ -20,7 +20,8 @@ class LatencyChart(QtWidgets.QWidget):
         super().__init__(parent)
         self.window = LatencyWindow(window_s)
         self.setMinimumSize(220, 64)
-        self.setToolTip("\n".join(f"{name}: {text}" for name, text in STAGES.items()))
+        self._stage_help = "\n".join(f"{name}: {text}" for name, text in STAGES.items())
+        self.setToolTip(self._stage_help)
         self._dirty = False
         self._summary = ""
         self._lines: list[tuple[QtGui.QColor, QtGui.QPolygonF]] = []
@@ -51,6 +52,8 @@ class LatencyChart(QtWidgets.QWidget):
                    for name, (_, v) in series.items() if v.size}
         self._summary = "  ".join(f"{name} {p50 * 1000:.0f}/{p99 * 1000:.0f} ms"
                                   for name, (p50, p99) in figures.items())
+        self.setToolTip(f"p50/p99 of the last {self.window.window_s:.0f} s: {self._summary}\n\n{self._stage_help}"
+                        if self._summary else self._stage_help)
         peak_s = max([p99 for _, p99 in figures.values()] + [1e-3])
         rect = QtCore.QRectF(self.rect().adjusted(2, 2, -2, -16))
         max_points = max(int(rect.width() / 2), 2)   # a point every 2 px is all a line can show
@@ -76,7 +79,9 @@ class LatencyChart(QtWidgets.QWidget):
             painter.drawPolyline(polygon)
         painter.setPen(QtGui.QColor("#333"))
         painter.setFont(self._font)
-        text = self._summary or "latency p50/p99: no commands yet"
+        # four stages rarely fit the chart's width: cut with "…", the tooltip has them all
+        text = painter.fontMetrics().elidedText(self._summary or "latency p50/p99: no commands yet",
+                                                QtCore.Qt.TextElideMode.ElideRight, self.width() - 4)
         painter.drawText(QtCore.QRectF(2, self.height() - 15, self.width() - 4, 14),
                          int(QtCore.Qt.AlignmentFlag.AlignLeft), text)
         painter.end()

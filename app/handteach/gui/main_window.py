@@ -161,7 +161,9 @@ class MainWindow(QtWidgets.QMainWindow):
         if self.settings.geometry is not None:
             self.restoreGeometry(self.settings.geometry)
         else:
-            self.resize(1500, 900)
+            screen = QtGui.QGuiApplication.primaryScreen()
+            room = screen.availableGeometry().size() if screen is not None else QtCore.QSize(1500, 900)
+            self.resize(min(1500, room.width()), min(900, room.height()))   # never larger than the screen
 
         # -- workers -------------------------------------------------------------------------
         self.device_worker = DeviceWorker()

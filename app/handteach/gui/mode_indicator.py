@@ -36,25 +36,28 @@ class IndicatorState:
 
 class _Tile(QtWidgets.QLabel):
     VALUE_PT = 22      # the word read from across the bench
-    MIN_VALUE_PT = 12  # a narrow window shrinks the word down to this rather than cutting it
+    MIN_VALUE_PT = 10  # a narrow window shrinks the word down to this rather than cutting it
 
     def __init__(self, caption: str) -> None:
         super().__init__()
         self.caption = caption
         self.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
-        self.setMinimumSize(150, 82)   # room for a hint line: a tile that shows one does not jump
+        # room for a hint line (a tile that shows one does not jump); narrow enough that six tiles,
+        # the strip chart and the panel fit a 1600 px screen: the word and hint shrink to fit
+        self.setMinimumSize(118, 82)
         self.setSizePolicy(QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed)
         self.value = ""
         self.color = ""
         self.hint = ""
         self.value_pt = self.VALUE_PT
+        self._explanation = ""
 
     def show_value(self, value: str, color: str, hint: str = "", explanation: str = "") -> None:
         if (value, color, hint) == (self.value, self.color, self.hint):
             return
         self.value, self.color, self.hint = value, color, hint
         # the hint is short enough for the narrowest tile; the tooltip says it in full
-        self.setToolTip(explanation or hint)
+        self._explanation = explanation or hint
         self.setStyleSheet(f"QLabel {{ background: {color}; color: white; border-radius: 8px; padding: 4px; }}")
         self._render()
 
@@ -86,6 +89,17 @@ class _Tile(QtWidgets.QLabel):
         if text != self.text():
             self.value_pt = pt
             self.setText(text)
+        # in the narrowest window a long word ("DISCONNECTED") may still be cut: the tooltip says it
+        cut = pt == self.MIN_VALUE_PT and not self._fits(self.value, pt)
+        tip = "\n".join(t for t in ((f"{self.caption}: {self.value}" if cut else ""), self._explanation) if t)
+        if tip != self.toolTip():
+            self.setToolTip(tip)
+
+    def _fits(self, text: str, pt: int) -> bool:
+        font = QtGui.QFont(self.font())
+        font.setBold(True)
+        font.setPointSize(pt)
+        return QtGui.QFontMetrics(font).horizontalAdvance(text) <= self.contentsRect().width() - 6
 
     def _html(self, value_pt: int) -> str:
         # the hint shrinks like the word (10 pt down to 7 pt) rather than run past the tile's edge
