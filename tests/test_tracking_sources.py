@@ -58,6 +58,25 @@ def test_video_frames_in_order_resized_with_capture_times(shared_data):
     assert not source.is_open
 
 
+def test_video_can_start_at_any_frame(shared_data):
+    path = shared_data / "mediapipe_samples_hand.mp4"
+    with VideoSource(path, paced=False, size=(320, 180)) as source:
+        every = [f.image for f in source]
+    rng = np.random.default_rng(15)
+    for start in [0, 201, *rng.integers(1, 201, size=4).tolist()]:
+        with VideoSource(path, paced=False, size=(320, 180), start_frame=start, max_frames=3) as source:
+            frames = list(source)
+        # the same pictures as reading from the first frame on (a seek lands on the frame, not
+        # on the keyframe before it), counted from 0 for the piece
+        assert [f.index for f in frames] == list(range(min(3, 202 - start)))
+        for k, frame in enumerate(frames):
+            assert np.array_equal(frame.image, every[start + k]), (start, k)
+    with pytest.raises(SourceError, match="has 202 frames: cannot start at frame 202"):
+        VideoSource(path, start_frame=202).open()
+    with pytest.raises(SourceError, match="start frame must be 0 or more"):
+        VideoSource(path, start_frame=-1)
+
+
 def test_paced_video_delivers_at_its_own_frame_rate(shared_data):
     with VideoSource(shared_data / "mediapipe_samples_hand.mp4", paced=True, max_frames=11) as source:
         frames = list(source)

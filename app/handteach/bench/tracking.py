@@ -2,14 +2,25 @@
 
 All phases run in one call on dexretargeting_human_hand.mp4 resized to 640x360:
 
-1. MediaPipe alone: frames decoded one at a time, only ``track()`` is timed → fps.
-2. The pipeline at full speed: decode (capture thread) → track → filter → features →
-   Seed-B mapping → ``move_to`` on the simulated arm (realtime physics thread), every frame
-   (lossless mailbox) → pipeline fps and the ratio to (1).
-3. The pipeline live: the same, with frames delivered at the video's 30 fps like a camera
+1. The ratio, in interleaved pairs: the clip is cut into ``SEGMENTS`` pieces, and each piece
+   is run twice in a row, by MediaPipe alone and by the pipeline (the order alternates from
+   pair to pair), for ``PASSES`` passes over the clip. The ratio is the median of the pairs'
+   fps ratios.
+   - MediaPipe alone: frames decoded one at a time, only ``track()`` is timed.
+   - The pipeline at full speed: decode (capture thread) → track → filter → features →
+     Seed-B mapping → ``move_to`` on the simulated arm (realtime physics thread), every frame
+     (lossless mailbox); timed from the first result's control step to the last one's.
+   Both leave out each piece's first frame (a fresh tracker's first frame runs the palm
+   detector) and the set-up (model load, the arm's connect, the video's open and seek).
+   Why pieces of ~3 s: on a shared 2-core machine the speed of MediaPipe alone moves by a
+   third within seconds (its inference runs on both cores, so it feels every neighbour), and a
+   pair of whole-clip runs 20 s long saw different machines; pieces a few seconds long compare
+   the two on the same machine, and many pairs give a median that holds still.
+2. The pipeline live: the whole clip with frames delivered at the video's 30 fps like a camera
    and the newest-frame mailbox → capture→command latency p50/p99 (what an operator feels).
-   The full-speed run's latency is reported too: there each frame also waits in the mailbox
+   The full-speed pairs' latency is reported too: there each frame also waits in the mailbox
    while the previous one is tracked.
+3. `handteach track` on the full-size clip paced at 30 fps: frames dropped, at start and after.
 """
 
 from __future__ import annotations
@@ -24,7 +35,8 @@ import numpy as np
 VIDEO = "dexretargeting_human_hand.mp4"
 SIZE = (640, 360)
 QUICK_FRAMES = 150
-ROUNDS = 5   # pairs of (MediaPipe alone, pipeline): the median of five rides out a neighbour's burst
+SEGMENTS = 6        # pieces of the clip (~100 frames, ~1.5 s of tracking each)
+PASSES = 4          # over the clip: 24 interleaved pairs
 
 
 def _video_path() -> Path:
@@ -36,25 +48,41 @@ def _video_path() -> Path:
     return path
 
 
-def _mediapipe_alone(path: Path, max_frames: int | None) -> dict[str, Any]:
+def _frame_count(path: Path) -> int:
+    from handteach.tracking.sources import VideoSource
+
+    with VideoSource(path, paced=False) as source:
+        return source.frame_count
+
+
+def _pieces(frame_count: int, quick: bool) -> list[tuple[int, int]]:
+    """(first frame, frames) of each piece: the whole clip in ``SEGMENTS`` near-equal pieces."""
+    if quick:
+        return [(0, min(QUICK_FRAMES, frame_count))]
+    bounds = np.linspace(0, frame_count, SEGMENTS + 1).round().astype(int)
+    return [(int(a), int(b - a)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
+def _mediapipe_alone(path: Path, start: int, frames: int) -> dict[str, Any]:
     from handteach.tracking.mediapipe_tracker import MediaPipeTracker
     from handteach.tracking.sources import VideoSource
 
     times_s: list[float] = []
     detected = 0
-    with MediaPipeTracker() as tracker, VideoSource(path, paced=False, size=SIZE, max_frames=max_frames) as src:
+    with MediaPipeTracker() as tracker, VideoSource(path, paced=False, size=SIZE, max_frames=frames,
+                                                    start_frame=start) as src:
         tracker.load()
         for frame in src:
             t0 = time.perf_counter()
             obs = tracker.track(frame)
             times_s.append(time.perf_counter() - t0)
             detected += obs is not None
-    total = float(np.sum(times_s))
-    return {"frames": len(times_s), "detected": detected, "fps": len(times_s) / total,
-            "median_ms": float(np.median(times_s) * 1000)}
+    steady_s = times_s[1:]
+    return {"frames": len(times_s), "detected": detected, "fps": len(steady_s) / float(np.sum(steady_s)),
+            "median_ms": float(np.median(steady_s) * 1000)}
 
 
-def _pipeline(path: Path, max_frames: int | None, paced: bool) -> dict[str, Any]:
+def _pipeline(path: Path, start: int, frames: int | None, paced: bool) -> dict[str, Any]:
     from handteach.devices.sim import SimDevice
     from handteach.mapping.seed_b import SeedBMapping
     from handteach.robot.profile import load_profile
@@ -67,26 +95,36 @@ def _pipeline(path: Path, max_frames: int | None, paced: bool) -> dict[str, Any]
     device.connect()
     try:
         controller = LiveController(device, SeedBMapping(profile=profile))
+        stepped_s: list[float] = []     # when each result's control step ended
 
         def on_result(result: TrackResult) -> None:
             controller.step(result.observation)
+            stepped_s.append(time.perf_counter())
 
         tracker = MediaPipeTracker()
         tracker.load()
-        source = VideoSource(path, paced=paced, size=SIZE, max_frames=max_frames)
+        source = VideoSource(path, paced=paced, size=SIZE, max_frames=frames, start_frame=start)
         thread = TrackerThread(source, tracker, on_result=on_result, lossless=not paced)
-        t0 = time.perf_counter()
         thread.start()
         thread.wait()
-        elapsed = time.perf_counter() - t0
         thread.stop()
         if thread.error:
             raise RuntimeError(thread.error)
+        if len(stepped_s) < 2:
+            raise RuntimeError(f"the pipeline delivered {len(stepped_s)} results of {frames} frames")
         s = controller.stats
         return {"frames": thread.stats.tracked, "dropped": thread.stats.dropped,
-                "fps": thread.stats.tracked / elapsed, "commands": s.commands, "latency_ms": s.latency_ms()}
+                "fps": (len(stepped_s) - 1) / (stepped_s[-1] - stepped_s[0]), "commands": s.commands,
+                "latencies_s": list(s.latencies_s), "latency_ms": s.latency_ms()}
     finally:
         device.disconnect()
+
+
+def _percentiles_ms(latencies_s: list[float]) -> dict[str, float | None]:
+    if not latencies_s:
+        return {"p50": None, "p99": None}
+    values = np.asarray(latencies_s) * 1000.0
+    return {"p50": float(np.percentile(values, 50)), "p99": float(np.percentile(values, 99))}
 
 
 def _paced_720p(path: Path, max_frames: int | None) -> dict[str, Any]:
@@ -109,34 +147,45 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     path = _video_path()
     quick = getattr(args, "quick", False)
-    max_frames = QUICK_FRAMES if quick else None
-    # MediaPipe alone and the full-speed pipeline alternate (A B A B …) and the ratio is the
-    # median of the pairs' ratios: the other processes of a shared 2-core machine come and go,
-    # and MediaPipe alone itself varies by a third between runs.
+    pieces = _pieces(_frame_count(path), quick)
     alone_runs, full_runs = [], []
-    for _ in range(1 if quick else ROUNDS):
-        alone_runs.append(_mediapipe_alone(path, max_frames))
-        full_runs.append(_pipeline(path, max_frames, paced=False))
+    for pair in range(PASSES * len(pieces) if not quick else 1):
+        start, frames = pieces[pair % len(pieces)]
+        # the order alternates (A B, B A, …): a machine slowing down or speeding up over a pair
+        # favours neither side
+        if pair % 2 == 0:
+            alone_runs.append(_mediapipe_alone(path, start, frames))
+            full_runs.append(_pipeline(path, start, frames, paced=False))
+        else:
+            full_runs.append(_pipeline(path, start, frames, paced=False))
+            alone_runs.append(_mediapipe_alone(path, start, frames))
     ratios = [f["fps"] / a["fps"] for a, f in zip(alone_runs, full_runs, strict=True)]
-    live = _pipeline(path, max_frames, paced=True)
+    max_frames = QUICK_FRAMES if quick else None
+    live = _pipeline(path, 0, max_frames, paced=True)
     paced = _paced_720p(path, max_frames)
+    first_pass = alone_runs[: len(pieces)]
     rnd = lambda d: {k: (round(v, 2) if v is not None else None) for k, v in d.items()}  # noqa: E731
+    q1, q3 = np.percentile(ratios, [25, 75])
     return {
         "video": f"{VIDEO} at {SIZE[0]}x{SIZE[1]}",
-        "frames": alone_runs[0]["frames"],
-        "detected": alone_runs[0]["detected"],
+        "frames": sum(r["frames"] for r in first_pass),
+        "detected": sum(r["detected"] for r in first_pass),
+        "pieces": len(pieces),
         "rounds": len(alone_runs),
         "mediapipe_fps": round(float(np.median([r["fps"] for r in alone_runs])), 2),
-        "mediapipe_fps_runs": [round(r["fps"], 1) for r in alone_runs],
+        "mediapipe_fps_range": [round(min(r["fps"] for r in alone_runs), 1),
+                                round(max(r["fps"] for r in alone_runs), 1)],
         "mediapipe_median_ms": round(float(np.median([r["median_ms"] for r in alone_runs])), 2),
         "pipeline_fps": round(float(np.median([r["fps"] for r in full_runs])), 2),
-        "pipeline_fps_runs": [round(r["fps"], 1) for r in full_runs],
+        "pipeline_fps_range": [round(min(r["fps"] for r in full_runs), 1),
+                               round(max(r["fps"] for r in full_runs), 1)],
         "ratio": round(float(np.median(ratios)), 3),
+        "ratio_quartiles": [round(float(q1), 3), round(float(q3), 3)],
         "ratio_runs": [round(r, 3) for r in ratios],
         "latency_ms": rnd(live["latency_ms"]),
         "live_commands": live["commands"],
         "live_dropped": live["dropped"],
-        "latency_full_speed_ms": rnd(full_runs[-1]["latency_ms"]),
+        "latency_full_speed_ms": rnd(_percentiles_ms([x for r in full_runs for x in r["latencies_s"]])),
         "paced_720p": paced,
         "load_average_1min": round(os.getloadavg()[0], 2),
     }
@@ -146,13 +195,19 @@ def table(result: dict[str, Any]) -> str:
     import os
 
     lat, full = result["latency_ms"], result["latency_full_speed_ms"]
+    lo_a, hi_a = result["mediapipe_fps_range"]
+    lo_p, hi_p = result["pipeline_fps_range"]
+    q1, q3 = result["ratio_quartiles"]
     rows = [
         ("video", result["video"]),
-        ("frames (with a hand)", f"{result['frames']} ({result['detected']}), {result['rounds']} interleaved pairs"),
-        ("MediaPipe alone", f"{result['mediapipe_fps']:.1f} fps median (runs {result['mediapipe_fps_runs']}; "
+        ("frames (with a hand)", f"{result['frames']} ({result['detected']}) in {result['pieces']} pieces, "
+                                 f"{result['rounds']} interleaved pairs"),
+        ("MediaPipe alone", f"{result['mediapipe_fps']:.1f} fps median (pairs {lo_a}–{hi_a}; "
                             f"{result['mediapipe_median_ms']:.1f} ms a frame)"),
-        ("pipeline, full speed", f"{result['pipeline_fps']:.1f} fps median (runs {result['pipeline_fps_runs']})"),
-        ("ratio, median of pairs (goal ≥ 0.9)", f"{result['ratio']:.3f} (pairs {result['ratio_runs']})"),
+        ("pipeline, full speed", f"{result['pipeline_fps']:.1f} fps median (pairs {lo_p}–{hi_p})"),
+        ("ratio, median of pairs (goal ≥ 0.9)",
+         f"{result['ratio']:.3f} (quartiles {q1:.3f}–{q3:.3f}, pairs {min(result['ratio_runs']):.3f}–"
+         f"{max(result['ratio_runs']):.3f})"),
         ("capture→command, live 30 fps", f"p50 {lat['p50']} ms, p99 {lat['p99']} ms (goal ≤ 16 / ≤ 35)"),
         ("  live: commands, dropped", f"{result['live_commands']}, {result['live_dropped']}"),
         ("capture→command, full speed", f"p50 {full['p50']} ms, p99 {full['p99']} ms"),

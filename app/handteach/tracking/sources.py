@@ -153,12 +153,15 @@ class VideoSource(_CaptureSource):
     """A video file, paced at its own frame rate (like a camera) or as fast as it decodes."""
 
     def __init__(self, path: str | Path, paced: bool = True, size: tuple[int, int] | None = None,
-                 loop: bool = False, max_frames: int | None = None) -> None:
+                 loop: bool = False, max_frames: int | None = None, start_frame: int = 0) -> None:
+        if start_frame < 0:
+            raise SourceError(f"start frame must be 0 or more, not {start_frame}")
         self.path = Path(path)
         self.paced = paced
         self.size = size
         self.loop = loop
         self.max_frames = max_frames      # stop after this many frames (short benchmark runs)
+        self.start_frame = int(start_frame)   # the first frame read (a loop rewinds to it)
         self.name = str(self.path.name)
         self._capture: Any = None
         self._count = 0
@@ -179,10 +182,14 @@ class VideoSource(_CaptureSource):
         if not ok:
             capture.release()
             raise SourceError(f"cannot read video {self.path} (not a video, or an unsupported codec)")
-        capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
         fps = float(capture.get(cv2.CAP_PROP_FPS) or 0.0)
         self.fps = fps if fps > 0 else 30.0
         self.frame_count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        if self.frame_count and self.start_frame >= self.frame_count:
+            capture.release()
+            raise SourceError(f"{self.path.name} has {self.frame_count} frames: "
+                              f"cannot start at frame {self.start_frame}")
+        capture.set(cv2.CAP_PROP_POS_FRAMES, self.start_frame)
         self._capture = capture
         self._count = 0
         self._start_s = time.monotonic()
@@ -204,7 +211,7 @@ class VideoSource(_CaptureSource):
         if not ok and self.loop and self._count > 0:
             import cv2
 
-            self._capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
+            self._capture.set(cv2.CAP_PROP_POS_FRAMES, self.start_frame)
             ok, image = self._capture.read()
         if not ok or image is None:
             return None
