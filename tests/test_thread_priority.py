@@ -92,3 +92,28 @@ def test_the_windows_tracker_and_mediapipes_threads_yield_by_what_is_asked(share
     assert thread.error is None and thread.stats.tracked == 40
     nices = {n for during in seen for n in during}
     assert nices == {min(base + nicer_by, 19)}, nices
+
+
+def test_a_tracker_bounds_how_long_its_threads_wait_for_the_interpreter(shared_data) -> None:
+    """MediaPipe's results reach Python on its own threads: with a tracker running, no Python thread
+    keeps the interpreter lock from them for Python's default 5 ms; a shorter interval set by
+    someone else stays."""
+    from handteach.thread_priority import INTERPRETER_SWITCH_INTERVAL_S
+    from handteach.tracking.mediapipe_tracker import TrackerThread
+    from handteach.tracking.sources import VideoSource
+
+    before = sys.getswitchinterval()
+    try:
+        sys.setswitchinterval(0.005)
+        source = VideoSource(shared_data / "mediapipe_samples_hand.mp4", paced=False, size=(320, 180), max_frames=5)
+        with TrackerThread(source, lossless=True) as thread:
+            assert thread.wait(60.0)
+        assert thread.error is None and thread.stats.tracked == 5
+        assert sys.getswitchinterval() == pytest.approx(INTERPRETER_SWITCH_INTERVAL_S)
+        sys.setswitchinterval(0.0002)
+        with TrackerThread(VideoSource(shared_data / "mediapipe_samples_hand.mp4", paced=False, max_frames=1),
+                           lossless=True) as thread:
+            assert thread.wait(60.0)
+        assert sys.getswitchinterval() == pytest.approx(0.0002)
+    finally:
+        sys.setswitchinterval(before)

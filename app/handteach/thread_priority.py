@@ -10,6 +10,7 @@ in the window, so does the tracker, just below the GUI thread.
 from __future__ import annotations
 
 import os
+import sys
 import threading
 
 # how much nicer than the process (nice values: 0 normal, 19 the lowest): enough to yield,
@@ -21,6 +22,22 @@ TRACKER_IN_WINDOW_NICE = 2
 PHYSICS_NICE = 5
 CAPTURE_NICE = 3
 RENDER_NICE = 4
+
+
+# How long a Python thread may keep the interpreter lock while another waits for it. MediaPipe
+# hands its results to Python from its own threads, and the tracker's thread runs Python
+# before and after each frame: each of those waits for the lock whenever the physics, the
+# control step or the window runs Python, up to the whole interval (Python's default 5 ms,
+# a third of a frame's tracking). 1 ms bounds that wait; the price is more frequent hand-overs
+# between threads that all want the lock, which at these rates costs nothing measurable.
+INTERPRETER_SWITCH_INTERVAL_S = 0.001
+
+
+def hand_over_the_interpreter_quickly() -> None:
+    """Bound how long a waiting thread waits for the interpreter lock (process-wide; only ever
+    shortens the interval)."""
+    if sys.getswitchinterval() > INTERPRETER_SWITCH_INTERVAL_S:
+        sys.setswitchinterval(INTERPRETER_SWITCH_INTERVAL_S)
 
 
 def lower_this_threads_priority(nicer_by: int) -> bool:

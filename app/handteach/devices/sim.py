@@ -520,6 +520,9 @@ class SimDevice(Device):
                     with self._lock:
                         for _ in range(steps):
                             self._step_once()
+                            # a catch-up runs steps back to back: let a thread waiting for the
+                            # interpreter (the tracker's) in between, not after all of them
+                            time.sleep(0)
                 except Exception as exc:  # the arm must report, not vanish silently
                     self._error = f"simulation stopped: {exc}"
                     self._running.clear()

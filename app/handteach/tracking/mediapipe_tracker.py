@@ -19,7 +19,7 @@ from typing import Any, Generic, TypeVar
 import numpy as np
 
 from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
-from handteach.thread_priority import CAPTURE_NICE, lower_this_threads_priority
+from handteach.thread_priority import CAPTURE_NICE, hand_over_the_interpreter_quickly, lower_this_threads_priority
 from handteach.tracking.sources import Frame, FrameSource, SourceError
 
 T = TypeVar("T")
@@ -226,6 +226,7 @@ class TrackerThread:
     def start(self) -> None:
         if self._capture_thread is not None:
             raise RuntimeError("tracker thread already started")
+        hand_over_the_interpreter_quickly()   # MediaPipe's results reach Python on its own threads
         self._capture_thread = threading.Thread(target=self._capture_loop, name="handteach-capture", daemon=True)
         self._track_thread = threading.Thread(target=self._track_loop, name="handteach-tracker", daemon=True)
         if self.on_result is not None:
