@@ -122,6 +122,7 @@ class SimDevice(Device):
                 self._load_robot()
                 for obj in self.scene.objects:
                     self.object_ids[obj.name] = self._load_object(obj)
+                self._prepare_step()
             start = self.profile.sleep_rad if self.config.start_pose == "sleep" else self.profile.home_rad
             self._reset_arm(start)
         if self.realtime:
@@ -293,15 +294,46 @@ class SimDevice(Device):
         self._saturated = False
 
     # -- stepping --------------------------------------------------------------------------
-    def _step_once(self) -> None:
+    def _prepare_step(self) -> None:
+        """What every physics step uses and that never changes: the servo's constants, buffers,
+        and the client's calls bound once (the client looks each call up anew otherwise)."""
+        cfg, profile = self.config, self.profile
         c = self.client
+        dt = cfg.timestep_s
+        w = cfg.servo_bandwidth_rad_s
+        self._velocity_low = -profile.velocity_rad_s
+        self._half_w = 0.5 * w
+        self._two_w = 2.0 * w
+        self._integral_w3 = cfg.integral_gain * w**3
+        self._integral_max = cfg.integral_zone_rad / max(cfg.integral_gain * w, 1e-9)
+        braking = cfg.limit_braking_factor * profile.acceleration_rad_s2
+        # _stoppable_speed's terms at the limit guard's deceleration
+        self._brake_dt = -braking * dt
+        self._brake_dt_squared = (braking * dt) ** 2
+        self._two_brake = 2.0 * braking
+        self._hard_stop_band = profile.velocity_rad_s**2 / (
+            2.0 * cfg.limit_braking_factor * profile.acceleration_rad_s2)
+        self._torque_low = -self._torque_limit
+        self._q_all = np.zeros(self._num_dof)
+        self._dq_all = np.zeros(self._num_dof)
+        self._a_all = np.zeros(self._num_dof)      # the fingers' entries stay 0
+        self._stop_low = np.array([b[0] for b in self._stop_bounds])
+        self._stop_high = np.array([b[1] for b in self._stop_bounds])
+        self._get_joint_states = c.getJointStates
+        self._inverse_dynamics = c.calculateInverseDynamics
+        self._motor_control_array = c.setJointMotorControlArray
+        self._step_simulation = c.stepSimulation
+
+    # -- stepping --------------------------------------------------------------------------
+    def _step_once(self) -> None:
         segment = self._segment
         assert segment is not None
+        lower, upper = self.profile.lower_rad, self.profile.upper_rad
         p, v, a = segment.sample(self._sim_time_s)
         # a replaced target started in motion may overshoot: the reference stops at the limit
-        at_limit = (p <= self.profile.lower_rad) | (p >= self.profile.upper_rad)
-        if np.any(at_limit):
-            p = np.clip(p, self.profile.lower_rad, self.profile.upper_rad)
+        at_limit = (p <= lower) | (p >= upper)
+        if at_limit.any():
+            p = np.minimum(np.maximum(p, lower), upper)
             v = np.where(at_limit, 0.0, v)
             a = np.where(at_limit, 0.0, a)
         # Computed-torque control: PyBullet's position motors sag under gravity, which
@@ -310,67 +342,67 @@ class SimDevice(Device):
         # mass matrix), so one law fits every arm.
         cfg = self.config
         dt = cfg.timestep_s
-        arm = c.getJointStates(self.robot_id, self._arm_joint_ids)
+        arm = self._get_joint_states(self.robot_id, self._arm_joint_ids)
         q = np.array([s[0] for s in arm])
         dq = np.array([s[1] for s in arm])
         motor_torque = np.array([s[3] for s in arm])   # a pinned joint's: its pin motor's, last step
         error = p - q
-        w = cfg.servo_bandwidth_rad_s
         # Far from the reference (blocked, after a collision, a teleport) the servo returns at
         # no more than the joint speed limit; close to it this is the plain PD w^2 e + 2w (v - dq).
-        v_des = v + np.clip(0.5 * w * error, -self.profile.velocity_rad_s, self.profile.velocity_rad_s)
+        v_des = v + np.minimum(np.maximum(self._half_w * error, self._velocity_low), self.profile.velocity_rad_s)
         # Integral only near the reference and while the torques are not saturated: no wind-up.
-        i_max = cfg.integral_zone_rad / max(cfg.integral_gain * w, 1e-9)
-        integrate = (np.abs(error) < cfg.integral_zone_rad) & (not self._saturated)
-        self._integral_error = np.clip(self._integral_error + np.where(integrate, error * dt, 0.0), -i_max, i_max)
-        a_cmd = a + 2.0 * w * (v_des - dq) + cfg.integral_gain * w**3 * self._integral_error
+        if self._saturated:
+            integral = self._integral_error + 0.0
+        else:
+            integral = self._integral_error + np.where(np.abs(error) < cfg.integral_zone_rad, error * dt, 0.0)
+        i_max = self._integral_max
+        self._integral_error = np.minimum(np.maximum(integral, -i_max), i_max)
+        a_cmd = a + self._two_w * (v_des - dq) + self._integral_w3 * self._integral_error
         # Joint-limit guard (PyBullet's URDF limits are soft and wider than the profile's): keep
         # every joint able to stop inside its range at limit_braking_factor x its acceleration limit.
-        A = cfg.limit_braking_factor * self.profile.acceleration_rad_s2
-        v_hi = self._stoppable_speed(self.profile.upper_rad - q, A, dt)
-        v_lo = -self._stoppable_speed(q - self.profile.lower_rad, A, dt)
+        v_hi = self._stoppable_speed(upper - q, dt)
+        v_lo = -self._stoppable_speed(q - lower, dt)
         a_low, a_high = (v_lo - dq) / dt, (v_hi - dq) / dt
-        a_cmd = np.clip(a_cmd, a_low, a_high)
-        fingers = c.getJointStates(self.robot_id, self._finger_joint_ids)
-        q_all = np.zeros(self._num_dof)
-        dq_all = np.zeros(self._num_dof)
-        a_all = np.zeros(self._num_dof)
+        a_cmd = np.minimum(np.maximum(a_cmd, a_low), a_high)
+        fingers = self._get_joint_states(self.robot_id, self._finger_joint_ids)
+        q_all, dq_all, a_all = self._q_all, self._dq_all, self._a_all
         q_all[self._arm_dof], dq_all[self._arm_dof], a_all[self._arm_dof] = q, dq, a_cmd
         q_all[self._finger_dof] = [s[0] for s in fingers]
         dq_all[self._finger_dof] = [s[1] for s in fingers]
-        tau = np.asarray(c.calculateInverseDynamics(self.robot_id, q_all.tolist(), dq_all.tolist(), a_all.tolist()))
+        tau = np.asarray(self._inverse_dynamics(self.robot_id, q_all.tolist(), dq_all.tolist(), a_all.tolist()))
         tau_arm = tau[self._arm_dof]
         limit = self._torque_limit
-        self._saturated = bool(np.any(np.abs(tau_arm) > limit))
+        self._saturated = bool((np.abs(tau_arm) > limit).any())
         if self._saturated:
             # Scale the commanded acceleration as a whole (not each torque on its own, which
             # turns the arm's motion sideways through the inertia coupling and can wedge it
             # against its limits), keeping gravity and Coriolis compensation.
+            c = self.client
             M = np.asarray(c.calculateMassMatrix(self.robot_id, q_all.tolist()))[np.ix_(self._arm_dof, self._arm_dof)]
             Ma = M @ a_cmd
             h = tau_arm - Ma
             # ... but never the joint-limit guard's braking: a contact that loads the servo (the
             # arm pressed on the table) must not let a joint be pushed past its limit.
-            a_cmd = np.clip(self._feasible_scale(h, Ma, limit) * a_cmd, a_low, a_high)
+            a_cmd = np.minimum(np.maximum(self._feasible_scale(h, Ma, limit) * a_cmd, a_low), a_high)
             tau_arm = h + M @ a_cmd
-        tau_arm = np.clip(tau_arm, -limit, limit)
+        tau_arm = np.minimum(np.maximum(tau_arm, self._torque_low), limit)
         if self._collision_reflex(q):
             self._hold_here(q, dq)   # from the next step: the arm stops pushing
         self._engage_hard_stops(q, dq + a_cmd * dt, tau_arm, motor_torque)   # v: what the servo aims for
-        c.setJointMotorControlArray(self.robot_id, self._arm_joint_ids, pybullet.TORQUE_CONTROL,
-                                    forces=tau_arm.tolist())
+        self._motor_control_array(self.robot_id, self._arm_joint_ids, pybullet.TORQUE_CONTROL,
+                                  forces=tau_arm.tolist())
         if self._gripper_motor_value != self._gripper_target_value:
             # PyBullet keeps a motor's setting: send it only when the target changes
             g = self.profile.gripper
             for joint_id in self._finger_joint_ids:
                 # per-joint call: only setJointMotorControl2 takes a speed limit for one joint
-                c.setJointMotorControl2(
+                self.client.setJointMotorControl2(
                     self.robot_id, joint_id, pybullet.POSITION_CONTROL,
                     targetPosition=self._gripper_target_value, force=g.force_n,
                     positionGain=0.05, maxVelocity=g.speed_m_s,
                 )
             self._gripper_motor_value = self._gripper_target_value
-        c.stepSimulation()
+        self._step_simulation()
         self._sim_time_s += self.config.timestep_s
         for listener in self._step_listeners:
             listener()
@@ -442,9 +474,7 @@ class SimDevice(Device):
         Both are solved with the contacts; the stop holds HARD_STOP_FACTOR x all the servos' torque.
         """
         lower, upper = self.profile.lower_rad, self.profile.upper_rad
-        # where the limit guard brakes from full speed
-        v_max = self.profile.velocity_rad_s
-        band = v_max**2 / (2.0 * self.config.limit_braking_factor * self.profile.acceleration_rad_s2)
+        band = self._hard_stop_band     # where the limit guard brakes from full speed
         hold_high = (q >= upper) | ((q >= upper - band) & (v_next <= 0.0))
         hold_low = (q <= lower) | ((q <= lower + band) & (v_next >= 0.0))
         # past a limit the bound stays at it: the constraint's error correction pushes it back
@@ -455,7 +485,7 @@ class SimDevice(Device):
         towards_upper = (q < upper) & (q >= upper - band) & (v_next > 0.0)
         towards_lower = (q > lower) & (q <= lower + band) & (v_next < 0.0)
         pinned = towards_upper | towards_lower
-        if np.any(pinned) or np.any(self._pinned):
+        if pinned.any() or self._pinned.any():
             limit_side = np.where(towards_upper, 1.0, -1.0)
             # what the joint's own servo has left to push with (a little at least: a held joint)
             servo_left_nm = np.maximum(self._torque_limit - np.abs(tau_servo), PIN_FLOOR * self._torque_limit)
@@ -469,19 +499,22 @@ class SimDevice(Device):
                                         forces=force.tolist())
             self._pin_force_nm, self._pin_blocked = force, blocked
         self._pinned = pinned
-        for i, joint_id in enumerate(self._arm_joint_ids):
-            bounds = (float(low[i]), float(high[i]))
-            if self._stop_bounds[i] != bounds:
+        moved = (low != self._stop_low) | (high != self._stop_high)
+        if moved.any():
+            for i in np.flatnonzero(moved).tolist():
+                bounds = (float(low[i]), float(high[i]))
                 # PyBullet moves its limit constraint's bounds without rebuilding it
-                c.changeDynamics(self.robot_id, joint_id, jointLowerLimit=bounds[0], jointUpperLimit=bounds[1])
+                c.changeDynamics(self.robot_id, self._arm_joint_ids[i], jointLowerLimit=bounds[0],
+                                 jointUpperLimit=bounds[1])
                 self._stop_bounds[i] = bounds
+                self._stop_low[i], self._stop_high[i] = bounds
 
-    @staticmethod
-    def _stoppable_speed(distance: FloatArray, decel: FloatArray, dt: float) -> FloatArray:
+    def _stoppable_speed(self, distance: FloatArray, dt: float) -> FloatArray:
         """Highest speed towards a limit `distance` away from which the joint still stops
-        before it at `decel`, counting the travel of the coming step; pushes back past it."""
+        before it at the limit guard's deceleration, counting the travel of the coming step;
+        pushes back past it."""
         d = np.maximum(distance, 0.0)
-        inside = -decel * dt + np.sqrt((decel * dt) ** 2 + 2.0 * decel * d)
+        inside = self._brake_dt + np.sqrt(self._brake_dt_squared + self._two_brake * d)
         return np.where(distance >= 0.0, inside, distance / (2.0 * dt))
 
     @staticmethod
