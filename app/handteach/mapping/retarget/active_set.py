@@ -25,6 +25,8 @@ constraint met to ``REGULARISED_FEASIBLE_TOL``, every multiplier >= 0); any othe
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv, dpotrs
@@ -35,6 +37,8 @@ FEASIBLE_TOL = 1e-12        # [rad, m]: a constraint broken by less is met (the 
 MULTIPLIER_TOL = -1e-13     # a multiplier above this counts as >= 0 (rounding at a weak bind)
 REGULARISATION = 1e-11      # Tikhonov term on a singular A_W H^-1 A_W^T, relative to its diagonal
 REGULARISED_FEASIBLE_TOL = 1e-9   # [rad, m]: how far a regularised step may miss a working constraint
+
+_NONE = np.zeros(0)         # no multipliers (read only)
 
 
 class ActiveSetStep:
@@ -51,11 +55,11 @@ class ActiveSetStep:
         self._work = np.zeros(2 * n + max_rows, dtype=np.intp)
         self.iterations = 0          # of the last call (tests, profiling)
         self.regularised = False     # the last call needed the Tikhonov term (tests, profiling)
-        self.working = np.zeros(0, dtype=np.intp)   # the last answer's binding rows
+        self.working: list[int] = []   # the last answer's binding rows
 
     def solve(self, factor: FloatArray, x_free: FloatArray, lower: FloatArray, upper: FloatArray,
               G: FloatArray | None, h: FloatArray | None,
-              start: NDArray[np.intp] | None = None) -> FloatArray | None:
+              start: Iterable[int] | None = None) -> FloatArray | None:
         """The minimiser, or None; ``factor`` is H's upper Cholesky factor (LAPACK dposv's).
 
         ``start``: rows to begin the working set with (the last step's, on a smooth motion
@@ -63,8 +67,9 @@ class ActiveSetStep:
         so the answer is the same, in fewer iterations. ``working`` holds the final set.
 
         Every row's ``A H^-1`` and ``A H^-1 A^T`` are formed once (n <= 7: two small products):
-        an iteration then works on the multipliers alone, ``A x - b = r_0 - S[:, W] lam`` with
-        ``r_0 = A x_free - b``, and x is formed once at the end (and checked against every row).
+        the multipliers come from ``r_0 = A x_free - b`` and the Schur blocks of ``S``. Each
+        iteration then forms x itself and its residual ``A x - b``: the next row to add is read
+        from it, and the last one is the KKT check of the x returned.
         """
         n = self.n
         m = 0 if G is None else G.shape[0]
@@ -84,70 +89,78 @@ class ActiveSetStep:
         S = AH_inv @ A.T                          # A H^-1 A^T
         r0 = A @ x_free
         r0 -= b
-        broken = r0.copy()
         # the working set as an index array (numpy indexes with an array far quicker than
         # with a list); W = work[:count]
         work = self._work
         count = 0
-        if start is not None and start.size:
-            start = start[start < rows]
-            count = start.size
-            work[:count] = start
+        if start is not None:
+            for row in start:          # a few rows: scalar writes beat array operations
+                if 0 <= row < rows:
+                    work[count] = row
+                    count += 1
         settle = count > 0        # the start set's multipliers first, then the usual iteration
-        lam = np.zeros(0)
+        x, r = x_free, r0         # the point and its residual A x - b (r0 is only read)
+        lam = _NONE
+        lam0 = 0.0                # the multiplier while one row works (no array)
         self.regularised = regularised = False
         for iteration in range(self.max_iterations):
             if not settle:
-                if count:
-                    broken[work[:count]] = -np.inf
-                j = int(broken.argmax())
-                if not broken[j] > FEASIBLE_TOL:      # NaN fails too
+                # the working rows' residual (met to eps lam at most), then left out of the search
+                worst_working = 0.0
+                if count == 1:
+                    w0 = int(work[0])
+                    worst_working = float(r[w0])
+                    r[w0] = -np.inf
+                elif count:
+                    W = work[:count]
+                    worst_working = float(r.take(W).max())
+                    r[W] = -np.inf
+                j = int(r.argmax())
+                if not r[j] > FEASIBLE_TOL:
+                    # the KKT check: every other row met (NaN fails), the working ones to eps lam
+                    if not (r[j] <= FEASIBLE_TOL and worst_working <= REGULARISED_FEASIBLE_TOL):
+                        return None
                     self.iterations = iteration
                     self.regularised = regularised
-                    self.working = work[:count].copy()
-                    return self._checked(A, b, x_free, AH_inv, work[:count], lam)
+                    self.working = work[:count].tolist()
+                    return x.copy() if x is x_free else x
                 work[count] = j
                 count += 1
             settle = False
             while True:
-                W = work[:count]
-                residual = r0.take(W)
                 if count == 1:
-                    s = float(S[work[0], work[0]])
+                    w0 = int(work[0])
+                    s = float(S[w0, w0])
                     if not s > 0.0:
                         return None
-                    lam = residual / s
-                else:
-                    schur = S.take(W, 0).take(W, 1)
+                    lam0 = float(r0[w0]) / s
+                    if not lam0 < MULTIPLIER_TOL:      # NaN stays, and fails the check
+                        break
+                    count = 0
+                    break
+                W = work[:count]
+                residual = r0.take(W)
+                schur = S.take(W, 0).take(W, 1)
+                _, lam, info = dposv(schur, residual)
+                if info != 0:
+                    # dependent constraints: the least-norm multipliers, checked at the end
+                    schur.flat[:: count + 1] += REGULARISATION * float(schur.diagonal().max())
                     _, lam, info = dposv(schur, residual)
                     if info != 0:
-                        # dependent constraints: the least-norm multipliers, checked at the end
-                        schur.flat[:: count + 1] += REGULARISATION * float(schur.diagonal().max())
-                        _, lam, info = dposv(schur, residual)
-                        if info != 0:
-                            return None
-                        regularised = True
+                        return None
+                    regularised = True
                 k = int(lam.argmin())
                 if lam[k] >= MULTIPLIER_TOL:
                     break
                 work[k: count - 1] = work[k + 1: count].copy()     # drop it from the working set
                 count -= 1
-                if not count:
-                    break
-            if count == 1:           # the common case: one row of S (symmetric), no gather
-                broken = r0 - float(lam[0]) * S[int(work[0])]
+            if count == 1:           # the common case: one row of A H^-1, no gather
+                x = x_free - lam0 * AH_inv[int(work[0])]
+            elif count:
+                x = x_free - lam @ AH_inv.take(work[:count], 0)
             else:
-                broken = r0 - lam @ S.take(work[:count], 0) if count else r0.copy()
+                x, r = x_free, r0
+                continue
+            r = A @ x
+            r -= b
         return None
-
-    def _checked(self, A: FloatArray, b: FloatArray, x_free: FloatArray, AH_inv: FloatArray,
-                 working: NDArray[np.intp], lam: FloatArray) -> FloatArray | None:
-        """x from the multipliers, if it meets every row (the working ones to eps lam when
-        regularised, or to the rounding of a nearly singular solve): the KKT check."""
-        if working.size == 1:
-            x = x_free - float(lam[0]) * AH_inv[int(working[0])]
-        else:
-            x = x_free - lam @ AH_inv.take(working, 0) if working.size else x_free.copy()
-        if not (A @ x - b).max() <= REGULARISED_FEASIBLE_TOL:    # NaN fails too
-            return None
-        return x

@@ -254,9 +254,8 @@ class CollisionLimit:
         self._q_bound: FloatArray | None = None                 # the q the bounds hold at
         self._dq_abs = np.zeros(dof)
         self.exact_pairs = 0          # pairs measured exactly in the last step
-        # per row [n, p x n]; the columns of a pair's joints: +1 moving the second side alone,
-        # -1 the first alone, 0 both or neither (they move the pair as one body)
-        self._weights = np.zeros((max(1, len(self._pair_ids)), 6))
+        # the columns of a pair's joints: +1 moving the second side alone, -1 the first alone,
+        # 0 both or neither (they move the pair as one body)
         self._relative_support = np.ascontiguousarray(s2 - s1)
 
     @property
@@ -335,16 +334,19 @@ class CollisionLimit:
             bound[self._active] = -np.inf       # every active pair measured (the reference)
         influence = self.influence_m
         near: list[tuple[float, int, coal.DistanceResult]] = []
-        measured = np.flatnonzero(bound < influence).tolist()
+        measured = (bound < influence).nonzero()[0]
         # GJK from its default guess: a distance depends on the pose alone, not on which steps
         # measured it before (a guess cached from the last measure moves the result within
         # GJK's tolerance), so culled and full measures agree to the bit
-        for k in measured:
+        distances: list[float] = []
+        for k in measured.tolist():
             result = pin.computeDistance(gm, gd, k)
-            d = bound[k] = result.min_distance
+            d = result.min_distance
+            distances.append(d)
             if d < influence:
                 near.append((d, k, result))
-        self.exact_pairs = len(measured)
+        bound[measured] = distances       # one write for every pair measured
+        self.exact_pairs = len(distances)
         return near
 
     def compute_qp_inequalities(self, state: KinematicState, dt_s: float) -> tuple[FloatArray, FloatArray]:
@@ -370,29 +372,31 @@ class CollisionLimit:
         # joints, n^T v(p) = [n, p x n] . (v_0, w). The witness points differ along the
         # normal (p_2 = p_1 + d n), so p_2 x n = p_1 x n: one weight vector serves both sides,
         # and the pair's relative support picks the joints (and signs) that move it
-        weights = self._weights[:m]
         xi = min(1.0, self.damping_per_s * dt_s)
         clearance, margin, push = self._clearance_list, self.safety_margin_m, -self.push_out_m
         pairs: list[int] = []
         h_rows: list[float] = []
-        for i, (d, k, res) in enumerate(near):
+        flat: list[float] = []      # the rows' weights, six a row, made one array below
+        for d, k, res in near:
             # scalar cross products: numpy's per-call cost exceeds the arithmetic at 3 values
             nx, ny, nz = res.normal.tolist()         # from the first geometry to the second
             px, py, pz = res.getNearestPoint1().tolist()
-            weights[i] = (nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx)
+            # negated: G holds -dd (negating the factors negates the product exactly)
+            flat += (-nx, -ny, -nz, pz * ny - py * nz, px * nz - pz * nx, py * nx - px * ny)
             pairs.append(k)
             # dd = row @ dq >= -xi (d - clearance), at most a small push when already inside
             h_rows.append(max(xi * (d - clearance[k] - margin), push))
-        rows = weights @ state.world_jacobian()
-        rows *= self._relative_support[pairs]
-        if np.multiply(rows, rows).sum(axis=1).min() < 1e-12:
+        rows = G[:m]
+        np.multiply(np.array(flat).reshape(m, 6) @ state.world_jacobian(),
+                    self._relative_support.take(pairs, 0), out=rows)
+        if (rows * rows).sum(axis=1).min() < 1e-12:
             # no joint moves a pair (a link turning in place over the table): no row for it
             keep = [i for i in range(m) if float(rows[i] @ rows[i]) >= 1e-12]
-            rows, pairs, h_rows = rows[keep], [pairs[i] for i in keep], [h_rows[i] for i in keep]
+            kept = rows[keep]
+            pairs, h_rows = [pairs[i] for i in keep], [h_rows[i] for i in keep]
+            G[:len(keep)] = kept
             G[len(keep):m] = 0.0
             h[len(keep):m] = 1.0
-        r = len(pairs)
-        np.negative(rows, out=G[:r])
-        h[:r] = h_rows
+        h[:len(pairs)] = h_rows
         self.row_pairs = pairs
         return G, h

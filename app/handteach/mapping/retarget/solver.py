@@ -368,23 +368,26 @@ class RetargetSolver:
             pairs = self.collision.row_pairs
             rows = len(pairs)                         # the spare rows (0 <= 1) never bind
             G, h = (G[:rows], h[:rows]) if rows else (None, None)
-        x = self._active_set.solve(self._factor, -self._H_inv_c, self.lower, self.upper, G, h,
+        # x_free = -H^-1 c: the exact step's signed step holds it (its first row)
+        x = self._active_set.solve(self._factor, self._signed_step[0], self.lower, self.upper, G, h,
                                    self._start_rows(pairs))
         # the binding set for the next step: box rows by index, clearance rows by their pair
         # (rows are ordered by distance and change places from step to step)
         box = 2 * self.n
         self._last_binding = [] if x is None else [
-            i if i < box else -1 - pairs[i - box] for i in self._active_set.working.tolist()]
+            i if i < box else -1 - pairs[i - box] for i in self._active_set.working]
         return x
 
-    def _start_rows(self, pairs: list[int]) -> NDArray[np.intp] | None:
+    def _start_rows(self, pairs: list[int]) -> list[int]:
         """The last step's binding set as this step's rows (its clearance pairs still filled)."""
-        if not self._last_binding:
-            return None
         box = 2 * self.n
-        row_of = {p: box + k for k, p in enumerate(pairs)}
-        rows = [key if key >= 0 else row_of.get(-1 - key, -1) for key in self._last_binding]
-        return np.array([r for r in rows if r >= 0], dtype=np.intp)
+        rows: list[int] = []
+        for key in self._last_binding:
+            if key >= 0:
+                rows.append(key)                 # a box row
+            elif -1 - key in pairs:              # a clearance pair, filled again this step
+                rows.append(box + pairs.index(-1 - key))
+        return rows
 
     def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         s = self._solver
