@@ -51,7 +51,6 @@ class ActiveSetStep:
         self._A[:n] = np.eye(n)
         self._A[n: 2 * n] = -np.eye(n)
         self._b = np.zeros(2 * n + max_rows)
-        self._eye = np.asfortranarray(np.eye(n))
         self._work = np.zeros(2 * n + max_rows, dtype=np.intp)
         self.iterations = 0          # of the last call (tests, profiling)
         self.regularised = False     # the last call needed the Tikhonov term (tests, profiling)
@@ -66,7 +65,7 @@ class ActiveSetStep:
         most of them bind again): those that do not bind get a negative multiplier and leave,
         so the answer is the same, in fewer iterations. ``working`` holds the final set.
 
-        Every row's ``A H^-1`` and ``A H^-1 A^T`` are formed once (n <= 7: two small products):
+        Every row's ``A H^-1`` and ``A H^-1 A^T`` are formed once (one solve, one small product):
         the multipliers come from ``r_0 = A x_free - b`` and the Schur blocks of ``S``. Each
         iteration then forms x itself and its residual ``A x - b``: the next row to add is read
         from it, and the last one is the KKT check of the x returned.
@@ -82,11 +81,12 @@ class ActiveSetStep:
         if G is not None and h is not None:
             A[2 * n:] = G
             b[2 * n:] = h
-        H_inv, info = dpotrs(factor, self._eye)
+        # H^-1 A^T from the factor in one LAPACK call (A^T is column-major as it is, no copy)
+        H_inv_At, info = dpotrs(factor, A.T)
         if info != 0:
             return None
-        AH_inv = A @ H_inv.T       # A H^-1; H^-1 is symmetric, and its C-ordered view multiplies quicker
-        S = AH_inv @ A.T                          # A H^-1 A^T
+        AH_inv = H_inv_At.T        # A H^-1 (H^-1 is symmetric)
+        S = A @ H_inv_At           # A H^-1 A^T
         r0 = A @ x_free
         r0 -= b
         # the working set as an index array (numpy indexes with an array far quicker than
