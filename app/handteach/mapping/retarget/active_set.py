@@ -81,14 +81,22 @@ class ActiveSetStep:
         if G is not None and h is not None:
             A[2 * n:] = G
             b[2 * n:] = h
+        return self.solve_rows(factor, x_free, A, b, A @ x_free - b, start)
+
+    def solve_rows(self, factor: FloatArray, x_free: FloatArray, A: FloatArray, b: FloatArray,
+                   r0: FloatArray, start: Iterable[int] | None = None) -> FloatArray | None:
+        """``solve`` on rows already stacked: ``A`` (C-ordered) is ``[I; -I; G]``, ``b`` is
+        ``[upper; -lower; h]`` and ``r0 = A x_free - b``, which the caller computed anyway
+        (the exact step's test); none of them is changed."""
+        rows = A.shape[0]
+        if rows > self._work.size:
+            return None
         # H^-1 A^T from the factor in one LAPACK call (A^T is column-major as it is, no copy)
         H_inv_At, info = dpotrs(factor, A.T)
         if info != 0:
             return None
         AH_inv = H_inv_At.T        # A H^-1 (H^-1 is symmetric)
         S = A @ H_inv_At           # A H^-1 A^T
-        r0 = A @ x_free
-        r0 -= b
         # the working set as an index array (numpy indexes with an array far quicker than
         # with a list); W = work[:count]
         work = self._work

@@ -289,6 +289,15 @@ class CollisionLimit:
                 self._clearance[k] = float(clearance_m)
         self._clearance_list = self._clearance.tolist()
 
+    def write_rows_into(self, G: FloatArray, h: FloatArray) -> None:
+        """Keep the rows in these arrays from now on (``max_rows x dof`` and ``max_rows``): the
+        solver's stacked constraints, which then need no copy each step."""
+        if G.shape != self.G.shape or h.shape != self.h.shape:
+            raise ValueError(f"rows need shapes {self.G.shape} and {self.h.shape}, got {G.shape} and {h.shape}")
+        G[:] = self.G
+        h[:] = self.h
+        self.G, self.h = G, h
+
     def clearance_of(self, pair_index: int) -> float:
         return float(self._clearance[pair_index])
 

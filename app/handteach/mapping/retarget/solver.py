@@ -105,9 +105,18 @@ class RetargetSolver:
         self.n = n
         self.H = np.zeros((n, n), order="F")
         self.c = np.zeros(n)
-        # the step box as one 2 x n array, [upper; -lower]: the exact step's test reads both
-        # sides in one comparison
-        self._caps = np.zeros((2, n))
+        # every constraint as rows a dq <= b, [I; -I; G] against [upper; -lower; h] (the active
+        # set's form): with collision rows the exact step tests them all in one product, and
+        # the active set starts from that product. The step box [upper; -lower] is b's head,
+        # one 2 x n array: without rows the exact step reads both sides in one comparison.
+        spare = 0 if collision is None else collision.max_rows
+        self._rows_A = np.zeros((2 * n + spare, n))
+        self._rows_A[:n] = np.eye(n)
+        self._rows_A[n: 2 * n] = -np.eye(n)
+        self._rows_b = np.zeros(2 * n + spare)
+        if collision is not None:
+            collision.write_rows_into(self._rows_A[2 * n:], self._rows_b[2 * n:])
+        self._caps = self._rows_b[: 2 * n].reshape(2, n)
         self.upper = self._caps[0]
         self._negated_lower = self._caps[1]
         self.lower = np.zeros(n)
@@ -137,6 +146,8 @@ class RetargetSolver:
         # the exact step's Cholesky factor and H^-1 c, for the active set when it declines
         self._factor: FloatArray | None = None
         self._H_inv_c = np.zeros(n)
+        self._x_free = np.zeros(n)                      # -H^-1 c
+        self._residual: FloatArray | None = None        # A x_free - b with collision rows
         self._active_set = ActiveSetStep(n, 0 if collision is None else collision.max_rows)
         self._last_binding: list[int] = []    # the active set's last binding rows (see _constrained_step)
         self._prepare_rows()
@@ -329,6 +340,8 @@ class RetargetSolver:
             mid = np.clip(0.0, lower, upper)
             lower[empty] = upper[empty] = mid[empty]
             np.negative(lower, out=self._negated_lower)
+            if self._residual is not None:          # the box moved: the residual with it
+                self._residual = self._rows_A @ self._x_free - self._rows_b
 
     def _unconstrained_step(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         """The QP's minimiser when no constraint is active, -H^-1 c, by one Cholesky solve.
@@ -343,19 +356,21 @@ class RetargetSolver:
             self._factor = None
             return None
         self._factor, self._H_inv_c = factor, x
+        if self.collision is not None:
+            # every row at once, box and clearance (the collision limit writes its rows into
+            # the stack; spare rows read 0 <= 1 and always hold); NaN fails the test
+            x_free = self._x_free = np.negative(x)
+            residual = self._residual = self._rows_A @ x_free
+            residual -= self._rows_b
+            return x_free if residual.max() <= 0.0 else None
         # [-x; x] <= [upper; -lower], both sides in one comparison; written so that NaN
         # fails it (a comparison with NaN is False)
         signed = self._signed_step
         np.multiply(self._minus_plus, x, out=signed)
+        self._x_free = signed[0]
         if not (signed <= self._caps).all():
             return None
-        x = signed[0]
-        if G is not None and h is not None:
-            # the collision rows filled this step (spare rows read 0 <= 1 and always hold)
-            rows = G.shape[0] if self.collision is None else len(self.collision.row_pairs)
-            if rows and not (G[:rows] @ x <= h[:rows]).all():
-                return None
-        return x
+        return signed[0]
 
     def _constrained_step(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         """The minimiser by the active set (see :mod:`.active_set`) after the exact step declined:
@@ -363,14 +378,15 @@ class RetargetSolver:
         not settle (PIQP then solves the step)."""
         if self._factor is None:
             return None
-        pairs: list[int] = []
-        if G is not None and h is not None and self.collision is not None:
+        if self.collision is not None and self._residual is not None:
+            # the exact step's stacked rows and residual (spare rows never bind)
             pairs = self.collision.row_pairs
-            rows = len(pairs)                         # the spare rows (0 <= 1) never bind
-            G, h = (G[:rows], h[:rows]) if rows else (None, None)
-        # x_free = -H^-1 c: the exact step's signed step holds it (its first row)
-        x = self._active_set.solve(self._factor, self._signed_step[0], self.lower, self.upper, G, h,
-                                   self._start_rows(pairs))
+            x = self._active_set.solve_rows(self._factor, self._x_free, self._rows_A, self._rows_b,
+                                            self._residual, self._start_rows(pairs))
+        else:
+            pairs = []
+            x = self._active_set.solve(self._factor, self._x_free, self.lower, self.upper, None, None,
+                                       self._start_rows(pairs))
         # the binding set for the next step: box rows by index, clearance rows by their pair
         # (rows are ordered by distance and change places from step to step)
         box = 2 * self.n
