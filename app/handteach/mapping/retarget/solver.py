@@ -367,8 +367,8 @@ class RetargetSolver:
         # fails it (a comparison with NaN is False)
         signed = self._signed_step
         np.multiply(self._minus_plus, x, out=signed)
-        self._x_free = signed[0]
         if not (signed <= self._caps).all():
+            self._x_free = signed[0]
             return None
         return signed[0]
 
