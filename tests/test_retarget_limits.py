@@ -151,3 +151,38 @@ def test_a_state_rushing_at_a_limit_never_crosses_it(robot: str) -> None:
     for _ in range(30):
         step = retargeter.step(DT_S)
         assert profile.within_limits(step.q_rad), step.q_rad
+
+
+@pytest.mark.parametrize("robot", ["px100", "panda"])
+def test_fused_limits_far_from_the_limits_equal_the_braking_computation(robot: str) -> None:
+    """The far path (velocity caps only, braking not computed) gives the braking computation's
+    bounds to the bit, on random states about the distance where braking starts to bind."""
+    profile = load_profile(robot)
+    limits = [PositionLimit(profile.lower_rad, profile.upper_rad, 0.02, profile.acceleration_rad_s2),
+              VelocityLimit(profile.velocity_rad_s), AccelerationLimit(profile.acceleration_rad_s2)]
+    fused = FusedJointLimits.from_limits(limits)
+    assert fused is not None
+    rng = np.random.default_rng(41)
+    n = profile.dof
+    far_taken = near_taken = 0
+    for _ in range(2000):
+        dt = float(rng.choice([DT_S, rng.uniform(0.005, 0.1)]))
+        s = profile.velocity_rad_s * dt
+        braking_from = s + s * s / (2.0 * profile.acceleration_rad_s2 * dt * dt)
+        # each joint's distance to its nearer limit: about where braking begins (either side,
+        # some within a millionth of it), now and then at the limit or beyond it
+        factor = np.where(rng.random(n) < 0.2, 1.0 + rng.choice([-1e-6, 0.0, 1e-6, 2e-6], n),
+                          rng.uniform(0.995, 1.05, n))
+        distance = braking_from * factor * np.where(rng.random(n) < 0.01, 0.0, 1.0)
+        upper_side = rng.random(n) < 0.5
+        q = np.where(upper_side, fused.upper_m - distance, fused.lower_m + distance)
+        q = np.where(rng.random(n) < 0.01, q + rng.uniform(-0.1, 0.1, n), q)
+        v = rng.uniform(-1, 1, n) * profile.velocity_rad_s
+        fast = fused.caps(q, v, dt, np.zeros((2, n))).copy()
+        full = fused.caps(q, v, dt, np.zeros((2, n)), far_path=False)
+        np.testing.assert_array_equal(fast, full)
+        assert fused._far_m is not None
+        taken = bool((np.stack([fused.upper_m - q, q - fused.lower_m]) >= fused._far_m).all())
+        far_taken += taken
+        near_taken += not taken
+    assert far_taken > 100 and near_taken > 100     # both paths compared

@@ -107,8 +107,14 @@ class FusedJointLimits:
         self._sign_dt = self._sign * dt_s
         self._dv_step = np.tile(self.acceleration * (dt_s * dt_s), (2, 1))   # velocity change, as a step
         self._step_max = np.tile(self.velocity * dt_s, (2, 1))
+        self._far_m: FloatArray | None = None
         if self.braking2 is not None:
             self._kappa = (1.0 / (2.0 * self.braking2 * dt_s * dt_s)).reshape(2, self.n)
+            # The braking step D / (sqrt(1/4 + D kappa) + 1/2) grows with D and equals the
+            # velocity cap s at D = s + s^2 kappa; from a relative 1e-6 beyond that (far above
+            # rounding) it, and D itself, exceed s: neither can bind, the velocity caps are the box
+            s = self._step_max
+            self._far_m = (s + s * s * self._kappa) * (1.0 + 1e-6)
 
     def bounds(self, q: FloatArray, v_prev: FloatArray, dt_s: float, lower: FloatArray,
                upper: FloatArray) -> None:
@@ -116,13 +122,25 @@ class FusedJointLimits:
         upper[:] = caps[0]
         np.negative(caps[1], out=lower)
 
-    def caps(self, q: FloatArray, v_prev: FloatArray, dt_s: float, caps: FloatArray) -> FloatArray:
-        """The bounds as one 2 x n array ``[upper; -lower]`` written into ``caps``."""
+    def caps(self, q: FloatArray, v_prev: FloatArray, dt_s: float, caps: FloatArray,
+             far_path: bool = True) -> FloatArray:
+        """The bounds as one 2 x n array ``[upper; -lower]`` written into ``caps``.
+
+        Far from every limit (the usual case) the braking steps are not computed: they exceed
+        the velocity caps there. ``far_path=False`` computes them anyway (the tests compare).
+        """
         if dt_s != self._dt:
             self._per_dt(dt_s)
         D, tmp = self._D, self._tmp
         np.multiply(self._sign, q, out=tmp)
         np.subtract(self._limits, tmp, out=D)
+        # velocity after the acceleration limit, capped by the velocity limit, as a step
+        np.multiply(self._sign_dt, v_prev, out=caps)
+        caps += self._dv_step
+        np.minimum(caps, self._step_max, out=caps)
+        far = self._far_m
+        if far_path and far is not None and (D >= far).all():     # NaN fails it
+            return caps
         np.maximum(D, 0.0, out=D)
         if self.braking2 is not None:
             # the braking step a (sqrt(dt^2 + 2 D / a) - dt) dt, rewritten without the
@@ -132,9 +150,5 @@ class FusedJointLimits:
             np.sqrt(tmp, out=tmp)
             tmp += 0.5
             D /= tmp
-        # velocity after the acceleration limit, capped by the velocity limit, as a step
-        np.multiply(self._sign_dt, v_prev, out=caps)
-        caps += self._dv_step
-        np.minimum(caps, self._step_max, out=caps)
         np.minimum(caps, D, out=caps)
         return caps
