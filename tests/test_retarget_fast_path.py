@@ -112,3 +112,76 @@ def test_built_qp_equals_the_sum_of_the_tasks_pieces(robot: str) -> None:
             c += c_task if task.identity_jacobian else g * c_task
         np.testing.assert_allclose(solver.H, H, rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(solver.c, c, rtol=1e-10, atol=1e-12)
+
+
+def _tool_vertical_q(model: RobotModel, rng: np.random.Generator) -> np.ndarray | None:
+    """A PX100 pose with the tool (x axis) pointing straight down or up: the wrist angle where
+    the axis' horizontal part along the arm's plane changes sign, by bisection (|a_xy| ~ 1e-16)."""
+    profile = model.profile
+    q = rng.uniform(profile.lower_rad, profile.upper_rad)
+
+    def along(wrist: float) -> float:
+        q[3] = wrist
+        a = model.frame_pose(q)[:3, 0]
+        return float(a[0] * np.cos(q[0]) + a[1] * np.sin(q[0]))
+
+    grid = np.linspace(profile.lower_rad[3], profile.upper_rad[3], 25)
+    values = [along(w) for w in grid]
+    for lo, hi, f_lo, f_hi in zip(grid[:-1], grid[1:], values[:-1], values[1:], strict=True):
+        if f_lo * f_hi < 0:
+            for _ in range(80):
+                mid = 0.5 * (lo + hi)
+                if (along(mid) < 0) == (f_lo < 0):
+                    lo = mid
+                else:
+                    hi = mid
+            q[3] = lo
+            return q
+    return None
+
+
+@pytest.mark.parametrize("robot", ["px100", "panda"])
+def test_merged_frame_rows_equal_the_tasks_own_fills(robot: str) -> None:
+    """Position + pitch and position + orientation rows written together equal the tasks'
+    own rows, on random poses and targets, the PX100's also with the tool pointing straight
+    down or up (where the pitch axis falls back to the tool's next axis)."""
+    from handteach.mapping.retarget import FrameOrientationTask, FramePositionTask, ToolPitchTask
+    from handteach.mapping.retarget.pose_rows import FramePitchRows, FramePoseRows
+    from handteach.mapping.retarget.state import KinematicState
+
+    profile = load_profile(robot)
+    model = RobotModel(profile)
+    state = KinematicState(model)
+    ee = profile.ee_frame
+    axis = 0 if robot == "px100" else 2
+    rng = np.random.default_rng(33)
+    position = FramePositionTask(ee, float(rng.uniform(0.2, 2.0)))
+    pitch = ToolPitchTask(ee, approach_axis=axis, cost=float(rng.uniform(0.05, 1.0)))
+    orientation = FrameOrientationTask(ee, float(rng.uniform(0.05, 1.0)))
+    merged = [(FramePitchRows(position, pitch), [position, pitch]),
+              (FramePoseRows(position, orientation), [position, orientation])]
+    assert FramePitchRows.pairs(position, pitch) and not FramePitchRows.pairs(pitch, position)
+    fid = state.frame_id(ee)
+    degenerate = 0
+    for trial in range(300):
+        q = _tool_vertical_q(model, rng) if robot == "px100" and trial % 10 == 0 else None
+        state.update(rng.uniform(profile.lower_rad, profile.upper_rad) if q is None else q)
+        if q is not None:
+            a = state.frame_rotation(fid)[:, axis]
+            degenerate += bool(np.hypot(a[0], a[1]) <= 1e-9)
+        T_goal = model.frame_pose(rng.uniform(profile.lower_rad, profile.upper_rad))
+        position.set_target(T_goal[:3, 3])
+        orientation.set_target(T_goal[:3, :3])
+        pitch.set_target(float(rng.uniform(-1.5, 1.5)))
+        for rows, tasks in merged:
+            m = sum(t.dim for t in tasks)
+            WJ, Wr = np.full((m, profile.dof), np.nan), np.full(m, np.nan)
+            rows.fill(state, WJ, Wr)
+            WJ_own, Wr_own = np.zeros((m, profile.dof)), np.zeros(m)
+            start = 0
+            for task in tasks:
+                task.fill(state, WJ_own[start: start + task.dim], Wr_own[start: start + task.dim])
+                start += task.dim
+            np.testing.assert_allclose(WJ, WJ_own, rtol=1e-14, atol=1e-15)
+            np.testing.assert_allclose(Wr, Wr_own, rtol=1e-14, atol=1e-15)
+    assert degenerate >= (10 if robot == "px100" else 0)

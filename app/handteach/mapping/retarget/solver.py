@@ -28,7 +28,7 @@ from handteach.mapping.retarget.collision_limit import CollisionLimit
 from handteach.mapping.retarget.grasp_limit import GraspWrenchLimit
 from handteach.mapping.retarget.joint_limits import FusedJointLimits
 from handteach.mapping.retarget.limit import Limit
-from handteach.mapping.retarget.pose_rows import FramePoseRows
+from handteach.mapping.retarget.pose_rows import FramePitchRows, FramePoseRows
 from handteach.mapping.retarget.posture_task import PostureTask
 from handteach.mapping.retarget.smoothness_task import SmoothnessTask
 from handteach.mapping.retarget.state import KinematicState
@@ -216,7 +216,8 @@ class RetargetSolver:
         self._smooth_fast = smooths[0] if len(smooths) == 1 else None
 
     def _merged_fills(self) -> list[tuple[RowFill, FloatArray, FloatArray]]:
-        """Each row block's fill, with a frame's position and orientation blocks merged into one."""
+        """Each row block's fill, with a frame's position and orientation (or pitch) blocks merged
+        into one."""
         fills: list[tuple[RowFill, FloatArray, FloatArray]] = []
         k = 0
         rows = 0
@@ -227,6 +228,12 @@ class RetargetSolver:
                 pose = FramePoseRows(task, nxt)   # type: ignore[arg-type]
                 fills.append((pose.fill, self.A[rows: rows + 6], self.b[rows: rows + 6]))
                 rows += 6
+                k += 2
+                continue
+            if nxt is not None and FramePitchRows.pairs(task, nxt):
+                pitch = FramePitchRows(task, nxt)   # type: ignore[arg-type]
+                fills.append((pitch.fill, self.A[rows: rows + 4], self.b[rows: rows + 4]))
+                rows += 4
                 k += 2
                 continue
             fills.append((task.fill, WJ, Wr))
