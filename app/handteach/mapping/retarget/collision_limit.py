@@ -322,7 +322,7 @@ class CollisionLimit:
 
     def _cull(self, state: KinematicState) -> list[tuple[float, int, coal.DistanceResult]]:
         """(distance, pair) of the active pairs within influence, measured exactly; the other
-        pairs keep lower bounds (geometry placements current).
+        pairs keep lower bounds (the geometry placements are updated when a pair is measured).
 
         A pair's bound is its distance when last measured, less the most the arm's motion
         since then can have brought it closer (``motion @ |q - q_then|``, summed step by
@@ -344,18 +344,20 @@ class CollisionLimit:
         influence = self.influence_m
         near: list[tuple[float, int, coal.DistanceResult]] = []
         measured = (bound < influence).nonzero()[0]
+        self.exact_pairs = pairs = measured.size
+        if not pairs:
+            return near
+        pin.updateGeometryPlacements(self.model, state.data, gm, gd)
         # GJK from its default guess: a distance depends on the pose alone, not on which steps
         # measured it before (a guess cached from the last measure moves the result within
         # GJK's tolerance), so culled and full measures agree to the bit
-        distances: list[float] = []
-        for k in measured.tolist():
-            result = pin.computeDistance(gm, gd, k)
-            d = result.min_distance
-            distances.append(d)
+        ks = measured.tolist()
+        results = [pin.computeDistance(gm, gd, k) for k in ks]
+        distances = [result.min_distance for result in results]
+        bound[measured] = distances       # one write for every pair measured
+        for d, k, result in zip(distances, ks, results, strict=True):
             if d < influence:
                 near.append((d, k, result))
-        bound[measured] = distances       # one write for every pair measured
-        self.exact_pairs = len(distances)
         return near
 
     def compute_qp_inequalities(self, state: KinematicState, dt_s: float) -> tuple[FloatArray, FloatArray]:
@@ -363,8 +365,6 @@ class CollisionLimit:
 
         ``state`` must be up to date (``state.update(q)`` this step).
         """
-        gm, gd = self.geometry_model, self.geometry_data
-        pin.updateGeometryPlacements(self.model, state.data, gm, gd)
         near = self._cull(state)
         if len(near) > self.max_rows:
             near = sorted(near, key=lambda item: (item[0], item[1]))[: self.max_rows]

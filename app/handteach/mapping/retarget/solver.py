@@ -203,6 +203,8 @@ class RetargetSolver:
             self._J_primary = self.A[primary_rows[0]: primary_rows[0] + rows]
         self._gram = np.zeros((min(rows, n), min(rows, n)))
         self._primary_rows = np.array(primary_rows, dtype=int)
+        self._has_primary = rows > 0
+        self._gram_of_rows = rows <= n         # J J^T (rows x rows), else J^T J (n x n)
         self._Ab = np.zeros(m)
         self._H_diag = np.einsum("ii->i", self.H)   # a writable view of H's diagonal
         self._diag_w2 = 0.0 if stacked else float(sum(float(t.cost[0]) ** 2 for t in self._diag_tasks))
@@ -242,13 +244,13 @@ class RetargetSolver:
         return fills
 
     def _singularity_damping(self) -> float:
-        if self._primary_rows.size == 0:
+        if not self._has_primary:
             return 0.0
         J = self._J_primary if self._J_primary is not None else self.A[self._primary_rows]
         # geometric mean of the squared singular values, det(J J^T)^(1/m): zero exactly at
         # a singularity, cheap (one Cholesky factor) and in the units of sigma^2
         gram = self._gram
-        if J.shape[0] <= J.shape[1]:
+        if self._gram_of_rows:
             np.matmul(J, J.T, out=gram)
         else:
             np.matmul(J.T, J, out=gram)
