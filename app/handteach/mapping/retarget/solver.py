@@ -28,7 +28,7 @@ from handteach.mapping.retarget.collision_limit import CollisionLimit
 from handteach.mapping.retarget.grasp_limit import GraspWrenchLimit
 from handteach.mapping.retarget.joint_limits import FusedJointLimits
 from handteach.mapping.retarget.limit import Limit
-from handteach.mapping.retarget.pose_rows import FramePoseRows
+from handteach.mapping.retarget.pose_rows import FramePitchRows, FramePoseRows
 from handteach.mapping.retarget.posture_task import PostureTask
 from handteach.mapping.retarget.smoothness_task import SmoothnessTask
 from handteach.mapping.retarget.state import KinematicState
@@ -105,9 +105,18 @@ class RetargetSolver:
         self.n = n
         self.H = np.zeros((n, n), order="F")
         self.c = np.zeros(n)
-        # the step box as one 2 x n array, [upper; -lower]: the exact step's test reads both
-        # sides in one comparison
-        self._caps = np.zeros((2, n))
+        # every constraint as rows a dq <= b, [I; -I; G] against [upper; -lower; h] (the active
+        # set's form): with collision rows the exact step tests them all in one product, and
+        # the active set starts from that product. The step box [upper; -lower] is b's head,
+        # one 2 x n array: without rows the exact step reads both sides in one comparison.
+        spare = 0 if collision is None else collision.max_rows
+        self._rows_A = np.zeros((2 * n + spare, n))
+        self._rows_A[:n] = np.eye(n)
+        self._rows_A[n: 2 * n] = -np.eye(n)
+        self._rows_b = np.zeros(2 * n + spare)
+        if collision is not None:
+            collision.write_rows_into(self._rows_A[2 * n:], self._rows_b[2 * n:])
+        self._caps = self._rows_b[: 2 * n].reshape(2, n)
         self.upper = self._caps[0]
         self._negated_lower = self._caps[1]
         self.lower = np.zeros(n)
@@ -137,6 +146,8 @@ class RetargetSolver:
         # the exact step's Cholesky factor and H^-1 c, for the active set when it declines
         self._factor: FloatArray | None = None
         self._H_inv_c = np.zeros(n)
+        self._x_free = np.zeros(n)                      # -H^-1 c
+        self._residual: FloatArray | None = None        # A x_free - b with collision rows
         self._active_set = ActiveSetStep(n, 0 if collision is None else collision.max_rows)
         self._last_binding: list[int] = []    # the active set's last binding rows (see _constrained_step)
         self._prepare_rows()
@@ -192,6 +203,8 @@ class RetargetSolver:
             self._J_primary = self.A[primary_rows[0]: primary_rows[0] + rows]
         self._gram = np.zeros((min(rows, n), min(rows, n)))
         self._primary_rows = np.array(primary_rows, dtype=int)
+        self._has_primary = rows > 0
+        self._gram_of_rows = rows <= n         # J J^T (rows x rows), else J^T J (n x n)
         self._Ab = np.zeros(m)
         self._H_diag = np.einsum("ii->i", self.H)   # a writable view of H's diagonal
         self._diag_w2 = 0.0 if stacked else float(sum(float(t.cost[0]) ** 2 for t in self._diag_tasks))
@@ -205,7 +218,8 @@ class RetargetSolver:
         self._smooth_fast = smooths[0] if len(smooths) == 1 else None
 
     def _merged_fills(self) -> list[tuple[RowFill, FloatArray, FloatArray]]:
-        """Each row block's fill, with a frame's position and orientation blocks merged into one."""
+        """Each row block's fill, with a frame's position and orientation (or pitch) blocks merged
+        into one."""
         fills: list[tuple[RowFill, FloatArray, FloatArray]] = []
         k = 0
         rows = 0
@@ -218,19 +232,25 @@ class RetargetSolver:
                 rows += 6
                 k += 2
                 continue
+            if nxt is not None and FramePitchRows.pairs(task, nxt):
+                pitch = FramePitchRows(task, nxt)   # type: ignore[arg-type]
+                fills.append((pitch.fill, self.A[rows: rows + 4], self.b[rows: rows + 4]))
+                rows += 4
+                k += 2
+                continue
             fills.append((task.fill, WJ, Wr))
             rows += WJ.shape[0]
             k += 1
         return fills
 
     def _singularity_damping(self) -> float:
-        if self._primary_rows.size == 0:
+        if not self._has_primary:
             return 0.0
         J = self._J_primary if self._J_primary is not None else self.A[self._primary_rows]
         # geometric mean of the squared singular values, det(J J^T)^(1/m): zero exactly at
         # a singularity, cheap (one Cholesky factor) and in the units of sigma^2
         gram = self._gram
-        if J.shape[0] <= J.shape[1]:
+        if self._gram_of_rows:
             np.matmul(J, J.T, out=gram)
         else:
             np.matmul(J.T, J, out=gram)
@@ -329,6 +349,8 @@ class RetargetSolver:
             mid = np.clip(0.0, lower, upper)
             lower[empty] = upper[empty] = mid[empty]
             np.negative(lower, out=self._negated_lower)
+            if self._residual is not None:          # the box moved: the residual with it
+                self._residual = self._rows_A @ self._x_free - self._rows_b
 
     def _unconstrained_step(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         """The QP's minimiser when no constraint is active, -H^-1 c, by one Cholesky solve.
@@ -343,19 +365,21 @@ class RetargetSolver:
             self._factor = None
             return None
         self._factor, self._H_inv_c = factor, x
+        if self.collision is not None:
+            # every row at once, box and clearance (the collision limit writes its rows into
+            # the stack; spare rows read 0 <= 1 and always hold); NaN fails the test
+            x_free = self._x_free = np.negative(x)
+            residual = self._residual = self._rows_A @ x_free
+            residual -= self._rows_b
+            return x_free if residual.max() <= 0.0 else None
         # [-x; x] <= [upper; -lower], both sides in one comparison; written so that NaN
         # fails it (a comparison with NaN is False)
         signed = self._signed_step
         np.multiply(self._minus_plus, x, out=signed)
         if not (signed <= self._caps).all():
+            self._x_free = signed[0]
             return None
-        x = signed[0]
-        if G is not None and h is not None:
-            # the collision rows filled this step (spare rows read 0 <= 1 and always hold)
-            rows = G.shape[0] if self.collision is None else len(self.collision.row_pairs)
-            if rows and not (G[:rows] @ x <= h[:rows]).all():
-                return None
-        return x
+        return signed[0]
 
     def _constrained_step(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         """The minimiser by the active set (see :mod:`.active_set`) after the exact step declined:
@@ -363,28 +387,32 @@ class RetargetSolver:
         not settle (PIQP then solves the step)."""
         if self._factor is None:
             return None
-        pairs: list[int] = []
-        if G is not None and h is not None and self.collision is not None:
+        if self.collision is not None and self._residual is not None:
+            # the exact step's stacked rows and residual (spare rows never bind)
             pairs = self.collision.row_pairs
-            rows = len(pairs)                         # the spare rows (0 <= 1) never bind
-            G, h = (G[:rows], h[:rows]) if rows else (None, None)
-        x = self._active_set.solve(self._factor, -self._H_inv_c, self.lower, self.upper, G, h,
-                                   self._start_rows(pairs))
+            x = self._active_set.solve_rows(self._factor, self._x_free, self._rows_A, self._rows_b,
+                                            self._residual, self._start_rows(pairs))
+        else:
+            pairs = []
+            x = self._active_set.solve(self._factor, self._x_free, self.lower, self.upper, None, None,
+                                       self._start_rows(pairs))
         # the binding set for the next step: box rows by index, clearance rows by their pair
         # (rows are ordered by distance and change places from step to step)
         box = 2 * self.n
         self._last_binding = [] if x is None else [
-            i if i < box else -1 - pairs[i - box] for i in self._active_set.working.tolist()]
+            i if i < box else -1 - pairs[i - box] for i in self._active_set.working]
         return x
 
-    def _start_rows(self, pairs: list[int]) -> NDArray[np.intp] | None:
+    def _start_rows(self, pairs: list[int]) -> list[int]:
         """The last step's binding set as this step's rows (its clearance pairs still filled)."""
-        if not self._last_binding:
-            return None
         box = 2 * self.n
-        row_of = {p: box + k for k, p in enumerate(pairs)}
-        rows = [key if key >= 0 else row_of.get(-1 - key, -1) for key in self._last_binding]
-        return np.array([r for r in rows if r >= 0], dtype=np.intp)
+        rows: list[int] = []
+        for key in self._last_binding:
+            if key >= 0:
+                rows.append(key)                 # a box row
+            elif -1 - key in pairs:              # a clearance pair, filled again this step
+                rows.append(box + pairs.index(-1 - key))
+        return rows
 
     def _solve_qp(self, G: FloatArray | None, h: FloatArray | None) -> FloatArray | None:
         s = self._solver
