@@ -264,7 +264,9 @@ def test_device_panel_switches_to_the_panda(main_window, qtbot) -> None:
     qtbot.waitUntil(lambda: w.device_worker.device is not None
                     and w.device_worker.device.profile.name == "panda", timeout=20000)
     qtbot.waitUntil(lambda: "panda_link0" in w.robot_view.link_names, timeout=10000)
-    assert "Franka Panda" in panel.status_label.text()
+    # the arm's meshes and its "connected" come as two signals from the device worker: the
+    # panel may still say "connecting…" for a moment after the 3D view has the new arm
+    qtbot.waitUntil(lambda: "Franka Panda" in panel.status_label.text(), timeout=5000)
     # the joint (Seed-B) mapping drives 4-joint arms only: the Panda gets the Cartesian one, and says so
     qtbot.waitUntil(lambda: w.mapping_combo.currentData() == "cartesian", timeout=10000)
     qtbot.waitUntil(lambda: w.mode_indicator.state.mapping == "cartesian", timeout=3000)
