@@ -29,7 +29,8 @@ RENDER_NICE = 4
 # before and after each frame: each of those waits for the lock whenever the physics, the
 # control step or the window runs Python, up to the whole interval (Python's default 5 ms,
 # a third of a frame's tracking). 1 ms bounds that wait; the price is more frequent hand-overs
-# between threads that all want the lock, which at these rates costs nothing measurable.
+# between threads that all want the lock (the window's stalls were no longer for it when
+# compared interleaved with 5 ms).
 INTERPRETER_SWITCH_INTERVAL_S = 0.001
 
 

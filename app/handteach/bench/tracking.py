@@ -12,10 +12,10 @@ All phases run in one call on dexretargeting_human_hand.mp4 resized to 640x360:
      (lossless mailbox); timed from the first result's control step to the last one's.
    Both leave out each piece's first frame (a fresh tracker's first frame runs the palm
    detector) and the set-up (model load, the arm's connect, the video's open and seek).
-   Why pieces of ~3 s: on a shared 2-core machine the speed of MediaPipe alone moves by a
-   third within seconds (its inference runs on both cores, so it feels every neighbour), and a
-   pair of whole-clip runs 20 s long saw different machines; pieces a few seconds long compare
-   the two on the same machine, and many pairs give a median that holds still.
+   Why short pieces: on a shared 2-core machine the speed of MediaPipe alone moves by a third
+   within seconds (58-101 fps on consecutive pieces of one run), and a pair of whole-clip runs
+   20 s long saw different machines; a pair of pieces 3 s long compares the two on nearly the
+   same machine, and many pairs give a median that holds still.
 2. The pipeline live: the whole clip with frames delivered at the video's 30 fps like a camera
    and the newest-frame mailbox → capture→command latency p50/p99 (what an operator feels).
    The full-speed pairs' latency is reported too: there each frame also waits in the mailbox
