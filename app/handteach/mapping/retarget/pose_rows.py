@@ -29,6 +29,8 @@ class FramePoseRows:
     The costs are read when this is built, as the solver reads the tasks' gains.
     """
 
+    rows = 6
+
     def __init__(self, position: FramePositionTask, orientation: FrameOrientationTask) -> None:
         self.position = position
         self.orientation = orientation
@@ -69,6 +71,8 @@ class FramePitchRows:
     4-joint arm's primary tasks, four rows from one product ``T J`` with
     ``T = [[w_p I, 0], [0, w n^T]]`` (n: the pitch axis, see :class:`ToolPitchTask`).
     """
+
+    rows = 4
 
     def __init__(self, position: FramePositionTask, pitch: ToolPitchTask) -> None:
         self.position = position

@@ -226,16 +226,13 @@ class RetargetSolver:
         while k < len(self._blocks):
             task, WJ, Wr = self._blocks[k][:3]
             nxt = self._blocks[k + 1][0] if k + 1 < len(self._blocks) else None
-            if nxt is not None and FramePoseRows.pairs(task, nxt):
-                pose = FramePoseRows(task, nxt)   # type: ignore[arg-type]
-                fills.append((pose.fill, self.A[rows: rows + 6], self.b[rows: rows + 6]))
-                rows += 6
-                k += 2
-                continue
-            if nxt is not None and FramePitchRows.pairs(task, nxt):
-                pitch = FramePitchRows(task, nxt)   # type: ignore[arg-type]
-                fills.append((pitch.fill, self.A[rows: rows + 4], self.b[rows: rows + 4]))
-                rows += 4
+            merged = next((m for m in (FramePoseRows, FramePitchRows) if nxt is not None and m.pairs(task, nxt)),
+                          None)
+            if merged is not None:
+                rows_filled = merged(task, nxt)   # type: ignore[arg-type]
+                dim = rows_filled.rows
+                fills.append((rows_filled.fill, self.A[rows: rows + dim], self.b[rows: rows + dim]))
+                rows += dim
                 k += 2
                 continue
             fills.append((task.fill, WJ, Wr))
