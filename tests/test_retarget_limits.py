@@ -83,13 +83,18 @@ def test_random_targets_keep_every_limit(robot: str, count: int, collision: bool
     assert np.ptp(q_out, axis=0).max() > 1.0
 
 
+def _profile_limits(profile):
+    """The solver's three joint limits for an arm (margin 0.02 rad), as separate limits."""
+    return [PositionLimit(profile.lower_rad, profile.upper_rad, 0.02, profile.acceleration_rad_s2),
+            VelocityLimit(profile.velocity_rad_s), AccelerationLimit(profile.acceleration_rad_s2)]
+
+
 @pytest.mark.parametrize("robot", ["px100", "panda"])
 def test_fused_limits_equal_the_separate_limits(robot: str) -> None:
     profile = load_profile(robot)
     model = RobotModel(profile)
     state = KinematicState(model)
-    limits = [PositionLimit(profile.lower_rad, profile.upper_rad, 0.02, profile.acceleration_rad_s2),
-              VelocityLimit(profile.velocity_rad_s), AccelerationLimit(profile.acceleration_rad_s2)]
+    limits = _profile_limits(profile)
     fused = FusedJointLimits.from_limits(limits)
     assert fused is not None
     rng = np.random.default_rng(2)
@@ -158,8 +163,7 @@ def test_fused_limits_far_from_the_limits_equal_the_braking_computation(robot: s
     """The far path (velocity caps only, braking not computed) gives the braking computation's
     bounds to the bit, on random states about the distance where braking starts to bind."""
     profile = load_profile(robot)
-    limits = [PositionLimit(profile.lower_rad, profile.upper_rad, 0.02, profile.acceleration_rad_s2),
-              VelocityLimit(profile.velocity_rad_s), AccelerationLimit(profile.acceleration_rad_s2)]
+    limits = _profile_limits(profile)
     fused = FusedJointLimits.from_limits(limits)
     assert fused is not None
     rng = np.random.default_rng(41)
