@@ -43,3 +43,26 @@ def test_tracking_worker_sends_720p_video_frames_at_the_pane_size(qtbot, shared_
         # landmarks stay in the tracked image's pixels; the view scales them
         if frame.observation is not None:
             assert frame.observation.image_size == (1280, 720)
+
+
+def test_display_image_matches_an_area_average_at_random_pane_sizes(shared_data) -> None:
+    """The fast scaling (halvings, then bilinear) shows the same picture as a full area average."""
+    import cv2
+
+    from handteach.gui.camera_view import display_image
+
+    capture = cv2.VideoCapture(str(shared_data / "dexretargeting_human_hand.mp4"))
+    ok, frame = capture.read()
+    capture.release()
+    assert ok
+    rng = np.random.default_rng(11)
+    for _ in range(12):
+        fit = (int(rng.integers(120, 1280)), int(rng.integers(90, 720)))
+        image = display_image(frame, fit)
+        w, h = image.width(), image.height()
+        assert w <= fit[0] and h <= fit[1] and (w == fit[0] or h == fit[1])
+        shown = np.frombuffer(image.constBits(), np.uint8).reshape(h, image.bytesPerLine() // 4, 4)[:, :w, :3]
+        reference = cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA)
+        error = np.abs(shown.astype(np.int16) - reference.astype(np.int16))
+        assert error.mean() < 1.0, (fit, error.mean())       # of 255 (nearest-pixel scaling: 0.8-3.7)
+        assert np.percentile(error, 99) < 12, (fit, np.percentile(error, 99))   # (nearest: 14-44)

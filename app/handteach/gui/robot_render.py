@@ -293,6 +293,10 @@ class RobotRenderer(QtCore.QObject):
         self._view._size_px = (width_px, height_px)
         GL.glViewport(0, 0, width_px, height_px)
         self._view.paint(region=(0, 0, width_px, height_px), viewport=(0, 0, width_px, height_px))
+        # Without a GPU the rasteriser draws the frame only now. toImage() would wait for it
+        # holding the interpreter lock (every Python thread, the window's included, then waits
+        # for the whole frame); glFinish through PyOpenGL waits with the lock released.
+        GL.glFinish()
         image = self._fbo.toImage()
         self._fbo.release()
         image.setDevicePixelRatio(state.pixel_ratio)
