@@ -114,3 +114,26 @@ def test_paced_demo_source_runs_at_its_fps():
         for _ in range(11):
             source.read()
         assert time.monotonic() - t0 >= 10 / 50.0 - 0.005
+
+
+def test_scale_image_is_an_area_average_where_it_shrinks_and_any_size_it_is_asked(shared_data) -> None:
+    import cv2
+
+    from handteach.tracking.sources import scale_image
+
+    capture = cv2.VideoCapture(str(shared_data / "dexretargeting_human_hand.mp4"))
+    ok, frame = capture.read()
+    capture.release()
+    assert ok
+    # exactly half (the bench's 640x360) is area averaging itself, to the bit
+    np.testing.assert_array_equal(scale_image(frame, (640, 360)), cv2.resize(frame, (640, 360), interpolation=cv2.INTER_AREA))
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        size = (int(rng.integers(80, 1280)), int(rng.integers(60, 720)))    # any aspect
+        scaled = scale_image(frame, size)
+        assert scaled.shape == (size[1], size[0], 3) and scaled.dtype == np.uint8
+        error = np.abs(scaled.astype(np.int16) - cv2.resize(frame, size, interpolation=cv2.INTER_AREA))
+        assert error.mean() < 1.0 and np.percentile(error, 99) < 12, (size, error.mean())
+    larger = scale_image(frame, (1600, 900))
+    assert larger.shape == (900, 1600, 3)
+    assert np.abs(larger.astype(np.int16) - cv2.resize(frame, (1600, 900), interpolation=cv2.INTER_LINEAR)).max() == 0

@@ -41,18 +41,14 @@ def display_image(frame: BGRImage, fit_size_px: tuple[int, int] | None) -> QtGui
     work per frame does not grow with the camera's resolution."""
     import cv2
 
+    from handteach.tracking.sources import scale_image
+
     image = np.asarray(frame)
     if fit_size_px is not None:
         h, w = image.shape[:2]
         scale = min(fit_size_px[0] / w, fit_size_px[1] / h)
         if scale > 0 and abs(scale - 1.0) > 1e-3:
-            size = (max(1, round(w * scale)), max(1, round(h * scale)))
-            # Area averaging at a factor that is not a whole fraction cost 8-17 ms a 720p or
-            # 1080p frame on one core; halvings (its fast case) and then bilinear, which
-            # averages 2x2 pixels and so does not alias above half size, cost about 1 ms.
-            while image.shape[1] // 2 >= size[0] and image.shape[0] // 2 >= size[1]:
-                image = cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2), interpolation=cv2.INTER_AREA)
-            image = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
+            image = scale_image(image, (max(1, round(w * scale)), max(1, round(h * scale))))
     if image.ndim == 2:
         image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGRA)
     else:

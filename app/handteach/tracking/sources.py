@@ -91,12 +91,32 @@ class FrameSource(ABC):
 DECODER_THREADS = 1
 
 
+def scale_image(image: BGRImage, size: tuple[int, int]) -> BGRImage:
+    """The image at ``size`` (width, height), averaged where it shrinks.
+
+    Area averaging at a factor that is not a whole fraction cost 8-17 ms a 720p or 1080p frame
+    on one core; halvings (its fast case) and then bilinear, which averages 2x2 pixels and so
+    does not alias above half size, cost about 1 ms and give the same picture to within a
+    grey level on average.
+    """
+    import cv2
+
+    width, height = int(size[0]), int(size[1])
+    while image.shape[1] // 2 >= width and image.shape[0] // 2 >= height:
+        image = np.asarray(cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2), interpolation=cv2.INTER_AREA),
+                           dtype=np.uint8)
+    if (image.shape[1], image.shape[0]) == (width, height):
+        return image
+    # one axis still shrinks by more than half (a new aspect): only area averaging keeps it whole
+    shrinks_a_lot = image.shape[1] // 2 >= width or image.shape[0] // 2 >= height
+    interpolation = cv2.INTER_AREA if shrinks_a_lot else cv2.INTER_LINEAR
+    return np.asarray(cv2.resize(image, (width, height), interpolation=interpolation), dtype=np.uint8)
+
+
 def _resize(image: BGRImage, size: tuple[int, int] | None) -> BGRImage:
     if size is None or (image.shape[1], image.shape[0]) == tuple(size):
         return image
-    import cv2
-
-    return np.asarray(cv2.resize(image, tuple(size), interpolation=cv2.INTER_AREA), dtype=np.uint8)
+    return scale_image(image, size)
 
 
 class _CaptureSource(FrameSource):
