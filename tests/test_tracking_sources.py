@@ -126,7 +126,8 @@ def test_scale_image_is_an_area_average_where_it_shrinks_and_any_size_it_is_aske
     capture.release()
     assert ok
     # exactly half (the bench's 640x360) is area averaging itself, to the bit
-    np.testing.assert_array_equal(scale_image(frame, (640, 360)), cv2.resize(frame, (640, 360), interpolation=cv2.INTER_AREA))
+    half = cv2.resize(frame, (640, 360), interpolation=cv2.INTER_AREA)
+    np.testing.assert_array_equal(scale_image(frame, (640, 360)), half)
     rng = np.random.default_rng(5)
     for _ in range(10):
         size = (int(rng.integers(80, 1280)), int(rng.integers(60, 720)))    # any aspect
