@@ -303,3 +303,36 @@ def test_no_arm_backend_still_shows_the_commanded_arm(main_window, qtbot) -> Non
     # the links follow the joint state (forward kinematics), as they would for a real arm
     qtbot.waitUntil(lambda: w.robot_view.frames_drawn > drawn + 5, timeout=5000)
     assert panel.error_text == ""
+
+
+def test_an_arm_connected_while_the_demo_hand_holds_the_pose_follows_it_within_seconds(qtbot) -> None:
+    """A new arm waits for the activation pose to be taken afresh; the demo hand, already past
+    its lead-in fist, begins its act again (fist, then the pose) rather than leave the arm still
+    until the act's end, and a calibration prompt's hand is left where the prompt put it."""
+    from handteach.gui.main_window import MainWindow
+    from handteach.gui.settings import GuiSettings
+
+    window = MainWindow(robot="px100", backend="sim", source="demo", connect=False, start_source=False,
+                        settings=GuiSettings(source="demo"), remember=False)
+    qtbot.addWidget(window)
+    window.resize(1400, 860)
+    window.show()
+    try:
+        window.start_source("demo")
+        qtbot.waitUntil(lambda: window.tracking_worker is not None and window.tracking_worker.frames_tracked >= 60,
+                        timeout=20000)      # two seconds of the act: past the lead-in, the pose held
+        window.connect_device("sim", "px100")
+        qtbot.waitUntil(lambda: window.device_worker.device is not None, timeout=20000)
+        connected_s = time.monotonic()
+        qtbot.waitUntil(lambda: window.arm_following, timeout=20000)
+        # the act's lead-in is 1 s; its end, the next time it lets go, is ~15 s away
+        assert time.monotonic() - connected_s < 6.0
+        q_start = arm_q(window)
+        qtbot.wait(1500)
+        assert np.abs(arm_q(window) - q_start).max() > 0.02        # the arm moves with the hand
+        # a prompt's hand is not restarted by the worker
+        assert window.tracking_worker.direct_demo_hand(np.zeros(4), window.device_worker.device.profile)
+        assert not window.tracking_worker.restart_demo_act()
+    finally:
+        window.close()
+        assert wait_threads_gone() == []

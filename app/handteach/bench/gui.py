@@ -7,7 +7,8 @@ window could not repaint or react to a key. Two runs: the demo hand (no MediaPip
 the reference video is there, the video tracked by MediaPipe at its own 30 fps.
 
 Keys: stall_ms_p50, stall_ms_p99 (of the worse run), frames_shown, rss_mb (peak resident
-memory of the process). Goals: stall p99 ≤ 20 ms, rss ≤ 1200 MB. Needs an X display (the 3D
+memory of the process); each run's arm_following_fraction (of the measured time, the hand
+drove the arm; the measurement starts once it does). Goals: stall p99 ≤ 20 ms, rss ≤ 1200 MB. Needs an X display (the 3D
 view is OpenGL): run it under ``xvfb-run`` on a machine without a screen.
 """
 
@@ -53,11 +54,14 @@ def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
     window.show()
     # Warm-up ends when the source has been tracked for a while, not after a fixed time: on a
     # slow machine the model may still be loading after seconds, and its loading would be
-    # measured as the window's stalls.
+    # measured as the window's stalls. It also waits for the arm to follow the hand: a hand
+    # already in the activation pose when control starts does not take the arm until it lets
+    # go and takes the pose again (the demo hand and the video do so after up to ~15 s), and a
+    # still arm spares the control step and the 3D view: a run measured then was a lighter one.
     started_s = time.perf_counter()
     while time.perf_counter() - started_s < WARMUP_LIMIT_S:
         worker = window.tracking_worker
-        if worker is not None and worker.frames_tracked >= WARMUP_FRAMES:
+        if worker is not None and worker.frames_tracked >= WARMUP_FRAMES and window.arm_following:
             break
         _spin(app, 0.1)
     tracking_after_s = time.perf_counter() - started_s
@@ -65,10 +69,16 @@ def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
     frames_before = window.camera_view.frames_shown
     robot_before = window.robot_view.renderer.frames_rendered
     ticks: list[float] = []
+    following: list[bool] = []
     timer = QtCore.QTimer()
     timer.setTimerType(QtCore.Qt.TimerType.PreciseTimer)
     timer.setInterval(TICK_MS)
-    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
+
+    def tick() -> None:
+        ticks.append(time.perf_counter())
+        following.append(window.arm_following)
+
+    timer.timeout.connect(tick)
     timer.start()
     _spin(app, seconds)
     timer.stop()
@@ -90,9 +100,10 @@ def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
         "frames_shown": int(frames),
         "camera_fps_shown": round(frames / seconds, 1),
         "robot_view_fps": round(robot_frames / seconds, 1),
+        "arm_following_fraction": round(float(np.mean(following)), 2),
         "frames_tracked_total": int(tracked),
         "source_message": error,
-        "tracking_after_s": round(tracking_after_s, 2),
+        "tracking_after_s": round(tracking_after_s, 2),   # and the arm following
     }
 
 
@@ -138,6 +149,7 @@ def table(result: dict[str, Any]) -> str:
         rows.append((f"  {r['source']}, {r['seconds']:.0f} s",
                      f"stall p50 {r['stall_ms_p50']} / p99 {r['stall_ms_p99']} / max {r['stall_ms_max']} ms; "
                      f"camera {r['camera_fps_shown']} fps, 3D {r['robot_view_fps']} fps; "
+                     f"arm following {r['arm_following_fraction']:.0%} of the time; "
                      f"tracking after {r['tracking_after_s']} s"))
         if r["source_message"]:
             rows.append(("    source", str(r["source_message"])))

@@ -278,6 +278,10 @@ class MainWindow(QtWidgets.QMainWindow):
             device = self.device_worker.device
             self.control_worker.request_device.emit(device)
             self.device_worker.request_home.emit(2.0)
+            if self.tracking_worker is not None:
+                # the new arm waits for the activation pose to be taken afresh: the demo hand
+                # takes it at the start of its act
+                self.tracking_worker.restart_demo_act()
         else:
             if self._device_status != "error":
                 self._device_status = "disconnected"
@@ -430,6 +434,11 @@ class MainWindow(QtWidgets.QMainWindow):
             self.statusBar().showMessage(message, 10000)
         self._update_overlay()
         self._refresh_indicator()
+
+    @property
+    def arm_following(self) -> bool:
+        """Whether the tracked hand drives the arm now (the activation pose is held)."""
+        return self._control.control_active
 
     @QtCore.Slot(object)
     def _on_control_status(self, status: ControlStatus) -> None:

@@ -181,6 +181,23 @@ class TrackingWorker(QtCore.QObject):
                 self._direct(source, self._direction)
         return True
 
+    def restart_demo_act(self) -> bool:
+        """The demo hand begins its act again, with its lead-in (a fist, then the pose).
+
+        An arm that connects while the hand already holds the activation pose does not follow
+        until the hand lets go and takes the pose again, which the act does only at its end
+        (~15 s later). False when the source is not the demo hand or a calibration prompt
+        directs it; a source not open yet begins with the lead-in anyway.
+        """
+        if self.spec not in ("demo", AUTO_SOURCE):
+            return False
+        with self._direction_lock:
+            source = self._source
+            if source is None or not hasattr(source, "direct") or self._direction is not None:
+                return False
+            source.direct(None)
+        return True
+
     @staticmethod
     def _direct(source: Any, direction: tuple[tuple[float, float], float] | None) -> None:
         if hasattr(source, "direct"):
