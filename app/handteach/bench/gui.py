@@ -7,9 +7,10 @@ window could not repaint or react to a key. Two runs: the demo hand (no MediaPip
 the reference video is there, the video tracked by MediaPipe at its own 30 fps.
 
 Keys: stall_ms_p50, stall_ms_p99 (of the worse run), frames_shown, rss_mb (peak resident
-memory of the process); each run's arm_following_fraction (of the measured time, the hand
-drove the arm; the measurement starts once it does). Goals: stall p99 ≤ 20 ms, rss ≤ 1200 MB. Needs an X display (the 3D
-view is OpenGL): run it under ``xvfb-run`` on a machine without a screen.
+memory of the process); each run's arm_following_fraction (the share of the measured time
+the hand drove the arm; the measurement starts once it does). Goals: stall p99 ≤ 20 ms,
+rss ≤ 1200 MB. Needs an X display (the 3D view is OpenGL): run it under ``xvfb-run`` on a
+machine without a screen.
 """
 
 from __future__ import annotations
@@ -103,7 +104,7 @@ def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
         "arm_following_fraction": round(float(np.mean(following)), 2),
         "frames_tracked_total": int(tracked),
         "source_message": error,
-        "tracking_after_s": round(tracking_after_s, 2),   # and the arm following
+        "tracking_after_s": round(tracking_after_s, 2),   # tracked, and the arm following
     }
 
 
@@ -150,7 +151,7 @@ def table(result: dict[str, Any]) -> str:
                      f"stall p50 {r['stall_ms_p50']} / p99 {r['stall_ms_p99']} / max {r['stall_ms_max']} ms; "
                      f"camera {r['camera_fps_shown']} fps, 3D {r['robot_view_fps']} fps; "
                      f"arm following {r['arm_following_fraction']:.0%} of the time; "
-                     f"tracking after {r['tracking_after_s']} s"))
+                     f"measured from {r['tracking_after_s']} s (tracked, arm following)"))
         if r["source_message"]:
             rows.append(("    source", str(r["source_message"])))
     width = max(len(k) for k, _ in rows)
