@@ -53,6 +53,7 @@ class ControlWorker(QtCore.QObject):
     figures_ready = QtCore.Signal(object)          # DemoFigures of the selected demonstration, or None
     status_changed = QtCore.Signal(object)         # ControlStatus
     message = QtCore.Signal(str, str)              # level, text
+    live_ready = QtCore.Signal()                   # a new arm's live loop is set up (and disarmed)
     # requests (queued onto the worker thread)
     request_key = QtCore.Signal(str)
     request_select = QtCore.Signal(str)
@@ -407,6 +408,8 @@ class ControlWorker(QtCore.QObject):
         self._model = None
         self._live = self._make_live_control(device)
         self._disarm()
+        if self._live is not None:
+            self.live_ready.emit()
 
     def _make_live_control(self, device: Device) -> object:
         """The live loop for this arm, or None where no mapping fits it (said in a message)."""

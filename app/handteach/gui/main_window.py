@@ -183,6 +183,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.control_worker.calibration_changed.connect(self._on_calibration_changed)
         self.control_worker.mapping_changed.connect(self._on_worker_mapping)
         self.control_worker.device_detached.connect(self._on_device_detached)
+        self.control_worker.live_ready.connect(self._on_live_ready)
         self.mapping_combo.currentIndexChanged.connect(self._on_mapping_chosen)
         if self.settings.calibration:
             self.control_worker.request_calibration.emit(self.settings.calibration)
@@ -278,10 +279,6 @@ class MainWindow(QtWidgets.QMainWindow):
             device = self.device_worker.device
             self.control_worker.request_device.emit(device)
             self.device_worker.request_home.emit(2.0)
-            if self.tracking_worker is not None:
-                # the new arm waits for the activation pose to be taken afresh: the demo hand
-                # takes it at the start of its act
-                self.tracking_worker.restart_demo_act()
         else:
             if self._device_status != "error":
                 self._device_status = "disconnected"
@@ -434,6 +431,14 @@ class MainWindow(QtWidgets.QMainWindow):
             self.statusBar().showMessage(message, 10000)
         self._update_overlay()
         self._refresh_indicator()
+
+    @QtCore.Slot()
+    def _on_live_ready(self) -> None:
+        # A new arm's live loop waits for the activation pose to be taken afresh, and frames
+        # that came while it was set up (seconds, on a slow machine) were never seen: the demo
+        # hand takes the pose afresh by beginning its act again, from its lead-in fist.
+        if self.tracking_worker is not None:
+            self.tracking_worker.restart_demo_act()
 
     @property
     def arm_following(self) -> bool:
