@@ -40,7 +40,9 @@ def test_master_loss_shows_on_the_arm_tile_and_a_new_master_connects(ros_master,
     assert w.mode_indicator.device.hint == "ROS master lost"
     assert f"lost the ROS master at {ros_master.uri}" in panel.error_text
     qtbot.waitUntil(lambda: w.device_worker.device is None, timeout=5000)
-    assert panel.connect_button.isEnabled()   # usable: the operator can connect again
+    # usable: the operator can connect again (the panel hears of the loss by a queued signal,
+    # a moment after the device worker lets the arm go)
+    qtbot.waitUntil(panel.connect_button.isEnabled, timeout=5000)
 
     master2 = start_master(tmp_path)
     sim2 = start_ros_sim(master2, "px100")
