@@ -352,7 +352,7 @@ class SimDevice(Device):
         v_des = v + np.minimum(np.maximum(self._half_w * error, self._velocity_low), self.profile.velocity_rad_s)
         # Integral only near the reference and while the torques are not saturated: no wind-up.
         if self._saturated:
-            integral = self._integral_error + 0.0
+            integral = self._integral_error + 0.0    # as adding zero increments: -0.0 reads +0.0
         else:
             integral = self._integral_error + np.where(np.abs(error) < cfg.integral_zone_rad, error * dt, 0.0)
         i_max = self._integral_max

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from handteach.hand.landmarks import HAND_CONNECTIONS, HandObservation, Landmark
+from handteach.tracking.sources import scale_image
 
 BGRImage = NDArray[np.uint8]
 
@@ -40,8 +41,6 @@ def display_image(frame: BGRImage, fit_size_px: tuple[int, int] | None) -> QtGui
     blits without converting (32-bit RGB). Called on the tracking thread, so the GUI thread's
     work per frame does not grow with the camera's resolution."""
     import cv2
-
-    from handteach.tracking.sources import scale_image
 
     image = np.asarray(frame)
     if fit_size_px is not None:
