@@ -170,9 +170,11 @@ class DemoHand:
 
         w, h = self.image_size
         image = np.full((h, w, 3), (58, 52, 46), dtype=np.uint8)
-        # bottom-left: the GUI's state overlay sits at the top-left of the preview
-        cv2.putText(image, "demo hand", (10, h - 14), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (200, 200, 200), 1,
-                    cv2.LINE_AA)
+        # top-right: the window's state overlay sits at the top-left of the preview, and its
+        # getting-started guide over the bottom
+        (text_w, text_h), _ = cv2.getTextSize("demo hand", cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)
+        cv2.putText(image, "demo hand", (w - text_w - 10, text_h + 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
+                    (200, 200, 200), 1, cv2.LINE_AA)
         if observation is None:
             return image
         pts = np.round(observation.image_px[:, :2]).astype(int)
