@@ -34,7 +34,7 @@ from handteach.hand.features import compute_features
 from handteach.mapping.seed_b import SeedBMapping
 from handteach.robot.profile import load_profile
 from handteach.teach.live import LiveController
-from handteach.tracking.mediapipe_tracker import Mailbox, MediaPipeTracker, TrackerThread
+from handteach.tracking.mediapipe_tracker import Mailbox, MediaPipeTracker, PendingFrame, TrackerThread
 from handteach.tracking.sources import VideoSource, WebcamSource
 
 SIZE = (640, 360)
@@ -161,6 +161,52 @@ def test_still_image_hand_is_found(shared_data):
     assert obs is not None and obs.is_valid() and obs.image_size == (640, 427)
 
 
+def test_the_tracker_gives_what_mediapipe_hands_process_gives(shared_data):
+    """The tracker drives MediaPipe's graph itself (in two halves, see _HandsRun): on the real
+    clip its landmarks, world landmarks and handedness are those of Hands.process(), frame for
+    frame; a Hands without the graph's attributes goes through process() and agrees too."""
+    import cv2
+    from mediapipe.python.solutions import hands as mp_hands
+
+    class ProcessOnly:   # what a MediaPipe whose internals differ offers: process() alone
+        def __init__(self) -> None:
+            self._inner = mp_hands.Hands(static_image_mode=False, max_num_hands=1, model_complexity=1)
+
+        def process(self, rgb):
+            return self._inner.process(rgb)
+
+        def close(self) -> None:
+            self._inner.close()
+
+    reference = mp_hands.Hands(static_image_mode=False, max_num_hands=1, model_complexity=1)
+    ours, fallback = MediaPipeTracker(), MediaPipeTracker()
+    fallback._hands = ProcessOnly()
+    seen = 0
+    try:
+        with VideoSource(shared_data / "dexretargeting_human_hand.mp4", paced=False, size=SIZE,
+                         max_frames=60, start_frame=280) as src:
+            for frame in src:
+                result = reference.process(cv2.cvtColor(frame.image, cv2.COLOR_BGR2RGB))
+                for tracker in (ours, fallback):
+                    obs = tracker.track(frame)
+                    assert (obs is None) == (not result.multi_hand_landmarks)
+                    if obs is None:
+                        continue
+                    lm = result.multi_hand_landmarks[0].landmark
+                    expected_px = np.array([[p.x * SIZE[0], p.y * SIZE[1], p.z * SIZE[0]] for p in lm])
+                    world = result.multi_hand_world_landmarks[0].landmark
+                    np.testing.assert_allclose(obs.image_px, expected_px, atol=1e-9)
+                    np.testing.assert_allclose(obs.world_m, [[p.x, p.y, p.z] for p in world], atol=1e-9)
+                    assert obs.handedness == result.multi_handedness[0].classification[0].label
+                    assert obs.frame_index == frame.index
+                    seen += 1
+    finally:
+        reference.close()
+        ours.close()
+        fallback.close()
+    assert seen >= 100     # a hand in most of the 60 frames, for both
+
+
 # -- the tracker thread -------------------------------------------------------------------
 class SlowTracker:
     """Stands in for MediaPipe: 40 ms a frame, so a fast source must drop frames."""
@@ -176,6 +222,13 @@ class SlowTracker:
         time.sleep(0.04)
         self.seen.append(frame.index)
         return None
+
+    # the thread's interface: hand a frame over, then wait for its answer
+    def submit(self, frame):
+        return PendingFrame(frame, None)
+
+    def collect(self, pending):
+        return self.track(pending.frame)
 
     def close(self) -> None:
         self.closed = True

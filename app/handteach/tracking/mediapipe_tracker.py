@@ -38,6 +38,55 @@ class TrackerConfig:
     static_image_mode: bool = False
 
 
+class _HandsRun:
+    """One frame through MediaPipe Hands' graph, in two halves: start (in the constructor) and
+    :meth:`finish`.
+
+    ``Hands.process()`` does both at once, and builds a new result type on every call (a
+    quarter of a millisecond of Python a frame). This feeds the solution's own graph and
+    reads its outputs the way ``process()`` does (MediaPipe 0.10.21's ``SolutionBase``); a
+    MediaPipe without those attributes gets ``process()`` itself, whole, in :meth:`finish`.
+    """
+
+    OUTPUTS = ("multi_hand_landmarks", "multi_hand_world_landmarks", "multi_handedness")
+
+    def __init__(self, hands: Any, rgb: np.ndarray) -> None:
+        self._hands, self._rgb = hands, rgb
+        self._started = all(hasattr(hands, name) for name in ("_graph", "_graph_outputs", "_simulated_timestamp"))
+        if self._started:
+            from mediapipe.python import packet_creator
+            from mediapipe.python._framework_bindings import image_frame
+
+            hands._graph_outputs.clear()
+            hands._simulated_timestamp += 33333     # as process(): 30 fps of simulated time
+            packet = packet_creator.create_image_frame(rgb, image_format=image_frame.ImageFormat.SRGB)
+            hands._graph.add_packet_to_input_stream(stream="image", packet=packet.at(hands._simulated_timestamp))
+
+    def finish(self) -> tuple[list[Any], list[Any], list[Any]]:
+        """(hand landmarks, world landmarks, handedness), one entry per hand."""
+        if not self._started:
+            result = self._hands.process(self._rgb)
+            return tuple(list(getattr(result, name) or []) for name in self.OUTPUTS)  # type: ignore[return-value]
+        from mediapipe.python import packet_getter
+
+        self._hands._graph.wait_until_idle()
+        outputs = self._hands._graph_outputs
+
+        def protos(name: str) -> list[Any]:
+            packet = outputs.get(name)
+            return [] if packet is None or packet.is_empty() else list(packet_getter.get_proto_list(packet))
+
+        return protos(self.OUTPUTS[0]), protos(self.OUTPUTS[1]), protos(self.OUTPUTS[2])
+
+
+@dataclass(frozen=True)
+class PendingFrame:
+    """A frame handed to the tracker (:meth:`MediaPipeTracker.submit`) and not yet collected."""
+
+    frame: Frame
+    run: _HandsRun | None          # None: the frame carries its own answer
+
+
 class MediaPipeTracker:
     """MediaPipe Hands; the model loads on first use. Thread-safe (one frame at a time)."""
 
@@ -75,37 +124,58 @@ class MediaPipeTracker:
 
     def track(self, frame: Frame) -> HandObservation | None:
         """The hand in this frame, or None. Frames carrying landmarks are passed through."""
-        if frame.observation is not None or frame.tracked:
-            return frame.observation
-        return self.track_image(frame.image, frame.capture_time_s, frame.index)
+        return self.collect(self.submit(frame))
 
     def track_image(
         self, image_bgr: np.ndarray, capture_time_s: float, frame_index: int = -1
     ) -> HandObservation | None:
+        return self.track(Frame(image_bgr, capture_time_s, frame_index))
+
+    def submit(self, frame: Frame) -> PendingFrame:
+        """Hand a frame to MediaPipe, which tracks it on its own threads; :meth:`collect` waits
+        for the answer. Every submit must be collected (one frame at a time: the tracker stays
+        locked in between), so a thread can start the next frame before it does other work."""
+        if frame.observation is not None or frame.tracked:
+            return PendingFrame(frame, None)
         import cv2
 
-        h, w = image_bgr.shape[:2]
-        rgb = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB)
+        rgb = cv2.cvtColor(frame.image, cv2.COLOR_BGR2RGB)
         rgb.flags.writeable = False
-        with self._lock:
-            result = self._ensure_model().process(rgb)
-        if not result.multi_hand_landmarks:
+        self._lock.acquire()
+        try:
+            hands = self._ensure_model()
+            run = _HandsRun(hands, rgb)
+        except BaseException:
+            self._lock.release()
+            raise
+        return PendingFrame(frame, run)
+
+    def collect(self, pending: PendingFrame) -> HandObservation | None:
+        """The hand in a submitted frame, or None (waits while MediaPipe works on it)."""
+        frame, run = pending.frame, pending.run
+        if run is None:
+            return frame.observation
+        try:
+            landmarks_list, world_list, handedness_list = run.finish()
+        finally:
+            self._lock.release()
+        if not landmarks_list:
             return None
-        landmarks = result.multi_hand_landmarks[0].landmark
+        h, w = frame.image.shape[:2]
+        landmarks = landmarks_list[0].landmark
         image_px = np.array([[p.x * w, p.y * h, p.z * w] for p in landmarks], dtype=float)
-        if result.multi_hand_world_landmarks:
-            world = result.multi_hand_world_landmarks[0].landmark
-            world_m = np.array([[p.x, p.y, p.z] for p in world], dtype=float)
+        if world_list:
+            world_m = np.array([[p.x, p.y, p.z] for p in world_list[0].landmark], dtype=float)
         else:
             world_m = np.full((NUM_LANDMARKS, 3), np.nan)
         handedness, score = "Unknown", 0.0
-        if result.multi_handedness:
-            category = result.multi_handedness[0].classification[0]
+        if handedness_list:
+            category = handedness_list[0].classification[0]
             # MediaPipe assumes a mirrored (selfie) image: on a camera that is not mirrored a
             # right hand reads "Left". Reported as MediaPipe gives it.
             handedness, score = str(category.label), float(category.score)
         # when the landmarks were ready: the first stage of the per-stage latency
-        return HandObservation(image_px, world_m, handedness, score, capture_time_s, (w, h), frame_index,
+        return HandObservation(image_px, world_m, handedness, score, frame.capture_time_s, (w, h), frame.index,
                                {"landmarks_time_s": time.monotonic()})
 
     def close(self) -> None:
@@ -193,7 +263,9 @@ class TrackerThread:
 
     ``on_result`` runs on a results thread of its own, in order, so the tracker starts on the
     next frame at once instead of waiting for the control step or the frame's scaling (on 2
-    cores that wait cost a tenth of the tracker's throughput). With ``lossless=True`` the
+    cores that wait cost a tenth of the tracker's throughput). A next frame that is already
+    waiting is handed to MediaPipe before the result is passed on: the callback's Python then
+    runs while MediaPipe computes, not while this thread needs the interpreter. With ``lossless=True`` the
     source waits for the tracker instead of dropping frames, and every result is delivered
     (benchmarks of throughput, offline processing of a file); live, a results queue longer
     than ``MAX_QUEUED_RESULTS`` loses its oldest (counted in ``stats.results_dropped``).
@@ -308,31 +380,44 @@ class TrackerThread:
         if self.tracker_nicer_by:
             # before the model loads: MediaPipe's own threads start from this one and inherit it
             lower_this_threads_priority(self.tracker_nicer_by)
+        pending: PendingFrame | None = None
         try:
             if not self.source.provides_landmarks:
                 self.tracker.load()
             self._ready.set()
-            while True:
-                frame = self._mailbox.take(0.1)
-                if frame is None:
-                    if self._mailbox.closed or self._stop.is_set():
-                        break
-                    continue
-                if self._stop.is_set():
-                    break
-                observation = self.tracker.track(frame)
-                result = TrackResult(frame, observation, time.monotonic())
+            frame = self._wait_for_frame()
+            if frame is not None:
+                pending = self.tracker.submit(frame)
+            while pending is not None:
+                current, pending = pending, None
+                observation = self.tracker.collect(current)
+                result = TrackResult(current.frame, observation, time.monotonic())
                 self.stats.tracked += 1
                 if observation is not None:
                     self.stats.detected += 1
                 with self._lock:
                     self._latest = result
+                # A frame that is already waiting goes to MediaPipe before this result goes to
+                # the control step: started first, the step's Python holds the interpreter
+                # while this thread hands the frame over (that took 1.8 ms more a frame).
+                waiting = None if self._stop.is_set() else self._mailbox.take(0.0)
+                if waiting is not None:
+                    pending = self.tracker.submit(waiting)
                 if self.on_result is not None:
                     self._queue_result(result)
+                if pending is None:
+                    frame = self._wait_for_frame()
+                    if frame is not None:
+                        pending = self.tracker.submit(frame)
         except Exception as exc:
             self.error = f"tracker: {exc}"
             self._stop.set()
             self._mailbox.close()
+            if pending is not None:   # the tracker stays locked until its frame is collected
+                try:
+                    self.tracker.collect(pending)
+                except Exception:
+                    pass
         finally:
             self._ready.set()
             with self._results_cond:
@@ -340,6 +425,16 @@ class TrackerThread:
                 self._results_cond.notify_all()
             if self.on_result is None:
                 self.finished.set()
+
+    def _wait_for_frame(self) -> Frame | None:
+        """The next frame; None once the source has ended or the thread stops."""
+        while not self._stop.is_set():
+            frame = self._mailbox.take(0.1)
+            if frame is not None:
+                return frame
+            if self._mailbox.closed:
+                return None
+        return None
 
     def _queue_result(self, result: TrackResult) -> None:
         with self._results_cond:
