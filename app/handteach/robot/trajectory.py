@@ -8,6 +8,7 @@ stretched when the move would exceed the joint velocity or acceleration limits.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -116,6 +117,24 @@ def minimum_duration_s(
     return float(max(np.max(t_velocity, initial=0.0), np.max(t_acceleration, initial=0.0)))
 
 
+_POWERS = np.arange(6, dtype=float)
+
+
+@lru_cache(maxsize=8)
+def _unit_bases(samples: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Position, velocity and acceleration bases of a quintic of unit duration at ``samples``
+    evenly spaced times (the same for every segment: built once, not on every check)."""
+    s = np.linspace(0.0, 1.0, samples)[:, None]
+    k = np.arange(6)
+    # the clip keeps 0**negative out of the powers (those terms have a zero factor)
+    p_basis = s ** k
+    v_basis = k * s ** np.clip(k - 1, 0, None)
+    a_basis = k * (k - 1) * s ** np.clip(k - 2, 0, None)
+    for basis in (p_basis, v_basis, a_basis):
+        basis.flags.writeable = False
+    return p_basis, v_basis, a_basis
+
+
 @dataclass
 class QuinticSegment:
     """Per-joint quintic p(t) = sum c_k t^k, t in [0, duration_s], started at start_time_s."""
@@ -185,17 +204,23 @@ class QuinticSegment:
 
     def positions(self, samples: int = 41) -> FloatArray:
         """(samples, n) positions over the segment."""
-        tau = np.linspace(0.0, self.duration_s, samples)[:, None]
-        return np.asarray((tau ** np.arange(6)) @ self.coefficients)
+        p_basis, _, _ = _unit_bases(samples)
+        # (s T)^k = s^k T^k: the basis of a unit duration, the coefficients scaled by T^k
+        return np.asarray(p_basis @ (self.coefficients * (self.duration_s ** _POWERS)[:, None]))
 
     def peaks(self, samples: int = 41) -> tuple[FloatArray, FloatArray]:
         """Per-joint peak |velocity| and |acceleration| over the segment (sampled)."""
-        tau = np.linspace(0.0, self.duration_s, samples)[:, None]
-        k = np.arange(6)
-        # d/dt of t^k is k t^(k-1); the clip keeps 0**negative out of the powers
-        v_basis = k * tau ** np.clip(k - 1, 0, None)
-        a_basis = k * (k - 1) * tau ** np.clip(k - 2, 0, None)
-        return np.max(np.abs(v_basis @ self.coefficients), axis=0), np.max(np.abs(a_basis @ self.coefficients), axis=0)
+        _, v_basis, a_basis = _unit_bases(samples)
+        T = self.duration_s
+        if T <= 0.0:     # a hold: only t = 0
+            c = self.coefficients
+            return np.abs(c[1]), np.abs(2.0 * c[2])
+        # d/dt of c_k t^k is k c_k t^(k-1): at t = s T, the unit basis times c_k T^(k-1)
+        scaled = self.coefficients * (T ** (_POWERS - 1.0))[:, None]
+        v = v_basis @ scaled
+        a = a_basis @ scaled
+        a /= T
+        return np.abs(v).max(axis=0), np.abs(a).max(axis=0)
 
     def sample(self, t_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Position, velocity, acceleration at time t_s (held at the target after the end)."""

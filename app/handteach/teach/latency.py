@@ -93,18 +93,20 @@ class CommandEffectWatch:
         self._pending.append(_Pending(seq, float(sent_s), q_from, q_cmd))
         return out
 
-    def _shows(self, pending: _Pending, q: np.ndarray) -> bool:
-        if float(np.max(np.abs(q - pending.q_cmd_rad))) <= self.tolerance_rad:
-            return True
-        d = pending.q_cmd_rad - pending.q_from_rad
-        return float(np.dot(q - pending.q_from_rad, d)) >= self.fraction * float(np.dot(d, d))
-
     def observe(self, t_s: float, q_measured_rad: np.ndarray) -> list[StateSeen]:
         """A read of the measured joints at t_s: the commands it shows first, and those it supersedes."""
         if not self._pending:
             return []
         q = np.asarray(q_measured_rad, dtype=float)
-        shown = [p for p in self._pending if p.sent_s < t_s and self._shows(p, q)]
+        pending = self._pending
+        # every pending command at once (a live loop at full speed keeps a dozen or more)
+        q_cmd = np.array([p.q_cmd_rad for p in pending])
+        q_from = np.array([p.q_from_rad for p in pending])
+        d = q_cmd - q_from
+        near = np.abs(q - q_cmd).max(axis=1) <= self.tolerance_rad
+        along = np.einsum("ij,ij->i", q - q_from, d) >= self.fraction * np.einsum("ij,ij->i", d, d)
+        sent_before = np.array([p.sent_s for p in pending]) < t_s
+        shown = [pending[i] for i in np.flatnonzero(sent_before & (near | along)).tolist()]
         out: list[StateSeen] = []
         if shown:
             newest = shown[-1].seq
