@@ -332,3 +332,34 @@ def test_results_reach_the_callback_in_order_on_their_own_thread_while_the_next_
     overlapped = sum(1 for index, _, _, end in handled if index + 1 in starts and starts[index + 1] < end)
     assert overlapped >= 20, f"the tracker waited for the callback on {25 - overlapped} frames"
     assert thread.stats.results_dropped == 0
+
+
+def test_a_waiting_frame_goes_to_the_tracker_before_the_last_result_goes_to_the_callback(shared_data):
+    """The control step's Python must not hold the interpreter while the tracker hands the next
+    frame over: with a frame already waiting, the callback of frame N starts only once frame N+1
+    has been submitted (a hand-over made slow here, so that the other order would show)."""
+    submitted_at: dict[int, float] = {}
+
+    class SlowHandOver(SlowTracker):
+        def submit(self, frame):
+            time.sleep(0.005)
+            submitted_at[frame.index] = time.monotonic()
+            return PendingFrame(frame, None)
+
+        def collect(self, pending):
+            time.sleep(0.01)
+            return None
+
+    started_at: dict[int, float] = {}
+    source = VideoSource(shared_data / "mediapipe_samples_hand.mp4", paced=False, size=(320, 180), max_frames=30)
+    def on_result(result):
+        started_at.setdefault(result.frame.index, time.monotonic())
+
+    thread = TrackerThread(source, SlowHandOver(), on_result=on_result, lossless=True)  # type: ignore[arg-type]
+    thread.start()
+    assert thread.wait(20.0)
+    thread.stop()
+    assert thread.error is None and sorted(started_at) == list(range(30))
+    # lossless at full speed: the next frame is decoded (a few ms) long before a frame is tracked
+    late = [i for i in range(29) if started_at[i] < submitted_at[i + 1]]
+    assert len(late) <= 2, f"callbacks started before the next frame was handed over: {late}"

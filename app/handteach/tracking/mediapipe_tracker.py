@@ -265,10 +265,11 @@ class TrackerThread:
     next frame at once instead of waiting for the control step or the frame's scaling (on 2
     cores that wait cost a tenth of the tracker's throughput). A next frame that is already
     waiting is handed to MediaPipe before the result is passed on: the callback's Python then
-    runs while MediaPipe computes, not while this thread needs the interpreter. With ``lossless=True`` the
-    source waits for the tracker instead of dropping frames, and every result is delivered
-    (benchmarks of throughput, offline processing of a file); live, a results queue longer
-    than ``MAX_QUEUED_RESULTS`` loses its oldest (counted in ``stats.results_dropped``).
+    runs while MediaPipe computes, not while this thread needs the interpreter. With
+    ``lossless=True`` the source waits for the tracker instead of dropping frames, and every
+    result is delivered (benchmarks of throughput, offline processing of a file); live, a
+    results queue longer than ``MAX_QUEUED_RESULTS`` loses its oldest (counted in
+    ``stats.results_dropped``).
     """
 
     def __init__(self, source: FrameSource, tracker: MediaPipeTracker | None = None,
