@@ -8,6 +8,7 @@ one point per 2 px: a slow stage shows without costing the GUI thread.
 from __future__ import annotations
 
 import numpy as np
+from pyqtgraph.functions import arrayToQPolygonF
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from handteach.teach.latency import STAGES, LatencyWindow
@@ -48,8 +49,7 @@ class LatencyChart(QtWidgets.QWidget):
             return
         self._dirty = False
         series = {name: self.window.series(name) for name in STAGES}
-        figures = {name: (float(np.percentile(v, 50)), float(np.percentile(v, 99)))
-                   for name, (_, v) in series.items() if v.size}
+        figures = {name: tuple(np.percentile(v, [50, 99]).tolist()) for name, (_, v) in series.items() if v.size}
         self._summary = "  ".join(f"{name} {p50 * 1000:.0f}/{p99 * 1000:.0f} ms"
                                   for name, (p50, p99) in figures.items())
         self.setToolTip(f"p50/p99 of the last {self.window.window_s:.0f} s: {self._summary}\n\n{self._stage_help}"
@@ -65,8 +65,10 @@ class LatencyChart(QtWidgets.QWidget):
             times, values = times[::step], values[::step]
             xs = rect.left() + rect.width() * (1.0 - (times[-1] - times) / self.window.window_s)
             ys = rect.bottom() - rect.height() * np.minimum(values / peak_s, 1.0)
-            polygon = QtGui.QPolygonF([QtCore.QPointF(x, y) for x, y in zip(xs.tolist(), ys.tolist(), strict=True)])
-            self._lines.append((QtGui.QColor(_COLOURS[name]), polygon))
+            # the points written into the polygon's memory at once: a QPointF per point made
+            # this slot take 5 ms (20 ms at p99) on the GUI thread, each call a chance to wait
+            # for the interpreter
+            self._lines.append((QtGui.QColor(_COLOURS[name]), arrayToQPolygonF(xs, ys)))
         self.update()
 
     def paintEvent(self, event: QtGui.QPaintEvent) -> None:  # noqa: N802 (Qt's name)

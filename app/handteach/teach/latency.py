@@ -135,30 +135,47 @@ class StageFigures:
 
 
 class LatencyWindow:
-    """The last ``window_s`` seconds of stage latencies, by the time each was taken."""
+    """The last ``window_s`` seconds of stage latencies, by the time each was taken.
+
+    Each stage keeps its own times and values (a stage may be missing from a sample), so a
+    series is two array conversions, not a pass over every sample: the GUI's strip chart asks
+    for all of them five times a second on its thread.
+    """
 
     def __init__(self, window_s: float = 10.0) -> None:
         self.window_s = float(window_s)
-        self._samples: deque[tuple[float, dict[str, float]]] = deque()
+        self._times: dict[str, deque[float]] = {}
+        self._values: dict[str, deque[float]] = {}
 
     def add(self, t_s: float, stages_s: dict[str, float]) -> None:
-        self._samples.append((float(t_s), dict(stages_s)))
-        while self._samples and self._samples[0][0] < t_s - self.window_s:
-            self._samples.popleft()
+        t = float(t_s)
+        for stage, value in stages_s.items():
+            times = self._times.get(stage)
+            if times is None:
+                times = self._times[stage] = deque()
+                self._values[stage] = deque()
+            times.append(t)
+            self._values[stage].append(float(value))
+        oldest = t - self.window_s
+        for stage, times in self._times.items():
+            values = self._values[stage]
+            while times and times[0] < oldest:
+                times.popleft()
+                values.popleft()
 
     def series(self, stage: str) -> tuple[np.ndarray, np.ndarray]:
         """(times, durations) of one stage in the window."""
-        pairs = [(t, s[stage]) for t, s in self._samples if stage in s]
-        if not pairs:
+        times = self._times.get(stage)
+        if not times:
             return np.zeros(0), np.zeros(0)
-        arr = np.asarray(pairs, dtype=float)
-        return arr[:, 0], arr[:, 1]
+        n = len(times)
+        return np.fromiter(times, float, n), np.fromiter(self._values[stage], float, n)
 
     def figures(self) -> dict[str, StageFigures]:
         out = {}
         for stage in STAGES:
             _, values = self.series(stage)
             if values.size:
-                out[stage] = StageFigures(float(np.percentile(values, 50)), float(np.percentile(values, 99)),
-                                          int(values.size))
+                p50, p99 = np.percentile(values, [50, 99]).tolist()
+                out[stage] = StageFigures(float(p50), float(p99), int(values.size))
         return out
