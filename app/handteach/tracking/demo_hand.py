@@ -121,6 +121,7 @@ class DemoHand:
             raise ValueError("a demo script needs at least one keyframe")
         self.image_size = image_size
         self.handedness = handedness
+        self._caption_size: tuple[int, int] | None = None    # the caption's (width, height) [px]
         # start time of each keyframe's move and of its hold
         self._starts: list[tuple[float, float]] = []
         t = 0.0
@@ -172,7 +173,10 @@ class DemoHand:
         image = np.full((h, w, 3), (58, 52, 46), dtype=np.uint8)
         # top-right: the window's state overlay sits at the top-left of the preview, and its
         # getting-started guide over the bottom
-        (text_w, text_h), _ = cv2.getTextSize("demo hand", cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)
+        if self._caption_size is None:   # the same for every frame
+            size = cv2.getTextSize("demo hand", cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)[0]
+            self._caption_size = (int(size[0]), int(size[1]))
+        text_w, text_h = self._caption_size
         cv2.putText(image, "demo hand", (w - text_w - 10, text_h + 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
                     (200, 200, 200), 1, cv2.LINE_AA)
         if observation is None:

@@ -50,9 +50,16 @@ class _HandsRun:
 
     OUTPUTS = ("multi_hand_landmarks", "multi_hand_world_landmarks", "multi_handedness")
 
-    def __init__(self, hands: Any, rgb: np.ndarray) -> None:
+    GRAPH_ATTRIBUTES = ("_graph", "_graph_outputs", "_simulated_timestamp")
+
+    @classmethod
+    def can_drive_graph(cls, hands: Any) -> bool:
+        """Whether this Hands has the graph attributes (asked once, when the model loads)."""
+        return all(hasattr(hands, name) for name in cls.GRAPH_ATTRIBUTES)
+
+    def __init__(self, hands: Any, rgb: np.ndarray, drive_graph: bool) -> None:
         self._hands, self._rgb = hands, rgb
-        self._started = all(hasattr(hands, name) for name in ("_graph", "_graph_outputs", "_simulated_timestamp"))
+        self._started = drive_graph
         if self._started:
             from mediapipe.python import packet_creator
             from mediapipe.python._framework_bindings import image_frame
@@ -93,6 +100,7 @@ class MediaPipeTracker:
     def __init__(self, config: TrackerConfig | None = None) -> None:
         self.config = config or TrackerConfig()
         self._hands: Any = None
+        self._drives_graph: tuple[Any, bool] | None = None   # (the Hands asked, its answer)
         self._lock = threading.Lock()
 
     def _ensure_model(self) -> Any:
@@ -144,7 +152,9 @@ class MediaPipeTracker:
         self._lock.acquire()
         try:
             hands = self._ensure_model()
-            run = _HandsRun(hands, rgb)
+            if self._drives_graph is None or self._drives_graph[0] is not hands:
+                self._drives_graph = (hands, _HandsRun.can_drive_graph(hands))
+            run = _HandsRun(hands, rgb, self._drives_graph[1])
         except BaseException:
             self._lock.release()
             raise
