@@ -91,3 +91,52 @@ def test_a_window_after_the_first_recording_starts_without_the_guide(qtbot) -> N
         window.close()
     for widget in QtWidgets.QApplication.topLevelWidgets():
         assert not (widget.isVisible() and widget is window)
+
+
+def _count_rgb(image: QtGui.QImage, rect: QtCore.QRect, rgb: tuple[int, int, int], tolerance: int = 40) -> int:
+    found = 0
+    for y in range(rect.top(), rect.bottom(), 2):
+        for x in range(rect.left(), rect.right(), 2):
+            c = image.pixelColor(x, y)
+            found += abs(c.red() - rgb[0]) + abs(c.green() - rgb[1]) + abs(c.blue() - rgb[2]) < tolerance
+    return found
+
+
+def test_the_guide_shows_its_text_and_the_lit_step_as_it_changes(qtbot) -> None:
+    """The guide is drawn from a picture made when its text changes: what the pane shows must
+    follow each change (the lit step, a narrower pane that wraps the text onto more lines)."""
+    from types import SimpleNamespace
+
+    from handteach.gui.first_run_guide import FirstRunGuide
+
+    pane = QtWidgets.QWidget()
+    pane.setStyleSheet("background: black;")
+    pane.setAutoFillBackground(True)
+    pane.resize(640, 400)
+    guide = FirstRunGuide(pane)
+    qtbot.addWidget(pane)
+    pane.show()
+    qtbot.waitExposed(pane)
+    lit_green = (0x2E, 0x9E, 0x4F)
+
+    def shown() -> QtGui.QImage:
+        return pane.grab().toImage()
+
+    idle = shown()
+    assert _count_rgb(idle, guide.geometry(), (255, 255, 255), 120) > 20, "the guide's text is drawn"
+    assert _count_rgb(idle, guide.geometry(), lit_green) == 0
+    assert _count_rgb(idle, QtCore.QRect(0, 0, 640, guide.geometry().top() - 1), (255, 255, 255), 120) == 0
+
+    guide.show_hand(SimpleNamespace(active=True, pinch_ratio=0.1))   # type: ignore[arg-type]
+    assert guide.lit == "pinch"
+    assert _count_rgb(shown(), guide.geometry(), lit_green) > 50, "the lit step appears at once"
+    guide.show_hand(None)
+    assert _count_rgb(shown(), guide.geometry(), lit_green) == 0, "and goes with the hand"
+
+    height_wide = guide.height()
+    pane.resize(330, 400)
+    qtbot.waitUntil(lambda: guide.height() > height_wide, timeout=2000)
+    narrow = shown()
+    assert pane.rect().contains(guide.geometry())
+    below = guide.geometry().adjusted(0, guide.height() // 2, 0, 0)
+    assert _count_rgb(narrow, below, (255, 255, 255), 120) > 10, "the wrapped text fills the taller guide"

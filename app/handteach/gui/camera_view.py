@@ -7,6 +7,7 @@ arrays (OpenCV's order) from the tracking worker; nothing here waits on the came
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,6 +70,8 @@ class CameraView(QtWidgets.QWidget):
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.setMinimumSize(320, 240)
+        # it paints every pixel of its rect: Qt then repaints nothing behind it for each frame
+        self.setAttribute(QtCore.Qt.WidgetAttribute.WA_OpaquePaintEvent)
         self.setSizePolicy(QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Expanding)
         self._image: QtGui.QImage | None = None
         self._observation: HandObservation | None = None
@@ -129,9 +132,18 @@ class CameraView(QtWidgets.QWidget):
 
     def paintEvent(self, event: QtGui.QPaintEvent) -> None:
         painter = QtGui.QPainter(self)
-        painter.setRenderHint(QtGui.QPainter.RenderHint.Antialiasing)
-        painter.fillRect(self.rect(), QtGui.QColor(24, 24, 28))
         target = self._image_rect()
+        # the background only where the picture leaves room: filling under it too would write
+        # every pixel twice per frame
+        background = QtGui.QRegion(self.rect())
+        if self._image is not None:
+            # the pixels the picture covers whole (a scaled picture's edges blend over the fill)
+            left, top = math.ceil(target.left()), math.ceil(target.top())
+            background -= QtGui.QRegion(left, top, math.floor(target.right()) - left,
+                                        math.floor(target.bottom()) - top)
+        for rect in background:
+            painter.fillRect(rect, QtGui.QColor(24, 24, 28))
+        painter.setRenderHint(QtGui.QPainter.RenderHint.Antialiasing)
         if self._image is not None:
             painter.drawImage(target, self._image)
             if self._observation is not None:

@@ -8,7 +8,7 @@ Help menu shows it again.
 
 from __future__ import annotations
 
-from PySide6 import QtCore, QtWidgets
+from PySide6 import QtCore, QtGui, QtWidgets
 
 from handteach.hand.features import HandFeatures
 
@@ -19,21 +19,29 @@ STEPS = (
     ("pinch", "2. Pinch thumb and index together: the gripper closes. Open them: it opens."),
     ("keys", "3. R records (R again stops) · P plays it back · L loops · Space or Esc stops the arm."),
 )
+BACKGROUND_RGBA = (20, 24, 30, 215)
+CORNER_RADIUS_PX = 8
 IDLE_CSS = "color: #d8dde3;"
 LIT_CSS = "color: #ffffff; background: #2e9e4f; border-radius: 4px; font-weight: bold;"
 
 
-class FirstRunGuide(QtWidgets.QFrame):
-    """Sits over the bottom of its parent (the camera pane) and follows its size."""
+class FirstRunGuide(QtWidgets.QWidget):
+    """Sits over the bottom of its parent (the camera pane) and follows its size.
+
+    The pane repaints with every camera frame, and so does whatever lies over it. The guide's
+    text (word-wrapped, style-sheeted labels: the costliest widgets to paint) is therefore laid
+    out in a widget that is never shown and drawn into a picture when it changes; each frame
+    only blends that picture onto the pane.
+    """
 
     def __init__(self, parent: QtWidgets.QWidget) -> None:
         super().__init__(parent)
         self.setObjectName("firstRunGuide")
-        self.setStyleSheet("#firstRunGuide { background: rgba(20, 24, 30, 215); border-radius: 8px; }")
         # never in the way: clicks go through to the pane, keys to the window's shortcuts
         self.setAttribute(QtCore.Qt.WidgetAttribute.WA_TransparentForMouseEvents)
         self.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
-        layout = QtWidgets.QVBoxLayout(self)
+        self._content = QtWidgets.QWidget()      # the text's layout; drawn, never shown
+        layout = QtWidgets.QVBoxLayout(self._content)
         layout.setContentsMargins(10, 8, 10, 8)
         layout.setSpacing(3)
         self.title = QtWidgets.QLabel("Getting started")
@@ -48,13 +56,17 @@ class FirstRunGuide(QtWidgets.QFrame):
             label.setStyleSheet(IDLE_CSS)
             layout.addWidget(label)
             self.step_labels[key] = label
+        self._picture: QtGui.QPixmap | None = None
         self.lit: str | None = None
         parent.installEventFilter(self)
         self.set_demo(False)
         self._place()
 
     def set_demo(self, demo: bool) -> None:
-        self.title.setText("Getting started — the demo hand shows each step" if demo else "Getting started")
+        text = "Getting started — the demo hand shows each step" if demo else "Getting started"
+        if text != self.title.text():
+            self.title.setText(text)
+            self._place()
 
     def show_hand(self, features: HandFeatures | None, recording: bool = False) -> None:
         """Light the step the hand is doing now (None: no hand in view)."""
@@ -79,16 +91,44 @@ class FirstRunGuide(QtWidgets.QFrame):
         self._place()
         super().showEvent(event)  # type: ignore[arg-type]
 
+    def paintEvent(self, event: QtGui.QPaintEvent) -> None:  # noqa: N802 (Qt's name)
+        if self._picture is None:
+            self._picture = self._draw_picture()
+        painter = QtGui.QPainter(self)
+        painter.drawPixmap(0, 0, self._picture)
+        painter.end()
+
+    def _draw_picture(self) -> QtGui.QPixmap:
+        ratio = self.devicePixelRatioF()
+        picture = QtGui.QPixmap(self.size() * ratio)
+        picture.setDevicePixelRatio(ratio)
+        picture.fill(QtCore.Qt.GlobalColor.transparent)
+        painter = QtGui.QPainter(picture)
+        painter.setRenderHint(QtGui.QPainter.RenderHint.Antialiasing)
+        painter.setPen(QtCore.Qt.PenStyle.NoPen)
+        painter.setBrush(QtGui.QColor(*BACKGROUND_RGBA))
+        painter.drawRoundedRect(QtCore.QRectF(self.rect()), CORNER_RADIUS_PX, CORNER_RADIUS_PX)
+        # the labels only (their own backgrounds included), over the translucent box
+        self._content.render(painter, QtCore.QPoint(0, 0), QtGui.QRegion(),
+                             QtWidgets.QWidget.RenderFlag.DrawChildren)
+        painter.end()
+        return picture
+
     def _place(self) -> None:
         parent = self.parentWidget()
         if parent is None:
             return
         margin = 12
         width = max(parent.width() - 2 * margin, 200)
-        layout = self.layout()
+        layout = self._content.layout()
         # word-wrapped steps: their height for this width (bold text of a lit step included)
         layout.activate()
-        height = layout.totalHeightForWidth(width) + 8 if layout.hasHeightForWidth() else self.sizeHint().height()
+        height = (layout.totalHeightForWidth(width) + 8 if layout.hasHeightForWidth()
+                  else self._content.sizeHint().height())
+        self._content.resize(width, height)
+        layout.activate()
+        self._picture = None     # drawn anew at the next paint
         # the bottom of the pane: the state overlay is at the top left
         self.setGeometry(margin, max(parent.height() - height - margin - 28, margin), width, height)
         self.raise_()
+        self.update()
