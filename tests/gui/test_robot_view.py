@@ -168,3 +168,54 @@ def _pixels(image) -> np.ndarray:
     width, height = image.width(), image.height()
     raw = np.frombuffer(image.constBits(), dtype=np.uint8, count=image.bytesPerLine() * height)
     return raw.reshape(height, image.bytesPerLine())[:, : width * 3].reshape(height, width, 3).copy()
+
+
+def test_the_lean_mesh_drawing_gives_the_pixels_of_pyqtgraphs_own(qtbot, monkeypatch) -> None:
+    """The renderer draws its lit meshes itself (fewer interpreter steps than pyqtgraph's item
+    paint): the arm in a random pose, its translucent ghost, the scene's objects and the grasp
+    sphere come out as pyqtgraph draws them."""
+    from pyqtgraph.opengl.GLViewWidget import GLViewMixin
+
+    from handteach.gui import robot_render
+    from handteach.robot.kinematics import RobotModel
+    from handteach.robot.profile import load_profile
+    from handteach.robot.scene import load_scene
+
+    profile = load_profile("px100")
+    view = _shown_view(qtbot, size=(420, 320))
+    view.set_robot(profile)
+    view.set_scene(load_scene(profile.default_scene))
+    rng = np.random.default_rng(7)
+    model = RobotModel(profile)
+
+    def link_poses(q: np.ndarray) -> dict[str, np.ndarray]:
+        return {name: model.frame_pose(q, name) for name in model.frame_names()}
+
+    q = rng.uniform(profile.lower_rad, profile.upper_rad)
+    poses = link_poses(q)
+    view.set_link_poses(poses)
+    view.set_ghost_poses(link_poses(0.5 * q))
+    grasp = np.eye(4)
+    grasp[:3, 3] = [0.18, 0.0, 0.05]
+    view.set_grasp(grasp)
+    renderer = view.renderer
+    qtbot.waitUntil(lambda: renderer._grasp_item is not None and renderer._grasp_item.visible()
+                    and all(g.visible() for g in renderer._ghost.values()), timeout=5000)
+
+    other_poses = link_poses(rng.uniform(profile.lower_rad, profile.upper_rad))
+
+    def frame(link_poses_now: dict[str, np.ndarray]) -> np.ndarray:
+        before = view.frames_shown
+        view.set_link_poses(link_poses_now)
+        qtbot.waitUntil(lambda: view.frames_shown > before, timeout=5000)
+        return _pixels(view.grab_image()).astype(int)
+
+    frame(other_poses)
+    lean = frame(poses)
+    assert all(type(item) is robot_render._LitMeshItem for item in renderer._links.values())
+    monkeypatch.setattr(robot_render._OffscreenView, "drawItemTree", GLViewMixin.drawItemTree)
+    frame(other_poses)
+    reference = frame(poses)
+    assert np.abs(lean - np.asarray(reference)).max() <= 1
+    background = np.array(robot_render.BACKGROUND)
+    assert (np.abs(reference - background).sum(axis=2) > 30).sum() > 2000, "the arm and scene are drawn"

@@ -190,10 +190,105 @@ class _OffscreenView(GLViewMixin, QtCore.QObject):
     def context(self) -> QtGui.QOpenGLContext | None:
         return QtGui.QOpenGLContext.currentContext()
 
+    def drawItemTree(self, item: object = None, useItemNames: bool = False) -> None:  # noqa: N802, N803 (pyqtgraph's names)
+        """The scene's lit meshes drawn by ``_LitMeshItem.draw``; every other item (the grid, a
+        path, a marker) the way pyqtgraph draws it."""
+        if item is not None or useItemNames:
+            super().drawItemTree(item, useItemNames=useItemNames)
+            return
+        projection, model_view = self.currentProjection(), self.currentModelView()
+        stack = self._modelViewStack
+        mesh_drawn = False
+        for top in sorted((i for i in self.items if i.parentItem() is None), key=_depth_value):
+            if not top.visible():
+                continue
+            if type(top) is _LitMeshItem:
+                top.draw(projection, model_view * top.transform())
+                mesh_drawn = True
+                continue
+            if mesh_drawn:
+                GL.glUseProgram(0)   # pyqtgraph's items find the state they leave themselves
+                mesh_drawn = False
+            stack.append(model_view * top.transform())
+            try:
+                super().drawItemTree(top)
+            finally:
+                stack.pop()
+        if mesh_drawn:
+            GL.glUseProgram(0)
+
+
+def _depth_value(item: gl.GLGraphicsItem.GLGraphicsItem) -> float:
+    return float(item.depthValue())
+
+
+class _LitMeshItem(gl.GLMeshItem):
+    """pyqtgraph's mesh item drawn with a fraction of its interpreter steps.
+
+    Without a GPU the frames are drawn by the CPU, and pyqtgraph's item paint asks the driver
+    for every attribute and uniform location, the context for its extensions and the shader for
+    its uniforms on every frame, all holding the interpreter lock (~0.2 ms an item, a dozen
+    items a frame, 25 frames a second): the window's thread waited for it. Here the locations
+    are looked up once and the frame draws with the calls it needs. Same buffers, shader, GL
+    options and pixels as ``GLMeshItem.paint``.
+    """
+
+    _locations: tuple[int, int, int, int, int, int] | None = None   # program, a_position, a_normal, a_color, u_mvp, u_normal
+
+    def draw(self, projection: QtGui.QMatrix4x4, model_view: QtGui.QMatrix4x4) -> None:
+        if not self.opts["drawFaces"] or self.opts["drawEdges"]:
+            self._paint_with_pyqtgraph(model_view)
+            return
+        self.setupGLState()
+        dirty = self.parseMeshData()
+        if dirty:
+            self.upload_vertex_buffers(dirty)
+        if self.vertexes is None or self.normals is None or self.colors is not None:
+            self._paint_with_pyqtgraph(model_view)
+            return
+        locations = self._locations
+        if locations is None:
+            context = QtGui.QOpenGLContext.currentContext()
+            program = self.shader().program(es2_compat=context.hasExtension(b"GL_ARB_ES2_compatibility"))
+            locations = self._locations = (
+                program, GL.glGetAttribLocation(program, "a_position"), GL.glGetAttribLocation(program, "a_normal"),
+                GL.glGetAttribLocation(program, "a_color"), GL.glGetUniformLocation(program, "u_mvp"),
+                GL.glGetUniformLocation(program, "u_normal"))
+        program, a_position, a_normal, a_color, u_mvp, u_normal = locations
+        GL.glUseProgram(program)
+        GL.glUniformMatrix4fv(u_mvp, 1, False, np.array((projection * model_view).data(), dtype=np.float32))
+        GL.glUniformMatrix3fv(u_normal, 1, False, np.array(model_view.normalMatrix().data(), dtype=np.float32))
+        self.m_vbo_position.bind()
+        GL.glVertexAttribPointer(a_position, 3, GL.GL_FLOAT, False, 0, None)
+        self.m_vbo_normal.bind()
+        GL.glVertexAttribPointer(a_normal, 3, GL.GL_FLOAT, False, 0, None)
+        self.m_vbo_normal.release()
+        GL.glEnableVertexAttribArray(a_position)
+        GL.glEnableVertexAttribArray(a_normal)
+        color = self.opts["color"]
+        GL.glVertexAttrib4f(a_color, *(color.getRgbF() if isinstance(color, QtGui.QColor) else color))
+        faces = self.faces
+        if faces is None:
+            GL.glDrawArrays(GL.GL_TRIANGLES, 0, int(np.prod(self.vertexes.shape[:-1])))
+        else:
+            self.m_ibo_faces.bind()
+            GL.glDrawElements(GL.GL_TRIANGLES, faces.size, GL.GL_UNSIGNED_INT, None)
+            self.m_ibo_faces.release()
+        GL.glDisableVertexAttribArray(a_position)
+        GL.glDisableVertexAttribArray(a_normal)
+
+    def _paint_with_pyqtgraph(self, model_view: QtGui.QMatrix4x4) -> None:
+        view = self.view()
+        view._modelViewStack.append(model_view)
+        try:
+            self.paint()
+        finally:
+            view._modelViewStack.pop()
+
 
 def _mesh_item(mesh: TriMesh, rgba: tuple[float, ...], shader: shaders.ShaderProgram,
-               gl_options: object = "opaque") -> gl.GLMeshItem:
-    return gl.GLMeshItem(vertexes=np.asarray(mesh.vertices_m, dtype=np.float32),
+               gl_options: object = "opaque") -> _LitMeshItem:
+    return _LitMeshItem(vertexes=np.asarray(mesh.vertices_m, dtype=np.float32),
                          faces=np.asarray(mesh.faces, dtype=np.uint32), color=tuple(rgba), smooth=False,
                          shader=shader, glOptions=gl_options)
 
