@@ -50,9 +50,10 @@ def make_gui_device(backend: str, robot: str, scene: str | None = None,
 
     profile = load_profile(robot)
     if backend == "sim":
-        from handteach.devices.sim import SimDevice
+        # in a process of its own: the physics does not hold this process's interpreter lock
+        from handteach.devices.sim_process import SimProcessDevice
 
-        return SimDevice(profile, scene=scene, realtime=True)
+        return SimProcessDevice(profile, scene=scene)
     from handteach.devices import make_device
 
     if backend == "ros":

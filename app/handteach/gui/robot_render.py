@@ -233,7 +233,8 @@ class _LitMeshItem(gl.GLMeshItem):
     options and pixels as ``GLMeshItem.paint``.
     """
 
-    _locations: tuple[int, int, int, int, int, int] | None = None   # program, a_position, a_normal, a_color, u_mvp, u_normal
+    # program, a_position, a_normal, a_color, u_mvp, u_normal
+    _locations: tuple[int, int, int, int, int, int] | None = None
 
     def draw(self, projection: QtGui.QMatrix4x4, model_view: QtGui.QMatrix4x4) -> None:
         if not self.opts["drawFaces"] or self.opts["drawEdges"]:
