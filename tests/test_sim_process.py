@@ -118,3 +118,29 @@ def test_a_lost_simulator_is_an_error_not_a_hang() -> None:
     assert device.state().connected
     device.disconnect()
     assert not device.connected
+
+
+def test_a_playback_on_the_child_process_arm_is_not_rehearsed() -> None:
+    """The simulated arm is no real arm, wherever it runs: a replay starts at once, without the
+    rehearsal a real arm's first replay gets (the window's replays waited for it)."""
+    from handteach.devices.sim import SimDevice
+    from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep
+    from handteach.teach.playback import PlaybackOptions, Player, is_real_arm
+
+    profile = load_profile("px100")
+    device = SimProcessDevice(profile)
+    assert not is_real_arm(device) and not is_real_arm(SimDevice(profile))
+    device.connect()
+    try:
+        start = device.state().q_rad
+        demo = Demonstration(DemoInfo(profile.name, profile.arm_joints, "test", "now"))
+        for k in range(3):
+            demo.append(DemoStep(0.2 * k, start + np.array([0.1 * (k + 1), 0.1, -0.1, 0.0]), False))
+        kinds: list[str] = []
+        result = Player(device, PlaybackOptions(approach_time_s=2.0, step_time_s=0.2)).play(
+            demo, on_event=lambda event: kinds.append(event.kind))
+        assert result.ok, result.failed
+        assert "rehearsal" not in kinds and "done" in kinds
+        assert np.max(np.abs(device.state().q_rad - demo.steps[-1].q_rad)) < 0.02
+    finally:
+        device.disconnect()

@@ -84,6 +84,9 @@ class Device(ABC):
     # the state follows the commanded motion over time (False: a device that reports its target
     # at once, which no drift watchdog can judge)
     tracks_motion: bool = True
+    # a simulated arm (in this process or another): nothing real moves, so a playback needs no
+    # rehearsal before it
+    simulated: bool = False
 
     def __init__(self, profile: RobotProfile) -> None:
         self.profile = profile

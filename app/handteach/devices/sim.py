@@ -69,6 +69,8 @@ class SimConfig:
 class SimDevice(Device):
     """PyBullet arm with a scene; see the module docstring for its clocks."""
 
+    simulated = True
+
     def __init__(
         self,
         profile: RobotProfile,

@@ -103,6 +103,7 @@ class SimProcessDevice(Device):
     """The realtime PyBullet arm of :class:`~handteach.devices.sim.SimDevice`, run in a child process."""
 
     realtime = True
+    simulated = True
 
     def __init__(self, profile: RobotProfile, scene: str | Scene | None = None) -> None:
         super().__init__(profile)

@@ -40,7 +40,8 @@ class FirstRunGuide(QtWidgets.QWidget):
         # never in the way: clicks go through to the pane, keys to the window's shortcuts
         self.setAttribute(QtCore.Qt.WidgetAttribute.WA_TransparentForMouseEvents)
         self.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
-        self._content = QtWidgets.QWidget()      # the text's layout; drawn, never shown
+        self._content = QtWidgets.QWidget(self)   # the text's layout; drawn, never shown
+        self._content.hide()
         layout = QtWidgets.QVBoxLayout(self._content)
         layout.setContentsMargins(10, 8, 10, 8)
         layout.setSpacing(3)

@@ -198,6 +198,8 @@ class _OffscreenView(GLViewMixin, QtCore.QObject):
             return
         projection, model_view = self.currentProjection(), self.currentModelView()
         stack = self._modelViewStack
+        if self.default_vao.isCreated():
+            self.default_vao.bind()     # as pyqtgraph's own tree walk does before its items
         mesh_drawn = False
         for top in sorted((i for i in self.items if i.parentItem() is None), key=_depth_value):
             if not top.visible():
@@ -207,7 +209,7 @@ class _OffscreenView(GLViewMixin, QtCore.QObject):
                 mesh_drawn = True
                 continue
             if mesh_drawn:
-                GL.glUseProgram(0)   # pyqtgraph's items find the state they leave themselves
+                GL.glUseProgram(0)   # as pyqtgraph's own paint leaves it for the next item
                 mesh_drawn = False
             stack.append(model_view * top.transform())
             try:
