@@ -205,9 +205,15 @@ def test_the_lean_mesh_drawing_gives_the_pixels_of_pyqtgraphs_own(qtbot, monkeyp
     other_poses = link_poses(rng.uniform(profile.lower_rad, profile.upper_rad))
 
     def frame(link_poses_now: dict[str, np.ndarray]) -> np.ndarray:
-        before = view.frames_shown
+        """The image drawn with these poses: the render thread has taken them, and every frame it
+        drew since has reached the view (a frame already in flight would show the poses before)."""
         view.set_link_poses(link_poses_now)
-        qtbot.waitUntil(lambda: view.frames_shown > before, timeout=5000)
+        name = next(n for n in renderer._links if n in link_poses_now)
+        item = renderer._links[name]
+        qtbot.waitUntil(lambda: np.allclose(np.array(item.transform().data()).reshape(4, 4).T,
+                                            link_poses_now[name], atol=1e-5), timeout=5000)
+        qtbot.wait(150)
+        qtbot.waitUntil(lambda: view.frames_shown == renderer.frames_rendered, timeout=5000)
         return _pixels(view.grab_image()).astype(int)
 
     frame(other_poses)
