@@ -56,7 +56,7 @@ def _serve(connection: Connection, profile: RobotProfile, scene: Scene | None) -
         connection.send(("error", "DeviceError", f"the simulator did not start: {exc}"))
         return
     connection.send(("ok", None))
-    pending_reflexes: list[int] = [sim._reflexes]
+    reflexes_at_move = sim._reflexes    # a reflex since the last move ends the wait for it
 
     def motion_over() -> tuple[bool, float]:
         """Whether the move has ended (settled, or stopped by a reflex), as SimDevice.wait_for_motion
@@ -67,7 +67,7 @@ def _serve(connection: Connection, profile: RobotProfile, scene: Scene | None) -
             left_s = sim._move_end_s() - sim.sim_time_s
             if left_s > 0.0:
                 return False, left_s
-            return bool(sim._settled() or sim._reflexes != pending_reflexes[0]), 0.0
+            return bool(sim._settled() or sim._reflexes != reflexes_at_move), 0.0
 
     try:
         while True:
@@ -90,7 +90,7 @@ def _serve(connection: Connection, profile: RobotProfile, scene: Scene | None) -
                     value = sim.sim_time_s
                 else:
                     if name == "move_to":
-                        pending_reflexes[0] = sim._reflexes
+                        reflexes_at_move = sim._reflexes
                     value = getattr(sim, name)(*args, **kwargs)
                 connection.send(("ok", value))
             except Exception as exc:

@@ -626,7 +626,7 @@ class Rehearsal:
 
 def is_real_arm(device: Device) -> bool:
     """A device that moves hardware: everything but the simulators and the no-arm device."""
-    return not (getattr(device, "simulated", False) or hasattr(device, "advance")) and device.tracks_motion
+    return not getattr(device, "simulated", False) and device.tracks_motion
 
 
 def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
