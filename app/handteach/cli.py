@@ -46,7 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     import multiprocessing
 
+    from handteach.child_process import install_clean_spawn
+
     multiprocessing.freeze_support()   # the bundled app starts the simulator's process from itself
+    install_clean_spawn()              # before any thread imports: children start from a clean path
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help", "--version"):
         argv = ["gui", *argv]

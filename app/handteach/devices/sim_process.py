@@ -13,6 +13,7 @@ disconnects, or when this process dies (its end of the pipe closes).
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import threading
 import time
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from handteach.child_process import spawn_context
 from handteach.devices.base import CommandReport, Device, DeviceError, DeviceState
 from handteach.robot.profile import RobotProfile
 from handteach.robot.scene import Scene, load_scene
@@ -31,6 +33,9 @@ FloatArray = NDArray[np.float64]
 START_TIMEOUT_S = 60.0      # spawning, importing PyBullet, loading the URDF and scene
 CALL_TIMEOUT_S = 5.0        # no answer in this long: the simulator is lost
 WAIT_POLL_S = 0.005
+START_ATTEMPTS = 2           # a failed start is tried once more before the error reaches the operator
+
+_log = logging.getLogger(__name__)
 
 # what the child answers; anything else is refused there
 _CALLS = frozenset({
@@ -112,13 +117,32 @@ class SimProcessDevice(Device):
         self._connection: Connection | None = None
         self._call_lock = threading.Lock()
         self._error: str | None = None
+        self.start_failures: list[str] = []   # why each start of the last connect() failed
 
     # -- lifecycle -------------------------------------------------------------------------
     def connect(self) -> None:
+        """Start the simulator's process; a start that fails is tried once more, with the reason logged."""
         if self._connection is not None:
             return
-        # spawned, not forked: this process has Qt's and the tracker's threads
-        context = multiprocessing.get_context("spawn")
+        self.start_failures = []
+        for attempt in range(START_ATTEMPTS):
+            try:
+                self._start()
+                return
+            except DeviceError as exc:
+                self.start_failures.append(str(exc))
+                if attempt + 1 < START_ATTEMPTS:
+                    _log.warning("the simulated arm '%s' did not start (%s); trying once more",
+                                 self.profile.name, exc)
+        raise DeviceError(
+            f"the simulated arm '{self.profile.name}' did not start, twice: {self.start_failures[-1]}. "
+            "The simulator's own error is printed in the terminal that started handteach; if it names a "
+            "missing module, run `uv sync` in the project folder, then connect again from the arm panel")
+
+    def _start(self) -> None:
+        # spawned, not forked: this process has Qt's and the tracker's threads; the child's
+        # interpreter path is cleaned of what another thread's import may have put there
+        context = spawn_context()
         ours, theirs = context.Pipe()
         process = context.Process(target=_serve, args=(theirs, self.profile, self.scene),
                                   name=f"handteach-sim-{self.profile.name}", daemon=True)
@@ -126,14 +150,17 @@ class SimProcessDevice(Device):
         theirs.close()
         if not ours.poll(START_TIMEOUT_S):
             process.kill()
+            ours.close()
             raise DeviceError(f"the simulator did not start within {START_TIMEOUT_S:.0f} s")
         try:
             answer = ours.recv()
         except (EOFError, OSError) as exc:
             process.join(1.0)
+            ours.close()
             raise DeviceError(f"the simulator ended at its start (exit code {process.exitcode})") from exc
         if answer[0] != "ok":
             process.join(2.0)
+            ours.close()
             raise DeviceError(answer[2])
         self._process, self._connection, self._error = process, ours, None
 
