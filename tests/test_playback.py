@@ -75,7 +75,7 @@ def test_a_recording_from_video_replays_on_the_sim_arm(shared_data: Path, tmp_pa
     assert library.names() == ["video"]
 
     with SimDevice(px100, scene="table") as arm:
-        player = Player(arm, PlaybackOptions())            # Seed B: 3 s approach, 0.6 s a step
+        player = Player(arm, PlaybackOptions(timing="fixed"))   # Seed B: 3 s approach, 0.6 s a step
         reached = []
         result = player.play(demo, on_event=lambda e: reached.append(e.step) if e.kind == "step" else None)
         assert result.ok, result.failed
@@ -166,7 +166,8 @@ def test_the_play_command(tmp_path: Path, px100, capsys: pytest.CaptureFixture[s
     from handteach.teach.store import write_demonstration
 
     path = write_demonstration(tmp_path / "line.mcap", _line_demo(px100, 12))
-    assert main(["play", str(path), "--device", "sim", "--loop", "2", "--step-time", "0.2", "--json"]) == 0
+    assert main(["play", str(path), "--device", "sim", "--loop", "2", "--timing", "fixed", "--step-time", "0.2",
+                 "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["ok"] and out["cycles_done"] == 2 and out["steps"] == 12
     assert out["max_step_error_rad"] <= 1e-2

@@ -26,9 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--loop", type=int, default=1, metavar="N", help="play N cycles (default 1)")
     parser.add_argument("--approach-time", type=float, default=3.0, metavar="S",
                         help="moving time to the first pose, 2-10 s (default 3)")
-    parser.add_argument("--step-time", type=float, default=0.6, metavar="S", help="moving time per step (0.6)")
-    parser.add_argument("--timing", choices=("fixed", "recorded"), default="fixed",
-                        help="fixed: every step takes --step-time; recorded: the recorded timing")
+    parser.add_argument("--timing", choices=("fixed", "recorded"), default="recorded",
+                        help="recorded (default): at the pace it was recorded; fixed: every step takes --step-time")
+    parser.add_argument("--step-time", type=float, default=0.6, metavar="S",
+                        help="--timing fixed: moving time per step (0.6, Seed B's)")
     parser.add_argument("--waypoint-spacing", type=float, default=None, metavar="RAD",
                         help="merge steps closer than this (default: play every step)")
     parser.add_argument("--speed", type=float, default=100.0, metavar="PCT",

@@ -34,7 +34,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"handteach validate: --placement-noise is 0 … 0.02 m, not {args.placement_noise:g}", file=sys.stderr)
         return 2
     try:
-        options = PlaybackOptions(step_time_s=args.step_time, waypoint_spacing_rad=args.waypoint_spacing)
+        options = PlaybackOptions(step_time_s=args.step_time, timing="fixed",
+                                  waypoint_spacing_rad=args.waypoint_spacing)
     except ValueError as exc:
         print(f"handteach validate: {exc}", file=sys.stderr)
         return 2

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from handteach.devices.arm_control import ArmControl
 from handteach.robot.profile import RobotProfile
 
 FloatArray = NDArray[np.float64]
@@ -90,6 +91,7 @@ class Device(ABC):
 
     def __init__(self, profile: RobotProfile) -> None:
         self.profile = profile
+        self.arm_control = ArmControl()   # a replay owns the arm; live commands then wait their turn
 
     @property
     def name(self) -> str:
@@ -135,6 +137,16 @@ class Device(ABC):
         """Position [m] and quaternion (x, y, z, w) of each object the arm can move; empty where the
         backend cannot see the objects (a real arm)."""
         return {}
+
+    def arm_contacts(self) -> dict[str, int]:
+        """Scene objects touching the arm or gripper now, with their contact counts; empty where the
+        backend cannot tell (a real arm): the drift watchdog names what blocks the arm from it."""
+        return {}
+
+    def restore_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]]) -> list[str]:
+        """Put movable objects back at these poses (a simulator only). Returns the names left where
+        they are because the arm stands in their way now; a backend without objects does nothing."""
+        return []
 
     def go_home(self, moving_time_s: float = 2.0, blocking: bool = True) -> CommandReport:
         return self.move_to(self.profile.home_rad, moving_time_s, blocking)

@@ -93,6 +93,7 @@ class SimDevice(Device):
         self._finger_joint_ids: list[int] = []
         self.link_ids: dict[str, int] = {}
         self._segment: MotionPlan | None = None
+        self._command_target: FloatArray | None = None   # the last move/stream target (not a stop's brake)
         self._stream_end: tuple[FloatArray, FloatArray] | None = None   # (q, v) of the last streamed sample
         self._gripper_target_value = profile.gripper.joint_value(profile.gripper.open_width_m)
         self._gripper_motor_value: float | None = None   # what the finger motors were last told
@@ -607,6 +608,7 @@ class SimDevice(Device):
             reflexes = self._reflexes
             p0, v0, a0 = self._segment.sample(t)
             self._stream_end = None
+            self._command_target = target.copy()
             self._segment = plan_within_limits(t, p0, v0, a0, target, moving_time_s,
                                                self.profile.velocity_rad_s, self.profile.acceleration_rad_s2,
                                                self.profile.lower_rad, self.profile.upper_rad)
@@ -657,6 +659,7 @@ class SimDevice(Device):
             p1 = np.clip(target - 0.5 * period_s * v, self.profile.lower_rad, self.profile.upper_rad)
             a = (v - v0) / period_s
             self._segment = MotionPlan((QuinticSegment.plan(t, p0, v0, a, p1, period_s, v1=v, a1=a),))
+            self._command_target = target.copy()
             self._stream_end = (p1, v.copy())
         return CommandReport(requested, target, period_s, clipped)
 
@@ -801,6 +804,44 @@ class SimDevice(Device):
                 body = self.object_ids.get(name)
                 if body is not None:
                     c.resetBasePositionAndOrientation(body, [float(v) for v in pos], [float(v) for v in quat])
+
+    def last_command_target(self) -> FloatArray | None:
+        """The target of the last move or streamed sample (a stop or a reflex's brake is none)."""
+        with self._lock:
+            return None if self._command_target is None else self._command_target.copy()
+
+    def arm_contacts(self) -> dict[str, int]:
+        """Scene objects touching any link of the arm or gripper, with their contact point counts."""
+        with self._lock:
+            if self._client is None:
+                return {}
+            touching: dict[str, int] = {}
+            for name, body in self.object_ids.items():
+                points = self.client.getContactPoints(self.robot_id, body)
+                if points:
+                    touching[name] = len(points)
+            return touching
+
+    def restore_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]],
+                        clearance_m: float = 0.005) -> list[str]:
+        """Put movable objects at these poses, at rest. One that would overlap the arm where it stands
+        (closer than clearance_m) stays where it is; the names of those are returned."""
+        deferred: list[str] = []
+        movable = {obj.name for obj in self.scene.objects if obj.mass_kg > 0}
+        with self._lock:
+            c = self.client
+            for name, (position_m, quaternion_xyzw) in poses.items():
+                body = self.object_ids.get(name)
+                if body is None or name not in movable:
+                    continue
+                before = c.getBasePositionAndOrientation(body)
+                c.resetBasePositionAndOrientation(body, [float(v) for v in position_m],
+                                                  [float(v) for v in quaternion_xyzw])
+                if c.getClosestPoints(self.robot_id, body, clearance_m):
+                    c.resetBasePositionAndOrientation(body, before[0], before[1])   # the arm is in the way
+                    deferred.append(name)
+                c.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])
+        return deferred
 
     def finger_contacts(self, object_name: str) -> int:
         """How many finger links touch a scene object."""

@@ -41,7 +41,7 @@ _log = logging.getLogger(__name__)
 _CALLS = frozenset({
     "state", "move_to", "set_gripper", "stop", "object_pose", "movable_object_poses", "finger_contacts",
     "link_poses", "reset_object", "set_joint_positions_now", "show_state", "motion_over", "motion_settled",
-    "sim_time_s",
+    "sim_time_s", "arm_contacts", "restore_objects", "last_command_target",
 })
 
 
@@ -274,6 +274,20 @@ class SimProcessDevice(Device):
 
     def finger_contacts(self, object_name: str) -> int:
         return int(self._call("finger_contacts", object_name))
+
+    def arm_contacts(self) -> dict[str, int]:
+        if self._connection is None:
+            return {}
+        contacts: dict[str, int] = self._call("arm_contacts")
+        return contacts
+
+    def restore_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]]) -> list[str]:
+        deferred: list[str] = self._call("restore_objects", poses)
+        return deferred
+
+    def last_command_target(self) -> FloatArray | None:
+        target: FloatArray | None = self._call("last_command_target")
+        return target
 
     def link_poses(self) -> dict[str, FloatArray]:
         poses: dict[str, FloatArray] = self._call("link_poses")

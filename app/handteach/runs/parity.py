@@ -134,7 +134,7 @@ def _diffs(direct: list[tuple[float, FloatArray, float]], direct_starts: list[fl
 def run_parity(profile: RobotProfile, master_uri: str | None = None, steps: int = 8, seed: int = 0,
                options: PlaybackOptions | None = None) -> ParityResult:
     demo = parity_demo(profile, steps, seed)
-    options = options or PlaybackOptions(approach_time_s=2.0, step_time_s=0.6)
+    options = options or PlaybackOptions(approach_time_s=2.0, step_time_s=0.6, timing="fixed")
     direct = _LoggedSim(profile)
     direct.connect()
     try:

@@ -50,7 +50,7 @@ class ValidationConfig:
     fps: float = 30.0                   # the demo hand's frame rate while teaching
     # Seed B's replay: every step 0.6 s; the 30 Hz recording is thinned to waypoints 0.1 rad apart
     playback: PlaybackOptions = field(default_factory=lambda: PlaybackOptions(
-        approach_time_s=3.0, step_time_s=0.6, waypoint_spacing_rad=0.1))
+        approach_time_s=3.0, step_time_s=0.6, timing="fixed", waypoint_spacing_rad=0.1))
     settle_s: float = 0.5               # after each cycle, before the cube is judged
     demo_dir: Path | None = None        # where the taught demonstration is saved (default: temp)
     scene: str | None = None            # None: seed_b for the joint mapping, seed_b_panda for Cartesian

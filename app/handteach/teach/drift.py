@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
-DriftCause = Literal["blocked", "off_plan"]
+DriftCause = Literal["blocked", "off_plan", "commanded"]
 
 BLOCKED_PROGRESS = 0.3      # less than this share of the planned motion made: the arm is held
 PLAN_STILL_RAD = 0.01       # a plan that moved less than this (any joint) over the window stood still

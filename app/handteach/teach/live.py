@@ -33,6 +33,8 @@ from handteach.hand.landmarks import HandObservation
 from handteach.mapping.base import FloatArray, Mapping
 from handteach.teach.latency import CommandEffectWatch, StateSeen, stage_latencies
 
+LIVE = "live control"    # who the live loop is, to the arm's ArmControl
+
 
 @dataclass(frozen=True)
 class LiveControlConfig:
@@ -74,7 +76,7 @@ class CommandEvent:
 
 @dataclass(frozen=True)
 class StepResult:
-    status: str                         # "sent", "inactive", "lost", "invalid", "refused", "disarmed"
+    status: str                         # "sent", "inactive", "lost", "invalid", "refused", "disarmed", "not_owner"
     features: HandFeatures | None = None
     command: CommandEvent | None = None
     presence_event: str | None = None   # "found" / "lost" when it changed on this frame
@@ -89,6 +91,7 @@ class LiveStats:
     lost: int = 0
     invalid: int = 0
     refused: int = 0
+    not_owner: int = 0                  # frames not sent because a replay owned the arm
     rate_limited: int = 0
     observer_errors: int = 0
     states_seen: int = 0                # commands the measured joints showed
@@ -197,12 +200,18 @@ class LiveController:
                 return StepResult("inactive", features, presence_event=event)
             mapped = self.clock()
             q = self._rate_limited(command.q_rad, q_ref, observation.capture_time_s)
-            report = self.device.move_to(q, self.config.moving_time_s, blocking=False)
+            with self.device.arm_control.commanding(LIVE) as allowed:
+                if not allowed:          # a replay owns the arm: the hand waits, nothing is sent
+                    self.stats.not_owner += 1
+                    self._last_q = None
+                    return StepResult("not_owner", features, presence_event=event)
+                report = self.device.move_to(q, self.config.moving_time_s, blocking=False)
+                if report.sent and report.sent_rad is not None:
+                    self._command_gripper(command.gripper_closed, command.gripper_width_m)
             if not report.sent or report.sent_rad is None:
                 self.stats.refused += 1
                 self._hold()
                 return StepResult("refused", features, presence_event=event)
-            self._command_gripper(command.gripper_closed, command.gripper_width_m)
             sent = self.clock()
             # the feedback path: this read may show earlier commands; this one waits for later reads
             measured = np.asarray(self.device.state().q_rad, dtype=float)
@@ -273,7 +282,9 @@ class LiveController:
         if self._last_q is None:
             return
         self._publish_states(self.effects.drop_all("held"))
-        self.device.stop()
+        with self.device.arm_control.commanding(LIVE) as allowed:
+            if allowed:                  # a replay that took the arm is not stopped by the hand
+                self.device.stop()
         self.stats.holds += 1
         self._last_q = None
         self._last_capture_s = None

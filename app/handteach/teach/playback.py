@@ -4,9 +4,10 @@
    default, 2–10 s) and the first gripper state. When the arm is far away the move is
    stretched so no joint exceeds ``approach_speed_rad_s``; the steps start only once the
    arm is within ``start_tolerance_rad`` of the first pose.
-2. Steps: each recorded pose with the same moving time (0.6 s by default; Seed B used
-   0.5–0.7 s), or with the recorded time between steps ("as recorded"). A change of the
-   gripper state is carried out after the arm has reached that step's pose, in order.
+2. Steps: by default each recorded command is sent when it was recorded, with the live loop's
+   moving time ("recorded" timing: a 30 Hz recording replays at the pace it was shown); or
+   every step with the same moving time ("fixed": Seed B's 0.5–0.7 s, for sparse recordings).
+   A change of the gripper state is carried out once the arm has reached that step's pose.
 3. Loop: back to the first pose and again, while looping is on.
 
 Speed: ``speed_scale`` (0.1–1.0) stretches every step's moving time (and the recorded
@@ -39,18 +40,24 @@ from handteach.devices.base import Device, FloatArray
 from handteach.robot.scene import Scene
 from handteach.robot.trajectory import MotionPlan, plan_within_limits
 from handteach.teach.demonstration import Demonstration
-from handteach.teach.drift import judge_drift
+from handteach.teach.drift import DriftCause, judge_drift
 from handteach.teach.preflight import ClearanceModel, PreflightOptions, PreflightReport, preflight
 
 Timing = Literal["fixed", "recorded"]
+PLAYBACK = "a replay"    # who the player is, to the arm's ArmControl
 DRIFT_WINDOW_S = 0.3     # how far back the drift watchdog looks to tell a blocked arm from a slipping one
 
 
 @dataclass(frozen=True)
 class PlaybackOptions:
     approach_time_s: float = 3.0         # Seed B: a long first move (2–10 s), so nobody is surprised
-    step_time_s: float = 0.6             # Seed B: 0.5–0.7 s per recorded step
-    timing: Timing = "fixed"             # "recorded": keep the recorded time between steps
+    step_time_s: float = 0.6             # timing "fixed": Seed B's 0.5–0.7 s per (sparse) recorded step
+    # "recorded" (the default): each step is sent when it was recorded, as the live loop sent it, so
+    # a 30 Hz recording replays at the pace it was shown; "fixed": every step takes step_time_s
+    timing: Timing = "recorded"
+    # "recorded" timing: a step's moving time is at least the live loop's (0.3 s), so the arm follows
+    # the recorded commands as smoothly as it followed them live; sparser steps take their interval
+    recorded_moving_time_s: float = 0.3
     approach_speed_rad_s: float = 0.5    # a far arm approaches no faster than this (any joint)
     start_tolerance_rad: float = 0.02    # the steps start only this close to the first pose
     settle_timeout_s: float = 3.0        # how long to wait for the arm to come within tolerance
@@ -72,6 +79,9 @@ class PlaybackOptions:
     # a real arm's first replay of a demonstration runs in the simulator first (False: skip it)
     rehearse_on_real_arm: bool = True
     clearance_m: float = 0.02              # preflight: clearance δ from the scene's obstacles
+    # a simulator puts the movable objects back where the demonstration found them before each cycle
+    # (a real arm's operator places the parts); False: they stay where they are
+    restore_objects: bool = True
 
     def __post_init__(self) -> None:
         if not 0.1 - 1e-9 <= self.speed_scale <= 1.0 + 1e-9:
@@ -164,7 +174,8 @@ def clock_for(device: Device) -> PlaybackClock:
 
 # -- events and results -------------------------------------------------------------------
 EventKind = Literal["approach", "approach_done", "cycle_start", "step", "gripper", "gripper_done",
-                    "cycle_done", "stopped", "failed", "drift", "rehearsal", "rehearsal_done", "done", "mode"]
+                    "cycle_done", "stopped", "failed", "drift", "rehearsal", "rehearsal_done", "done", "mode",
+                    "scene"]
 
 
 @dataclass(frozen=True)
@@ -187,16 +198,17 @@ class DriftReport:
     joint: str                   # the joint furthest off
     joint_drift_rad: float
     ee_drift_m: float
-    cause: Literal["blocked", "off_plan"]
+    cause: DriftCause            # blocked, off_plan, or commanded (another command reached the arm)
     reason: str
     planned_q_rad: tuple[float, ...]
     measured_q_rad: tuple[float, ...]
+    obstacles: tuple[str, ...] = ()   # scene objects touching the arm when it was stopped (a simulator)
 
     def to_json(self) -> dict[str, object]:
         return {"step": self.step, "time_s": self.time_s, "joint": self.joint,
                 "joint_drift_rad": self.joint_drift_rad, "ee_drift_m": self.ee_drift_m, "cause": self.cause,
                 "reason": self.reason, "planned_q_rad": list(self.planned_q_rad),
-                "measured_q_rad": list(self.measured_q_rad)}
+                "measured_q_rad": list(self.measured_q_rad), "obstacles": list(self.obstacles)}
 
 
 @dataclass
@@ -246,6 +258,8 @@ class Player:
         self._plan: MotionPlan | None = None      # what the arm was told to do, for the watchdog
         self._plan_offset_s = 0.0                 # playback clock − device clock at the start
         self._step_index = -1
+        self._last_sent_rad: FloatArray | None = None   # the replay's last target, against foreign commands
+        self._gripper_closed = False                     # the replay's gripper state (what it holds)
         self._result: PlaybackResult | None = None
         self._fk: Callable[[FloatArray], FloatArray] | None = None
         # (t, measured, planned) over the last ~0.3 s: what the drift judgement looks back on
@@ -308,6 +322,7 @@ class Player:
         result = PlaybackResult()
         self._result = result
         emit = on_event or (lambda event: None)
+        owned = False
         try:
             self._check(demo)
             if self.options.preflight:
@@ -317,10 +332,15 @@ class Player:
                     raise _PlaybackFailedError(f"preflight refused: {first.message()}")
             if self.options.rehearse_on_real_arm and is_real_arm(self.device):
                 self._rehearse_once(demo, emit, result)
+            self.device.arm_control.take(PLAYBACK)   # no live command reaches the arm from here on
+            owned = True
             self._start_watch()
             cycle = 0
             while True:
+                deferred = self._restore_scene(demo, cycle, emit)
                 self._approach(demo, cycle, emit, first=cycle == 0)
+                if deferred:
+                    self._restore_scene(demo, cycle, emit, only=deferred)
                 if before_cycle is not None:
                     before_cycle(cycle)
                 self._cycle(demo, cycle, emit, result)
@@ -347,6 +367,8 @@ class Player:
                 pass
             emit(PlaybackEvent("failed", result.cycles_done, -1, self.clock.now_s(), message=str(exc)))
         finally:
+            if owned:
+                self.device.arm_control.release(PLAYBACK)
             self._busy.release()
         return result
 
@@ -422,13 +444,45 @@ class Player:
         what = (f"{name} off the plan by {joint_drift:.3f} rad, the end effector by {ee_drift * 1000:.0f} mm "
                 f"(limits {self.options.drift_joint_rad or float('nan'):.3f} rad, "
                 f"{(self.options.drift_ee_m or float('nan')) * 1000:.0f} mm); {judgement.detail}")
-        cause = judgement.cause
-        if cause == "blocked":
+        cause: DriftCause = judgement.cause
+        obstacles = self._objects_in_the_way()
+        if self._commanded_elsewhere():
+            cause = "commanded"
+            reason = (f"another command reached the arm during the replay (live control, or another program "
+                      f"commanding it): {what}; stopped and holding")
+        elif obstacles:
+            cause = "blocked"
+            reason = (f"the arm was pushed or blocked by {', '.join(repr(o) for o in obstacles)}: {what}; "
+                      "stopped and holding")
+        elif cause == "blocked":
             reason = f"the arm is blocked (a collision or an obstacle holding it): {what}; stopped and holding"
         else:
             reason = f"the arm does not follow the plan (a slipping or saturated controller?): {what}; stopped"
         raise _DriftError(DriftReport(self._step_index, t, name, joint_drift, ee_drift, cause, reason,
-                                      tuple(float(v) for v in planned), tuple(float(v) for v in q)))
+                                      tuple(float(v) for v in planned), tuple(float(v) for v in q),
+                                      tuple(obstacles)))
+
+    def _objects_in_the_way(self) -> list[str]:
+        """Scene objects touching the arm now, but the one the closed gripper holds (where the
+        backend can tell: a simulator)."""
+        try:
+            contacts = self.device.arm_contacts()
+            held = {name for name in contacts if self._gripper_closed
+                    and int(getattr(self.device, "finger_contacts", lambda _n: 0)(name)) >= 2}
+        except Exception:
+            return []
+        return sorted(name for name in contacts if name not in held)
+
+    def _commanded_elsewhere(self) -> bool:
+        """Whether the arm's last command is not the replay's own (where the backend can tell)."""
+        reader = getattr(self.device, "last_command_target", None)
+        if reader is None or self._last_sent_rad is None:
+            return False
+        try:
+            target = reader()
+        except Exception:
+            return False
+        return target is not None and float(np.max(np.abs(np.asarray(target) - self._last_sent_rad))) > 1e-6
 
     def _rehearse_once(self, demo: Demonstration, emit: Callable[[PlaybackEvent], None],
                        result: PlaybackResult) -> None:
@@ -499,6 +553,7 @@ class Player:
         report = self.device.move_to(q, moving_time_s, blocking=False)
         if not report.sent:
             raise _PlaybackFailedError(f"the arm refused a recorded pose: {report.refused_reason}")
+        self._last_sent_rad = np.asarray(report.sent_rad, dtype=float)
         if self._plan is not None and report.sent_rad is not None:
             profile = self.device.profile
             p0, v0, a0 = self._plan.sample(t)
@@ -510,10 +565,24 @@ class Player:
     def _set_gripper(self, closed: bool) -> None:
         if self._stop.is_set():
             raise _StoppedError
+        self._gripper_closed = closed
         if closed:
             self.device.close_gripper(blocking=False)
         else:
             self.device.open_gripper(blocking=False)
+
+    def _gripper_wait_s(self, demo: Demonstration, index: int) -> float:
+        """Recorded timing: how long to wait after a gripper change at step index — the fingers'
+        travel time less the time the recording itself stood still at that pose afterwards."""
+        steps = demo.steps
+        still_until = steps[index].t_s
+        for step in steps[index + 1:]:
+            if (step.gripper_closed != steps[index].gripper_closed
+                    or float(np.max(np.abs(step.q_rad - steps[index].q_rad))) > self.options.start_tolerance_rad):
+                break
+            still_until = step.t_s
+        recorded_still_s = (still_until - steps[index].t_s) / self.options.speed_scale
+        return max(self.gripper_travel_s() - recorded_still_s, 0.0)
 
     def _error_to(self, q: FloatArray) -> float:
         return float(np.max(np.abs(self.device.state().q_rad - self.device.profile.clip(q))))
@@ -528,6 +597,23 @@ class Player:
             self._wait(poll_s)
             waited += poll_s
         return True
+
+    def _restore_scene(self, demo: Demonstration, cycle: int, emit: Callable[[PlaybackEvent], None],
+                       only: list[str] | None = None) -> list[str]:
+        """On a simulator, the movable objects go back where the demonstration found them (its first
+        step's poses): a replay right after recording finds the cube where it was picked, not where
+        it was put down. Objects the arm stands in the way of now are left for after the approach
+        (the first pose stood beside them when it was recorded); returns their names."""
+        if not (self.options.restore_objects and self.device.simulated) or not demo.steps[0].objects:
+            return []
+        poses = {name: (pose.position_m, pose.quaternion_xyzw) for name, pose in demo.steps[0].objects.items()
+                 if only is None or name in only}
+        deferred = self.device.restore_objects(poses)
+        placed = [name for name in poses if name not in deferred]
+        if placed:
+            emit(PlaybackEvent("scene", cycle, -1, self.clock.now_s(),
+                               message="put back where the demonstration found them: " + ", ".join(placed)))
+        return deferred if only is None else []
 
     def _approach(self, demo: Demonstration, cycle: int, emit: Callable[[PlaybackEvent], None],
                   first: bool) -> None:
@@ -566,25 +652,29 @@ class Player:
 
         enter_mode(0)
         path = waypoint_indices(demo, self.options.waypoint_spacing_rad)
+        recorded = self.options.timing == "recorded"
         for previous, i in zip(path, path[1:], strict=False):
             step = steps[i]
-            if self.options.timing == "recorded":
-                moving_time_s = max(step.t_s - steps[previous].t_s, self.options.min_step_time_s)
+            if recorded:
+                interval_s = max(step.t_s - steps[previous].t_s, self.options.min_step_time_s)
+                moving_time_s = max(interval_s, self.options.recorded_moving_time_s)
             else:
-                moving_time_s = self.options.step_time_s
+                interval_s = moving_time_s = self.options.step_time_s
+            interval_s /= self.options.speed_scale
             moving_time_s /= self.options.speed_scale
             self._step_index = i
             emit(PlaybackEvent("step", cycle, i, self.clock.now_s(), step.gripper_closed))
             planned = self._move(step.q_rad, moving_time_s)
-            # the recorded time is kept even if the device had to stretch the move
-            self._wait(planned if self.options.timing == "fixed" else moving_time_s)
+            # recorded: the next step goes when it was recorded, even if the device stretched this move
+            self._wait(interval_s if recorded else planned)
             if step.gripper_closed != gripper_closed:
-                # grasp/release where the hand did it: at this step's pose, arm at rest
+                # grasp/release where the hand did it: at this step's pose, the arm arrived there
                 self._settle(step.q_rad, self.options.settle_timeout_s)
                 error = self._error_to(step.q_rad)
                 emit(PlaybackEvent("gripper", cycle, i, self.clock.now_s(), step.gripper_closed))
                 self._set_gripper(step.gripper_closed)
-                self._wait(self.gripper_travel_s())
+                # the recording holds the time the hand waited for the fingers; a sparse one does not
+                self._wait(self._gripper_wait_s(demo, i) if recorded else self.gripper_travel_s())
                 gripper_closed = step.gripper_closed
                 emit(PlaybackEvent("gripper_done", cycle, i, self.clock.now_s(), step.gripper_closed))
             else:
@@ -593,6 +683,9 @@ class Player:
             enter_mode(i)
             result.step_errors_rad.append(error)
             result.max_step_error_rad = max(result.max_step_error_rad, error)
+        if recorded:
+            # the commands ran a moving time ahead of the arm, as live: the cycle ends once it arrived
+            self._settle(steps[path[-1]].q_rad, self.options.settle_timeout_s)
 
 
 class _PlaybackFailedError(Exception):
