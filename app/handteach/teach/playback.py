@@ -571,6 +571,14 @@ class Player:
         else:
             self.device.open_gripper(blocking=False)
 
+    def _wait_until(self, deadline_s: float) -> None:
+        """Wait until the playback clock reads deadline_s (the watchdog looks on meanwhile)."""
+        remaining_s = deadline_s - self.clock.now_s()
+        if remaining_s > 0.0:
+            self._wait(remaining_s)
+        elif self._watching():
+            self._check_drift()
+
     def _gripper_wait_s(self, demo: Demonstration, index: int) -> float:
         """Recorded timing: how long to wait after a gripper change at step index — the fingers'
         travel time less the time the recording itself stood still at that pose afterwards."""
@@ -653,28 +661,33 @@ class Player:
         enter_mode(0)
         path = waypoint_indices(demo, self.options.waypoint_spacing_rad)
         recorded = self.options.timing == "recorded"
+        # recorded timing: step i goes at its recorded time after the cycle's start (plus what the
+        # gripper waits added), so the calls' own time never adds up to a slower replay
+        timeline_start_s = self.clock.now_s() - steps[0].t_s / self.options.speed_scale
         for previous, i in zip(path, path[1:], strict=False):
             step = steps[i]
             if recorded:
                 interval_s = max(step.t_s - steps[previous].t_s, self.options.min_step_time_s)
-                moving_time_s = max(interval_s, self.options.recorded_moving_time_s)
+                moving_time_s = max(interval_s, self.options.recorded_moving_time_s) / self.options.speed_scale
+                # each step goes when it was recorded, even where the device stretched the last move
+                self._wait_until(timeline_start_s + step.t_s / self.options.speed_scale)
             else:
-                interval_s = moving_time_s = self.options.step_time_s
-            interval_s /= self.options.speed_scale
-            moving_time_s /= self.options.speed_scale
+                moving_time_s = self.options.step_time_s / self.options.speed_scale
             self._step_index = i
             emit(PlaybackEvent("step", cycle, i, self.clock.now_s(), step.gripper_closed))
             planned = self._move(step.q_rad, moving_time_s)
-            # recorded: the next step goes when it was recorded, even if the device stretched this move
-            self._wait(interval_s if recorded else planned)
+            if not recorded:
+                self._wait(planned)
             if step.gripper_closed != gripper_closed:
                 # grasp/release where the hand did it: at this step's pose, the arm arrived there
+                paused_at_s = self.clock.now_s()
                 self._settle(step.q_rad, self.options.settle_timeout_s)
                 error = self._error_to(step.q_rad)
                 emit(PlaybackEvent("gripper", cycle, i, self.clock.now_s(), step.gripper_closed))
                 self._set_gripper(step.gripper_closed)
                 # the recording holds the time the hand waited for the fingers; a sparse one does not
                 self._wait(self._gripper_wait_s(demo, i) if recorded else self.gripper_travel_s())
+                timeline_start_s += self.clock.now_s() - paused_at_s
                 gripper_closed = step.gripper_closed
                 emit(PlaybackEvent("gripper_done", cycle, i, self.clock.now_s(), step.gripper_closed))
             else:
