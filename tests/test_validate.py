@@ -1,9 +1,10 @@
-"""``handteach validate --cycles 5``: taught through the hand pipeline, every replay succeeds."""
+"""``handteach validate``: taught through the hand pipeline, replayed and judged; failed cycles are counted."""
 
 from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from handteach.cli import main
@@ -18,7 +19,8 @@ def test_validate_five_cycles_all_succeed(capsys: pytest.CaptureFixture[str], tm
         assert key in result
     assert result["total"] == 5
     assert result["successes"] == 5, result["cycles"]
-    assert result["failures"] == {"not_picked": 0, "dropped": 0, "outside_target": 0}
+    assert result["failures"] == {"not_picked": 0, "dropped": 0, "outside_target": 0, "stopped": 0}
+    assert all(c["reason"] is None and c["stop"] is None for c in result["cycles"])
     assert result["success_rate"] == 1.0
     assert result["placement_error_mm"]["max"] <= 10.0
     assert all(c["lifted_m"] >= 0.04 for c in result["cycles"]), "the cube was carried, not pushed"
@@ -30,11 +32,60 @@ def test_validate_five_cycles_all_succeed(capsys: pytest.CaptureFixture[str], tm
     assert result["cycle_time_mean_s"] > 5.0 and result["sim_s"] > 5 * result["cycle_time_mean_s"]
 
 
+def test_validate_counts_stopped_cycles_as_failures(capsys: pytest.CaptureFixture[str]) -> None:
+    """Moved parts make plain replays fail; each failed cycle is counted with its reason, never a crash.
+
+    Seed 174 puts the first two cubes about 19 mm across the line the PX100's fingers close
+    along: a finger comes down on the cube and the drift watchdog stops the arm; the arm and the
+    cube are then reset and the third cycle picks and places as taught.
+    """
+    cycles = 3
+    assert main(["validate", "--cycles", str(cycles), "--seed", "174", "--placement-noise", "0.02", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    for key in ("total", "successes", "failures", "success_rate", "cycle_time_mean_s", "placement_error_mm",
+                "cycles"):
+        assert key in result
+    assert result["total"] == len(result["cycles"]) == cycles
+    assert [c["index"] for c in result["cycles"]] == list(range(cycles))
+    failed = [c for c in result["cycles"] if c["outcome"] != "success"]
+    assert result["successes"] + sum(result["failures"].values()) == cycles
+    assert sum(result["failures"].values()) == len(failed) >= 1
+    for c in failed:
+        assert c["outcome"] in result["failures"] and c["reason"], c
+    stopped = [c for c in failed if c["outcome"] == "stopped"]
+    assert len(stopped) == result["failures"]["stopped"] >= 1, result["cycles"]
+    for c in stopped:
+        assert c["stop"]["kind"] in ("drift_watchdog", "playback_failed") and c["cycle_time_s"] is None
+        if c["stop"]["kind"] == "drift_watchdog":
+            assert c["stop"]["drift"]["joint"] and c["reason"].startswith("drift watchdog")
+    # the arm was reset after the stop: a later cycle still picks and places
+    assert any(c["outcome"] == "success" and c["index"] > stopped[0]["index"] for c in result["cycles"]), \
+        result["cycles"]
+
+
+def test_a_moved_cube_rests_on_its_platform_or_beside_it_on_the_table() -> None:
+    from handteach.robot.scene import load_scene
+    from handteach.runs.validation import cube_start_position
+
+    scene = load_scene("seed_b_panda")        # platform 8 cm square at (0.45, 0.15), top 0.13 m; cube 4 cm
+    home = np.array(scene.get("cube").position_m)
+    assert np.allclose(cube_start_position(scene, np.zeros(2)), home)
+    # centre still over the top: it stands on the platform, overhanging
+    assert np.allclose(cube_start_position(scene, np.array([0.035, 0.0])), home + [0.035, 0.0, 0.0])
+    # past the edge: on the table, upright, clear of the platform's side
+    moved = cube_start_position(scene, np.array([0.0, -0.05]))
+    assert np.allclose(moved, [0.45, 0.15 - 0.04 - 0.02 - 0.002, 0.02])
+    moved = cube_start_position(scene, np.array([-0.03, 0.065]))     # already clear of the side: stays
+    assert np.allclose(moved, [0.42, 0.215, 0.02])
+
+
 def test_validate_rejects_bad_arguments(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["validate", "--cycles", "0"]) == 2
     assert main(["validate", "--placement-noise", "-0.1"]) == 2
+    assert main(["validate", "--placement-noise", "0.07"]) == 2
+    assert main(["validate", "--placement-noise", "nan"]) == 2
     err = capsys.readouterr().err
-    assert "--cycles needs at least 1" in err and "--placement-noise is 0" in err
+    assert "--cycles needs at least 1" in err and "--placement-noise is 0 … 0.06 m" in err
 
 
 def test_validate_refuses_an_unknown_arm(capsys) -> None:

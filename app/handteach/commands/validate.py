@@ -13,7 +13,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cycles", type=int, default=50, help="replay cycles (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the placement noise")
     parser.add_argument("--placement-noise", type=float, default=0.0, metavar="M",
-                        help="jitter the cube's start by up to M metres (default 0)")
+                        help="jitter the cube's start by up to M metres, at most 0.06 (default 0)")
     parser.add_argument("--step-time", type=float, default=0.6, metavar="S", help="replay moving time per step")
     parser.add_argument("--waypoint-spacing", type=float, default=0.1, metavar="RAD",
                         help="replay waypoints at least this far apart (default 0.1 rad)")
@@ -24,14 +24,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from handteach.robot.profile import ProfileError
-    from handteach.runs.validation import ValidationConfig, run_validation
+    from handteach.runs.validation import MAX_PLACEMENT_NOISE_M, ValidationConfig, run_validation
     from handteach.teach.playback import PlaybackOptions
 
     if args.cycles < 1:
         print(f"handteach validate: --cycles needs at least 1, not {args.cycles}", file=sys.stderr)
         return 2
-    if args.placement_noise < 0 or args.placement_noise > 0.02:
-        print(f"handteach validate: --placement-noise is 0 … 0.02 m, not {args.placement_noise:g}", file=sys.stderr)
+    if not 0 <= args.placement_noise <= MAX_PLACEMENT_NOISE_M:
+        print(f"handteach validate: --placement-noise is 0 … {MAX_PLACEMENT_NOISE_M:g} m, "
+              f"not {args.placement_noise:g}", file=sys.stderr)
         return 2
     try:
         options = PlaybackOptions(step_time_s=args.step_time, timing="fixed",
@@ -54,6 +55,11 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, ProfileError) as exc:
         print(f"handteach validate: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:
+        # the teaching did not give a demonstration that can be replayed: no cycle ran. Failed
+        # cycles are no error: they are counted in the result, which is printed below
+        print(f"handteach validate: {exc}", file=sys.stderr)
+        return 1
     if args.json:
         print(json.dumps(result.to_json(), indent=2))
     else:

@@ -5,10 +5,13 @@
     teach state machine (R … R), which writes the MCAP demonstration.
 (b) Replay: the file is read back and played for N cycles on a fresh Seed-B scene on the
     simulator's fast clock; before each cycle the cube is put back on the platform, jittered
-    by up to ``placement_noise_m``.
+    by up to ``placement_noise_m`` (a cube whose centre would leave the platform's top is set
+    down on the table beside it). A cycle the replay does not finish (the drift watchdog
+    stopped the arm, a pose was refused) is a failed cycle: the arm and the cube are reset to
+    where the validation started them and the next cycle replays from the approach.
 (c) Judge each cycle as Seed B did: success when the cube rests within the target tolerance
-    (±1 cm) of the destination and was not dropped; otherwise not_picked, dropped or
-    outside_target.
+    (±1 cm) of the destination and was not dropped; otherwise not_picked, dropped,
+    outside_target or stopped, each with a reason.
 (d) Table 2: trials, successes, failures, success rate, cycle time mean and std (from the
     start of the pick motion to the end of the release, on the sim clock).
 
@@ -25,20 +28,32 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from handteach.robot.pick_place import pick_and_place_targets
 from handteach.robot.profile import RobotProfile, load_profile
-from handteach.robot.scene import Scene, load_scene
+from handteach.robot.scene import Scene, SceneObject, load_scene
 from handteach.teach.demonstration import DemoInfo, Demonstration
-from handteach.teach.playback import PlaybackEvent, PlaybackOptions, Player, waypoint_indices
+from handteach.teach.playback import PlaybackEvent, PlaybackOptions, PlaybackResult, Player, waypoint_indices
 from handteach.teach.store import DemoLibrary, read_demonstration
 
+if TYPE_CHECKING:
+    from handteach.devices.sim import SimDevice
+
 FloatArray = np.ndarray
-OUTCOMES = ("success", "not_picked", "dropped", "outside_target")
+OUTCOMES = ("success", "not_picked", "dropped", "outside_target", "stopped")
 FAILURES = OUTCOMES[1:]
+# what ended a stopped cycle: the drift watchdog, or the player's refusal or failure (a refused
+# pose, an approach that did not settle)
+STOP_KINDS = ("drift_watchdog", "playback_failed")
+# the cube stays within the PX100's reach on the table (its fingers reach ~0.29 m from the
+# base; the Seed-B cube sits 0.23 m out)
+MAX_PLACEMENT_NOISE_M = 0.06
+LIFT_MIN_M = 0.01                   # a cube that rose less than this was not picked
+# a cube set down on the table beside its platform: this far from the platform's side
+TABLE_CLEARANCE_M = 0.002
 
 
 @dataclass(frozen=True)
@@ -68,9 +83,14 @@ class CycleResult:
     grasp_offset_mm: float | None       # cube centre from the tool centre along the closing axis
     mode_sequence: tuple[str, ...] = ()  # the recorded grasp modes the replay went through
     judged_modes: tuple[str, ...] = ()   # the modes the mode machine saw in the replay (sim-judged)
+    reason: str | None = None           # why the cycle failed, in words (None: success)
+    stop_kind: str | None = None        # a stopped cycle: one of STOP_KINDS
+    drift: dict[str, Any] | None = None  # a cycle the watchdog stopped: its report
 
     def to_json(self) -> dict[str, Any]:
-        return {"index": self.index, "outcome": self.outcome, "grasp_contacts": self.grasp_contacts,
+        return {"index": self.index, "outcome": self.outcome, "reason": self.reason,
+                "stop": None if self.stop_kind is None else {"kind": self.stop_kind, "drift": self.drift},
+                "grasp_contacts": self.grasp_contacts,
                 "mode_sequence": list(self.mode_sequence), "judged_modes": list(self.judged_modes),
                 "grasp_offset_mm": None if self.grasp_offset_mm is None else round(self.grasp_offset_mm, 2),
                 "placement_error_mm": round(self.placement_error_mm, 3),
@@ -172,6 +192,7 @@ class ValidationResult:
         for c in failed[:10]:
             lines.append(f"  cycle {c.index:3d} {c.outcome:15s} error {c.placement_error_mm:.1f} mm, "
                          f"lifted {c.lifted_m * 1000:.0f} mm, cube start {np.round(c.cube_start_m, 4).tolist()}")
+            lines.append(f"            {c.reason}")
         if len(failed) > 10:
             lines.append(f"  ... and {len(failed) - 10} more failed cycles (see --json)")
         return "\n".join(lines)
@@ -335,7 +356,8 @@ class _CycleJudge:
         self.target_xy = np.asarray(target.position_m[:2], dtype=float)
         self.reset(np.asarray(self.cube.position_m, dtype=float))
 
-    def reset(self, start_m: FloatArray) -> None:
+    def reset(self, start_m: FloatArray, cycle: int = -1) -> None:
+        self.cycle = cycle                # the cycle being judged (-1: none yet)
         self.start_m = start_m
         self.max_rise_m = 0.0
         self.t_start: float | None = None
@@ -379,67 +401,179 @@ class _CycleJudge:
             self.t_release_end = event.time_s
 
     def result(self, index: int) -> CycleResult:
-        pos, quat = self.device.object_pose("cube")
+        """A cycle the replay finished, judged by where the cube came to rest."""
+        pos, _ = self.device.object_pose("cube")
         error_m = float(np.linalg.norm(pos[:2] - self.target_xy))
         half = 0.5 * float(self.cube.size_m[2])
         # resting flat on the table: centre at half the edge, top face up
-        upright = abs(float(pos[2]) - half) < 0.005
-        lifted = self.max_rise_m >= 0.01
-        if not lifted:
+        height_off_m = float(pos[2]) - half
+        upright = abs(height_off_m) < 0.005
+        tolerance_m = self.scene.target_tolerance_m
+        reason: str | None = None
+        if self.max_rise_m < LIFT_MIN_M:
             outcome = "not_picked"
+            reason = (f"the cube rose {max(self.max_rise_m, 0.0) * 1000:.0f} mm at most (a pick lifts it "
+                      f"{LIFT_MIN_M * 1000:.0f} mm or more); {self.grasp_contacts} finger(s) on it when the "
+                      "gripper closed")
         elif not self.held_at_release:
             outcome = "dropped"
-        elif error_m > self.scene.target_tolerance_m or not upright:
+            reason = ("the cube was lifted but not held between both fingers when the gripper opened"
+                      if self.held_at_release is False else "the cube was lifted but the gripper never opened")
+        elif error_m > tolerance_m or not upright:
             outcome = "outside_target"
+            reason = (f"the cube rests {error_m * 1000:.1f} mm from the target (tolerance "
+                      f"{tolerance_m * 1000:.0f} mm)" if error_m > tolerance_m else
+                      f"the cube is not flat on the table (its centre {height_off_m * 1000:+.0f} mm off)")
         else:
             outcome = "success"
         cycle_time = (self.t_release_end - self.t_start
                       if self.t_start is not None and self.t_release_end is not None else None)
-        return CycleResult(index, outcome, error_m * 1000.0, cycle_time,
+        return self._cycle_result(index, outcome, error_m, cycle_time, reason)
+
+    def stopped(self, index: int, playback: PlaybackResult) -> CycleResult:
+        """A cycle the replay did not finish: why it stopped, and where the cube was then."""
+        pos, _ = self.device.object_pose("cube")
+        error_m = float(np.linalg.norm(pos[:2] - self.target_xy))
+        kind = "drift_watchdog" if playback.drift is not None else "playback_failed"
+        return self._cycle_result(index, "stopped", error_m, None, playback.failed or "the replay stopped", kind,
+                                  playback.drift.to_json() if playback.drift is not None else None)
+
+    def _cycle_result(self, index: int, outcome: str, error_m: float, cycle_time_s: float | None,
+                      reason: str | None, stop_kind: str | None = None,
+                      drift: dict[str, Any] | None = None) -> CycleResult:
+        return CycleResult(index, outcome, error_m * 1000.0, cycle_time_s,
                            tuple(float(v) for v in self.start_m), self.max_rise_m,  # type: ignore[arg-type]
-                           self.grasp_contacts, self.grasp_offset_mm, tuple(self.modes), self.judged_modes())
+                           self.grasp_contacts, self.grasp_offset_mm, tuple(self.modes), self.judged_modes(),
+                           reason, stop_kind, drift)
+
+
+def cube_start_position(scene: Scene, offset_xy_m: FloatArray) -> FloatArray:
+    """Where the cube, moved by offset_xy_m from its place in the scene, comes to rest.
+
+    On its support (the platform) while its centre stays over the support's top, even when it
+    overhangs; past the edge it would fall off, so it is set down on the table instead, clear of
+    the support's side, upright, so that every cycle starts from rest.
+    """
+    cube = scene.get("cube")
+    home_m = np.asarray(cube.position_m, dtype=float)
+    start_m = home_m.copy()
+    start_m[:2] += offset_xy_m
+    support = _support_of(scene, home_m, float(cube.half_extents_m[2]))
+    if support is None:
+        return start_m
+    R_support_to_base = _yaw_matrix(support.yaw_rad)
+    local_m = R_support_to_base.T @ (start_m[:2] - np.asarray(support.position_m[:2]))
+    half_m = support.half_extents_m[:2]
+    if np.all(np.abs(local_m) <= half_m):
+        return start_m
+    # the cube's reach from its centre along the support's axes (its yaw may differ)
+    turn = cube.yaw_rad - support.yaw_rad
+    reach_m = float(cube.half_extents_m[0]) * (abs(np.cos(turn)) + abs(np.sin(turn)))
+    axis = int(np.argmax(np.abs(local_m) - half_m))      # the side it went over
+    local_m[axis] = np.sign(local_m[axis]) * max(abs(local_m[axis]), half_m[axis] + reach_m + TABLE_CLEARANCE_M)
+    floor_m = float(support.position_m[2] - support.half_extents_m[2])
+    return np.array([*(np.asarray(support.position_m[:2]) + R_support_to_base @ local_m),
+                     floor_m + float(cube.half_extents_m[2])])
+
+
+def _yaw_matrix(yaw_rad: float) -> FloatArray:
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[c, -s], [s, c]])
+
+
+def _support_of(scene: Scene, position_m: FloatArray, half_height_m: float) -> SceneObject | None:
+    """The obstacle whose top an object at position_m stands on (None: the table)."""
+    for obstacle in scene.obstacles:
+        top_m = obstacle.position_m[2] + obstacle.half_extents_m[2]
+        local_m = _yaw_matrix(obstacle.yaw_rad).T @ (position_m[:2] - np.asarray(obstacle.position_m[:2]))
+        if (abs(position_m[2] - half_height_m - top_m) < 0.005
+                and np.all(np.abs(local_m) <= obstacle.half_extents_m[:2])):
+            return obstacle
+    return None
 
 
 def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, cycles: int,
                      options: PlaybackOptions, placement_noise_m: float = 0.0, seed: int = 0,
                      settle_s: float = 0.5) -> tuple[list[CycleResult], float]:
-    """Play the demonstration for N cycles on a fresh Seed-B sim; returns (cycles, sim seconds)."""
+    """Play the demonstration for N cycles on a fresh Seed-B sim; returns (cycles, sim seconds).
+
+    A cycle the replay does not finish is judged "stopped" with the player's reason; the arm
+    and the cube are then put back where the sim started them and the remaining cycles replay
+    from the approach. Raises RuntimeError when the demonstration is refused as a whole (the
+    player's checks or its preflight, before any motion): no cycle could run.
+    """
     from handteach.devices.sim import SimDevice
 
     rng = np.random.default_rng(seed)
     cube = scene.get("cube")
     home_m = np.asarray(cube.position_m, dtype=float)
+    # drawn up front, so every cycle gets the same start whether or not earlier ones stopped
+    offsets_m: list[FloatArray] = []
+    for _ in range(cycles):
+        offset = np.zeros(2)
+        if placement_noise_m > 0:
+            r = placement_noise_m * np.sqrt(rng.uniform())
+            phi = rng.uniform(0.0, 2.0 * np.pi)
+            offset[:] = r * np.cos(phi), r * np.sin(phi)
+        offsets_m.append(offset)
     results: list[CycleResult] = []
     arm = SimDevice(profile, scene=scene)
     arm.connect()
     try:
+        start_q_rad = arm.state().q_rad.copy()
         judge = _CycleJudge(arm, scene, judge_modes=bool(demo.mode_sequence()))
         player = Player(arm, options)
+        first_cycle = 0          # the validation's index of the current play's cycle 0
+        approached = False       # the current play got as far as moving the arm
 
         def before_cycle(index: int) -> None:
-            offset = np.zeros(3)
-            if placement_noise_m > 0:
-                r = placement_noise_m * np.sqrt(rng.uniform())
-                phi = rng.uniform(0.0, 2.0 * np.pi)
-                offset[:2] = r * np.cos(phi), r * np.sin(phi)
-            start = home_m + offset
-            arm.reset_object("cube", start, cube.yaw_rad)
+            cycle = first_cycle + index
+            arm.reset_object("cube", cube_start_position(scene, offsets_m[cycle]), cube.yaw_rad)
             arm.advance(0.1)   # let it settle on the platform
-            judge.reset(arm.object_pose("cube")[0])
+            judge.reset(arm.object_pose("cube")[0], cycle)
 
         def on_event(event: PlaybackEvent) -> None:
+            nonlocal approached
+            approached = approached or event.kind == "approach"
             judge.on_event(event)
             if event.kind == "cycle_done":
                 arm.advance(settle_s)
-                results.append(judge.result(event.cycle))
+                results.append(judge.result(first_cycle + event.cycle))
 
-        outcome = player.play(demo, cycles=cycles, on_event=on_event, before_cycle=before_cycle)
-        if outcome.failed:
-            raise RuntimeError(f"playback failed: {outcome.failed}")
+        while first_cycle < cycles:
+            approached = False
+            outcome = player.play(demo, cycles=cycles - first_cycle, on_event=on_event, before_cycle=before_cycle)
+            if outcome.ok:
+                break
+            if not approached:
+                if first_cycle == 0:
+                    raise RuntimeError(f"playback refused the demonstration: {outcome.failed}")
+                # refused from the reset arm: it would be refused for every cycle left
+                for cycle in range(first_cycle, cycles):
+                    judge.reset(cube_start_position(scene, offsets_m[cycle]), cycle)
+                    results.append(judge.stopped(cycle, outcome))
+                break
+            stopped_cycle = first_cycle + outcome.cycles_done
+            if judge.cycle != stopped_cycle:
+                # stopped on the way to its first pose, before its cube was placed
+                judge.reset(cube_start_position(scene, offsets_m[stopped_cycle]), stopped_cycle)
+            results.append(judge.stopped(stopped_cycle, outcome))
+            first_cycle = stopped_cycle + 1
+            if first_cycle < cycles:
+                _reset_arm_and_cube(arm, start_q_rad, home_m, cube.yaw_rad)
         sim_s = arm.sim_time_s
     finally:
         arm.disconnect()
     return results, sim_s
+
+
+def _reset_arm_and_cube(arm: SimDevice, start_q_rad: FloatArray, cube_home_m: FloatArray, cube_yaw_rad: float) -> None:
+    """After a stopped cycle the arm may hold the cube or press on the platform: put both back
+    where the sim started them (gripper open), so the next cycle starts as the first did."""
+    arm.open_gripper()
+    arm.set_joint_positions_now(start_q_rad)     # the fingers follow the gripper target at once
+    arm.reset_object("cube", cube_home_m, cube_yaw_rad)
+    arm.advance(0.1)
 
 
 def run_validation(config: ValidationConfig) -> ValidationResult:
