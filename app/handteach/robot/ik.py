@@ -47,3 +47,50 @@ def solve_ik(
         dq = A.T @ np.linalg.solve(A @ A.T + damping * np.eye(A.shape[0]), r)
         q = np.clip(q + dq, model.lower_rad, model.upper_rad)
     return q, error_m
+
+
+def rotation_error(R_target: FloatArray, R_now: FloatArray) -> FloatArray:
+    """The rotation vector [rad] that turns R_now into R_target, in the base frame (log map)."""
+    R = np.asarray(R_target, dtype=float) @ np.asarray(R_now, dtype=float).T
+    cos_angle = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
+    angle = float(np.arccos(cos_angle))
+    axis_sin = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    if angle < 1e-9:
+        return np.asarray(axis_sin)
+    if np.pi - angle < 1e-6:
+        # half a turn: the axis from the symmetric part
+        values, vectors = np.linalg.eigh((R + R.T) / 2.0)
+        return np.asarray(vectors[:, int(np.argmax(values))] * angle)
+    return np.asarray(axis_sin * (angle / np.sin(angle)))
+
+
+def solve_pose_ik(
+    model: RobotModel,
+    T_target_to_base: FloatArray,
+    q_start_rad: FloatArray,
+    frame: str | None = None,
+    iterations: int = 100,
+    damping: float = 1e-4,
+    rotation_weight_m: float = 0.1,
+) -> tuple[FloatArray, float, float]:
+    """Joint pose that brings the frame to a full pose (a 6-joint-or-more arm); damped least squares
+    on position and rotation (the rotation weighed as rotation_weight_m metres per radian), within
+    the joint limits. Returns (q, position error [m], rotation error [rad])."""
+    q = np.clip(np.asarray(q_start_rad, dtype=float).copy(), model.lower_rad, model.upper_rad)
+    T_goal = np.asarray(T_target_to_base, dtype=float)
+    position_error = rotation_error_rad = np.inf
+    for _ in range(iterations):
+        T = model.frame_pose(q, frame)
+        dp = T_goal[:3, 3] - T[:3, 3]
+        dr = rotation_error(T_goal[:3, :3], T[:3, :3])
+        position_error, rotation_error_rad = float(np.linalg.norm(dp)), float(np.linalg.norm(dr))
+        if position_error < 1e-6 and rotation_error_rad < 1e-5:
+            break
+        J = model.frame_jacobian(q, frame)
+        A = np.vstack([J[:3], rotation_weight_m * J[3:]])
+        r = np.concatenate([dp, rotation_weight_m * dr])
+        dq = A.T @ np.linalg.solve(A @ A.T + damping * np.eye(6), r)
+        q = np.clip(q + dq, model.lower_rad, model.upper_rad)
+    T = model.frame_pose(q, frame)
+    return (q, float(np.linalg.norm(T_goal[:3, 3] - T[:3, 3])),
+            float(np.linalg.norm(rotation_error(T_goal[:3, :3], T[:3, :3]))))
