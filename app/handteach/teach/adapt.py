@@ -104,11 +104,12 @@ class AdaptedDemonstration:
     target_move: PlanarMove
     max_reach_error_m: float = 0.0
     ee_path_m: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))   # the adapted path, base frame
+    object_turn_rad: float = 0.0              # how far the object turned (by its symmetry's least turn)
 
     def describe(self) -> str:
         o, t = self.object_move, self.target_move
         text = (f"'{self.segments.object_name}' moved {np.linalg.norm(o.shift_m[:2]) * 1000:.0f} mm and turned "
-                f"{np.degrees(o.yaw_rad):+.0f}°")
+                f"{np.degrees(self.object_turn_rad):+.0f}°")
         if self.target_name is not None:
             text += f", '{self.target_name}' moved {np.linalg.norm(t.shift_m[:2]) * 1000:.0f} mm"
         return text
@@ -206,6 +207,7 @@ def adapt_demonstration(demo: Demonstration, profile: RobotProfile, scene: Scene
     # follows the object's shift only; it grasps a part turned against its fingers a little further
     # back, by as much as the part's corners stand out further towards it (they square it up as they close)
     turns_gripper = profile.dof >= 6
+    object_turn_rad = object_move.yaw_rad
     if not turns_gripper:
         object_move = PlanarMove(object_move.pivot_m, object_move.shift_m, 0.0)
         target_move = PlanarMove(target_move.pivot_m, target_move.shift_m, 0.0)
@@ -218,7 +220,6 @@ def adapt_demonstration(demo: Demonstration, profile: RobotProfile, scene: Scene
     new_steps: list[DemoStep] = []
     path = np.zeros((len(steps), 3))
     worst = 0.0
-    q_prev = np.asarray(steps[0].q_rad, dtype=float)
     for k, step in enumerate(steps):
         T_then = model.frame_pose(step.q_rad)
         p_then = T_then[:3, 3]
@@ -240,7 +241,10 @@ def adapt_demonstration(demo: Demonstration, profile: RobotProfile, scene: Scene
         T_new = np.eye(4)
         T_new[:3, :3] = _Rz(yaw) @ T_then[:3, :3]
         T_new[:3, 3] = p_new
-        seed = q_prev.copy()
+        # from the recorded joints, the base joint turned by the change of bearing: the nearest
+        # solution, so an unmoved step keeps its recorded joints and the path stays continuous
+        seed = np.asarray(step.q_rad, dtype=float).copy()
+        seed[0] += float(np.arctan2(p_new[1], p_new[0]) - np.arctan2(p_then[1], p_then[0]))
         if full_pose:
             q, reach_error, rotation_error_rad = solve_pose_ik(model, T_new, seed)
             if rotation_error_rad > options.max_rotation_error_rad:
@@ -254,12 +258,12 @@ def adapt_demonstration(demo: Demonstration, profile: RobotProfile, scene: Scene
                              f"would have to be at ({p_new[0]:.3f}, {p_new[1]:.3f}, {p_new[2]:.3f}) m, "
                              f"{reach_error * 1000:.0f} mm further than the arm reaches; nothing moved")
         worst = max(worst, reach_error)
-        q_prev = q
         path[k] = model.frame_position(q)
         new_steps.append(DemoStep(step.t_s, q, step.gripper_closed, mode=step.mode, grasp_margin=step.grasp_margin))
     adapted = Demonstration(replace(demo.info), new_steps)
     target_name = target.name if target is not None else None
-    return AdaptedDemonstration(adapted, segments, target_name, object_move, target_move, worst, path)
+    return AdaptedDemonstration(adapted, segments, target_name, object_move, target_move, worst, path,
+                                object_turn_rad)
 
 
 def _corner_pull_back_m(obj: SceneObject, then: ObjectPoseReading, now: ObjectPoseReading,
