@@ -18,14 +18,14 @@ def test_validate_five_cycles_all_succeed(capsys: pytest.CaptureFixture[str], tm
                 "placement_error_mm", "sim_s", "wall_s"):
         assert key in result
     assert result["total"] == 5
-    assert result["successes"] == 5, result["cycles"]
+    assert result["successes"] == 5, result["cycle_results"]
     assert result["failures"] == {"not_picked": 0, "dropped": 0, "outside_target": 0, "stopped": 0}
-    assert all(c["reason"] is None and c["stop"] is None for c in result["cycles"])
+    assert all(c["reason"] is None and c["stop"] is None for c in result["cycle_results"])
     assert result["success_rate"] == 1.0
     assert result["placement_error_mm"]["max"] <= 10.0
-    assert all(c["lifted_m"] >= 0.04 for c in result["cycles"]), "the cube was carried, not pushed"
+    assert all(c["lifted_m"] >= 0.04 for c in result["cycle_results"]), "the cube was carried, not pushed"
     # both fingers on the cube, closing across its centre (the gripper opens to 7.4 cm, the cube is 4 cm)
-    assert all(c["grasp_contacts"] == 2 and c["grasp_offset_mm"] <= 3.0 for c in result["cycles"])
+    assert all(c["grasp_contacts"] == 2 and c["grasp_offset_mm"] <= 3.0 for c in result["cycle_results"])
     # the demonstration was taught through the hand pipeline and saved as a file
     demo = result["demonstration"]
     assert demo["steps"] > 100 and (tmp_path / "validation-pick-and-place.mcap").is_file()
@@ -45,22 +45,22 @@ def test_validate_counts_stopped_cycles_as_failures(capsys: pytest.CaptureFixtur
     for key in ("total", "successes", "failures", "success_rate", "cycle_time_mean_s", "placement_error_mm",
                 "cycles"):
         assert key in result
-    assert result["total"] == len(result["cycles"]) == cycles
-    assert [c["index"] for c in result["cycles"]] == list(range(cycles))
-    failed = [c for c in result["cycles"] if c["outcome"] != "success"]
+    assert result["total"] == len(result["cycle_results"]) == cycles
+    assert [c["index"] for c in result["cycle_results"]] == list(range(cycles))
+    failed = [c for c in result["cycle_results"] if c["outcome"] != "success"]
     assert result["successes"] + sum(result["failures"].values()) == cycles
     assert sum(result["failures"].values()) == len(failed) >= 1
     for c in failed:
         assert c["outcome"] in result["failures"] and c["reason"], c
     stopped = [c for c in failed if c["outcome"] == "stopped"]
-    assert len(stopped) == result["failures"]["stopped"] >= 1, result["cycles"]
+    assert len(stopped) == result["failures"]["stopped"] >= 1, result["cycle_results"]
     for c in stopped:
         assert c["stop"]["kind"] in ("drift_watchdog", "playback_failed") and c["cycle_time_s"] is None
         if c["stop"]["kind"] == "drift_watchdog":
             assert c["stop"]["drift"]["joint"] and c["reason"].startswith("drift watchdog")
     # the arm was reset after the stop: a later cycle still picks and places
-    assert any(c["outcome"] == "success" and c["index"] > stopped[0]["index"] for c in result["cycles"]), \
-        result["cycles"]
+    assert any(c["outcome"] == "success" and c["index"] > stopped[0]["index"] for c in result["cycle_results"]), \
+        result["cycle_results"]
 
 
 def test_a_moved_cube_rests_on_its_platform_or_beside_it_on_the_table() -> None:
@@ -100,9 +100,9 @@ def test_validate_panda_through_cartesian_retargeting_and_modes(capsys: pytest.C
     assert main(["validate", "--robot", "panda", "--cycles", "2", "--json", "--keep-demo", str(tmp_path)]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["mapping"] == "cartesian" and result["scene"] == "seed_b_panda"
-    assert result["successes"] == 2, result["cycles"]
+    assert result["successes"] == 2, result["cycle_results"]
     assert result["placement_error_mm"]["max"] <= 10.0
-    assert all(c["lifted_m"] >= 0.05 and c["grasp_contacts"] == 2 for c in result["cycles"])
+    assert all(c["lifted_m"] >= 0.05 and c["grasp_contacts"] == 2 for c in result["cycle_results"])
     expected = ["approach", "grasp", "transport", "release", "approach"]
     assert result["demonstration"]["mode_sequence"] == expected
     assert result["demonstration"]["failed_grasps"] == []
@@ -110,8 +110,8 @@ def test_validate_panda_through_cartesian_retargeting_and_modes(capsys: pytest.C
     assert result["modes_reproduced"] == 2
     # and the mode machine watching the replay (finger contacts, the cube moving with the gripper) agrees
     assert result["modes_judged_alike"] == 2
-    assert all(c["judged_modes"] == expected for c in result["cycles"])
-    assert all(c["mode_sequence"] == expected for c in result["cycles"])
+    assert all(c["judged_modes"] == expected for c in result["cycle_results"])
+    assert all(c["mode_sequence"] == expected for c in result["cycle_results"])
     demo = read_demonstration(tmp_path / "validation-pick-and-place.mcap")
     assert demo.info.robot == "panda" and demo.info.mapping["name"] == "cartesian"
     # during transport the grasp-wrench constraint was active: each step carries its margin

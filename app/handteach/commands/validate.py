@@ -14,6 +14,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the placement noise")
     parser.add_argument("--placement-noise", type=float, default=0.0, metavar="M",
                         help="jitter the cube's start by up to M metres, at most 0.06 (default 0)")
+    parser.add_argument("--yaw-noise", type=float, default=0.0, metavar="DEG",
+                        help="turn the cube (and its platform) by up to ± DEG degrees, at most 180 (default 0)")
+    parser.add_argument("--move-target", action="store_true",
+                        help="shift the destination by up to --placement-noise as well")
+    parser.add_argument("--adapt", action="store_true",
+                        help="replay adapted to where the cube and the destination are (default: as recorded)")
+    parser.add_argument("--timing", choices=("fixed", "recorded"), default="fixed",
+                        help="fixed (default): Seed B's --step-time per waypoint; recorded: the recorded pace")
     parser.add_argument("--step-time", type=float, default=0.6, metavar="S", help="replay moving time per step")
     parser.add_argument("--waypoint-spacing", type=float, default=0.1, metavar="RAD",
                         help="replay waypoints at least this far apart (default 0.1 rad)")
@@ -34,9 +42,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"handteach validate: --placement-noise is 0 … {MAX_PLACEMENT_NOISE_M:g} m, "
               f"not {args.placement_noise:g}", file=sys.stderr)
         return 2
+    if not 0 <= args.yaw_noise <= 180:
+        print(f"handteach validate: --yaw-noise is 0 … 180 degrees, not {args.yaw_noise:g}", file=sys.stderr)
+        return 2
     try:
-        options = PlaybackOptions(step_time_s=args.step_time, timing="fixed",
-                                  waypoint_spacing_rad=args.waypoint_spacing)
+        options = PlaybackOptions(step_time_s=args.step_time, timing=args.timing,
+                                  waypoint_spacing_rad=args.waypoint_spacing if args.timing == "fixed" else None)
     except ValueError as exc:
         print(f"handteach validate: {exc}", file=sys.stderr)
         return 2
@@ -49,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"handteach validate: --keep-demo: {exc}", file=sys.stderr)
             return 2
     config = ValidationConfig(robot=args.robot, cycles=args.cycles, seed=args.seed,
-                              placement_noise_m=args.placement_noise, playback=options, demo_dir=args.keep_demo)
+                              placement_noise_m=args.placement_noise, playback=options, demo_dir=args.keep_demo,
+                              yaw_noise_deg=args.yaw_noise, move_target=args.move_target, adapt=args.adapt)
     try:
         result = run_validation(config)
     except (ValueError, ProfileError) as exc:

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -43,7 +43,7 @@ if TYPE_CHECKING:
     from handteach.devices.sim import SimDevice
 
 FloatArray = np.ndarray
-OUTCOMES = ("success", "not_picked", "dropped", "outside_target", "stopped")
+OUTCOMES = ("success", "not_picked", "dropped", "outside_target", "stopped", "refused")
 FAILURES = OUTCOMES[1:]
 # what ended a stopped cycle: the drift watchdog, or the player's refusal or failure (a refused
 # pose, an approach that did not settle)
@@ -69,6 +69,9 @@ class ValidationConfig:
     settle_s: float = 0.5               # after each cycle, before the cube is judged
     demo_dir: Path | None = None        # where the taught demonstration is saved (default: temp)
     scene: str | None = None            # None: seed_b for the joint mapping, seed_b_panda for Cartesian
+    yaw_noise_deg: float = 0.0          # the cube (and its support) turned by up to ± this before each cycle
+    move_target: bool = False           # the destination is shifted by up to placement_noise_m as well
+    adapt: bool = False                 # replay adapted to where the objects are (teach.adapt), not as recorded
 
 
 @dataclass(frozen=True)
@@ -136,10 +139,19 @@ class ValidationResult:
     def to_json(self) -> dict[str, Any]:
         times = np.array(self.cycle_times())
         errors = np.array([c.placement_error_mm for c in self.cycles])
+        # where the cube was put down: the cycles that released it (success or outside the target)
+        placed = np.array([c.placement_error_mm for c in self.cycles if c.outcome in ("success", "outside_target")])
         total = len(self.cycles)
         return {
             "total": total,
+            "cycles": total,
             "successes": self.successes,
+            "adapt": self.config.adapt,
+            "yaw_noise_deg": self.config.yaw_noise_deg,
+            "move_target": self.config.move_target,
+            "placement_error_mm_mean": float(placed.mean()) if placed.size else None,
+            "placement_error_mm_max": float(placed.max()) if placed.size else None,
+            "refused": [{"cycle": c.index, "reason": c.reason} for c in self.cycles if c.outcome == "refused"],
             "failures": self.failures(),
             "success_rate": self.successes / total if total else 0.0,
             "cycle_time_mean_s": float(times.mean()) if times.size else None,
@@ -160,7 +172,7 @@ class ValidationResult:
                               "waypoints": self.waypoints, "record_sim_s": self.record_sim_s,
                               "mode_sequence": list(self.demo_modes),
                               "failed_grasps": list(self.record_failed_grasps)},
-            "cycles": [c.to_json() for c in self.cycles],
+            "cycle_results": [c.to_json() for c in self.cycles],
         }
 
     def table(self) -> str:
@@ -170,7 +182,9 @@ class ValidationResult:
         how = "Cartesian retargeting + grasp modes" if self.mapping == "cartesian" else "Seed-B joint mapping"
         lines = [
             f"Table 2 — pick-and-place validation (simulated {self.config.robot}, scene {self.scene}, {how})",
-            f"  placement noise        {self.config.placement_noise_m * 1000:.1f} mm",
+            f"  placement noise        {self.config.placement_noise_m * 1000:.1f} mm, "
+            f"±{self.config.yaw_noise_deg:.0f}°{', destination moved' if self.config.move_target else ''}",
+            f"  replay                 {'adapted to the objects' if self.config.adapt else 'as recorded'}",
             f"  total trials           {j['total']}",
             f"  successful trials      {j['successes']}",
             f"  failures               {j['total'] - j['successes']} ({fail})",
@@ -438,6 +452,11 @@ class _CycleJudge:
         return self._cycle_result(index, "stopped", error_m, None, playback.failed or "the replay stopped", kind,
                                   playback.drift.to_json() if playback.drift is not None else None)
 
+    def refused(self, index: int, reason: str) -> CycleResult:
+        """A cycle refused before anything moved (its adaptation or its preflight)."""
+        pos, _ = self.device.object_pose("cube")
+        return self._cycle_result(index, "refused", float(np.linalg.norm(pos[:2] - self.target_xy)), None, reason)
+
     def _cycle_result(self, index: int, outcome: str, error_m: float, cycle_time_s: float | None,
                       reason: str | None, stop_kind: str | None = None,
                       drift: dict[str, Any] | None = None) -> CycleResult:
@@ -447,33 +466,35 @@ class _CycleJudge:
                            reason, stop_kind, drift)
 
 
-def cube_start_position(scene: Scene, offset_xy_m: FloatArray) -> FloatArray:
-    """Where the cube, moved by offset_xy_m from its place in the scene, comes to rest.
+@dataclass(frozen=True)
+class Placement:
+    """Where a cycle's scene is set, as an operator placing the next part would: the cube (with
+    the support it stands on) shifted and turned, the destination shifted."""
 
-    On its support (the platform) while its centre stays over the support's top, even when it
-    overhangs; past the edge it would fall off, so it is set down on the table instead, clear of
-    the support's side, upright, so that every cycle starts from rest.
-    """
-    cube = scene.get("cube")
-    home_m = np.asarray(cube.position_m, dtype=float)
-    start_m = home_m.copy()
-    start_m[:2] += offset_xy_m
-    support = _support_of(scene, home_m, float(cube.half_extents_m[2]))
-    if support is None:
-        return start_m
-    R_support_to_base = _yaw_matrix(support.yaw_rad)
-    local_m = R_support_to_base.T @ (start_m[:2] - np.asarray(support.position_m[:2]))
-    half_m = support.half_extents_m[:2]
-    if np.all(np.abs(local_m) <= half_m):
-        return start_m
-    # the cube's reach from its centre along the support's axes (its yaw may differ)
-    turn = cube.yaw_rad - support.yaw_rad
-    reach_m = float(cube.half_extents_m[0]) * (abs(np.cos(turn)) + abs(np.sin(turn)))
-    axis = int(np.argmax(np.abs(local_m) - half_m))      # the side it went over
-    local_m[axis] = np.sign(local_m[axis]) * max(abs(local_m[axis]), half_m[axis] + reach_m + TABLE_CLEARANCE_M)
-    floor_m = float(support.position_m[2] - support.half_extents_m[2])
-    return np.array([*(np.asarray(support.position_m[:2]) + R_support_to_base @ local_m),
-                     floor_m + float(cube.half_extents_m[2])])
+    cube_shift_m: tuple[float, float] = (0.0, 0.0)
+    cube_turn_rad: float = 0.0
+    target_shift_m: tuple[float, float] = (0.0, 0.0)
+
+
+def draw_placements(cycles: int, seed: int, placement_noise_m: float, yaw_noise_deg: float,
+                    move_target: bool) -> list[Placement]:
+    """Every cycle's placement, drawn up front (so a cycle's scene does not depend on earlier ones):
+    shifts uniform in a disc of placement_noise_m, turns uniform in ±yaw_noise_deg."""
+    rng = np.random.default_rng(seed)
+
+    def shift() -> tuple[float, float]:
+        if placement_noise_m <= 0:
+            return (0.0, 0.0)
+        r, phi = placement_noise_m * np.sqrt(rng.uniform()), rng.uniform(0.0, 2.0 * np.pi)
+        return (float(r * np.cos(phi)), float(r * np.sin(phi)))
+
+    placements = []
+    for _ in range(cycles):
+        cube = shift()
+        turn = float(np.radians(rng.uniform(-yaw_noise_deg, yaw_noise_deg))) if yaw_noise_deg > 0 else 0.0
+        target = shift() if move_target else (0.0, 0.0)
+        placements.append(Placement(cube, turn, target))
+    return placements
 
 
 def _yaw_matrix(yaw_rad: float) -> FloatArray:
@@ -492,87 +513,103 @@ def _support_of(scene: Scene, position_m: FloatArray, half_height_m: float) -> S
     return None
 
 
-def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, cycles: int,
-                     options: PlaybackOptions, placement_noise_m: float = 0.0, seed: int = 0,
-                     settle_s: float = 0.5) -> tuple[list[CycleResult], float]:
-    """Play the demonstration for N cycles on a fresh Seed-B sim; returns (cycles, sim seconds).
-
-    A cycle the replay does not finish is judged "stopped" with the player's reason; the arm
-    and the cube are then put back where the sim started them and the remaining cycles replay
-    from the approach. Raises RuntimeError when the demonstration is refused as a whole (the
-    player's checks or its preflight, before any motion): no cycle could run.
-    """
-    from handteach.devices.sim import SimDevice
-
-    rng = np.random.default_rng(seed)
+def place_scene(arm: SimDevice, scene: Scene, placement: Placement, settle_s: float = 0.1) -> FloatArray:
+    """Set the cube (and its support, which moves and turns with it, so the cube always stands on
+    something) and the destination as the placement says; returns the destination's centre [m]."""
     cube = scene.get("cube")
     home_m = np.asarray(cube.position_m, dtype=float)
-    # drawn up front, so every cycle gets the same start whether or not earlier ones stopped
-    offsets_m: list[FloatArray] = []
-    for _ in range(cycles):
-        offset = np.zeros(2)
-        if placement_noise_m > 0:
-            r = placement_noise_m * np.sqrt(rng.uniform())
-            phi = rng.uniform(0.0, 2.0 * np.pi)
-            offset[:] = r * np.cos(phi), r * np.sin(phi)
-        offsets_m.append(offset)
+    shift = np.array([*placement.cube_shift_m, 0.0])
+    turn = _yaw_matrix(placement.cube_turn_rad)
+    support = _support_of(scene, home_m, float(cube.half_extents_m[2]))
+    if support is not None:
+        centre_m = np.asarray(support.position_m, dtype=float)
+        moved = centre_m.copy()
+        moved[:2] = home_m[:2] + shift[:2] + turn @ (centre_m[:2] - home_m[:2])
+        arm.reset_object(support.name, moved, support.yaw_rad + placement.cube_turn_rad)
+    arm.reset_object("cube", home_m + shift, cube.yaw_rad + placement.cube_turn_rad)
+    target = scene.target
+    assert target is not None
+    target_m = np.asarray(target.position_m, dtype=float) + np.array([*placement.target_shift_m, 0.0])
+    arm.reset_object(target.name, target_m, target.yaw_rad)
+    arm.advance(settle_s)   # let the cube settle on its support
+    return target_m
+
+
+def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, cycles: int,
+                     options: PlaybackOptions, placement_noise_m: float = 0.0, seed: int = 0,
+                     settle_s: float = 0.5, yaw_noise_deg: float = 0.0, move_target: bool = False,
+                     adapt: bool = False) -> tuple[list[CycleResult], float]:
+    """Play the demonstration once per cycle on a fresh Seed-B sim, the scene placed anew before
+    each cycle; returns (cycles, sim seconds).
+
+    adapt: each cycle replays the demonstration adapted to where the simulator has the objects
+    (teach.adapt); a cycle whose adaptation or preflight is refused counts as "refused" with the
+    reason, nothing having moved. A cycle the replay does not finish is judged "stopped" with the
+    player's reason; the arm is then put back where the sim started it. A plain replay refused
+    before its first cycle moved raises RuntimeError: every cycle would be refused alike.
+    """
+    from handteach.devices.sim import SimDevice
+    from handteach.devices.sim_object_poses import SimObjectPoses
+    from handteach.robot.kinematics import RobotModel
+    from handteach.robot.object_pose import ObjectPoseError
+    from handteach.teach.adapt import AdaptError, adapt_to_source, scene_at
+
+    placements = draw_placements(cycles, seed, placement_noise_m, yaw_noise_deg, move_target)
+    moved = placement_noise_m > 0 or yaw_noise_deg > 0 or move_target
     results: list[CycleResult] = []
     arm = SimDevice(profile, scene=scene)
     arm.connect()
+    model = RobotModel(profile)
+    # the scene is placed here, not restored to the recording's
+    options = replace(options, restore_objects=False)
     try:
         start_q_rad = arm.state().q_rad.copy()
         judge = _CycleJudge(arm, scene, judge_modes=bool(demo.mode_sequence()))
-        player = Player(arm, options)
-        first_cycle = 0          # the validation's index of the current play's cycle 0
-        approached = False       # the current play got as far as moving the arm
-
-        def before_cycle(index: int) -> None:
-            cycle = first_cycle + index
-            arm.reset_object("cube", cube_start_position(scene, offsets_m[cycle]), cube.yaw_rad)
-            arm.advance(0.1)   # let it settle on the platform
+        for cycle, placement in enumerate(placements):
+            target_m = place_scene(arm, scene, placement)
             judge.reset(arm.object_pose("cube")[0], cycle)
-
-        def on_event(event: PlaybackEvent) -> None:
-            nonlocal approached
-            approached = approached or event.kind == "approach"
-            judge.on_event(event)
-            if event.kind == "cycle_done":
-                arm.advance(settle_s)
-                results.append(judge.result(first_cycle + event.cycle))
-
-        while first_cycle < cycles:
+            judge.target_xy = target_m[:2].copy()
+            to_play, scene_now = demo, scene
+            if adapt:
+                try:
+                    adapted, scene_now = adapt_to_source(demo, profile, scene, SimObjectPoses(arm), model=model)
+                except (AdaptError, ObjectPoseError) as exc:
+                    results.append(judge.refused(cycle, str(exc)))
+                    continue
+                to_play = adapted.demo
+            elif moved:
+                scene_now = scene_at(scene, SimObjectPoses(arm).poses())
             approached = False
-            outcome = player.play(demo, cycles=cycles - first_cycle, on_event=on_event, before_cycle=before_cycle)
+
+            def on_event(event: PlaybackEvent, index: int = cycle) -> None:
+                nonlocal approached
+                approached = approached or event.kind == "approach"
+                judge.on_event(event)
+                if event.kind == "cycle_done":
+                    arm.advance(settle_s)
+                    results.append(judge.result(index))
+
+            outcome = Player(arm, options, scene=scene_now).play(to_play, cycles=1, on_event=on_event)
             if outcome.ok:
-                break
+                continue
             if not approached:
-                if first_cycle == 0:
+                if not (adapt or moved) and cycle == 0:
                     raise RuntimeError(f"playback refused the demonstration: {outcome.failed}")
-                # refused from the reset arm: it would be refused for every cycle left
-                for cycle in range(first_cycle, cycles):
-                    judge.reset(cube_start_position(scene, offsets_m[cycle]), cycle)
-                    results.append(judge.stopped(cycle, outcome))
-                break
-            stopped_cycle = first_cycle + outcome.cycles_done
-            if judge.cycle != stopped_cycle:
-                # stopped on the way to its first pose, before its cube was placed
-                judge.reset(cube_start_position(scene, offsets_m[stopped_cycle]), stopped_cycle)
-            results.append(judge.stopped(stopped_cycle, outcome))
-            first_cycle = stopped_cycle + 1
-            if first_cycle < cycles:
-                _reset_arm_and_cube(arm, start_q_rad, home_m, cube.yaw_rad)
+                results.append(judge.refused(cycle, outcome.failed or "refused"))
+                continue
+            results.append(judge.stopped(cycle, outcome))
+            _reset_arm(arm, start_q_rad)
         sim_s = arm.sim_time_s
     finally:
         arm.disconnect()
     return results, sim_s
 
 
-def _reset_arm_and_cube(arm: SimDevice, start_q_rad: FloatArray, cube_home_m: FloatArray, cube_yaw_rad: float) -> None:
-    """After a stopped cycle the arm may hold the cube or press on the platform: put both back
-    where the sim started them (gripper open), so the next cycle starts as the first did."""
+def _reset_arm(arm: SimDevice, start_q_rad: FloatArray) -> None:
+    """After a stopped cycle the arm may hold the cube or press on the platform: back where the
+    sim started it (gripper open), so the next cycle starts as the first did (its scene is placed anew)."""
     arm.open_gripper()
     arm.set_joint_positions_now(start_q_rad)     # the fingers follow the gripper target at once
-    arm.reset_object("cube", cube_home_m, cube_yaw_rad)
     arm.advance(0.1)
 
 
@@ -594,7 +631,8 @@ def run_validation(config: ValidationConfig) -> ValidationResult:
             path, record_sim_s = record_demonstration(profile, scene, folder, config.fps)
         demo = read_demonstration(path)
         cycles, replay_sim_s = replay_and_judge(demo, profile, scene, config.cycles, config.playback,
-                                                config.placement_noise_m, config.seed, config.settle_s)
+                                                config.placement_noise_m, config.seed, config.settle_s,
+                                                config.yaw_noise_deg, config.move_target, config.adapt)
     wall_s = time.perf_counter() - wall_start
     return ValidationResult(config, cycles, path, len(demo.steps),
                             len(waypoint_indices(demo, config.playback.waypoint_spacing_rad)),

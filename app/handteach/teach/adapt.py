@@ -23,7 +23,13 @@ import numpy as np
 
 from handteach.robot.ik import solve_ik, solve_pose_ik
 from handteach.robot.kinematics import RobotModel, pitch_of
-from handteach.robot.object_pose import ObjectPoseReading, matrix_from_quaternion, yaw_of
+from handteach.robot.object_pose import (
+    ObjectPoseReading,
+    ObjectPoseSource,
+    fresh_poses,
+    matrix_from_quaternion,
+    yaw_of,
+)
 from handteach.robot.profile import RobotProfile
 from handteach.robot.scene import Scene, SceneObject
 from handteach.teach.demonstration import Demonstration, DemoStep, FloatArray
@@ -296,5 +302,35 @@ def quaternion_from_yaw(yaw_rad: float) -> FloatArray:
 
 
 __all__ = ["AdaptError", "AdaptOptions", "AdaptedDemonstration", "PlanarMove", "Segments", "adapt_demonstration",
-           "find_segments", "matrix_from_quaternion", "planar_move", "poses_then", "quaternion_from_yaw",
-           "smallest_turn", "yaw_of"]
+           "adapt_to_source", "find_segments", "matrix_from_quaternion", "planar_move", "poses_then",
+           "quaternion_from_yaw", "scene_at", "smallest_turn", "yaw_of"]
+
+
+def scene_at(scene: Scene, readings: dict[str, ObjectPoseReading]) -> Scene:
+    """The scene with every object that has a reading where the reading puts it (the others where
+    the scene file has them): what the preflight checks an adapted path against."""
+    objects = []
+    for obj in scene.objects:
+        reading = readings.get(obj.name)
+        if reading is None:
+            objects.append(obj)
+            continue
+        position = tuple(float(v) for v in reading.position_m)
+        objects.append(replace(obj, position_m=position, yaw_rad=reading.yaw_rad))  # type: ignore[arg-type]
+    return replace(scene, objects=tuple(objects))
+
+
+def adapt_to_source(demo: Demonstration, profile: RobotProfile, scene: Scene, source: ObjectPoseSource,
+                    max_pose_age_s: float = 1.0, options: AdaptOptions | None = None,
+                    model: RobotModel | None = None) -> tuple[AdaptedDemonstration, Scene]:
+    """Adapt to where a pose source sees the objects now; returns the adapted demonstration and the
+    scene as it stands now. ObjectPoseError when the grasped object's or the destination's pose is
+    missing or old, AdaptError when the demonstration cannot be adapted."""
+    model = model or RobotModel(profile)
+    segments = find_segments(demo, model, scene)
+    needed = [segments.object_name] + ([scene.target.name] if scene.target is not None else [])
+    readings = fresh_poses(source, needed, max_pose_age_s)
+    everything = dict(source.poses())
+    everything.update(readings)
+    adapted = adapt_demonstration(demo, profile, scene, readings, options, model)
+    return adapted, scene_at(scene, everything)
