@@ -34,7 +34,13 @@ from handteach.hand.features import compute_features
 from handteach.mapping.seed_b import SeedBMapping
 from handteach.robot.profile import load_profile
 from handteach.teach.live import LiveController
-from handteach.tracking.mediapipe_tracker import Mailbox, MediaPipeTracker, PendingFrame, TrackerThread
+from handteach.tracking.mediapipe_tracker import (
+    STARTUP_FRAMES,
+    Mailbox,
+    MediaPipeTracker,
+    PendingFrame,
+    TrackerThread,
+)
 from handteach.tracking.sources import VideoSource, WebcamSource
 
 SIZE = (640, 360)
@@ -234,19 +240,72 @@ class SlowTracker:
         self.closed = True
 
 
+class ClipThatWaitsForTheStartUp(VideoSource):
+    """The clip as fast as it decodes, except that from its middle on, while the tracker is still
+    on its start-up frames, it reads a frame only once the tracker has finished the one before:
+    however slowly a loaded machine runs the tracker, its start-up ends with frames still to come."""
+
+    HOLD_FROM_FRAME = 101
+
+    def __init__(self, path, start_up_done, last_finished) -> None:
+        super().__init__(path, paced=False, size=(320, 180))
+        self._start_up_done, self._last_finished = start_up_done, last_finished
+        self.frames_read = 0
+        self.waiting = False
+
+    def read(self):
+        while self._count >= self.HOLD_FROM_FRAME and not self._start_up_done() \
+                and self._last_finished() != self._count - 1:
+            self.waiting = True
+            time.sleep(0.001)
+        self.waiting = False
+        frame = super().read()
+        self.frames_read = self._count
+        return frame
+
+
+class TrackerBehindTheClip(SlowTracker):
+    """A tracker slower than its source by construction, not by the machine's speed: it finishes a
+    frame only once the clip has read two more (or ended, or waits for it), so the frame after
+    it is always replaced."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.clip: ClipThatWaitsForTheStartUp | None = None
+
+    def track(self, frame):
+        clip = self.clip
+        assert clip is not None
+        while clip.frames_read < frame.index + 3 and clip.is_open and not clip.waiting:
+            time.sleep(0.001)
+        return super().track(frame)
+
+
 def test_thread_tracks_the_newest_frame_and_counts_the_dropped(shared_data):
-    tracker = SlowTracker()
-    source = VideoSource(shared_data / "mediapipe_samples_hand.mp4", paced=False, size=(320, 180))
-    thread = TrackerThread(source, tracker)   # type: ignore[arg-type]
+    tracker = TrackerBehindTheClip()
+    holder = {}
+    source = ClipThatWaitsForTheStartUp(
+        shared_data / "mediapipe_samples_hand.mp4",
+        start_up_done=lambda: holder["thread"].stats.tracked >= STARTUP_FRAMES,
+        last_finished=lambda: tracker.seen[-1] if tracker.seen else -1)
+    tracker.clip = source
+    thread = holder["thread"] = TrackerThread(source, tracker)   # type: ignore[arg-type]
     thread.start()
     assert thread.wait(30.0)
     thread.stop()
-    s = thread.stats
-    # a 40 ms tracker behind a decoder that runs as fast as it can: most frames are stale
-    assert s.captured == 202 and s.dropped > s.tracked
+    s, seen = thread.stats, tracker.seen
+    assert s.captured == 202 and thread.error is None
+    assert seen == sorted(set(seen)) and seen[-1] == 201          # newer frames only; the last one is tracked
+    assert len(seen) == s.tracked > STARTUP_FRAMES
+    untracked = set(range(s.captured)) - set(seen)
     assert s.tracked + s.dropped + s.dropped_at_start == s.captured   # one slot: nothing else is held
-    assert s.dropped_at_start <= s.captured - s.tracked
-    assert tracker.seen == sorted(tracker.seen) and tracker.seen[-1] == 201   # the last frame is tracked
+    # A frame replaced before the tracker took its last start-up frame was dropped during the
+    # start-up, one replaced after it took the first frame beyond was dropped in the steady state;
+    # in between it depends on when the replacement came.
+    last_start_up, first_steady = seen[STARTUP_FRAMES - 1], seen[STARTUP_FRAMES]
+    assert len({i for i in untracked if i < last_start_up}) <= s.dropped_at_start
+    assert s.dropped_at_start <= len({i for i in untracked if i < first_steady})
+    assert s.dropped >= 1 and s.dropped_at_start >= 1
     assert not thread.running and not source.is_open and tracker.closed
 
 

@@ -374,11 +374,16 @@ class TrackerThread:
                     while not self._stop.is_set() and not self._mailbox.put_when_empty(frame, 0.1):
                         if self._mailbox.closed:
                             break
-                elif self._mailbox.put(frame):
-                    if self.stats.tracked < STARTUP_FRAMES:
-                        self.stats.dropped_at_start += 1
-                    else:
-                        self.stats.dropped += 1
+                else:
+                    # the phase is read before the put: read after it, this thread could be
+                    # preempted in between while the tracker ends its start-up, and a frame
+                    # replaced during the start-up would count as a steady drop
+                    starting = self.stats.tracked < STARTUP_FRAMES
+                    if self._mailbox.put(frame):
+                        if starting:
+                            self.stats.dropped_at_start += 1
+                        else:
+                            self.stats.dropped += 1
         except SourceError as exc:
             self.error = str(exc)
         except Exception as exc:  # a broken source must report, not vanish
