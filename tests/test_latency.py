@@ -117,5 +117,6 @@ def test_strip_chart_shows_every_stage(qtbot):
     qtbot.waitUntil(lambda: len(chart._lines) == len(STAGES), timeout=2000)
     image = chart.grab().toImage()
     assert not image.isNull() and image.width() >= 220
-    colours = {image.pixelColor(x, y).name() for x in range(0, image.width(), 2) for y in range(image.height() - 16)}
+    above_the_caption = int(min(piece.box.top() for piece in chart.caption()))
+    colours = {image.pixelColor(x, y).name() for x in range(0, image.width(), 2) for y in range(above_the_caption)}
     assert len(colours) > 4, "no lines drawn"
