@@ -10,6 +10,7 @@ import html
 import io
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +37,34 @@ def _png(fig: object) -> str:
     return base64.b64encode(buffer.getvalue()).decode("ascii")
 
 
-def path_speed_png(fig_data: DemoFigures) -> str:
+def plain_tick_labels(ax: Any, y_values: Sequence[float] | np.ndarray | None = None) -> None:
+    """Tick labels as plain numbers, never an offset or a power of ten ("1e−5+6.5"), which
+    matplotlib falls back to when the spread is nearly nothing next to the values.
+
+    A spread under a twentieth of the values' size is drawn over a tenth of it (±1 around 0),
+    so the plain labels need few digits; a wider one keeps matplotlib's own limits.
+    """
+    from matplotlib.ticker import ScalarFormatter
+
+    for axis in (ax.xaxis, ax.yaxis):
+        formatter = axis.get_major_formatter()
+        if isinstance(formatter, ScalarFormatter):     # not the box plots' category names
+            formatter.set_useOffset(False)
+            formatter.set_scientific(False)
+    if y_values is None:
+        return
+    values = np.asarray(y_values, dtype=float)
+    values = values[np.isfinite(values)]
+    if not values.size:
+        return
+    low, high = float(values.min()), float(values.max())
+    least_span = 0.1 * max(abs(low), abs(high)) or 2.0
+    if high - low < least_span / 2:
+        middle = 0.5 * (low + high)
+        ax.set_ylim(middle - least_span / 2, middle + least_span / 2)
+
+
+def path_speed_figure(fig_data: DemoFigures) -> Any:
     """Top view of the end-effector path and its speed over time."""
     from matplotlib.figure import Figure
 
@@ -50,14 +78,20 @@ def path_speed_png(fig_data: DemoFigures) -> str:
     top.set_aspect("equal", adjustable="datalim")
     top.legend(fontsize=7, loc="best")
     top.set_title("end-effector path (top view)", fontsize=9)
+    plain_tick_labels(top)
     speed.plot(fig_data.time_s, fig_data.speed_m_s, color="#6a1b9a", lw=1.0)
     speed.set_xlabel("time [s]")
     speed.set_ylabel("speed [m/s]")
     speed.set_title("end-effector speed", fontsize=9)
-    return _png(fig)
+    plain_tick_labels(speed, fig_data.speed_m_s)
+    return fig
 
 
-def comparison_png(figures: Sequence[DemoFigures]) -> str:
+def path_speed_png(fig_data: DemoFigures) -> str:
+    return _png(path_speed_figure(fig_data))
+
+
+def comparison_figure(figures: Sequence[DemoFigures]) -> Any:
     """Box plots of the compared figures, one box per modality present."""
     from matplotlib.figure import Figure
 
@@ -65,10 +99,16 @@ def comparison_png(figures: Sequence[DemoFigures]) -> str:
     fig = Figure(figsize=(10.0, 2.8), layout="tight")
     axes = fig.subplots(1, 4)
     for ax, (attr, title, _) in zip(axes, COMPARED[:4], strict=False):
-        ax.boxplot([[float(getattr(f, attr)) for f in figures if f.modality == m] for m in present])
+        groups = [[float(getattr(f, attr)) for f in figures if f.modality == m] for m in present]
+        ax.boxplot(groups)
         ax.set_xticks(range(1, len(present) + 1), present)
         ax.set_title(title, fontsize=9)
-    return _png(fig)
+        plain_tick_labels(ax, [v for group in groups for v in group])
+    return fig
+
+
+def comparison_png(figures: Sequence[DemoFigures]) -> str:
+    return _png(comparison_figure(figures))
 
 
 def _cell(value: object, fmt: str = "{}") -> str:
@@ -116,7 +156,8 @@ def build_report(figures: Sequence[DemoFigures], unreadable: Sequence[Unreadable
         parts.append("</table>")
         parts.append(f"<img class='plot' alt='comparison by modality' src='data:image/png;base64,"
                      f"{comparison_png(figures)}'>")
-        parts.append("<h2>Demonstrations</h2><table><tr><th>name</th><th>modality</th><th>robot</th><th>steps</th>"
+        parts.append("<h2>Demonstrations</h2><table>"
+                     "<tr><th>name</th><th>modality</th><th>robot</th><th>steps</th>"
                      "<th>duration [s]</th><th>path [m]</th><th>mean speed [m/s]</th><th>peak speed [m/s]</th>"
                      "<th>RMS jerk [m/s³]</th><th>holds</th><th>hold time [s]</th><th>gripper events</th>"
                      "<th>success</th><th>placement error [mm]</th><th>replayed: successes</th>"
