@@ -1,4 +1,5 @@
-"""``handteach report`` on a recorded set, opened in a real headless Chromium: every plot loads."""
+"""``handteach report`` on a recorded set, opened in a real headless Chromium: every plot loads,
+and the tables fit the page."""
 
 from __future__ import annotations
 
@@ -30,6 +31,21 @@ window.addEventListener('load', () => {
   document.body.appendChild(out);
 });
 </script>"""
+# appended to a copy of the page: after load, how wide the page and each table's box are laid
+# out and how wide their content is (measured before the answer is added to the page)
+LAYOUT_PROBE = """<script>
+window.addEventListener('load', () => {
+  const root = document.documentElement;
+  const tables = [...document.querySelectorAll('table')].map(t => ({
+    rows: t.rows.length, right: t.getBoundingClientRect().right,
+    box: t.parentElement.clientWidth, box_content: t.parentElement.scrollWidth}));
+  const layout = {viewport: window.innerWidth, room: root.clientWidth, page: root.scrollWidth, tables: tables};
+  const out = document.createElement('pre');
+  out.id = 'layout';
+  out.textContent = JSON.stringify(layout);
+  document.body.appendChild(out);
+});
+</script>"""
 
 
 @pytest.fixture(scope="module")
@@ -43,12 +59,13 @@ def recorded_set(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     return files
 
 
-def _chromium_dom(page: Path, tmp_path: Path) -> str:
+def _chromium_dom(page: Path, tmp_path: Path, window_size: tuple[int, int] | None = None) -> str:
     if not Path(CHROMIUM).exists():
         if os.environ.get("CI"):
             pytest.fail("chromium is not installed (.ci/run installs Debian's chromium)")
         pytest.skip("chromium is not installed")
-    done = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom",
+    size = [f"--window-size={window_size[0]},{window_size[1]}"] if window_size else []
+    done = subprocess.run([CHROMIUM, *FLAGS, *size, f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom",
                            page.as_uri()], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     return done.stdout
@@ -80,6 +97,31 @@ def test_report_plots_load_in_chromium(recorded_set: list[Path], tmp_path: Path,
         assert image["complete"] and image["width"] > 100 and image["height"] > 100, image
     for f in figures:
         assert f"<h3>{f['name']}</h3>" in dom
+
+
+def _probed(dom: str, probe_id: str) -> object:
+    found = re.search(rf'<pre id="{probe_id}">(.*?)</pre>', dom, re.S)
+    assert found, "the page did not finish loading"
+    return json.loads(found.group(1).replace("&quot;", '"').replace("&amp;", "&"))
+
+
+def test_report_tables_fit_the_page_in_chromium(recorded_set: list[Path], tmp_path: Path) -> None:
+    # the longest name a table usually shows: the one the window gives a recording
+    default_name = tmp_path / "demo-20261224-184700.mcap"
+    shutil.copy(recorded_set[1], default_name)
+    out = tmp_path / "report.html"
+    assert main(["report", *map(str, recorded_set), str(default_name), "--out", str(out)]) == 0
+    probe_page = tmp_path / "layout.html"
+    probe_page.write_text(out.read_text().replace("</body>", LAYOUT_PROBE + "</body>"))
+    for width, whole in ((1280, True), (800, False)):
+        layout = _probed(_chromium_dom(probe_page, tmp_path, (width, 900)), "layout")
+        assert isinstance(layout, dict) and layout["viewport"] == width
+        # by modality, then one row per demonstration (each with its header row)
+        assert [t["rows"] for t in layout["tables"]] == [1 + 3, 1 + len(recorded_set) + 1], layout
+        assert layout["page"] <= layout["room"], f"the page is wider than a {width} px window: {layout}"
+        for table in layout["tables"]:
+            if whole:   # the whole table in view, nothing to scroll to inside its box
+                assert table["box_content"] <= table["box"] and table["right"] <= layout["room"], layout
 
 
 def test_report_refuses_to_replace_and_names_unreadable(recorded_set: list[Path], tmp_path: Path,

@@ -22,6 +22,19 @@ COMPARED = (("duration_s", "duration [s]", "{:.1f}"), ("path_length_m", "path [m
             ("holds", "holds", "{:.1f}"), ("gripper_events", "gripper events", "{:.1f}"))
 
 
+# The per-demonstration table has 16 columns: in a smaller font, with headers that wrap, figures
+# that do not ("0.582 ± 0.118" on one line) and names that break where they must (room for a
+# default name, demo-YYYYmmdd-HHMMSS), it fits a page 1280 px wide; on a narrower page it
+# scrolls inside its own box, and the page never grows wider than the window.
+STYLE = ("body{font-family:sans-serif;margin:2em;color:#222}"
+         ".table-box{max-width:100%;overflow-x:auto;margin:1em 0}"
+         "table{border-collapse:collapse;font-size:0.85em}"
+         "td,th{border:1px solid #ccc;padding:2px 4px;text-align:right}td{white-space:nowrap}"
+         "th{background:#f3f3f3;vertical-align:bottom}td:first-child,th:first-child{text-align:left}"
+         "td:first-child{white-space:normal;overflow-wrap:anywhere}.demos td:first-child{min-width:13em}"
+         "img{max-width:100%}.bad{color:#c62828}")
+
+
 @dataclass(frozen=True)
 class Unreadable:
     name: str
@@ -122,16 +135,14 @@ def _cell(value: object, fmt: str = "{}") -> str:
 def build_report(figures: Sequence[DemoFigures], unreadable: Sequence[Unreadable] = (),
                  title: str = "Demonstrations") -> str:
     parts = [f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
-             "<style>body{font-family:sans-serif;margin:2em;color:#222}table{border-collapse:collapse;margin:1em 0}"
-             "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}th{background:#f3f3f3}"
-             "td:first-child,th:first-child{text-align:left}img{max-width:100%}.bad{color:#c62828}</style>",
+             f"<style>{STYLE}</style>",
              f"</head><body><h1>{html.escape(title)}</h1>",
              f"<p>{len(figures)} demonstration(s). Path, speed and jerk of the end effector from the arm's joint "
              "positions; holds are gaps of more than 0.25 s between recorded steps (hand lost or control pose let "
              "go); success and placement error from the recorded object poses (sim recordings); replayed: played "
              "back on the simulated arm and judged like the validation (handteach report --replay N).</p>"]
     if figures:
-        parts.append("<h2>By modality</h2><table><tr><th>modality</th><th>demos</th>"
+        parts.append("<h2>By modality</h2><div class='table-box'><table><tr><th>modality</th><th>demos</th>"
                      + "".join(f"<th>{html.escape(t)} (mean ± sd)</th>" for _, t, _ in COMPARED)
                      + "<th>success</th><th>placement error [mm] (mean)</th><th>replayed: successes</th>"
                      "<th>replayed: placement error [mm] (mean)</th></tr>")
@@ -153,10 +164,10 @@ def build_report(figures: Sequence[DemoFigures], unreadable: Sequence[Unreadable
             replay_error = f"{1000 * float(np.mean(replay_errors)):.1f}" if replay_errors else "—"
             parts.append(f"<tr><td>{m}</td><td>{len(group)}</td>{''.join(cells)}<td>{success}</td><td>{error}</td>"
                          f"<td>{replayed}</td><td>{replay_error}</td></tr>")
-        parts.append("</table>")
+        parts.append("</table></div>")
         parts.append(f"<img class='plot' alt='comparison by modality' src='data:image/png;base64,"
                      f"{comparison_png(figures)}'>")
-        parts.append("<h2>Demonstrations</h2><table>"
+        parts.append("<h2>Demonstrations</h2><div class='table-box'><table class='demos'>"
                      "<tr><th>name</th><th>modality</th><th>robot</th><th>steps</th>"
                      "<th>duration [s]</th><th>path [m]</th><th>mean speed [m/s]</th><th>peak speed [m/s]</th>"
                      "<th>RMS jerk [m/s³]</th><th>holds</th><th>hold time [s]</th><th>gripper events</th>"
@@ -172,7 +183,7 @@ def build_report(figures: Sequence[DemoFigures], unreadable: Sequence[Unreadable
                          + _cell(f.rms_jerk_m_s3, "{:.1f}") + _cell(f.holds) + _cell(f.hold_time_s, "{:.2f}")
                          + _cell(f.gripper_events) + _cell(f.success) + _cell(error_mm, "{:.1f}")
                          + _cell(replayed_cell) + _cell(replay_mm, "{:.1f}") + "</tr>")
-        parts.append("</table>")
+        parts.append("</table></div>")
         for f in figures:
             parts.append(f"<h3>{html.escape(f.name)}</h3><img class='plot' alt='path and speed of "
                          f"{html.escape(f.name)}' src='data:image/png;base64,{path_speed_png(f)}'>")
