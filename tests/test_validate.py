@@ -19,7 +19,7 @@ def test_validate_five_cycles_all_succeed(capsys: pytest.CaptureFixture[str], tm
         assert key in result
     assert result["total"] == 5
     assert result["successes"] == 5, result["cycle_results"]
-    assert result["failures"] == {"not_picked": 0, "dropped": 0, "outside_target": 0, "stopped": 0}
+    assert result["failures"] == {"not_picked": 0, "dropped": 0, "outside_target": 0, "stopped": 0, "refused": 0}
     assert all(c["reason"] is None and c["stop"] is None for c in result["cycle_results"])
     assert result["success_rate"] == 1.0
     assert result["placement_error_mm"]["max"] <= 10.0
@@ -63,20 +63,32 @@ def test_validate_counts_stopped_cycles_as_failures(capsys: pytest.CaptureFixtur
         result["cycle_results"]
 
 
-def test_a_moved_cube_rests_on_its_platform_or_beside_it_on_the_table() -> None:
+@pytest.mark.parametrize("scene_name", ["seed_b", "seed_b_panda"])
+def test_a_placed_cube_stands_on_its_platform_which_moves_and_turns_with_it(scene_name: str) -> None:
+    from handteach.devices.sim import SimDevice
+    from handteach.robot.object_pose import ObjectPoseReading
+    from handteach.robot.profile import load_profile
     from handteach.robot.scene import load_scene
-    from handteach.runs.validation import cube_start_position
+    from handteach.runs.validation import draw_placements, place_scene
 
-    scene = load_scene("seed_b_panda")        # platform 8 cm square at (0.45, 0.15), top 0.13 m; cube 4 cm
-    home = np.array(scene.get("cube").position_m)
-    assert np.allclose(cube_start_position(scene, np.zeros(2)), home)
-    # centre still over the top: it stands on the platform, overhanging
-    assert np.allclose(cube_start_position(scene, np.array([0.035, 0.0])), home + [0.035, 0.0, 0.0])
-    # past the edge: on the table, upright, clear of the platform's side
-    moved = cube_start_position(scene, np.array([0.0, -0.05]))
-    assert np.allclose(moved, [0.45, 0.15 - 0.04 - 0.02 - 0.002, 0.02])
-    moved = cube_start_position(scene, np.array([-0.03, 0.065]))     # already clear of the side: stays
-    assert np.allclose(moved, [0.42, 0.215, 0.02])
+    scene = load_scene(scene_name)
+    cube, platform, target = scene.get("cube"), scene.get("platform"), scene.target
+    top_m = platform.position_m[2] + platform.half_extents_m[2]
+    placements = draw_placements(5, seed=11, placement_noise_m=0.06, yaw_noise_deg=45.0, move_target=True)
+    assert len({p.cube_shift_m for p in placements}) == 5 and any(abs(p.cube_turn_rad) > 0.2 for p in placements)
+    robot = "px100" if scene_name == "seed_b" else "panda"
+    with SimDevice(load_profile(robot), scene=scene) as arm:
+        for placement in placements:
+            target_m = place_scene(arm, scene, placement, settle_s=0.3)
+            position, quaternion = arm.object_pose("cube")
+            expected = np.asarray(cube.position_m) + [*placement.cube_shift_m, 0.0]
+            np.testing.assert_allclose(position[:2], expected[:2], atol=2e-3)
+            assert abs(position[2] - (top_m + cube.half_extents_m[2])) < 2e-3, "it stands on the platform"
+            turned = ObjectPoseReading(position, quaternion, 0.0).yaw_rad - cube.yaw_rad
+            assert abs(np.angle(np.exp(1j * (turned - placement.cube_turn_rad)))) < 0.02
+            platform_xy = arm.object_pose("platform")[0][:2]
+            np.testing.assert_allclose(platform_xy, expected[:2], atol=2e-3)   # centred under the cube
+            np.testing.assert_allclose(arm.object_pose(target.name)[0][:2], target_m[:2], atol=1e-6)
 
 
 def test_validate_rejects_bad_arguments(capsys: pytest.CaptureFixture[str]) -> None:
