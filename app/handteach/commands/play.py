@@ -12,6 +12,7 @@ import json
 import sys
 import threading
 import time
+from dataclasses import replace
 from typing import Any
 
 from handteach.commands.device_options import add_device_arguments, device_options
@@ -40,6 +41,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stop and hold when a joint drifts this far from the plan (default 0.15)")
     parser.add_argument("--drift-ee", type=float, default=0.03, metavar="M",
                         help="stop and hold when the end effector drifts this far from the plan (default 0.03)")
+    parser.add_argument("--adapt", action="store_true",
+                        help="replay adapted to where the cube and the destination are now (the simulator's "
+                             "poses, or the arm's object pose topics); refused when a pose is missing or old")
+    parser.add_argument("--max-pose-age", type=float, default=1.0, metavar="S",
+                        help="--adapt: use object poses at most S seconds old (default 1)")
     parser.add_argument("--preflight-only", action="store_true", help="check the demonstration and exit")
     parser.add_argument("--untrimmed", action="store_true", help="play the whole recording, ignoring its trim")
     parser.add_argument("--rehearse", action="store_true", help="rehearse in the simulator first, on any arm")
@@ -99,6 +105,15 @@ def run(args: argparse.Namespace) -> int:
         _error(f"cannot connect the arm: {exc}", args.json)
         return 1
     try:
+        adapted_text = None
+        if args.adapt:
+            try:
+                demo, scene, adapted_text = _adapted(demo, profile, scene, device, args.max_pose_age)
+            except ValueError as exc:     # no pose, an old one, out of reach: nothing moved
+                _log(library, args.file, {"kind": "replay", "robot": profile.name, "device": args.device,
+                                          "ok": False, "failed": f"not adapted: {exc}"})
+                return _finish(args, {"file": args.file, "ok": False, "adapted": None, "failed": str(exc)})
+            options = replace(options, restore_objects=False)
         measured = device.state().q_rad
         report = preflight(demo, profile, scene, measured, checks)
         if args.preflight_only or not report.ok:
@@ -180,6 +195,7 @@ def run(args: argparse.Namespace) -> int:
         "recovered": demo.recovered,
         "trim_s": list(review.trim_s) if review.trim_s and not args.untrimmed else None,
         # grasp modes: as recorded, and as each played cycle went through them
+        "adapted": adapted_text,
         "mode_sequence": demo.mode_sequence(),
         "mode_sequences_played": result.mode_sequences,
     }
@@ -194,6 +210,20 @@ def run(args: argparse.Namespace) -> int:
             print(f"grasp modes {' → '.join(out['mode_sequence'])}: played through in {alike} cycle(s)")
         return 0 if result.ok else 1
     return _finish(args, out)
+
+
+def _adapted(demo: Any, profile: Any, scene: Any, device: Any, max_pose_age_s: float) -> tuple[Any, Any, str]:
+    """The demonstration adapted to where the arm's pose source sees the objects now, the scene as it
+    stands now, and what moved; ValueError naming what is missing or out of reach."""
+    from handteach.devices.sim_object_poses import object_pose_source
+    from handteach.teach.adapt import adapt_to_source
+
+    source = object_pose_source(device)
+    if source is None:
+        raise ValueError(f"{device.name} gives no object poses (a simulator, or a ROS arm with object pose "
+                         "topics in its profile): --adapt cannot know where the parts are")
+    adapted, scene_now = adapt_to_source(demo, profile, scene, source, max_pose_age_s)
+    return adapted.demo, scene_now, adapted.describe()
 
 
 def _finish(args: argparse.Namespace, out: dict[str, Any]) -> int:

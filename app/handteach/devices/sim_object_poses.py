@@ -1,11 +1,12 @@
-"""The simulator as an object pose source: every scene object where its body is now."""
+"""The simulator as an object pose source (every scene object where its body is now), and which
+source an arm has."""
 
 from __future__ import annotations
 
 import time
 
 from handteach.devices.base import Device
-from handteach.robot.object_pose import ObjectPoseReading
+from handteach.robot.object_pose import ObjectPoseReading, ObjectPoseSource
 
 
 class SimObjectPoses:
@@ -33,3 +34,15 @@ class SimObjectPoses:
 
     def now_s(self) -> float:
         return time.monotonic()
+
+
+def object_pose_source(device: Device) -> ObjectPoseSource | None:
+    """Where this arm's backend learns the objects' poses: the simulator's bodies, a real arm's
+    perception (its backend's ``object_poses()``: ROS topics), or nowhere (None)."""
+    if getattr(device, "simulated", False) and hasattr(device, "object_pose"):
+        return SimObjectPoses(device)
+    perceived = getattr(device, "object_poses", None)
+    if callable(perceived):
+        source: ObjectPoseSource | None = perceived()
+        return source
+    return None
