@@ -129,16 +129,18 @@ def test_fuzzed_targets_never_take_the_arm_past_its_limits_in_free_space(robot: 
     device.disconnect()
 
 
-# 1001 and 1022: the Panda's hand pressed on the table with its joints at their stops, which
-# levered the wrist 10 and 21 mrad past its stop before the blocked pin and the reflex
-@pytest.mark.parametrize("robot,seed", [("px100", 401), ("panda", 402), ("px100", 403), ("panda", 1001),
-                                        ("panda", 1022)])
-def test_fuzzed_targets_in_the_scene_keep_the_limits_and_the_arm_answers(robot: str, seed: int) -> None:
+# 1001 and 1022: the Panda's hand pressed on the empty table with its joints at their stops,
+# which levered the wrist 10 and 21 mrad past its stop before the blocked pin and the reflex
+# (None: the arm's own scene, Seed B's platform and cube in front of it)
+@pytest.mark.parametrize("robot,scene,seed", [("px100", None, 401), ("panda", None, 402), ("px100", None, 403),
+                                              ("panda", "table", 1001), ("panda", "table", 1022)])
+def test_fuzzed_targets_in_the_scene_keep_the_limits_and_the_arm_answers(robot: str, scene: str | None,
+                                                                         seed: int) -> None:
     """Fuzzed targets drive the arm into the table and the platform, pressed there by its
     servos: at every step, in contact too, no joint is more than 5 mrad past its limit (the
     servo torque alone could not hold the PX100's wrist: it used to be folded 29 mrad past)."""
     profile = load_profile(robot)
-    device = SimDevice(profile)
+    device = SimDevice(profile, scene=scene)
     device.connect()
     watch = StepWatch(device)
     fuzz_limits(device, np.random.default_rng(seed), moves=80, blocking_share=0.15)
@@ -173,7 +175,7 @@ def test_the_px100_blocked_by_the_platform_stops_within_its_limits_and_answers()
 
 def test_the_panda_pressed_into_the_table_reports_it_and_answers() -> None:
     profile = load_profile("panda")
-    device = SimDevice(profile)
+    device = SimDevice(profile, scene="table")   # nothing on the table between the hand and it
     device.connect()
     into_table = _hand_in_the_table(profile.home_rad)
     watch = StepWatch(device)
@@ -199,7 +201,7 @@ def _folded_and_swept_into_the_table(profile: RobotProfile) -> tuple[np.ndarray,
 
 def test_the_panda_pressing_a_stop_through_the_table_is_stopped_by_its_reflex_and_answers() -> None:
     profile = load_profile("panda")
-    device = SimDevice(profile)
+    device = SimDevice(profile, scene="table")   # the sweep meets the table top, nothing on it
     device.connect()
     start, target = _folded_and_swept_into_the_table(profile)
     device.set_joint_positions_now(start)

@@ -1,7 +1,9 @@
 """Pick-and-place scenes: a table top, obstacles, graspable objects and a target area.
 
 Scenes live in ``resources/scenes/<name>.toml``. Positions are in the robot base frame
-[m] with z up and the table top at z = 0; box positions are box centres.
+[m] with z up and the table top at z = 0; box positions are box centres. A scene laid out
+for some arms' reach names them (``robots = ["panda"]``); one without that list (an empty
+table) fits every arm. ``scenes_for_robot`` lists the scenes an arm's window offers.
 """
 
 from __future__ import annotations
@@ -50,6 +52,12 @@ class Scene:
     description: str
     objects: tuple[SceneObject, ...]
     target_tolerance_m: float = 0.01          # Seed B: success within ±1 cm of the target
+    # the arms it is laid out for (their reach, their gripper); empty: any arm
+    robots: tuple[str, ...] = ()
+
+    def fits(self, robot: str) -> bool:
+        """Whether the scene is meant for this arm (any arm when it names none)."""
+        return not self.robots or robot in self.robots
 
     def get(self, name: str) -> SceneObject:
         for obj in self.objects:
@@ -76,6 +84,21 @@ class Scene:
 
 def available_scenes() -> list[str]:
     return sorted(p.stem for p in scenes_dir().glob("*.toml"))
+
+
+def scenes_for_robot(robot: str, default_scene: str) -> dict[str, Scene]:
+    """The scenes that fit an arm, keyed by the name that loads them: its default scene first
+    (whatever it names), then the others that fit it, by name. A file that does not load is
+    left out."""
+    scenes: dict[str, Scene] = {}
+    for name in [default_scene, *(n for n in available_scenes() if n != default_scene)]:
+        try:
+            scene = load_scene(name)
+        except (OSError, ValueError, KeyError):   # a broken or missing file offers nothing
+            continue
+        if name == default_scene or scene.fits(robot):
+            scenes[name] = scene
+    return scenes
 
 
 def _triple(raw: dict, key: str, path: Path) -> tuple[float, float, float]:
@@ -118,4 +141,5 @@ def load_scene(name_or_path: str | Path) -> Scene:
         description=raw.get("description", ""),
         objects=tuple(objects),
         target_tolerance_m=float(raw.get("target_tolerance_m", 0.01)),
+        robots=tuple(str(r) for r in raw.get("robots", ())),
     )
