@@ -1,9 +1,13 @@
-"""The arm options every command that drives an arm shares: --device and the ROS connection."""
+"""The arm options every command that drives an arm shares: --device, the ROS connection and,
+for the live commands, --mapping."""
 
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from handteach.robot.profile import RobotProfile
 
 DEVICE_CHOICES = ("sim", "null", "ros")
 
@@ -25,3 +29,20 @@ def device_options(args: argparse.Namespace, realtime: bool) -> dict[str, Any]:
     if args.device == "ros":
         return {"master_uri": args.ros_master, "robot_name": args.robot_name}
     return {}
+
+
+def add_mapping_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--mapping", default=None, choices=("joint", "cartesian"),
+                        help="joint: Seed B's gestures (4-joint arms); cartesian: the retargeting QP "
+                             "(default: joint for the px100, cartesian for other arms)")
+
+
+def choose_mapping(requested: str | None, profile: RobotProfile) -> str:
+    """The mapping a live command drives the arm with: the one asked for, else the one that fits
+    the arm. Raises ValueError for the joint mapping on an arm it cannot drive."""
+    # the Seed-B gestures set exactly 4 joints (waist, shoulder, elbow, wrist angle)
+    name = requested or ("joint" if profile.dof == 4 else "cartesian")
+    if name == "joint" and profile.dof != 4:
+        raise ValueError(f"the Seed-B joint mapping drives a 4-joint arm like the px100, "
+                         f"not {profile.display_name}; use --mapping cartesian")
+    return name

@@ -4,6 +4,11 @@ The source's frames are tracked (MediaPipe, or the demo hand's own landmarks) on
 threads; each observation drives the live loop (the arm follows the hand) and the teach
 state machine, which records every command sent while the activation pose is held. The file
 is written as it goes, so an interrupted run still leaves a readable demonstration.
+
+The mapping is Seed B's joint mapping for a 4-joint arm (the PX100) and the Cartesian
+retargeting for the others (the Panda), as ``teleop`` chooses. With the Cartesian mapping in a
+scene with objects the grasp modes run and every step stores its mode; there the demo hand
+acts out the scene's pick-and-place through the Cartesian mapping, as the validation teaches it.
 """
 
 from __future__ import annotations
@@ -13,10 +18,14 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
-from handteach.commands.device_options import add_device_arguments, device_options
+from handteach.commands.device_options import add_device_arguments, add_mapping_argument, choose_mapping, device_options
 
 NAME = "handteach record"
+# The Cartesian pick-and-place at 3/4 of the validation's pace: about 15 s like the PX100's
+# Seed-B act, its release done by 13.5 s (the validation's pace takes 20 s)
+DEMO_ACT_TIME_SCALE = 0.75
 
 
 def _refuse(message: str) -> int:
@@ -27,7 +36,8 @@ def _refuse(message: str) -> int:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, "
                         "vr[:PORT][:lan] (a VR headset), or demo (default)")
-    parser.add_argument("--robot", default="px100", help="arm profile (default px100)")
+    parser.add_argument("--robot", default="px100", help="arm profile (px100, panda, …; default px100)")
+    add_mapping_argument(parser)
     add_device_arguments(parser)
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds (default: when the source ends)")
@@ -38,14 +48,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print a JSON summary at the end")
 
 
+def _has_pick_and_place(scene: Any) -> bool:
+    """A scene the demo hand's Cartesian act fits: a cube to pick and a target to put it on."""
+    return scene is not None and scene.target is not None and any(o.name == "cube" for o in scene.graspables)
+
+
 def run(args: argparse.Namespace) -> int:
     from handteach import __version__
     from handteach.devices import make_device
-    from handteach.mapping.seed_b import SeedBMapping
+    from handteach.mapping.base import Mapping
     from handteach.paths import UnwritableFolderError, check_writable_folder
     from handteach.robot.profile import ProfileError, load_profile
     from handteach.teach.demonstration import DemoInfo
-    from handteach.teach.live import LiveControlConfig, LiveController
+    from handteach.teach.live import CommandEvent, LiveControlConfig, LiveController
     from handteach.teach.machine import TeachMachine
     from handteach.teach.step_probe import device_probe
     from handteach.teach.store import DemoFileError, DemoLibrary, DemoWriter, now_utc_iso
@@ -68,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
                        else f"cannot write into the demonstration library: {exc}")
     try:
         profile = load_profile(args.robot)
+        mapping_name = choose_mapping(args.mapping, profile)
         device = make_device(args.device, profile, **device_options(args, realtime=True))
     except (ProfileError, ValueError) as exc:
         return _refuse(str(exc))
@@ -76,12 +92,59 @@ def run(args: argparse.Namespace) -> int:
     except SourceError as exc:
         return _refuse(str(exc))
 
-    mapping = SeedBMapping(profile=profile)
+    scene = getattr(device, "scene", None)   # the simulator's; a real arm's table is not known
+    # the demo hand acts the scene's pick-and-place out through the Cartesian mapping (Seed B's
+    # act is a joint motion of the PX100); it is built once the arm stands where the clutch engages
+    cartesian_act = args.source == "demo" and mapping_name == "cartesian" and _has_pick_and_place(scene)
+    workspace: Any = None
+    live_config = LiveControlConfig()
+    modes: Any = None
+    failed_grasps: list[str] = []
+
+    def on_transition(transition: Any) -> None:
+        # a grasp that went back to APPROACH: its reason goes into the summary
+        if transition.after.value == "approach" and transition.before.value in ("grasp", "transport"):
+            failed_grasps.append(transition.reason)
+    if mapping_name == "cartesian":
+        from handteach.mapping.cartesian import CartesianMapping
+        from handteach.mapping.workspace import WorkspaceTransform
+
+        if cartesian_act:
+            from handteach.mapping.retarget.collision_limit import TABLE
+            from handteach.runs.validation import CARTESIAN_MOTION_SCALE, TABLE_GRIPPER_CLEARANCE_M
+
+            workspace = WorkspaceTransform(scale=CARTESIAN_MOTION_SCALE)
+            # noiseless landmarks: the filter's lag would anchor the clutch a few mm off
+            live_config = LiveControlConfig(filter_landmarks=False)
+        cartesian = CartesianMapping(profile, scene=scene, transform=workspace)
+        collision = cartesian.retargeter.collision
+        if cartesian_act and collision is not None:
+            # the act sets the cube down on the table: the fingers may come this close to it
+            collision.set_clearance(collision.gripper_links, TABLE, TABLE_GRIPPER_CLEARANCE_M)
+        mapping: Mapping = cartesian
+        if scene is not None and scene.graspables:
+            from handteach.teach.modes import ModeMachine
+
+            # a simulator tells whether the fingers hold the object; a real arm cannot
+            sensor = device if hasattr(device, "finger_contacts") and hasattr(device, "object_pose") else None
+            modes = ModeMachine(cartesian.robot, scene, cartesian.retargeter, sensor, on_transition=on_transition)
+    else:
+        from handteach.mapping.seed_b import SeedBMapping
+
+        seed_b = SeedBMapping(profile=profile)
+        mapping = seed_b
+    # the recording keeps the mapping it was made with (and the workspace transform of a Cartesian one)
+    if mapping_name == "cartesian":
+        transform = cartesian.transform
+        mapping_json: dict[str, Any] = {"name": mapping.name, "motion_scale": transform.scale}
+        calibration: dict[str, Any] = {"name": "", "workspace": transform.to_dict()}
+    else:
+        mapping_json, calibration = {"name": mapping.name, **seed_b.config.to_json()}, {}
     library = DemoLibrary()
 
     def make_info() -> DemoInfo:
         return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source=args.source,
-                        mapping={"name": mapping.name, **mapping.config.to_json()}, scene=device.scene_name,
+                        mapping=mapping_json, calibration=calibration, scene=device.scene_name,
                         nominal_rate_hz=source.fps or 1.0 / LiveControlConfig().nominal_dt_s)
 
     def make_recorder(info: DemoInfo, on_error):  # type: ignore[no-untyped-def]
@@ -89,13 +152,33 @@ def run(args: argparse.Namespace) -> int:
             return DemoWriter(out, info, on_error=on_error)
         return library.create_writer(info, on_error=on_error)
 
-    teach = TeachMachine(make_info, make_recorder, probe=device_probe(device))
+    def mode_now() -> tuple[str | None, float | None]:
+        if modes is None:
+            return None, None
+        snap = modes.snapshot()
+        return snap.mode.value, snap.grasp_margin
+
+    teach = TeachMachine(make_info, make_recorder, probe=device_probe(device), mode_source=mode_now)
     from handteach.commands.track import announce_vr, connect_or_release
 
     if not connect_or_release(device, source, "record"):
         return 2
+    if cartesian_act:
+        from handteach.tracking.cartesian_demo_hand import pick_and_place_act
+
+        source.close()
+        act = pick_and_place_act(mapping.robot, scene, device.state().q_rad, workspace,  # type: ignore[attr-defined]
+                                 image_size=source.image_size, time_scale=DEMO_ACT_TIME_SCALE)
+        source = open_source("demo", paced=not args.fast, act=act)
     announce_vr(source, "record")
-    controller = LiveController(device, mapping)
+    controller = LiveController(device, mapping, live_config)
+
+    def update_modes(event: CommandEvent) -> None:
+        modes.update(event.q_rad, event.gripper_closed, event.capture_time_s,
+                     getattr(mapping, "last_recommendation", None))
+
+    if modes is not None:
+        controller.add_observer(update_modes)     # before the recorder: the step gets this mode
     controller.add_observer(teach.on_command)
     controller.add_state_observer(teach.on_state_seen)
 
@@ -146,13 +229,17 @@ def run(args: argparse.Namespace) -> int:
     error = None
     if path is not None:
         teach.wait_recorder_closed(10.0)
-    summary = {"file": str(path) if path else None, "message": message, "frames": tracker.stats.tracked,
-               "detected": tracker.stats.detected, "commands": controller.stats.commands,
-               "tracker_error": tracker.error}
+    summary: dict[str, Any] = {
+        "file": str(path) if path else None, "message": message, "robot": profile.name, "mapping": mapping_name,
+        "scene": device.scene_name, "frames": tracker.stats.tracked, "detected": tracker.stats.detected,
+        "commands": controller.stats.commands, "tracker_error": tracker.error, "failed_grasps": failed_grasps}
+    if controller.stats.observer_errors:
+        summary["observer_errors"] = controller.stats.observer_errors   # mode or recorder updates that failed
     if path is not None and path.exists():
         try:
             demo = library.load(path)
-            summary.update(steps=len(demo.steps), duration_s=demo.duration_s, recovered=demo.recovered)
+            summary.update(steps=len(demo.steps), duration_s=demo.duration_s, recovered=demo.recovered,
+                           modes=demo.mode_sequence())
         except DemoFileError as exc:
             error = str(exc)
             summary.update(steps=0, duration_s=0.0, error=error)
@@ -164,6 +251,12 @@ def run(args: argparse.Namespace) -> int:
         print(message)
         if tracker.error:
             print(f"source/tracker: {tracker.error}", file=sys.stderr)
+        if summary.get("modes"):
+            print(f"grasp modes: {' → '.join(summary['modes'])}")
+        for reason in failed_grasps:
+            print(f"grasp failed: {reason}")
+        if summary.get("observer_errors"):
+            print(f"{summary['observer_errors']} grasp-mode or recorder updates failed", file=sys.stderr)
         if path is not None and summary.get("steps"):
             print(f"saved {path} ({summary['steps']} steps, {summary['duration_s']:.1f} s)")
     return 0 if summary.get("steps") else 1

@@ -10,7 +10,7 @@ import argparse
 import json
 import sys
 
-from handteach.commands.device_options import add_device_arguments, device_options
+from handteach.commands.device_options import add_device_arguments, add_mapping_argument, choose_mapping, device_options
 from handteach.commands.track import add_source_arguments, announce_vr, connect_or_release, run_tracker, vr_counts
 
 
@@ -18,9 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", default="demo", help="webcam:N, a video or image path, "
                         "vr[:PORT][:lan] (a VR headset), or demo (default)")
     parser.add_argument("--robot", default="px100", help="arm profile (px100, panda, …)")
-    parser.add_argument("--mapping", default=None, choices=("joint", "cartesian"),
-                        help="joint: Seed B's gestures (4-joint arms); cartesian: the retargeting QP "
-                             "(default: joint for the px100, cartesian for other arms)")
+    add_mapping_argument(parser)
     add_device_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     add_source_arguments(parser)
@@ -40,10 +38,10 @@ def run(args: argparse.Namespace) -> int:
     except (ProfileError, FileNotFoundError) as exc:
         print(f"handteach teleop: {exc}", file=sys.stderr)
         return 2
-    mapping_name = args.mapping or ("joint" if profile.dof == 4 else "cartesian")
-    if mapping_name == "joint" and profile.dof != 4:
-        print(f"handteach teleop: the Seed-B joint mapping drives a 4-joint arm like the px100, "
-              f"not {profile.display_name}; use --mapping cartesian", file=sys.stderr)
+    try:
+        mapping_name = choose_mapping(args.mapping, profile)
+    except ValueError as exc:
+        print(f"handteach teleop: {exc}", file=sys.stderr)
         return 2
     try:
         source = open_source(args.source, paced=not args.fast, size=args.size)

@@ -7,12 +7,14 @@ pinhole camera (the pose estimator's default intrinsics) at the wrist position w
 motion takes the tool along the planned path: ``p_cam = p_cam0 + R^T (p_tool - p_tool0) / s``.
 The palm faces the camera throughout, so the tool keeps the orientation it had when the
 clutch engaged. The pose estimator's PnP recovers the placed wrist exactly.
+``pick_and_place_act`` builds the act of a scene's pick-and-place for any arm, from where
+the arm stands.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,8 +22,10 @@ from numpy.typing import NDArray
 from handteach.hand.landmarks import HandObservation, Landmark
 from handteach.hand.pose import CameraIntrinsics
 from handteach.mapping.workspace import WorkspaceTransform
-from handteach.robot.pick_place import CartesianTarget
-from handteach.tracking.demo_hand import hand_skeleton_m
+from handteach.robot.kinematics import RobotModel
+from handteach.robot.pick_place import CartesianTarget, cartesian_pick_and_place_targets
+from handteach.robot.scene import Scene
+from handteach.tracking.demo_hand import BGRImage, hand_skeleton_m, render_demo_frame
 
 FloatArray = NDArray[np.float64]
 
@@ -106,3 +110,23 @@ class CartesianDemoHand:
     def observation_at(self, t_s: float, capture_time_s: float, frame_index: int = -1) -> HandObservation:
         image_px, world_m = self.landmarks_at(t_s)
         return HandObservation(image_px, world_m, self.handedness, 1.0, capture_time_s, self.image_size, frame_index)
+
+    def render(self, observation: HandObservation | None) -> BGRImage:
+        """A preview frame: the hand's skeleton as the camera sees it."""
+        return render_demo_frame(observation, self.image_size)
+
+
+def pick_and_place_act(robot: RobotModel, scene: Scene, q_start_rad: FloatArray,
+                       transform: WorkspaceTransform, image_size: tuple[int, int] = (640, 480),
+                       time_scale: float = 1.0) -> CartesianDemoHand:
+    """The hand that acts out the scene's pick-and-place (its cube onto its target) through the
+    Cartesian mapping, for an arm that stands at ``q_start_rad`` when the clutch engages.
+    ``time_scale`` stretches (> 1) or quickens (< 1) every move and hold of the act.
+
+    Raises KeyError / ValueError for a scene without a cube or a target."""
+    if not time_scale > 0:
+        raise ValueError(f"time_scale must be positive, not {time_scale}")
+    targets = [replace(t, move_s=t.move_s * time_scale, hold_s=t.hold_s * time_scale)
+               for t in cartesian_pick_and_place_targets(scene)]
+    tool_start_m = robot.frame_pose(np.asarray(q_start_rad, dtype=float))[:3, 3]
+    return CartesianDemoHand(targets, tool_start_m, transform, image_size=image_size)

@@ -10,6 +10,7 @@ inverse mapping. It lets the app do something useful on a machine with no camera
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -121,7 +122,6 @@ class DemoHand:
             raise ValueError("a demo script needs at least one keyframe")
         self.image_size = image_size
         self.handedness = handedness
-        self._caption_size: tuple[int, int] | None = None    # the caption's (width, height) [px]
         # start time of each keyframe's move and of its hold
         self._starts: list[tuple[float, float]] = []
         t = 0.0
@@ -167,28 +167,39 @@ class DemoHand:
 
     def render(self, observation: HandObservation | None) -> BGRImage:
         """A preview frame: the hand's skeleton on a plain background."""
-        import cv2
+        return render_demo_frame(observation, self.image_size)
 
-        w, h = self.image_size
-        image = np.full((h, w, 3), (58, 52, 46), dtype=np.uint8)
-        # top-right: the window's state overlay sits at the top-left of the preview, and its
-        # getting-started guide over the bottom
-        if self._caption_size is None:   # the same for every frame
-            size = cv2.getTextSize("demo hand", cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)[0]
-            self._caption_size = (int(size[0]), int(size[1]))
-        text_w, text_h = self._caption_size
-        cv2.putText(image, "demo hand", (w - text_w - 10, text_h + 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
-                    (200, 200, 200), 1, cv2.LINE_AA)
-        if observation is None:
-            return image
-        pts = np.round(observation.image_px[:, :2]).astype(int)
-        for a, b in HAND_CONNECTIONS:
-            cv2.line(image, tuple(pts[a]), tuple(pts[b]), (220, 220, 220), 2, cv2.LINE_AA)
-        for i, (x, y) in enumerate(pts):
-            tip = i in (Landmark.THUMB_TIP, Landmark.INDEX_TIP)
-            cv2.circle(image, (int(x), int(y)), 5 if tip else 4, (60, 90, 230) if tip else (80, 200, 120), -1,
-                       cv2.LINE_AA)
+
+@functools.cache
+def _caption_size_px(text: str) -> tuple[int, int]:
+    """(width, height) of the caption [px]: the same for every frame."""
+    import cv2
+
+    size = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)[0]
+    return int(size[0]), int(size[1])
+
+
+def render_demo_frame(observation: HandObservation | None, image_size: tuple[int, int]) -> BGRImage:
+    """A demo hand's preview frame (any demo hand): its skeleton on a plain background."""
+    import cv2
+
+    w, h = image_size
+    image = np.full((h, w, 3), (58, 52, 46), dtype=np.uint8)
+    # top-right: the window's state overlay sits at the top-left of the preview, and its
+    # getting-started guide over the bottom
+    text_w, text_h = _caption_size_px("demo hand")
+    cv2.putText(image, "demo hand", (w - text_w - 10, text_h + 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
+                (200, 200, 200), 1, cv2.LINE_AA)
+    if observation is None:
         return image
+    pts = np.round(observation.image_px[:, :2]).astype(int)
+    for a, b in HAND_CONNECTIONS:
+        cv2.line(image, tuple(pts[a]), tuple(pts[b]), (220, 220, 220), 2, cv2.LINE_AA)
+    for i, (x, y) in enumerate(pts):
+        tip = i in (Landmark.THUMB_TIP, Landmark.INDEX_TIP)
+        cv2.circle(image, (int(x), int(y)), 5 if tip else 4, (60, 90, 230) if tip else (80, 200, 120), -1,
+                   cv2.LINE_AA)
+    return image
 
 
 # -- scripts --------------------------------------------------------------------------------

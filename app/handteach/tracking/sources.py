@@ -290,14 +290,18 @@ class DemoSource(FrameSource):
 
     Its frames carry the hand's landmarks, so the tracker passes them on without running
     MediaPipe; the drawn image is the preview. Script time advances by 1/fps a frame whether
-    the source is paced or not, so a fast run acts out the same motion.
+    the source is paced or not, so a fast run acts out the same motion. ``act``: a ready hand
+    played instead of the Seed-B script (e.g. a CartesianDemoHand: anything with
+    ``observation_at``, ``render`` and ``duration_s``); it cannot be directed to a place.
     """
 
     provides_landmarks = True
 
     def __init__(self, script: Sequence[Any] | None = None, image_size: tuple[int, int] = (640, 480),
-                 fps: float = 30.0, paced: bool = True, loop: bool = False, render: bool = True) -> None:
+                 fps: float = 30.0, paced: bool = True, loop: bool = False, render: bool = True,
+                 act: Any = None) -> None:
         self.image_size = image_size
+        self._act = act
         self.fps: float = fps
         self.paced = paced
         self.loop = loop
@@ -318,17 +322,22 @@ class DemoSource(FrameSource):
     def hand(self) -> Any:
         return self._hand
 
-    def open(self) -> None:
+    def _new_act(self) -> Any:
         from handteach.tracking.demo_hand import DemoHand
 
-        self._hand = DemoHand(self._script, image_size=self.image_size)
+        return self._act if self._act is not None else DemoHand(self._script, image_size=self.image_size)
+
+    def open(self) -> None:
+        self._hand = self._new_act()
         self._count = 0
         self._script_start_count = 0
         self._start_s = time.monotonic()
 
     def direct(self, center_px: tuple[float, float] | None, prof_px: float = 0.0, move_s: float = 1.0) -> None:
         """From any thread: the hand moves to this place and holds still there until told
-        otherwise (a calibration prompt); None: back to the source's own act."""
+        otherwise (a calibration prompt); None: back to the source's own act, from its start."""
+        if center_px is not None and self._act is not None:
+            raise SourceError("this demo hand plays a given act: it cannot be sent to a place")
         with self._direct_lock:
             self._pending = None if center_px is None else ((float(center_px[0]), float(center_px[1])),
                                                             float(prof_px))
@@ -343,7 +352,7 @@ class DemoSource(FrameSource):
         if isinstance(pending, str):
             return
         if pending is None:
-            self._hand = DemoHand(self._script, image_size=self.image_size)
+            self._hand = self._new_act()
         else:
             now = self._hand.state_at(t_script)
             (cx, cy), prof = pending
