@@ -1,5 +1,6 @@
 """The device worker owns the arm: connect/disconnect/commands run on its own QThread, and a
-timer there polls the arm's state and link poses at ≤ 60 Hz and sends snapshots."""
+timer there polls the arm's state and link poses at ≤ 60 Hz and sends snapshots. It also reads
+the scenes each arm may work in (scene files are disk work, kept off the GUI thread)."""
 
 from __future__ import annotations
 
@@ -68,12 +69,15 @@ class DeviceWorker(QtCore.QObject):
     connected_changed = QtCore.Signal(bool, str)  # connected, description
     robot_ready = QtCore.Signal(object, object, object)   # profile, link meshes, scene (3D view content)
     message = QtCore.Signal(str, str)         # level ("info" | "error"), text
+    connect_finished = QtCore.Signal(bool)    # a request_connect is done: connected, or it failed
+    scenes_listed = QtCore.Signal(object)     # {robot: [(scene, description), ...]}, each arm's default first
     # sent by the owner (GUI thread) and run on the worker thread
     request_connect = QtCore.Signal(str, str, object)    # backend, robot, scene or None
     request_disconnect = QtCore.Signal()
     request_move = QtCore.Signal(object, float)           # q_rad, moving_time_s
     request_home = QtCore.Signal(float)
     request_robot_view = QtCore.Signal(str, object)      # robot, scene: only the 3D content, no device
+    request_scenes = QtCore.Signal()                     # answered by scenes_listed
 
     def __init__(self, poll_hz: float = DEVICE_POLL_HZ) -> None:
         super().__init__()
@@ -94,6 +98,7 @@ class DeviceWorker(QtCore.QObject):
         self.request_move.connect(self._move)
         self.request_home.connect(self._home)
         self.request_robot_view.connect(self._load_robot)
+        self.request_scenes.connect(self._list_scenes)
         self._meshes: dict[str, list] = {}
         self._thread.start()
 
@@ -138,17 +143,33 @@ class DeviceWorker(QtCore.QObject):
             self._timer.stop()
         self._disconnect()
 
+    @QtCore.Slot()
+    def _list_scenes(self) -> None:
+        from handteach.robot.profile import available_robots, load_profile
+        from handteach.robot.scene import scenes_for_robot
+
+        catalog: dict[str, list[tuple[str, str]]] = {}
+        for robot in available_robots():
+            try:
+                profile = load_profile(robot)
+            except Exception:
+                continue   # a broken profile folder: the panel marks it, it has no scenes
+            catalog[robot] = [(name, scene.description)
+                              for name, scene in scenes_for_robot(robot, profile.default_scene).items()]
+        self.scenes_listed.emit(catalog)
+
     @QtCore.Slot(str, str, object)
     def _connect(self, backend: str, robot: str, scene: object) -> None:
         self._disconnect()
         try:
             with self._device_lock:
                 ros_options = dict(self._ros_options)
-            device = make_gui_device(backend, robot, scene if isinstance(scene, str) else None, ros_options)
+            device = make_gui_device(backend, robot, self._usable_scene(scene), ros_options)
             device.connect()
         except Exception as exc:
             self.message.emit("error", f"could not connect the {backend} arm '{robot}': {exc}")
             self.connected_changed.emit(False, "")
+            self.connect_finished.emit(False)
             return
         with self._device_lock:
             self._device = device
@@ -158,7 +179,20 @@ class DeviceWorker(QtCore.QObject):
         if self._timer is not None:
             self._timer.start()
         self.connected_changed.emit(True, f"{backend}: {device.profile.display_name}")
-        self.message.emit("info", f"connected to the {backend} {device.profile.display_name}")
+        where = f" in the {device.scene_name} scene" if device.scene_name else ""
+        self.message.emit("info", f"connected to the {backend} {device.profile.display_name}{where}")
+        self.connect_finished.emit(True)
+
+    def _usable_scene(self, scene: object) -> str | None:
+        """A scene name that still loads, else None (the arm's default scene, and a word why)."""
+        from handteach.robot.scene import available_scenes
+
+        if not isinstance(scene, str) or not scene:
+            return None
+        if scene not in available_scenes():
+            self.message.emit("info", f"there is no scene '{scene}' any more: the arm's default scene instead")
+            return None
+        return scene
 
     def _emit_robot(self, profile: object, scene: object) -> None:
         """Link meshes for the 3D view, read here: OBJ files are disk work."""
@@ -180,7 +214,8 @@ class DeviceWorker(QtCore.QObject):
 
         try:
             profile = load_profile(robot)
-            scene_obj = scene if not isinstance(scene, str | type(None)) else load_scene(scene or profile.default_scene)
+            scene_obj = (scene if not isinstance(scene, str | type(None))
+                         else load_scene(self._usable_scene(scene) or profile.default_scene))
         except Exception as exc:
             self.message.emit("error", f"cannot load the arm '{robot}': {exc}")
             return

@@ -60,7 +60,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self._q_rad: np.ndarray | None = None
         self._stopping_trackers: list[TrackingWorker] = []   # stopped, joined at close
         self._device_hint = ""
-        self._after_detach: list[tuple[str, str] | None] = []  # connect (backend, robot) or disconnect (None)
+        # connect (backend, robot, scene or None) or disconnect (None)
+        self._after_detach: list[tuple[str, str, str | None] | None] = []
         self._banner_source = False    # the banner shows a source error (a working source clears it)
         self._rehearsal_ghost = False  # the ghost shows a rehearsal in simulation, not the live target
         self.rehearsal_ghost_frames = 0   # rehearsal poses drawn (a figure for tests and benchmarks)
@@ -78,6 +79,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_panel.set_spec(self.source_spec)
         self.device_panel = DevicePanel()
         self.device_panel.select(self.backend, self.robot_name)
+        self.device_panel.remember_scenes(self.settings.scenes)
         if ros_master:
             self.device_panel.ros_master_edit.setText(ros_master)
         if ros_robot_name:
@@ -174,6 +176,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.device_worker.snapshot.connect(self._on_device_snapshot)
         self.device_worker.connected_changed.connect(self._on_connected)
         self.device_worker.message.connect(self._on_device_message)
+        self.device_worker.connect_finished.connect(self._on_connect_finished)
+        self.device_worker.scenes_listed.connect(self._on_scenes_listed)
+        self.device_worker.request_scenes.emit()
         self.control_worker.teach_changed.connect(self._on_teach)
         self.control_worker.demos_listed.connect(self.demos_panel.set_entries)
         self.control_worker.path_ready.connect(self.robot_view.set_path)
@@ -198,6 +203,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.demos_panel.stop_requested.connect(self.stop)
         self.device_panel.connect_requested.connect(self.connect_device)
         self.device_panel.disconnect_requested.connect(self.disconnect_device)
+        self.device_panel.scene_chosen.connect(self._on_scene_chosen)
         self.source_panel.start_requested.connect(self.start_source)
         self.source_panel.stop_requested.connect(self.stop_source)
         self.demos_panel.selected.connect(self.control_worker.request_select)
@@ -225,29 +231,63 @@ class MainWindow(QtWidgets.QMainWindow):
         if connect:
             self.connect_device(self.backend, self.robot_name)
         else:
-            self.device_worker.request_robot_view.emit(self.robot_name, None)
+            self.device_worker.request_robot_view.emit(self.robot_name, self.settings.scenes.get(self.robot_name))
         if start_source:
             self.start_source(self.source_spec)
 
     # -- device --------------------------------------------------------------------------
     @QtCore.Slot(str, str)
     def connect_device(self, backend: str, robot: str) -> None:
+        """Connect the arm, the simulated one in the scene chosen for it (its default if none)."""
         self.backend, self.robot_name = backend, robot
         self.device_panel.select(backend, robot)
+        self.device_panel.set_connecting(True)
         self.device_worker.set_ros_options(self.device_panel.ros_options())
         self._device_status = "connecting"
         self._device_hint = ""
+        scene = self.settings.scenes.get(robot)
         if self.device_worker.device is not None:
             # connecting replaces the device: the control loop lets go of the old one first
-            self._detach_then((backend, robot))
+            self._detach_then((backend, robot, scene))
         else:
-            self.device_worker.request_connect.emit(backend, robot, None)
+            self.device_worker.request_connect.emit(backend, robot, scene)
+
+    @QtCore.Slot(bool)
+    def _on_connect_finished(self, _connected: bool) -> None:
+        self.device_panel.set_connecting(False)
+
+    @QtCore.Slot(object)
+    def _on_scenes_listed(self, catalog: object) -> None:
+        """The scenes each arm may work in (read by the device worker)."""
+        self.device_panel.set_scene_catalog(catalog)
+        if isinstance(catalog, dict):
+            # a remembered scene that is gone, or no longer fits its arm, is forgotten
+            for robot, scene in list(self.settings.scenes.items()):
+                if robot in catalog and scene not in [name for name, _ in catalog[robot]]:
+                    del self.settings.scenes[robot]
+
+    @QtCore.Slot(str, str)
+    def _on_scene_chosen(self, robot: str, scene: str) -> None:
+        """The operator chose another scene: remembered for the arm, and the simulated arm
+        reconnects in it at once (the next Connect uses it otherwise)."""
+        default = self.device_panel.default_scene(robot)
+        if self._teach_state != "Idle":
+            # a reconnect would end the recording or replay under way
+            self.device_panel.show_scene(robot, self.settings.scenes.get(robot) or default or scene)
+            self.statusBar().showMessage("finish the recording or replay before choosing another scene", 10000)
+            return
+        if scene == default:
+            self.settings.scenes.pop(robot, None)   # the default follows the arm's profile
+        else:
+            self.settings.scenes[robot] = scene
+        if self.backend == "sim" and robot == self.robot_name and self.device_worker.device is not None:
+            self.connect_device(self.backend, robot)
 
     @QtCore.Slot()
     def disconnect_device(self) -> None:
         self._detach_then(None)
 
-    def _detach_then(self, action: tuple[str, str] | None) -> None:
+    def _detach_then(self, action: tuple[str, str, str | None] | None) -> None:
         """The control worker lets go of the device (it says so), then the device worker acts:
         no live command or playback step can reach a device that is being disconnected."""
         self._after_detach.append(action)
@@ -261,7 +301,7 @@ class MainWindow(QtWidgets.QMainWindow):
         if action is None:
             self.device_worker.request_disconnect.emit()
         else:
-            self.device_worker.request_connect.emit(action[0], action[1], None)
+            self.device_worker.request_connect.emit(*action)
 
     @QtCore.Slot(object, object, object)
     def _on_robot_ready(self, profile: object, meshes: object, scene: object) -> None:

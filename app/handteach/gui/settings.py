@@ -1,4 +1,5 @@
-"""What the window remembers between runs: source, robot, backend, calibration, geometry.
+"""What the window remembers between runs: source, robot, backend, each arm's scene,
+calibration, geometry.
 
 Stored with QSettings in an INI file in the user's config folder (HANDTEACH_CONFIG_DIR
 overrides it, so tests never touch the operator's own settings).
@@ -6,7 +7,7 @@ overrides it, so tests never touch the operator's own settings).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from PySide6 import QtCore
 
@@ -20,6 +21,8 @@ class GuiSettings:
     backend: str = "sim"
     calibration: str = ""            # name of the current calibration profile ("" = defaults)
     mapping: str = "joint"           # joint | cartesian
+    # the scene each arm was last connected in (robot → scene name); an arm not here gets its default
+    scenes: dict[str, str] = field(default_factory=dict)
     guide_done: bool = False         # the first-run guide was followed to a first recording
     geometry: QtCore.QByteArray | None = None
 
@@ -39,12 +42,16 @@ def load_settings() -> GuiSettings:
         return str(value) if value is not None else default
 
     geometry = s.value("window/geometry")
+    s.beginGroup("scene")
+    scenes = {robot: text(robot, "") for robot in s.childKeys()}
+    s.endGroup()
     return GuiSettings(
         source=text("source", defaults.source),
         robot=text("robot", defaults.robot),
         backend=text("backend", defaults.backend),
         calibration=text("calibration", defaults.calibration),
         mapping=text("mapping", defaults.mapping),
+        scenes={robot: scene for robot, scene in scenes.items() if scene},
         guide_done=text("guide_done", "false").lower() in ("true", "1"),
         geometry=geometry if isinstance(geometry, QtCore.QByteArray) else None,
     )
@@ -57,6 +64,11 @@ def save_settings(settings: GuiSettings) -> None:
     s.setValue("backend", settings.backend)
     s.setValue("calibration", settings.calibration)
     s.setValue("mapping", settings.mapping)
+    s.remove("scene")      # an arm whose scene was forgotten keeps no stale entry
+    s.beginGroup("scene")
+    for robot, scene in settings.scenes.items():
+        s.setValue(robot, scene)
+    s.endGroup()
     s.setValue("guide_done", "true" if settings.guide_done else "false")
     if settings.geometry is not None:
         s.setValue("window/geometry", settings.geometry)
