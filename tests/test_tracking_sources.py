@@ -108,6 +108,33 @@ def test_demo_source_frames_carry_landmarks_and_a_preview():
             assert looping.read() is not None
 
 
+def test_demo_source_plays_a_given_act_from_its_start_and_cannot_direct_it():
+    """The Cartesian pick-and-place act of the Panda's default scene, played by the demo source."""
+    from handteach.mapping.workspace import WorkspaceTransform
+    from handteach.robot.kinematics import RobotModel
+    from handteach.robot.profile import load_profile
+    from handteach.robot.scene import load_scene
+    from handteach.tracking.cartesian_demo_hand import pick_and_place_act
+
+    profile = load_profile("panda")
+    act = pick_and_place_act(RobotModel(profile), load_scene(profile.default_scene), profile.sleep_rad,
+                             WorkspaceTransform(scale=2.0), time_scale=0.5)
+    with DemoSource(paced=False, fps=30.0, act=act) as source:
+        frames = [frame for frame in source]
+        assert len(frames) == int(act.duration_s * 30) + 1
+        for frame in (frames[0], frames[len(frames) // 2]):
+            expected_px, _ = act.landmarks_at(frame.index / 30.0)
+            np.testing.assert_allclose(frame.observation.image_px, expected_px)
+        # drawn like the scripted demo hand: the skeleton where its landmarks are
+        x, y = np.round(frames[0].observation.image_px[0, :2]).astype(int)
+        assert frames[0].image[y, x].max() > 150
+        with pytest.raises(SourceError, match="cannot be sent to a place"):
+            source.direct((320.0, 240.0), 100.0)
+        source.direct(None)   # back to the act's start
+        again = source.read()
+        np.testing.assert_allclose(again.observation.image_px, frames[0].observation.image_px)
+
+
 def test_paced_demo_source_runs_at_its_fps():
     with DemoSource(paced=True, fps=50.0, render=False) as source:
         t0 = time.monotonic()

@@ -17,6 +17,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -53,10 +54,70 @@ def _has_pick_and_place(scene: Any) -> bool:
     return scene is not None and scene.target is not None and any(o.name == "cube" for o in scene.graspables)
 
 
+@dataclass
+class _LiveSetup:
+    """The mapping a recording drives the arm with, and what comes with it."""
+
+    mapping: Any
+    mapping_json: dict[str, Any]         # kept in the recording: the mapping it was made with
+    calibration: dict[str, Any]          # and, for a Cartesian one, its workspace transform
+    live_config: Any                     # LiveControlConfig
+    modes: Any = None                    # the grasp mode machine: Cartesian mapping in a scene with objects
+    demo_act_workspace: Any = None       # set: the demo hand acts out the scene's pick-and-place with it
+    failed_grasps: list[str] = field(default_factory=list)   # why grasps went back to APPROACH
+
+
+def _live_setup(mapping_name: str, profile: Any, device: Any, demo_source: bool) -> _LiveSetup:
+    from handteach.teach.live import LiveControlConfig
+
+    if mapping_name == "joint":
+        from handteach.mapping.seed_b import SeedBMapping
+
+        seed_b = SeedBMapping(profile=profile)
+        return _LiveSetup(seed_b, {"name": seed_b.name, **seed_b.config.to_json()}, {}, LiveControlConfig())
+    from handteach.mapping.cartesian import CartesianMapping
+    from handteach.mapping.workspace import WorkspaceTransform
+
+    scene = getattr(device, "scene", None)   # the simulator's; a real arm's table is not known here
+    # Seed B's act is a joint motion of the PX100: through the Cartesian mapping the demo hand acts
+    # out the scene's pick-and-place instead, with the validation's motion scale and table clearance
+    demo_act = demo_source and _has_pick_and_place(scene)
+    workspace = None
+    live_config = LiveControlConfig()
+    if demo_act:
+        from handteach.runs.validation import CARTESIAN_MOTION_SCALE
+
+        workspace = WorkspaceTransform(scale=CARTESIAN_MOTION_SCALE)
+        # noiseless landmarks: the filter's lag would anchor the clutch a few mm off
+        live_config = LiveControlConfig(filter_landmarks=False)
+    mapping = CartesianMapping(profile, scene=scene, transform=workspace)
+    collision = mapping.retargeter.collision
+    if demo_act and collision is not None:
+        from handteach.mapping.retarget.collision_limit import TABLE
+        from handteach.runs.validation import TABLE_GRIPPER_CLEARANCE_M
+
+        # the act sets the cube down on the table: the fingers may come this close to it
+        collision.set_clearance(collision.gripper_links, TABLE, TABLE_GRIPPER_CLEARANCE_M)
+    transform = mapping.transform
+    setup = _LiveSetup(mapping, {"name": mapping.name, "motion_scale": transform.scale},
+                       {"name": "", "workspace": transform.to_dict()}, live_config,
+                       demo_act_workspace=transform if demo_act else None)
+    if scene is not None and scene.graspables:
+        from handteach.teach.modes import Mode, ModeMachine, ModeTransition
+
+        def on_transition(transition: ModeTransition) -> None:
+            if transition.after is Mode.APPROACH and transition.before in (Mode.GRASP, Mode.TRANSPORT):
+                setup.failed_grasps.append(transition.reason)
+
+        # a simulator tells whether the fingers hold the object; a real arm cannot
+        sensor = device if hasattr(device, "finger_contacts") and hasattr(device, "object_pose") else None
+        setup.modes = ModeMachine(mapping.robot, scene, mapping.retargeter, sensor, on_transition=on_transition)
+    return setup
+
+
 def run(args: argparse.Namespace) -> int:
     from handteach import __version__
     from handteach.devices import make_device
-    from handteach.mapping.base import Mapping
     from handteach.paths import UnwritableFolderError, check_writable_folder
     from handteach.robot.profile import ProfileError, load_profile
     from handteach.teach.demonstration import DemoInfo
@@ -92,59 +153,13 @@ def run(args: argparse.Namespace) -> int:
     except SourceError as exc:
         return _refuse(str(exc))
 
-    scene = getattr(device, "scene", None)   # the simulator's; a real arm's table is not known
-    # the demo hand acts the scene's pick-and-place out through the Cartesian mapping (Seed B's
-    # act is a joint motion of the PX100); it is built once the arm stands where the clutch engages
-    cartesian_act = args.source == "demo" and mapping_name == "cartesian" and _has_pick_and_place(scene)
-    workspace: Any = None
-    live_config = LiveControlConfig()
-    modes: Any = None
-    failed_grasps: list[str] = []
-
-    def on_transition(transition: Any) -> None:
-        # a grasp that went back to APPROACH: its reason goes into the summary
-        if transition.after.value == "approach" and transition.before.value in ("grasp", "transport"):
-            failed_grasps.append(transition.reason)
-    if mapping_name == "cartesian":
-        from handteach.mapping.cartesian import CartesianMapping
-        from handteach.mapping.workspace import WorkspaceTransform
-
-        if cartesian_act:
-            from handteach.mapping.retarget.collision_limit import TABLE
-            from handteach.runs.validation import CARTESIAN_MOTION_SCALE, TABLE_GRIPPER_CLEARANCE_M
-
-            workspace = WorkspaceTransform(scale=CARTESIAN_MOTION_SCALE)
-            # noiseless landmarks: the filter's lag would anchor the clutch a few mm off
-            live_config = LiveControlConfig(filter_landmarks=False)
-        cartesian = CartesianMapping(profile, scene=scene, transform=workspace)
-        collision = cartesian.retargeter.collision
-        if cartesian_act and collision is not None:
-            # the act sets the cube down on the table: the fingers may come this close to it
-            collision.set_clearance(collision.gripper_links, TABLE, TABLE_GRIPPER_CLEARANCE_M)
-        mapping: Mapping = cartesian
-        if scene is not None and scene.graspables:
-            from handteach.teach.modes import ModeMachine
-
-            # a simulator tells whether the fingers hold the object; a real arm cannot
-            sensor = device if hasattr(device, "finger_contacts") and hasattr(device, "object_pose") else None
-            modes = ModeMachine(cartesian.robot, scene, cartesian.retargeter, sensor, on_transition=on_transition)
-    else:
-        from handteach.mapping.seed_b import SeedBMapping
-
-        seed_b = SeedBMapping(profile=profile)
-        mapping = seed_b
-    # the recording keeps the mapping it was made with (and the workspace transform of a Cartesian one)
-    if mapping_name == "cartesian":
-        transform = cartesian.transform
-        mapping_json: dict[str, Any] = {"name": mapping.name, "motion_scale": transform.scale}
-        calibration: dict[str, Any] = {"name": "", "workspace": transform.to_dict()}
-    else:
-        mapping_json, calibration = {"name": mapping.name, **seed_b.config.to_json()}, {}
+    live = _live_setup(mapping_name, profile, device, demo_source=args.source == "demo")
+    mapping, modes = live.mapping, live.modes
     library = DemoLibrary()
 
     def make_info() -> DemoInfo:
         return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source=args.source,
-                        mapping=mapping_json, calibration=calibration, scene=device.scene_name,
+                        mapping=live.mapping_json, calibration=live.calibration, scene=device.scene_name,
                         nominal_rate_hz=source.fps or 1.0 / LiveControlConfig().nominal_dt_s)
 
     def make_recorder(info: DemoInfo, on_error):  # type: ignore[no-untyped-def]
@@ -163,15 +178,17 @@ def run(args: argparse.Namespace) -> int:
 
     if not connect_or_release(device, source, "record"):
         return 2
-    if cartesian_act:
+    if live.demo_act_workspace is not None:
         from handteach.tracking.cartesian_demo_hand import pick_and_place_act
 
+        # from where the arm stands now: the clutch engages there
+        act = pick_and_place_act(mapping.robot, mapping.scene, device.state().q_rad,
+                                 live.demo_act_workspace, image_size=source.image_size,
+                                 time_scale=DEMO_ACT_TIME_SCALE)
         source.close()
-        act = pick_and_place_act(mapping.robot, scene, device.state().q_rad, workspace,  # type: ignore[attr-defined]
-                                 image_size=source.image_size, time_scale=DEMO_ACT_TIME_SCALE)
         source = open_source("demo", paced=not args.fast, act=act)
     announce_vr(source, "record")
-    controller = LiveController(device, mapping, live_config)
+    controller = LiveController(device, mapping, live.live_config)
 
     def update_modes(event: CommandEvent) -> None:
         modes.update(event.q_rad, event.gripper_closed, event.capture_time_s,
@@ -232,7 +249,7 @@ def run(args: argparse.Namespace) -> int:
     summary: dict[str, Any] = {
         "file": str(path) if path else None, "message": message, "robot": profile.name, "mapping": mapping_name,
         "scene": device.scene_name, "frames": tracker.stats.tracked, "detected": tracker.stats.detected,
-        "commands": controller.stats.commands, "tracker_error": tracker.error, "failed_grasps": failed_grasps}
+        "commands": controller.stats.commands, "tracker_error": tracker.error, "failed_grasps": live.failed_grasps}
     if controller.stats.observer_errors:
         summary["observer_errors"] = controller.stats.observer_errors   # mode or recorder updates that failed
     if path is not None and path.exists():
@@ -253,7 +270,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"source/tracker: {tracker.error}", file=sys.stderr)
         if summary.get("modes"):
             print(f"grasp modes: {' → '.join(summary['modes'])}")
-        for reason in failed_grasps:
+        for reason in live.failed_grasps:
             print(f"grasp failed: {reason}")
         if summary.get("observer_errors"):
             print(f"{summary['observer_errors']} grasp-mode or recorder updates failed", file=sys.stderr)
