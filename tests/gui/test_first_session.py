@@ -49,7 +49,8 @@ def test_record_then_replay_with_the_default_source(qtbot, robot: str | None) ->
         assert result.cycles_done == 1
         # the outcome is kept beside the recording (written by the control thread after the end)
         review = control._library.path_of(name).with_suffix(".review.json")
-        qtbot.waitUntil(lambda: review.exists() and json.loads(review.read_text()).get("replays"), timeout=5000)
+        qtbot.waitUntil(lambda: review.exists() and bool(json.loads(review.read_text()).get("replays")),
+                        timeout=5000)
         replays = json.loads(review.read_text())["replays"]
         assert replays[-1]["ok"] is True and replays[-1]["failed"] is None
     finally:

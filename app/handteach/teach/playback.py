@@ -165,10 +165,32 @@ class FastSimClock:
         return not stop.is_set()
 
 
+class SimTimeClock:
+    """A realtime simulator's own clock: where its physics falls behind the wall clock (a loaded
+    machine), the replay's plan waits for it, so the drift watchdog compares like with like."""
+
+    def __init__(self, device: Device, poll_s: float = 0.004) -> None:
+        self.device = device
+        self.poll_s = poll_s
+
+    def now_s(self) -> float:
+        return float(self.device.sim_time_s)  # type: ignore[attr-defined]
+
+    def sleep(self, seconds: float, stop: threading.Event) -> bool:
+        end_s = self.now_s() + seconds
+        while (remaining := end_s - self.now_s()) > 0:
+            if stop.wait(min(remaining, self.poll_s)):
+                return False
+        return not stop.is_set()
+
+
 def clock_for(device: Device) -> PlaybackClock:
-    """The fast clock for a non-realtime simulator, the wall clock for everything else."""
+    """The fast clock for a non-realtime simulator, the simulator's own time for a realtime one,
+    the wall clock for a real arm."""
     if hasattr(device, "advance") and not getattr(device, "realtime", True):
         return FastSimClock(device)
+    if getattr(device, "simulated", False) and hasattr(device, "sim_time_s"):
+        return SimTimeClock(device)
     return WallClock()
 
 
