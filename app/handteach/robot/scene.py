@@ -30,6 +30,7 @@ class SceneObject:
     mass_kg: float = 0.0                      # 0: fixed to the table
     friction: float = 0.6                     # Coulomb coefficient against the fingers
     color_rgba: tuple[float, float, float, float] = (0.6, 0.6, 0.6, 1.0)
+    ros_pose_topic: str = ""                  # its geometry_msgs/PoseStamped topic over ROS; "" = the arm profile's
 
     @property
     def half_extents_m(self) -> FloatArray:
@@ -111,6 +112,7 @@ def load_scene(name_or_path: str | Path) -> Scene:
                 mass_kg=float(o.get("mass_kg", 0.0)),
                 friction=float(o.get("friction", 0.6)),
                 color_rgba=tuple(float(v) for v in o.get("color_rgba", (0.6, 0.6, 0.6, 1.0))),  # type: ignore[arg-type]
+                ros_pose_topic=str(o.get("ros_pose_topic", "")),
             )
         )
     return Scene(

@@ -13,6 +13,12 @@ event. Two roles:
 - ``arm``: the ROS face of a simulated arm (``handteach ros-sim``): it offers the same topics
   and actions as the real driver and forwards what it receives to the simulation.
 
+The driver also forwards the objects' poses when asked (order ``object_poses``): each object's
+newest ``geometry_msgs/PoseStamped`` becomes an ``object_pose`` event, at most ``max_rate_hz`` a
+second per object; poses in another frame than the arm's base frame, or with non-finite values,
+are refused and counted (``object_pose_refused``); a topic of another type is named
+(``object_pose_problem``).
+
 If the master cannot be reached, or goes away, it prints an ``error``/``lost`` event naming
 the master and exits; it never waits forever.
 """
@@ -20,6 +26,7 @@ the master and exits; it never waits forever.
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import threading
@@ -257,6 +264,179 @@ def read_orders(handle) -> None:  # type: ignore[no-untyped-def]
             emit("warning", message=f"order {order.get('op')!r} failed: {exc}")
 
 
+# -- object poses: one PoseStamped topic per object --------------------------------------------
+POSE_TYPE = "geometry_msgs/PoseStamped"
+
+
+def pose_refusal(msg, base_frame: str) -> tuple[str, str] | None:  # type: ignore[no-untyped-def]
+    """(reason, message) when a pose cannot be used as it is, else None.
+
+    There is no tf lookup here: a pose must already be in the arm's base frame (an empty
+    frame_id is taken as the base frame). A leading "/" (tf1 style) is ignored.
+    """
+    frame = msg.header.frame_id.lstrip("/")
+    if frame and frame != base_frame.lstrip("/"):
+        return "frame", f"frame_id {msg.header.frame_id!r} is not the arm's base frame {base_frame!r} (no tf lookup)"
+    p, o = msg.pose.position, msg.pose.orientation
+    values = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+    if not all(math.isfinite(v) for v in values):
+        return "not_finite", "a position or orientation value is not finite"
+    norm = math.sqrt(o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w)
+    if abs(norm - 1.0) > 0.01:
+        return "not_unit_quaternion", f"the orientation is not a unit quaternion (norm {norm:.3f})"
+    return None
+
+
+class ObjectPoseForwarder:
+    """Subscribes each object's PoseStamped topic and forwards its newest pose as an event.
+
+    rospy's queue of one keeps only the newest message; the sender thread then passes at most
+    max_rate_hz poses per object to the application, so a fast perception node cannot flood
+    the pipe. Refusals are counted per object and reason and reported at most once a second.
+    """
+
+    refusal_period_s = 1.0
+    type_check_period_s = 1.0
+
+    def __init__(self, uri: str) -> None:
+        self.uri = uri
+        self.lock = threading.Lock()
+        self.wake = threading.Event()
+        self.subscribers: dict[str, tuple[str, object]] = {}     # object -> (topic, rospy.Subscriber)
+        self.base_frame = ""
+        self.min_period_s = 1.0 / 30.0
+        self.pending: dict[str, tuple[dict, float]] = {}          # object -> (event fields, monotonic receipt)
+        self.last_sent_s: dict[str, float] = {}
+        self.refused: dict[tuple[str, str], int] = {}             # (object, reason) -> messages refused
+        self.refusal_news: dict[tuple[str, str], tuple[str, str]] = {}   # unreported: (topic, message)
+        self.refusal_sent_s: dict[tuple[str, str], float] = {}
+        self.problems: dict[str, str] = {}                        # object -> its topic's trouble
+        threading.Thread(target=self._send, name="object-pose-send", daemon=True).start()
+        threading.Thread(target=self._check_types, name="object-pose-types", daemon=True).start()
+
+    def configure(self, order: dict) -> None:
+        """Subscribe the order's {object: topic}; drop subscriptions no longer wanted."""
+        import rospy
+        from geometry_msgs.msg import PoseStamped
+
+        wanted = {str(k): str(v) for k, v in dict(order.get("topics", {})).items()}
+        with self.lock:
+            self.base_frame = str(order.get("base_frame", ""))
+            self.min_period_s = 1.0 / max(float(order.get("max_rate_hz", 30.0)), 1e-3)
+            old = dict(self.subscribers)
+        for name, (topic, subscriber) in old.items():
+            if wanted.get(name) != topic:
+                subscriber.unregister()   # type: ignore[attr-defined]
+                with self.lock:
+                    del self.subscribers[name]
+                    self.pending.pop(name, None)
+                    self.problems.pop(name, None)
+                    for key in [k for k in self.refused if k[0] == name]:   # counts belong to one topic
+                        del self.refused[key]
+                        self.refusal_news.pop(key, None)
+        subscribed = {}
+        for name, topic in wanted.items():
+            if name in old and old[name][0] == topic:
+                subscribed[name] = topic
+                continue
+            try:
+                subscriber = rospy.Subscriber(topic, PoseStamped, self._on_pose, callback_args=(name, topic),
+                                              queue_size=1)
+            except (ValueError, rospy.ROSException) as exc:   # an invalid name: that object only
+                emit("object_pose_problem", object=name, topic=topic, message=f"cannot subscribe {topic}: {exc}")
+                continue
+            with self.lock:
+                self.subscribers[name] = (topic, subscriber)
+            subscribed[name] = topic
+        emit("object_poses", topics=subscribed, base_frame=self.base_frame)
+        self._check_types_once()
+
+    def _on_pose(self, msg, args) -> None:  # type: ignore[no-untyped-def]
+        name, topic = args
+        received_s = time.monotonic()
+        with self.lock:
+            base_frame = self.base_frame
+            if self.subscribers.get(name, ("",))[0] != topic:
+                return   # a late message of a subscription just dropped
+        refusal = pose_refusal(msg, base_frame)
+        if refusal is not None:
+            reason, message = refusal
+            with self.lock:
+                key = (name, reason)
+                self.refused[key] = self.refused.get(key, 0) + 1
+                self.refusal_news[key] = (topic, message)
+            self.wake.set()
+            return
+        p, o = msg.pose.position, msg.pose.orientation
+        fields = {"object": name, "topic": topic, "position": [p.x, p.y, p.z],
+                  "quaternion_xyzw": [o.x, o.y, o.z, o.w], "stamp": msg.header.stamp.to_sec(),
+                  "frame_id": msg.header.frame_id, "recv": time.time()}
+        with self.lock:
+            self.pending[name] = (fields, received_s)
+        self.wake.set()
+
+    def _send(self) -> None:
+        """Pass on each object's newest pose, no more often than min_period_s; and new refusals."""
+        timeout_s: float | None = None   # until the next held-back pose or refusal is due
+        while True:
+            self.wake.wait(timeout_s)
+            self.wake.clear()
+            now = time.monotonic()
+            poses, refusals = [], []
+            with self.lock:
+                next_due = math.inf
+                for name, (fields, received_s) in list(self.pending.items()):
+                    due = self.last_sent_s.get(name, -math.inf) + self.min_period_s
+                    if now >= due:
+                        del self.pending[name]
+                        self.last_sent_s[name] = now
+                        poses.append((fields, received_s))
+                    else:
+                        next_due = min(next_due, due)
+                for key, (topic, message) in list(self.refusal_news.items()):
+                    due = self.refusal_sent_s.get(key, -math.inf) + self.refusal_period_s
+                    if now >= due:
+                        del self.refusal_news[key]
+                        self.refusal_sent_s[key] = now
+                        refusals.append((key, topic, message, self.refused[key]))
+                    else:
+                        next_due = min(next_due, due)
+            for fields, received_s in poses:
+                # the age since receipt is on this process's clock alone: the application needs no clock sync
+                emit("object_pose", age_s=max(time.monotonic() - received_s, 0.0), **fields)
+            for (name, reason), topic, message, count in refusals:
+                emit("object_pose_refused", object=name, topic=topic, reason=reason, count=count, message=message)
+            timeout_s = max(next_due - time.monotonic(), 0.0) if next_due < math.inf else None
+
+    def _check_types(self) -> None:
+        while True:
+            time.sleep(self.type_check_period_s)
+            self._check_types_once()
+
+    def _check_types_once(self) -> None:
+        """A publisher of another type never connects to our subscriber; the master tells its type."""
+        with self.lock:
+            subscribed = {name: topic for name, (topic, _) in self.subscribers.items()}
+        if not subscribed:
+            return
+        try:
+            code, _, types = master_proxy(self.uri, 1.0).getTopicTypes("/handteach")
+        except (TimeoutError, OSError, xmlrpc.client.Error):
+            return   # the master watch reports a lost master
+        if code != 1:
+            return
+        carried = dict(types)
+        for name, topic in subscribed.items():
+            kind = carried.get(topic, POSE_TYPE)
+            problem = "" if kind in (POSE_TYPE, "*") else (
+                f"topic {topic} carries {kind}, handteach expects {POSE_TYPE} (message type mismatch)")
+            with self.lock:
+                if self.subscribers.get(name, ("",))[0] != topic or self.problems.get(name, "") == problem:
+                    continue
+                self.problems[name] = problem
+            emit("object_pose_problem", object=name, topic=topic, message=problem or None)
+
+
 # -- driver role: client of a real arm -----------------------------------------------------
 class Driver:
     def __init__(self, config: dict) -> None:
@@ -273,6 +453,7 @@ class Driver:
         self.last_order_s = time.monotonic()
         self.held_for_silence = True   # nothing to hold before the first order
         self.gripper_target: tuple[float, float] | None = None   # (target finger value, sign)
+        self.object_poses: ObjectPoseForwarder | None = None     # made on the first object_poses order
         uri = config["master_uri"]
         check_topic_type(uri, self.topics["joint_states"], "sensor_msgs/JointState")
         classes = generate_classes(config.get("messages", {}), config.get("actions", {}))
@@ -352,6 +533,11 @@ class Driver:
         self.last_order_s = time.monotonic()
         op = order["op"]
         if op == "ping":
+            return
+        if op == "object_poses":   # not a motion order: the watchdog has nothing new to hold
+            if self.object_poses is None:
+                self.object_poses = ObjectPoseForwarder(self.config["master_uri"])
+            self.object_poses.configure(order)
             return
         self.held_for_silence = False
         if op == "trajectory":

@@ -6,6 +6,9 @@ JSON lines. Every move is planned here, with the same time profile as the simula
 a quintic from where the arm is commanded to be (or, at rest, where it is measured), stretched
 to the velocity and acceleration limits; every point is checked against the joint limits
 before it is handed over; a start too far from the measured state is refused.
+
+The same agent forwards the objects' poses from their PoseStamped topics (``object_poses()``),
+so an adapted replay over ROS needs no second process.
 """
 
 from __future__ import annotations
@@ -17,8 +20,10 @@ import numpy as np
 
 from handteach.devices.base import CommandReport, Device, DeviceError, DeviceState, FloatArray, check_target
 from handteach.devices.ros.link import AgentLink, Event
+from handteach.devices.ros.object_poses import RosObjectPoses
 from handteach.devices.ros.settings import RosSettings, ros_settings
 from handteach.robot.profile import RobotProfile
+from handteach.robot.scene import Scene
 from handteach.robot.trajectory import MotionPlan, QuinticSegment, plan_within_limits
 
 
@@ -55,6 +60,7 @@ class RosDevice(Device):
         self.command_starts_s: list[float] = []       # each trajectory's start time (wall clock)
         self.samples: list[tuple[float, FloatArray, float]] | None = None  # (stamp, q, width) when recording
         self._next_id = 0
+        self._object_poses: RosObjectPoses | None = None   # made by object_poses(), kept across reconnects
 
     @property
     def name(self) -> str:
@@ -80,6 +86,8 @@ class RosDevice(Device):
         self._closing.clear()
         self._heartbeat = threading.Thread(target=self._beat, name="ros-heartbeat", daemon=True)
         self._heartbeat.start()
+        if self._object_poses is not None:
+            self._subscribe_object_poses()   # a new agent knows nothing of the last one's subscriptions
 
     def disconnect(self) -> None:
         self._closing.set()
@@ -106,8 +114,38 @@ class RosDevice(Device):
             except DeviceError:
                 return
 
+    # -- object poses ----------------------------------------------------------------------
+    def object_poses(self, scene: Scene | None = None) -> RosObjectPoses:
+        """The objects' poses from their PoseStamped topics, as an ObjectPoseSource.
+
+        The topics are the profile's ``object_pose_topics``, each overridden or added to by the
+        scene's ``ros_pose_topic``; the agent subscribes them now (or when connected). One source
+        per device: a later call changes its topics. A lost link leaves its poses to grow stale.
+        """
+        topics = self.settings.pose_topics_for(scene)
+        if self._object_poses is None:
+            self._object_poses = RosObjectPoses(topics, self.settings.base_frame)
+        else:
+            self._object_poses.set_topics(topics)
+        if self._link is not None and self._link.alive:
+            self._subscribe_object_poses()
+        return self._object_poses
+
+    def _subscribe_object_poses(self) -> None:
+        source, link = self._object_poses, self._link
+        if source is None or link is None:
+            return
+        try:
+            link.send(self.settings.object_poses_order(source.topics))
+        except DeviceError as exc:
+            source.lost(str(exc))
+            return
+        source.resumed()
+
     def _on_event(self, event: Event) -> None:
         kind = event.get("ev")
+        if self._object_poses is not None:
+            self._object_poses.on_event(event)
         if kind == "state":
             self._on_state(event)
         elif kind == "gripper_state":

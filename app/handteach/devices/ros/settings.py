@@ -1,18 +1,22 @@
 """What the ROS backend needs to know about one installation: master, topics, message texts.
 
 Read from the ``[ros]`` section of the arm's profile; ``{robot_name}`` in a topic is replaced
-by the installation's robot name (Interbotix namespaces everything under it).
+by the installation's robot name (Interbotix namespaces everything under it). The objects' pose
+topics come from the profile's ``object_pose_topics`` table, extended or overridden per object by
+a scene's ``ros_pose_topic``.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from handteach.robot.profile import ProfileError, RobotProfile
+from handteach.robot.scene import Scene
 
 DRIVERS = ("interbotix", "trajectory")
 TOPIC_KEYS = ("joint_states", "joint_group_command", "gripper_command", "joint_trajectory_command",
@@ -43,6 +47,11 @@ class RosSettings:
     command_rate_hz: float = 100.0    # trajectory point spacing; every point is checked against the limits
     setup_timeout_s: float = 5.0      # a driver that does not show up within this is an error
     watchdog_s: float = 0.5           # the agent holds the arm when the application goes silent this long
+    # object name -> its PoseStamped topic (a perception node's output), from the profile
+    object_pose_topics: dict[str, str] = field(default_factory=dict)
+    # the frame_id an object pose must carry (or none): the agent has no tf to transform others
+    base_frame: str = ""
+    object_pose_rate_hz: float = 30.0  # at most this many poses per object cross the pipe each second
 
     def agent_config(self, role: str, arm_joints: tuple[str, ...]) -> dict[str, Any]:
         return {
@@ -52,6 +61,32 @@ class RosSettings:
             "node_name": "handteach_arm" if role == "arm" else "handteach", "setup_timeout_s": self.setup_timeout_s,
             "watchdog_s": self.watchdog_s, **self.options,
         }
+
+    def pose_topics_for(self, scene: Scene | None = None) -> dict[str, str]:
+        """Each object's pose topic: the profile's, then the scene's ``ros_pose_topic`` per object."""
+        topics = dict(self.object_pose_topics)
+        if scene is None:
+            return topics
+        for obj in scene.objects:
+            if obj.ros_pose_topic:
+                topics[obj.name] = _topic_name(obj.ros_pose_topic, self.robot_name, f"scene {scene.name!r}: {obj.name}")
+        return topics
+
+    def object_poses_order(self, topics: dict[str, str]) -> dict[str, Any]:
+        """The agent's order to subscribe these pose topics (and drop any others)."""
+        return {"op": "object_poses", "topics": topics, "base_frame": self.base_frame,
+                "max_rate_hz": self.object_pose_rate_hz}
+
+
+# ROS 1 graph resource names (rosgraph.names): rospy itself only warns about an illegal one
+_LEGAL_TOPIC = re.compile(r"^[~/A-Za-z][\w/]*$")
+
+
+def _topic_name(raw: object, robot_name: str, where: str) -> str:
+    topic = str(raw).replace("{robot_name}", robot_name)
+    if not _LEGAL_TOPIC.match(topic) or "//" in topic:
+        raise ProfileError(f"{where}: {topic!r} is not a legal ROS topic name")
+    return topic
 
 
 def ros_settings(profile: RobotProfile, master_uri: str | None = None, robot_name: str | None = None,
@@ -89,11 +124,21 @@ def ros_settings(profile: RobotProfile, master_uri: str | None = None, robot_nam
             out[str(type_name)] = text_path.read_text()
         return out
 
+    pose_table = raw.get("object_pose_topics", {})
+    if not isinstance(pose_table, dict):
+        raise ProfileError(f"{profile.name}: [ros] object_pose_topics must be a table of object = topic")
+    pose_topics = {str(obj): _topic_name(topic, name, f"{profile.name}: [ros] object_pose_topics.{obj}")
+                   for obj, topic in pose_table.items()}
+    # Interbotix prefixes its frames with the robot name ("px100/base_link"): the ROS name may differ
+    base_frame = str(raw.get("base_frame", profile.base_frame)).replace("{robot_name}", name)
+
     options = {k: v for k, v in raw.items() if k not in TOPIC_KEYS and not isinstance(v, dict)
-               and k not in ("driver", "robot_name", "command_rate_hz")}
+               and k not in ("driver", "robot_name", "command_rate_hz", "base_frame", "object_pose_rate_hz")}
     return RosSettings(
         driver=driver, master_uri=uri, robot_name=name, topics=topics, messages=texts("messages"),
         actions=texts("actions"), services=texts("services"), options=options,
         python=python or os.environ.get("HANDTEACH_ROS_PYTHON", DEFAULT_ROS_PYTHON),
         command_rate_hz=float(raw.get("command_rate_hz", 100.0)),
+        object_pose_topics=pose_topics, base_frame=base_frame,
+        object_pose_rate_hz=float(raw.get("object_pose_rate_hz", 30.0)),
     )
