@@ -218,11 +218,12 @@ def _adapted(demo: Any, profile: Any, scene: Any, device: Any, max_pose_age_s: f
     from handteach.devices.sim_object_poses import object_pose_source
     from handteach.teach.adapt import adapt_to_source
 
-    source = object_pose_source(device)
+    source = object_pose_source(device, scene)
     if source is None:
         raise ValueError(f"{device.name} gives no object poses (a simulator, or a ROS arm with object pose "
                          "topics in its profile): --adapt cannot know where the parts are")
-    adapted, scene_now = adapt_to_source(demo, profile, scene, source, max_pose_age_s)
+    # a source just subscribed (ROS topics) gets as long as a pose may be old to hear from each object
+    adapted, scene_now = adapt_to_source(demo, profile, scene, source, max_pose_age_s, wait_s=max_pose_age_s)
     return adapted.demo, scene_now, adapted.describe()
 
 

@@ -7,6 +7,7 @@ import time
 
 from handteach.devices.base import Device
 from handteach.robot.object_pose import ObjectPoseReading, ObjectPoseSource
+from handteach.robot.scene import Scene
 
 
 class SimObjectPoses:
@@ -36,13 +37,13 @@ class SimObjectPoses:
         return time.monotonic()
 
 
-def object_pose_source(device: Device) -> ObjectPoseSource | None:
+def object_pose_source(device: Device, scene: Scene | None = None) -> ObjectPoseSource | None:
     """Where this arm's backend learns the objects' poses: the simulator's bodies, a real arm's
     perception (its backend's ``object_poses()``: ROS topics), or nowhere (None)."""
     if getattr(device, "simulated", False) and hasattr(device, "object_pose"):
         return SimObjectPoses(device)
     perceived = getattr(device, "object_poses", None)
     if callable(perceived):
-        source: ObjectPoseSource | None = perceived()
+        source: ObjectPoseSource | None = perceived(scene)
         return source
     return None

@@ -90,6 +90,19 @@ def fresh_poses(source: ObjectPoseSource, names: list[str], max_age_s: float) ->
     return chosen
 
 
+def wait_for_fresh_poses(source: ObjectPoseSource, names: list[str], max_age_s: float, timeout_s: float,
+                         poll_s: float = 0.02) -> dict[str, ObjectPoseReading]:
+    """fresh_poses, waiting up to timeout_s for them (a source just subscribed, a camera warming up)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return fresh_poses(source, names, max_age_s)
+        except ObjectPoseError:
+            if time.monotonic() >= deadline:
+                raise
+        time.sleep(poll_s)
+
+
 class FixedObjectPoses:
     """Poses given once (a test, a scene file, a generated episode's scene)."""
 

@@ -26,8 +26,8 @@ from handteach.robot.kinematics import RobotModel, pitch_of
 from handteach.robot.object_pose import (
     ObjectPoseReading,
     ObjectPoseSource,
-    fresh_poses,
     matrix_from_quaternion,
+    wait_for_fresh_poses,
     yaw_of,
 )
 from handteach.robot.profile import RobotProfile
@@ -322,14 +322,15 @@ def scene_at(scene: Scene, readings: dict[str, ObjectPoseReading]) -> Scene:
 
 def adapt_to_source(demo: Demonstration, profile: RobotProfile, scene: Scene, source: ObjectPoseSource,
                     max_pose_age_s: float = 1.0, options: AdaptOptions | None = None,
-                    model: RobotModel | None = None) -> tuple[AdaptedDemonstration, Scene]:
+                    model: RobotModel | None = None, wait_s: float = 0.0) -> tuple[AdaptedDemonstration, Scene]:
     """Adapt to where a pose source sees the objects now; returns the adapted demonstration and the
     scene as it stands now. ObjectPoseError when the grasped object's or the destination's pose is
-    missing or old, AdaptError when the demonstration cannot be adapted."""
+    missing or old (after waiting up to wait_s for them), AdaptError when the demonstration cannot
+    be adapted."""
     model = model or RobotModel(profile)
     segments = find_segments(demo, model, scene)
     needed = [segments.object_name] + ([scene.target.name] if scene.target is not None else [])
-    readings = fresh_poses(source, needed, max_pose_age_s)
+    readings = wait_for_fresh_poses(source, needed, max_pose_age_s, wait_s)
     everything = dict(source.poses())
     everything.update(readings)
     adapted = adapt_demonstration(demo, profile, scene, readings, options, model)
