@@ -160,3 +160,37 @@ def test_play_preflight_only_json(capsys, px100):
     # a refused preflight never moves the arm: the replay itself refuses too
     code, out = _cli(capsys, "play", "through", "--json")
     assert code == 1 and json.loads(out)["problems"][0]["step"] == 5
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_an_arm_that_just_set_a_part_down_may_lift_away_but_not_press_in(px100, seed_b, clearance, seed) -> None:
+    """The measured pose of an arm whose fingers rest on the table (a part just put down) is itself
+    'in' the table by a millimetre of model margin: the approach that lifts away is fine, one that
+    presses the fingers further in is refused."""
+    rng = np.random.default_rng(seed)
+    waist = rng.uniform(-1.2, -0.4)       # over the table, away from the platform
+    lifted = np.array([waist, -0.3, 0.3, 0.0])
+    pressed = np.array([waist, 0.9, 0.6, 0.9])   # the gripper well into the table
+
+    def table_distance(q):
+        d, _, label = clearance.worst(q)
+        return d, label
+
+    assert table_distance(lifted)[0] > 0.02 and table_distance(pressed)[0] < -0.01
+    low, high = 0.0, 1.0                  # bisect to fingers 0.5–3 mm into the table
+    for _ in range(40):
+        mid = 0.5 * (low + high)
+        d, _ = table_distance(lifted + mid * (pressed - lifted))
+        if d > -0.0005:
+            low = mid
+        elif d < -0.003:
+            high = mid
+        else:
+            break
+    resting = lifted + mid * (pressed - lifted)
+    d, label = table_distance(resting)
+    assert -0.003 <= d <= -0.0005 and "table" in label, (d, label)
+    away = preflight(_demo(px100, [lifted, lifted]), px100, seed_b, resting, clearance=clearance)
+    assert away.ok, away.first
+    deeper = preflight(_demo(px100, [pressed, pressed]), px100, seed_b, resting, clearance=clearance)
+    assert not deeper.ok and deeper.first.kind == "approach" and "table" in deeper.first.detail

@@ -31,6 +31,9 @@ from handteach.teach.demonstration import Demonstration
 
 FloatArray = NDArray[np.float64]
 ProblemKind = Literal["limit", "collision", "approach", "robot"]
+# the approach from a pose already too close to an obstacle may not take a pair closer than this
+# less than where it starts (a numerical margin: the pair leaves, or at least does not press in)
+APPROACH_DEEPER_M = 0.001
 
 # Peak |velocity| of a rest-to-rest minimum-jerk move per unit of (distance / time).
 _MIN_JERK_PEAK = 1.875
@@ -200,9 +203,24 @@ def preflight(
                     return d, required, label
             return None
 
+        def first_collision_leaving(start: FloatArray, poses: list[FloatArray]) -> tuple[float, float, str] | None:
+            """Like first_collision, but a pair the arm already stands too close to (the fingers that
+            just set a part down on the table) only counts where the way takes it closer still."""
+            nonlocal samples, min_clearance
+            allowed = np.minimum(model.required_m, model.distances_m(start) - APPROACH_DEEPER_M)
+            for pose in poses:
+                samples += 1
+                d = model.distances_m(pose)
+                k = int(np.argmin(d - allowed))
+                min_clearance = min(min_clearance, float(np.min(d)))
+                if d[k] < allowed[k] - 1e-9:
+                    pair = model.limit.pairs[k]
+                    return float(d[k]), float(model.required_m[k]), f"{pair.first} – {pair.second}"
+            return None
+
         if measured_q_rad is not None and not any(p.kind == "approach" for p in problems):
-            hit = first_collision(_interpolated(np.asarray(measured_q_rad, dtype=float), qc[0],
-                                                options.interpolation_step_rad))
+            start = np.asarray(measured_q_rad, dtype=float)
+            hit = first_collision_leaving(start, _interpolated(start, qc[0], options.interpolation_step_rad))
             if hit is not None:
                 problems.append(PreflightProblem(
                     0, 0.0, "approach",
