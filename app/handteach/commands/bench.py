@@ -21,6 +21,7 @@ SECTIONS: dict[str, str] = {
     "sim": "handteach.bench.sim",
     "ros": "handteach.bench.ros",
     "latency": "handteach.bench.latency",
+    "adapt": "handteach.bench.adapt",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 
