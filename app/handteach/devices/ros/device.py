@@ -35,7 +35,12 @@ class RosDevice(Device):
         robot_name: str | None = None,
         python: str | None = None,
         lead_s: float = 0.02,                 # a trajectory starts this far ahead, so it arrives in time
-        max_start_error_rad: float = 0.05,    # the commanded start may differ this much from the measured state
+        # the commanded start may differ this much from the measured state (as the replay's drift
+        # watchdog allows): a replay at the recorded pace streams a move every frame, each starting
+        # while the arm still trails the last, and a grasp squeezing a cube deflects the PX100's wrist
+        # by ~0.11 rad; an arm blocked or pushed further is refused (a new start there would be no
+        # continuation of what the servos were following)
+        max_start_error_rad: float = 0.15,
         state_timeout_s: float = 1.0,         # an older JointState is no basis for a command
         stop_time_s: float = 0.1,             # braking time of stop(), within the acceleration limits
     ) -> None:
@@ -232,7 +237,12 @@ class RosDevice(Device):
         p0, v0, a0 = self._plan.sample(start_s)
         if self._plan.done(start_s) and np.max(np.abs(p0 - measured)) > self.max_start_error_rad:
             return rest   # the last move ended short of its target (blocked): go on from where the arm is
-        error = np.abs(p0 - measured)
+        # the measured state is compared with where the arm was told to be when it was measured (its
+        # stamp), not with the setpoint a lead ahead: in a fast move the two are apart by the
+        # state's age times the speed, which is no sign of a blocked or pushed arm
+        measured_at_s = self._stamp_s if 0.0 < self._stamp_s <= start_s else start_s
+        then, _, _ = self._plan.sample(measured_at_s)
+        error = np.abs(then - measured)
         worst = int(np.argmax(error))
         if error[worst] > self.max_start_error_rad:
             return (f"the trajectory would start {error[worst]:.3f} rad from the measured "
