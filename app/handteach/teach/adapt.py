@@ -23,13 +23,7 @@ import numpy as np
 
 from handteach.robot.ik import solve_ik, solve_pose_ik
 from handteach.robot.kinematics import RobotModel, pitch_of
-from handteach.robot.object_pose import (
-    ObjectPoseReading,
-    ObjectPoseSource,
-    matrix_from_quaternion,
-    wait_for_fresh_poses,
-    yaw_of,
-)
+from handteach.robot.object_pose import ObjectPoseReading, ObjectPoseSource, wait_for_fresh_poses
 from handteach.robot.profile import RobotProfile
 from handteach.robot.scene import Scene, SceneObject
 from handteach.teach.demonstration import Demonstration, DemoStep, FloatArray
@@ -219,10 +213,9 @@ def adapt_demonstration(demo: Demonstration, profile: RobotProfile, scene: Scene
         target_move = PlanarMove(target_move.pivot_m, target_move.shift_m, 0.0)
     pull_back_m = 0.0 if turns_gripper else _corner_pull_back_m(
         scene.get(segments.object_name), then[segments.object_name], poses_now[segments.object_name],
-        model.frame_position(steps[g].q_rad), options.box_symmetry_rad)
+        options.box_symmetry_rad)
     t_first, t_grasp = steps[0].t_s, steps[g].t_s
     t_release = steps[r].t_s if r is not None else steps[-1].t_s
-    full_pose = profile.dof >= 6
     new_steps: list[DemoStep] = []
     path = np.zeros((len(steps), 3))
     worst = 0.0
@@ -251,7 +244,7 @@ def adapt_demonstration(demo: Demonstration, profile: RobotProfile, scene: Scene
         # solution, so an unmoved step keeps its recorded joints and the path stays continuous
         seed = np.asarray(step.q_rad, dtype=float).copy()
         seed[0] += float(np.arctan2(p_new[1], p_new[0]) - np.arctan2(p_then[1], p_then[0]))
-        if full_pose:
+        if turns_gripper:
             q, reach_error, rotation_error_rad = solve_pose_ik(model, T_new, seed)
             if rotation_error_rad > options.max_rotation_error_rad:
                 raise AdaptError(f"step {k} at {step.t_s:.2f} s: the gripper cannot turn to the moved object's "
@@ -273,7 +266,7 @@ def adapt_demonstration(demo: Demonstration, profile: RobotProfile, scene: Scene
 
 
 def _corner_pull_back_m(obj: SceneObject, then: ObjectPoseReading, now: ObjectPoseReading,
-                        grasp_m: FloatArray, symmetry_rad: float) -> float:
+                        symmetry_rad: float) -> float:
     """How much further a box's corners stand out towards a gripper that approaches along the
     horizontal line from the arm's base, now against then (0 when they stand out less)."""
     half_m = float(min(obj.half_extents_m[0], obj.half_extents_m[1]))
@@ -283,8 +276,8 @@ def _corner_pull_back_m(obj: SceneObject, then: ObjectPoseReading, now: ObjectPo
         return half_m * (abs(np.cos(turned)) + abs(np.sin(turned)))
 
     bearing_then = float(np.arctan2(then.position_m[1], then.position_m[0]))
+    # the approach line is the base's bearing of the part, then and now
     bearing_now = float(np.arctan2(now.position_m[1], now.position_m[0]))
-    del grasp_m   # the approach line is the base's bearing of the part, then and now
     return max(reach_m(now, bearing_now) - reach_m(then, bearing_then), 0.0)
 
 
@@ -297,13 +290,8 @@ def _refine_position(model: RobotModel, q: FloatArray, target_m: FloatArray,
     return (q2, error2) if error2 < error_m else (q, error_m)
 
 
-def quaternion_from_yaw(yaw_rad: float) -> FloatArray:
-    return np.array([0.0, 0.0, np.sin(yaw_rad / 2), np.cos(yaw_rad / 2)])
-
-
 __all__ = ["AdaptError", "AdaptOptions", "AdaptedDemonstration", "PlanarMove", "Segments", "adapt_demonstration",
-           "adapt_to_source", "find_segments", "matrix_from_quaternion", "planar_move", "poses_then",
-           "quaternion_from_yaw", "scene_at", "smallest_turn", "yaw_of"]
+           "adapt_to_source", "find_segments", "planar_move", "poses_then", "scene_at", "smallest_turn"]
 
 
 def scene_at(scene: Scene, readings: dict[str, ObjectPoseReading]) -> Scene:
