@@ -94,7 +94,8 @@ class Rig:
         self.device = CountingDevice(profile)
         self.device.connect()
         self.clock = PermitClock()
-        self.player = Player(self.device, PlaybackOptions(approach_time_s=3.0, step_time_s=0.6), clock=self.clock)
+        self.player = Player(self.device, PlaybackOptions(approach_time_s=3.0, step_time_s=0.6, timing="fixed"),
+                             clock=self.clock)
         self.recorders: list[FakeRecorder] = []
         self.snapshots: list[TeachSnapshot] = []
         self.tmp_path = tmp_path
