@@ -100,6 +100,7 @@ class SimDevice(Device):
         self._error: str | None = None
         # called after every physics step, under the lock (measurements that must see each step)
         self._step_listeners: list[Callable[[], None]] = []
+        self._placed: dict[str, tuple[FloatArray, FloatArray]] = {}   # reset_object's placements
 
     def add_step_listener(self, listener: Callable[[], None]) -> Callable[[], None]:
         """Call `listener` after every physics step (it may read state()); returns a remover."""
@@ -125,6 +126,7 @@ class SimDevice(Device):
                 self._load_robot()
                 for obj in self.scene.objects:
                     self.object_ids[obj.name] = self._load_object(obj)
+                self._placed = {}   # a new world stands as the scene file lays it out
                 self._prepare_step()
             start = self.profile.sleep_rad if self.config.start_pose == "sleep" else self.profile.home_rad
             self._reset_arm(start)
@@ -754,12 +756,25 @@ class SimDevice(Device):
             return {obj.name: self.object_pose(obj.name) for obj in self.scene.objects if obj.mass_kg > 0}
 
     def reset_object(self, name: str, position_m: FloatArray, yaw_rad: float = 0.0) -> None:
+        """Place an object (as an operator sets out the parts): it is also where placed_object_poses()
+        has it from now on."""
         with self._lock:
             c = self.client
             body = self.object_ids[name]
-            c.resetBasePositionAndOrientation(body, list(map(float, position_m)),
-                                              c.getQuaternionFromEuler([0, 0, yaw_rad]))
+            quaternion = c.getQuaternionFromEuler([0, 0, yaw_rad])
+            c.resetBasePositionAndOrientation(body, list(map(float, position_m)), quaternion)
             c.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])
+            self._placed[name] = (np.array(position_m, dtype=float), np.array(quaternion, dtype=float))
+
+    def placed_object_poses(self) -> dict[str, tuple[FloatArray, FloatArray]]:
+        """Where each object was last placed (the scene file's layout, then every reset_object), whatever
+        the arm has done with it since: (position [m], quaternion xyzw) by name."""
+        with self._lock:
+            placed = {obj.name: (np.array(obj.position_m, dtype=float),
+                                 np.array([0.0, 0.0, np.sin(obj.yaw_rad / 2), np.cos(obj.yaw_rad / 2)]))
+                      for obj in self.scene.objects}
+            placed.update({name: (p.copy(), q.copy()) for name, (p, q) in self._placed.items()})
+            return placed
 
     def link_poses(self) -> dict[str, FloatArray]:
         """T_link_to_base of every link (URDF link frames) in the current state."""

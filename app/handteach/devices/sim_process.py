@@ -41,7 +41,7 @@ _log = logging.getLogger(__name__)
 _CALLS = frozenset({
     "state", "move_to", "set_gripper", "stop", "object_pose", "movable_object_poses", "finger_contacts",
     "link_poses", "reset_object", "set_joint_positions_now", "show_state", "motion_over", "motion_settled",
-    "sim_time_s", "arm_contacts", "restore_objects", "last_command_target",
+    "sim_time_s", "arm_contacts", "restore_objects", "last_command_target", "placed_object_poses",
 })
 
 
@@ -295,6 +295,10 @@ class SimProcessDevice(Device):
 
     def reset_object(self, name: str, position_m: FloatArray, yaw_rad: float = 0.0) -> None:
         self._call("reset_object", name, np.asarray(position_m, dtype=float), float(yaw_rad))
+
+    def placed_object_poses(self) -> dict[str, tuple[FloatArray, FloatArray]]:
+        poses: dict[str, tuple[FloatArray, FloatArray]] = self._call("placed_object_poses")
+        return poses
 
     def set_joint_positions_now(self, q_rad: FloatArray) -> None:
         """Teleport the arm (within limits) — for tests and scene resets, never for operation."""

@@ -74,7 +74,12 @@ class ControlWorker(QtCore.QObject):
     mapping_changed = QtCore.Signal(str)           # the worker chose another mapping (e.g. the Panda: cartesian)
     device_detached = QtCore.Signal()              # answer to request_device(None): no more commands go out
     request_live_enabled = QtCore.Signal(bool)     # False: live control off (the calibration wizard is open)
+    request_timing = QtCore.Signal(str)            # replay pace for P and L: recorded | fixed (Seed B's 0.6 s a step)
+    request_adapt = QtCore.Signal(bool)            # P adapts to where the objects are now (False: as recorded)
+    # the path P would take now where it is adapted ((n, 3) [m], base frame) or None, and how P plays
+    adapted_path_ready = QtCore.Signal(object, str)
     _observation_waiting = QtCore.Signal()
+    _plan_wanted = QtCore.Signal()                 # (queued) show how P would play the selection now
 
     def __init__(self, robot: str = "px100", library_dir: Path | None = None, mapping: str = "joint",
                  status_hz: float = 30.0) -> None:
@@ -114,7 +119,11 @@ class ControlWorker(QtCore.QObject):
         self.request_mapping.connect(self._set_mapping)
         self.request_calibration.connect(self._set_calibration)
         self.request_live_enabled.connect(self._set_live_enabled)
+        self.request_timing.connect(self._set_timing)
+        self.request_adapt.connect(self._set_adapt)
         self._observation_waiting.connect(self._drain_observation)
+        # queued even from this thread: the selection's path and figures go out before the adaptation
+        self._plan_wanted.connect(self._show_plan, QtCore.Qt.ConnectionType.QueuedConnection)
         self._thread.start()
 
     # -- any thread ------------------------------------------------------------------------
@@ -180,7 +189,8 @@ class ControlWorker(QtCore.QObject):
         teach = TeachMachine(make_info, make_recorder, mode_source=live.grasp_mode_now)
         live.teach = teach
         self.replays = ReplaySession(teach, library, self._status_interval_s, message=self.message,
-                                     rehearsal_ghost=self.rehearsal_ghost, preflight_marker=self.preflight_marker)
+                                     rehearsal_ghost=self.rehearsal_ghost, preflight_marker=self.preflight_marker,
+                                     adapted_path_ready=self.adapted_path_ready)
         self.catalog = DemoCatalog(library, teach, self.views, message=self.message, demos_listed=self.demos_listed,
                                    path_ready=self.path_ready, figures_ready=self.figures_ready,
                                    episode_loaded=self.episode_loaded, preview_ready=self.preview_ready)
@@ -212,6 +222,8 @@ class ControlWorker(QtCore.QObject):
             self.replays.on_teach_snapshot(snapshot)
         state = snapshot.state
         ended_recording = self._last_teach_state is TeachState.RECORDING and state is not TeachState.RECORDING
+        if self._last_teach_state is TeachState.PLAYING and state is not TeachState.PLAYING:
+            self._plan_wanted.emit()   # the replay moved the objects: P would take another path now
         self._last_teach_state = state
         if ended_recording:
             teach = self._teach
@@ -232,9 +244,11 @@ class ControlWorker(QtCore.QObject):
         if key.lower() in ("stop", "space", "esc"):
             # STOP, whatever the teach state: the arm stays still until the hand re-takes the pose
             self.live_session.disarm()
-        elif key.lower() == "p":
+        elif key.lower() == "p" and self.replays is not None:
             # the hand lets go of the arm before a playback takes it
             self.live_session.hold()
+            self.replays.play()   # adapted to the objects now, as recorded, or refused
+            return
         result = teach.press(key)
         if not result.accepted:
             self.message.emit("info", result.reason)
@@ -244,6 +258,7 @@ class ControlWorker(QtCore.QObject):
     def _select(self, name: str) -> None:
         if self.catalog is not None:
             self.catalog.select(name)
+            self._plan_wanted.emit()
 
     @QtCore.Slot(str, object, object, str)
     def _review(self, name: str, tag: object, trim_s: object, note: str) -> None:
@@ -280,6 +295,24 @@ class ControlWorker(QtCore.QObject):
     def _set_speed(self, scale: float) -> None:
         if self.replays is not None:
             self.replays.set_speed(scale)
+
+    @QtCore.Slot(str)
+    def _set_timing(self, timing: str) -> None:
+        if self.replays is not None:
+            self.replays.set_timing("fixed" if timing == "fixed" else "recorded")
+
+    @QtCore.Slot(bool)
+    def _set_adapt(self, adapt: bool) -> None:
+        if self.replays is not None:
+            self.replays.set_adapt(adapt, self._teach.selected if self._teach is not None else None)
+
+    @QtCore.Slot()
+    def _show_plan(self) -> None:
+        from handteach.teach.machine import TeachState
+
+        teach, replays = self._teach, self.replays
+        if teach is not None and replays is not None and teach.state is TeachState.IDLE:
+            replays.show_plan(teach.selected)
 
     # -- live control ----------------------------------------------------------------------
     @QtCore.Slot()
@@ -320,6 +353,7 @@ class ControlWorker(QtCore.QObject):
         if device is None:
             self.live_session.detach()
             replays.detach()
+            self.adapted_path_ready.emit(None, "")
             self._device = None
             self.device_detached.emit()   # the device worker may disconnect it now
             return
@@ -327,6 +361,7 @@ class ControlWorker(QtCore.QObject):
         self._device = device
         self.robot = device.profile.name
         replays.attach(device)
+        self._plan_wanted.emit()
         self.views.forget_model()
         if self.live_session.attach(device):
             self.live_ready.emit()

@@ -19,6 +19,7 @@ FloatArray = NDArray[np.float64]
 # The 3D view follows the arm at 30 Hz: smooth for an arm, and half the software-GL cost
 # of 60 Hz on machines without a GPU.
 DEVICE_POLL_HZ = 30.0
+FIXED_OBJECT_POLL_EVERY = 30   # polls between readings of the scene's fixed parts (about once a second)
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,8 @@ class DeviceWorker(QtCore.QObject):
         self._timer: QtCore.QTimer | None = None
         self._latency_ms: float | None = None
         self._movable_objects: list[str] = []
+        self._fixed_objects: list[str] = []
+        self._polls = 0
         self._fk_model: object = None
         self._thread = QtCore.QThread()
         self._thread.setObjectName("device-worker")
@@ -176,6 +179,10 @@ class DeviceWorker(QtCore.QObject):
         scene_obj = getattr(device, "scene", None)
         self._emit_robot(device.profile, scene_obj)
         self._movable_objects = [o.name for o in scene_obj.objects if o.mass_kg > 0] if scene_obj else []
+        # fixed parts move only when the scene is set anew (a platform placed elsewhere): read now and then
+        self._fixed_objects = ([o.name for o in scene_obj.objects if o.mass_kg <= 0]
+                               if scene_obj is not None and hasattr(device, "object_pose") else [])
+        self._polls = 0
         if self._timer is not None:
             self._timer.start()
         self.connected_changed.emit(True, f"{backend}: {device.profile.display_name}")
@@ -276,7 +283,9 @@ class DeviceWorker(QtCore.QObject):
             state = device.state()
             link_poses = device.link_poses() if hasattr(device, "link_poses") else self._fk_poses(device, state)
             objects = {}
-            for name in self._movable_objects:
+            self._polls += 1
+            fixed = self._fixed_objects if self._polls % FIXED_OBJECT_POLL_EVERY == 1 else []
+            for name in [*self._movable_objects, *fixed]:
                 pos, quat = device.object_pose(name)  # type: ignore[attr-defined]
                 objects[name] = _pose_matrix(pos, quat)
         except Exception as exc:

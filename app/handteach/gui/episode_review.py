@@ -22,6 +22,8 @@ class EpisodeReviewWidget(QtWidgets.QWidget):
     review_requested = QtCore.Signal(str, object, object, str)  # name, tag or None, (start, end) s or None, note
     delete_last_requested = QtCore.Signal()
     speed_changed = QtCore.Signal(float)                    # replay speed scale, 0.1–1.0
+    timing_changed = QtCore.Signal(str)                     # replay pace: recorded | fixed
+    as_recorded_changed = QtCore.Signal(bool)               # True: P replays the joints as recorded
 
     def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
@@ -59,7 +61,23 @@ class EpisodeReviewWidget(QtWidgets.QWidget):
         self.speed_spin.setSuffix(" % replay speed")
         self.speed_spin.setToolTip("P and L replay at this fraction of the recorded pace")
         self.speed_spin.valueChanged.connect(lambda pct: self.speed_changed.emit(pct / 100.0))
-        layout.addWidget(self.speed_spin, 6, 0, 1, 3)
+        self.timing_combo = QtWidgets.QComboBox()
+        self.timing_combo.addItem("as recorded", "recorded")
+        self.timing_combo.addItem("0.6 s a step", "fixed")
+        self.timing_combo.setToolTip("The pace of P and L: each step when it was recorded, or every step "
+                                     "0.6 s (Seed B's pace, for sparse recordings: a 30 Hz one takes 18x longer)")
+        self.timing_combo.currentIndexChanged.connect(lambda _i: self.timing_changed.emit(self.timing))
+        self.as_recorded_check = QtWidgets.QCheckBox("Replay the joints as recorded")
+        self.as_recorded_check.setToolTip("Off: P moves the demonstration to where the cube and the destination "
+                                          "are now (where the arm knows it). On: P repeats the recorded joints")
+        self.as_recorded_check.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)   # Space stays the stop key
+        self.as_recorded_check.toggled.connect(self.as_recorded_changed)
+        replay_row = QtWidgets.QHBoxLayout()
+        replay_row.addWidget(self.speed_spin, 1)
+        replay_row.addWidget(QtWidgets.QLabel("pace"))
+        replay_row.addWidget(self.timing_combo)
+        layout.addLayout(replay_row, 6, 0, 1, 3)
+        layout.addWidget(self.as_recorded_check, 7, 0, 1, 3)
         hint = QtWidgets.QLabel("Backspace: delete the last recording (kept in the library's .deleted folder)")
         hint.setStyleSheet("color: #666;")
         hint.setWordWrap(True)
@@ -97,7 +115,20 @@ class EpisodeReviewWidget(QtWidgets.QWidget):
         self.note_edit.setText(note)
         self._update_labels()
 
+    def set_replay_choices(self, as_recorded: bool, timing: str) -> None:
+        """The remembered choices, shown without asking for them again."""
+        for widget in (self.as_recorded_check, self.timing_combo):
+            widget.blockSignals(True)
+        self.as_recorded_check.setChecked(as_recorded)
+        self.timing_combo.setCurrentIndex(max(self.timing_combo.findData(timing), 0))
+        for widget in (self.as_recorded_check, self.timing_combo):
+            widget.blockSignals(False)
+
     # -- state -----------------------------------------------------------------------------
+    @property
+    def timing(self) -> str:
+        return str(self.timing_combo.currentData())
+
     @property
     def duration_s(self) -> float:
         return float(self._times_s[-1]) if self._times_s.size else 0.0

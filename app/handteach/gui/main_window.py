@@ -7,6 +7,7 @@ The window owns three workers (device, capture+tracking, control); closing it en
 
 from __future__ import annotations
 
+import html
 import time
 
 import numpy as np
@@ -21,12 +22,19 @@ from handteach.gui.first_run_guide import FirstRunGuide
 from handteach.gui.help_menu import HelpMenu
 from handteach.gui.latency_chart import LatencyChart
 from handteach.gui.mode_indicator import IndicatorState, ModeIndicator
-from handteach.gui.robot_view import RobotView
+from handteach.gui.robot_view import ADAPTED_PATH_RGBA, PATH_RGBA, RobotView
 from handteach.gui.settings import GuiSettings, load_settings, save_settings
 from handteach.gui.source_panel import SourcePanel
 from handteach.gui.teach_controls import TeachControls
 from handteach.gui.tracking_worker import TrackedFrame, TrackingWorker
 from handteach.hand.features import compute_features
+
+
+def _swatch(rgba: tuple[float, ...]) -> str:
+    """A short thick line in a path's colour, for the legend under the 3D view."""
+    r, g, b = (int(round(255 * c)) for c in rgba[:3])
+    return f"<span style='color:#{r:02x}{g:02x}{b:02x}; font-weight:bold'>━━</span>"
+
 
 GHOST_HIDE_RAD = 0.08   # closer than this to the commanded target, the arm hides its ghost
 TEACH_LABELS = {"idle": "Idle", "recording": "Recording", "playing": "Playing"}
@@ -111,7 +119,11 @@ class MainWindow(QtWidgets.QMainWindow):
         robot_layout.setContentsMargins(0, 0, 0, 0)
         robot_layout.addWidget(self.robot_view, 1)
         robot_bar = QtWidgets.QHBoxLayout()
-        robot_bar.addStretch(1)
+        # how P plays the selection now: adapted (its path in green beside the recorded one), as recorded, refused
+        self.path_legend = QtWidgets.QLabel("")
+        self.path_legend.setWordWrap(True)
+        self.path_legend.setTextFormat(QtCore.Qt.TextFormat.RichText)
+        robot_bar.addWidget(self.path_legend, 1)
         robot_bar.addWidget(self.reset_view_button)
         robot_layout.addLayout(robot_bar)
         self.splitter = QtWidgets.QSplitter(QtCore.Qt.Orientation.Horizontal)
@@ -215,6 +227,12 @@ class MainWindow(QtWidgets.QMainWindow):
         review.delete_last_requested.connect(self.control_worker.request_delete_last)
         review.cursor_moved.connect(self.control_worker.request_preview)
         review.speed_changed.connect(self.control_worker.request_speed)
+        review.set_replay_choices(self.settings.replay_as_recorded, self.settings.replay_timing)
+        review.as_recorded_changed.connect(self._on_as_recorded_chosen)
+        review.timing_changed.connect(self._on_timing_chosen)
+        self.control_worker.request_adapt.emit(not self.settings.replay_as_recorded)
+        self.control_worker.request_timing.emit(self.settings.replay_timing)
+        self.control_worker.adapted_path_ready.connect(self._on_adapted_path)
         self.control_worker.episode_loaded.connect(review.show_episode)
         self.control_worker.preview_ready.connect(self.robot_view.set_ghost_poses)
         self.control_worker.rehearsal_ghost.connect(self._on_rehearsal_ghost)
@@ -503,6 +521,28 @@ class MainWindow(QtWidgets.QMainWindow):
         else:
             self.robot_view.set_grasp(None)
         self._update_overlay()
+
+    @QtCore.Slot(bool)
+    def _on_as_recorded_chosen(self, as_recorded: bool) -> None:
+        self.settings.replay_as_recorded = as_recorded
+        self.control_worker.request_adapt.emit(not as_recorded)
+
+    @QtCore.Slot(str)
+    def _on_timing_chosen(self, timing: str) -> None:
+        self.settings.replay_timing = timing
+        self.control_worker.request_timing.emit(timing)
+
+    @QtCore.Slot(object, str)
+    def _on_adapted_path(self, points_m: object, how: str) -> None:
+        """The path P takes adapted to the objects now (drawn beside the recorded one), and how P plays."""
+        self.robot_view.set_adapted_path(points_m)  # type: ignore[arg-type]
+        if not how:
+            self.path_legend.setText("")
+            return
+        recorded = _swatch(PATH_RGBA) + " recorded path"
+        adapted = f"&nbsp;&nbsp;{_swatch(ADAPTED_PATH_RGBA)} adapted path" if points_m is not None else ""
+        colour = "#8e1b1b" if how.startswith("P refused") else "#444"
+        self.path_legend.setText(f"{recorded}{adapted}<br><span style='color:{colour}'>{html.escape(how)}</span>")
 
     @QtCore.Slot(object)
     def _on_rehearsal_ghost(self, poses: object) -> None:

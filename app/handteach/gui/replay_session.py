@@ -1,6 +1,7 @@
-"""P and L in the window, on the control thread: the arm's player (its speed), the rehearsing
-twin's ghost, the marker on a step the preflight refused, and each replay's outcome kept beside
-its recording."""
+"""P and L in the window, on the control thread: the arm's player (its speed and pace), P adapted
+to where the objects are now (or refused, or as recorded), the adapted path shown before P, the
+rehearsing twin's ghost, the marker on a step the preflight refused, and each replay's outcome
+kept beside its recording."""
 
 from __future__ import annotations
 
@@ -13,10 +14,13 @@ from numpy.typing import NDArray
 from PySide6 import QtCore
 
 from handteach.devices.base import Device
+from handteach.gui.replay_plan import ReplayPlan, ReplayPlanner
 
 if TYPE_CHECKING:
     from handteach.robot.kinematics import RobotModel
+    from handteach.teach.demonstration import Demonstration
     from handteach.teach.machine import TeachMachine, TeachSnapshot, TeachState
+    from handteach.teach.playback import PlaybackOptions, Player, Timing
     from handteach.teach.store import DemoLibrary
 
 FloatArray = NDArray[np.float64]
@@ -28,14 +32,20 @@ class ReplaySession:
 
     def __init__(self, teach: TeachMachine, library: DemoLibrary, min_interval_s: float, *,
                  message: QtCore.SignalInstance, rehearsal_ghost: QtCore.SignalInstance,
-                 preflight_marker: QtCore.SignalInstance) -> None:
+                 preflight_marker: QtCore.SignalInstance, adapted_path_ready: QtCore.SignalInstance) -> None:
         self.teach = teach
         self.library = library
         self._message = message
         self._rehearsal_ghost = rehearsal_ghost
         self._preflight_marker = preflight_marker
+        self._adapted_path_ready = adapted_path_ready
         self.device: Device | None = None
+        self.planner: ReplayPlanner | None = None
         self.speed_scale = 1.0
+        self.timing: Timing = "recorded"
+        self.adapt = True            # P adapts to where the objects are now, where the arm knows it
+        self._adapted_player: Player | None = None   # the last adapted replay's player (its own scene)
+        self._played_note = ""       # how the last replay played (adapted: what moved), for its log
         # the rehearsal's ghost: its own model (it runs on the playback thread), wall-clock throttled
         self._rehearsal_model: RobotModel | None = None
         self._rehearsal_ghost_s = 0.0
@@ -49,10 +59,16 @@ class ReplaySession:
         from handteach.teach.step_probe import device_probe
 
         self.device = device
-        player = Player(device, PlaybackOptions(speed_scale=self.speed_scale))
+        player = Player(device, self._options(PlaybackOptions()))
         player.rehearsal_observer = self._on_rehearsal_pose
         self.teach.player = player
         self.teach.probe = device_probe(device)
+        self._adapted_player = None
+        try:
+            self.planner = ReplayPlanner(device)
+        except Exception as exc:   # no scene, no model: P replays as recorded
+            self.planner = None
+            self._message.emit("error", f"adapted replays unavailable: {exc}")
 
     def detach(self) -> None:
         """Whatever plays stops; no player is left for the old arm."""
@@ -62,19 +78,105 @@ class ReplaySession:
         teach.player = None
         teach.probe = None
         self.device = None
+        self.planner = None
+        self._adapted_player = None
 
     # -- options ---------------------------------------------------------------------------
-    def set_speed(self, scale: float) -> None:
-        self.speed_scale = float(scale)
-        player = self.teach.player
-        if player is None:
-            return
+    def _options(self, options: PlaybackOptions) -> PlaybackOptions:
+        """options with the operator's speed and pace."""
+        return replace(options, speed_scale=self.speed_scale, timing=self.timing)
+
+    def _apply_options(self) -> bool:
+        """The operator's speed and pace to every player of this arm (a replay under way included)."""
         try:
-            player.options = replace(player.options, speed_scale=self.speed_scale)
+            for player in (self.teach.player, self._adapted_player):
+                if player is not None:
+                    player.options = self._options(player.options)
         except ValueError as exc:
             self._message.emit("error", str(exc))
+            return False
+        return self.teach.player is not None
+
+    def set_speed(self, scale: float) -> None:
+        self.speed_scale = float(scale)
+        if self._apply_options():
+            self._message.emit("info", f"replays at {self.speed_scale * 100:.0f} % speed")
+
+    def set_timing(self, timing: Timing) -> None:
+        """"recorded": each step when it was recorded; "fixed": every step the player's step time (Seed B's)."""
+        self.timing = timing
+        if self._apply_options():
+            pace = ("at the pace they were recorded" if timing == "recorded"
+                    else f"at {self._options_now().step_time_s:.1f} s a step")
+            self._message.emit("info", f"replays {pace}")
+
+    def _options_now(self) -> PlaybackOptions:
+        from handteach.teach.playback import PlaybackOptions
+
+        player = self.teach.player
+        return player.options if player is not None else self._options(PlaybackOptions())
+
+    def set_adapt(self, adapt: bool, demo: Demonstration | None) -> None:
+        self.adapt = adapt
+        self.show_plan(demo)
+
+    # -- P ---------------------------------------------------------------------------------
+    def _plan(self, demo: Demonstration) -> ReplayPlan:
+        if self.planner is None:
+            return ReplayPlan(demo, "as recorded" if not self.adapt else "as recorded (no scene to adapt to)")
+        return self.planner.plan(demo, self.adapt)
+
+    def play(self) -> None:
+        """P from idle: the selection adapted to where the objects are now (or as recorded, saying
+        why), or refused with the reason; nothing moves before the replay's own preflight passed."""
+        from handteach.teach.machine import TeachState
+        from handteach.teach.playback import PlaybackOptions, Player
+
+        teach = self.teach
+        demo = teach.selected
+        device = self.device
+        if teach.state is not TeachState.IDLE or demo is None or not demo.steps or device is None \
+                or teach.player is None or teach.player.playing:
+            # a stop, a refusal said by the machine (recording, nothing selected, no arm)
+            answer = teach.press("P")
+            if not answer.accepted:
+                self._message.emit("info", answer.reason)
             return
-        self._message.emit("info", f"replays at {self.speed_scale * 100:.0f} % speed")
+        plan = self._plan(demo)
+        self._show(plan)
+        if plan.refused is not None:
+            reason = plan.refused if "nothing moved" in plan.refused else f"{plan.refused}; nothing moved"
+            self._message.emit("error", f"P refused, not adapted to where the objects are now: {reason}")
+            self._log(teach.snapshot().selected, {"ok": False, "failed": f"not adapted: {plan.refused}"})
+            return
+        player: Player | None = None
+        if plan.adapted is not None:
+            # its own player: the scene as it stands now for its preflight, the objects left where they
+            # are (a simulator puts them back where they were placed), and a real arm rehearses every
+            # adapted path afresh
+            player = Player(device, self._options(PlaybackOptions(restore_objects=plan.restore_objects)),
+                            scene=plan.scene_now)
+            player.rehearsal_observer = self._on_rehearsal_pose
+            self._adapted_player = player
+        self._played_note = plan.note
+        result = teach.play(plan.demo, player, note=plan.note)
+        if not result.accepted:
+            self._message.emit("info", result.reason)
+
+    def show_plan(self, demo: Demonstration | None) -> None:
+        """The path P would take now, beside the recorded one (the selection, a toggled adaptation)."""
+        if demo is None or not demo.steps or self.device is None:
+            self._adapted_path_ready.emit(None, "")
+            return
+        self._show(self._plan(demo))
+
+    def _show(self, plan: ReplayPlan) -> None:
+        if plan.adapted is not None:
+            self._adapted_path_ready.emit(np.asarray(plan.adapted.ee_path_m, dtype=float), f"P: {plan.note}")
+        elif plan.refused is not None:
+            self._adapted_path_ready.emit(None, f"P refused: {plan.refused}")
+        else:
+            self._adapted_path_ready.emit(None, f"P: {plan.note}")
 
     # -- what a replay shows -----------------------------------------------------------------
     def on_teach_snapshot(self, snapshot: TeachSnapshot) -> None:
@@ -117,15 +219,21 @@ class ReplaySession:
     def _log_replay(self, name: str | None) -> None:
         """Keep the outcome (a refusal, a drift stop and its reason) beside the recording."""
         result = self.teach.last_result
-        if name is None or result is None:
+        if result is None:
             return
         drift = result.drift
         report = result.preflight
+        self._log(name, {"ok": bool(result.ok), "failed": result.failed, "stopped": bool(result.stopped),
+                         "drift": drift.to_json() if drift is not None else None,
+                         "preflight": report.to_json() if report is not None else None,
+                         "played": self._played_note})
+
+    def _log(self, name: str | None, outcome: dict[str, object]) -> None:
+        if name is None:
+            return
         device = self.device
         record = {"kind": "replay", "robot": getattr(getattr(device, "profile", None), "name", None),
-                  "device": getattr(device, "name", None), "ok": bool(result.ok), "failed": result.failed,
-                  "stopped": bool(result.stopped), "drift": drift.to_json() if drift is not None else None,
-                  "preflight": report.to_json() if report is not None else None}
+                  "device": getattr(device, "name", None), **outcome}
         try:
             self.library.record_replay(name, record)
         except Exception:
@@ -138,7 +246,7 @@ class ReplaySession:
         result = self.teach.last_result
         report = result.preflight if result is not None else None
         first = report.first if report is not None else None
-        demo = self.teach.selected
+        demo = self.teach.played or self.teach.selected     # an adapted replay: the adapted steps
         if first is None or demo is None or not 0 <= first.step < len(demo.steps):
             return
         try:

@@ -32,6 +32,7 @@ FloatArray = NDArray[np.float64]
 GHOST_RGBA = (0.3, 0.75, 1.0, 0.18)
 GRASP_RGBA = (1.0, 0.85, 0.1, 0.9)
 PATH_RGBA = (1.0, 0.55, 0.1, 1.0)
+ADAPTED_PATH_RGBA = (0.1, 0.65, 0.25, 1.0)   # the path P takes adapted to where the objects are now
 MARKER_RGBA = (0.9, 0.1, 0.1, 1.0)
 GRID_RGBA = (90, 95, 110, 140)
 BACKGROUND = (206, 211, 218)
@@ -125,6 +126,7 @@ class ViewState:
     scene: Scene | None = None
     object_poses: dict[str, FloatArray] = field(default_factory=dict)
     path_points_m: FloatArray | None = None
+    adapted_path_m: FloatArray | None = None
     marker_m: FloatArray | None = None
     grasp_pose: FloatArray | None = None
     grasp_radius_m: float = 0.012
@@ -323,6 +325,7 @@ class RobotRenderer(QtCore.QObject):
         self._ghost: dict[str, gl.GLMeshItem] = {}
         self._objects: dict[str, gl.GLMeshItem] = {}
         self._path_item: gl.GLLinePlotItem | None = None
+        self._adapted_path_item: gl.GLLinePlotItem | None = None
         self._marker_item: gl.GLScatterPlotItem | None = None
         self._grasp_item: gl.GLMeshItem | None = None
         self._grid: gl.GLGridItem | None = None
@@ -410,7 +413,10 @@ class RobotRenderer(QtCore.QObject):
         if "scene" in changed:
             self._build_scene(state.scene)
         if "path_points_m" in changed:
-            self._set_path(state.path_points_m)
+            self._path_item = self._set_line(self._path_item, state.path_points_m, PATH_RGBA, 2.0)
+        if "adapted_path_m" in changed:
+            self._adapted_path_item = self._set_line(self._adapted_path_item, state.adapted_path_m,
+                                                     ADAPTED_PATH_RGBA, 3.0)
         if "marker_m" in changed:
             self._set_marker(state.marker_m)
         if "grasp_radius_m" in changed and self._grasp_item is not None:
@@ -479,14 +485,17 @@ class RobotRenderer(QtCore.QObject):
             item.setTransform(transform3d(poses[name]))
             item.setVisible(True)
 
-    def _set_path(self, points_m: FloatArray | None) -> None:
-        if self._path_item is not None:
-            self._remove(self._path_item)
-            self._path_item = None
+    def _set_line(self, item: gl.GLLinePlotItem | None, points_m: FloatArray | None,
+                  rgba: tuple[float, ...], width: float) -> gl.GLLinePlotItem | None:
+        """A path drawn anew (or removed: None, or fewer than two points); returns its item."""
+        if item is not None:
+            self._remove(item)
+            item = None
         if points_m is not None and len(points_m) >= 2:
-            self._path_item = gl.GLLinePlotItem(pos=np.asarray(points_m, dtype=np.float32), color=PATH_RGBA,
-                                                width=2.0, antialias=True, mode="line_strip")
-            self._add(self._path_item)
+            item = gl.GLLinePlotItem(pos=np.asarray(points_m, dtype=np.float32), color=rgba,
+                                     width=width, antialias=True, mode="line_strip")
+            self._add(item)
+        return item
 
     def _set_marker(self, position_m: FloatArray | None) -> None:
         if self._marker_item is not None:

@@ -17,6 +17,7 @@ from pyqtgraph.opengl.GLViewWidget import GLViewMixin
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from handteach.gui.robot_render import (
+    ADAPTED_PATH_RGBA,
     BACKGROUND,
     GHOST_RGBA,
     GRASP_RGBA,
@@ -32,7 +33,7 @@ from handteach.robot.meshes import VIEW_FACES_PER_LINK, LinkMesh, load_link_mesh
 from handteach.robot.profile import RobotProfile
 from handteach.robot.scene import Scene
 
-__all__ = ["GHOST_RGBA", "GRASP_RGBA", "MAX_REDRAW_HZ", "PATH_RGBA", "RobotView"]
+__all__ = ["ADAPTED_PATH_RGBA", "GHOST_RGBA", "GRASP_RGBA", "MAX_REDRAW_HZ", "PATH_RGBA", "RobotView"]
 
 FloatArray = NDArray[np.float64]
 
@@ -81,6 +82,7 @@ class RobotView(QtWidgets.QWidget):
         self._last_object_poses: dict[str, FloatArray] = {}
         self._grasp_shown = False
         self.path_points_m: FloatArray | None = None
+        self.adapted_path_m: FloatArray | None = None
         self.marker: object = None
         self.error = ""
         self.frames_drawn = 0          # link-pose changes: what the arm did
@@ -169,6 +171,12 @@ class RobotView(QtWidgets.QWidget):
         points = None if points_m is None or len(points_m) < 2 else np.array(points_m, dtype=float)
         self.path_points_m = points
         self._shared.update(path_points_m=points)
+
+    def set_adapted_path(self, points_m: FloatArray | None) -> None:
+        """The path P takes adapted to where the objects are now, (n, 3) in the base frame; None hides it."""
+        points = None if points_m is None or len(points_m) < 2 else np.array(points_m, dtype=float)
+        self.adapted_path_m = points
+        self._shared.update(adapted_path_m=points)
 
     def set_marker(self, marker: object) -> None:
         """Mark a point of the path (a step the preflight refused): (position [m], text), or None."""

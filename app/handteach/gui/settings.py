@@ -1,5 +1,5 @@
 """What the window remembers between runs: source, robot, backend, each arm's scene,
-calibration, geometry.
+calibration, how P replays (adapted or as recorded, its pace), geometry.
 
 Stored with QSettings in an INI file in the user's config folder (HANDTEACH_CONFIG_DIR
 overrides it, so tests never touch the operator's own settings).
@@ -24,6 +24,9 @@ class GuiSettings:
     # the scene each arm was last connected in (robot → scene name); an arm not here gets its default
     scenes: dict[str, str] = field(default_factory=dict)
     guide_done: bool = False         # the first-run guide was followed to a first recording
+    # P replays the joints as recorded instead of adapting them to where the objects are now
+    replay_as_recorded: bool = False
+    replay_timing: str = "recorded"  # recorded (each step when it was recorded) | fixed (Seed B's 0.6 s a step)
     geometry: QtCore.QByteArray | None = None
 
 
@@ -53,6 +56,8 @@ def load_settings() -> GuiSettings:
         mapping=text("mapping", defaults.mapping),
         scenes={robot: scene for robot, scene in scenes.items() if scene},
         guide_done=text("guide_done", "false").lower() in ("true", "1"),
+        replay_as_recorded=text("replay/as_recorded", "false").lower() in ("true", "1"),
+        replay_timing="fixed" if text("replay/timing", defaults.replay_timing) == "fixed" else "recorded",
         geometry=geometry if isinstance(geometry, QtCore.QByteArray) else None,
     )
 
@@ -70,6 +75,8 @@ def save_settings(settings: GuiSettings) -> None:
         s.setValue(robot, scene)
     s.endGroup()
     s.setValue("guide_done", "true" if settings.guide_done else "false")
+    s.setValue("replay/as_recorded", "true" if settings.replay_as_recorded else "false")
+    s.setValue("replay/timing", settings.replay_timing)
     if settings.geometry is not None:
         s.setValue("window/geometry", settings.geometry)
     s.sync()

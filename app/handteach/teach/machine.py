@@ -162,6 +162,8 @@ class TeachMachine:
         self.last_path: Path | None = None
         self._last_recorder: Recorder | None = None
         self.last_result: PlaybackResult | None = None
+        self._active_player: Player | None = None    # the player of the last replay (it may be self.player)
+        self.played: Demonstration | None = None     # what the last replay played (an adapted copy, or the selection)
         self._playback_done = threading.Event()
         self._playback_done.set()
         self._playback_id = 0
@@ -250,20 +252,27 @@ class TeachMachine:
         return result
 
     def _key_play(self) -> KeyResult:
+        return self.play()
+
+    def play(self, demo: Demonstration | None = None, player: Player | None = None, note: str = "") -> KeyResult:
+        """P. From IDLE a replay may play another demonstration on another player than the selected
+        one on ``self.player`` (the selection adapted to where the objects are now, on a player in
+        the scene as it stands); the selection stays. note: how it plays, for the message."""
         run: Callable[[], None] | None = None
         with self._lock:
+            player = player or self.player
             if self._state is TeachState.RECORDING:
                 result = self._ignored(Key.PLAY, "recording; press R to stop it first")
             elif self._state is TeachState.PLAYING:
                 result = self._stop_playback(Key.PLAY)
             elif self._selected is None or not self._selected.steps:
                 result = self._ignored(Key.PLAY, "nothing recorded yet (R records)")
-            elif self.player is None:
+            elif player is None:
                 result = self._ignored(Key.PLAY, "no arm connected")
-            elif self.player.playing:
+            elif player.playing or (self._active_player is not None and self._active_player.playing):
                 result = self._ignored(Key.PLAY, "the last playback is still stopping; press P again")
             else:
-                result, run = self._start_playback()
+                result, run = self._start_playback(demo or self._selected, player, note)
         self._notify()
         if run is not None:
             self._spawn(run)   # outside the lock: an inline run must not block stop()
@@ -430,10 +439,10 @@ class TeachMachine:
                 self._recorder.add_observation(record)
 
     # -- playback --------------------------------------------------------------------------
-    def _start_playback(self) -> tuple[KeyResult, Callable[[], None]]:
-        assert self.player is not None and self._selected is not None
-        demo = self._selected
-        player = self.player
+    def _start_playback(self, demo: Demonstration, player: Player,
+                        note: str = "") -> tuple[KeyResult, Callable[[], None]]:
+        self._active_player = player
+        self.played = demo
         player.reserve()    # now, under the lock: a stop that comes before the thread runs still counts
         self._state = TeachState.PLAYING
         self._phase = "approach"
@@ -450,11 +459,13 @@ class TeachMachine:
                 result = PlaybackResult(failed=str(exc))
             self._on_playback_end(playback_id, result)
 
-        return self._accepted(Key.PLAY, f"playing {self._selected_name}: approaching the first pose"), run
+        how = f" {note}" if note else ""
+        return self._accepted(Key.PLAY, f"playing {self._selected_name}{how}: approaching the first pose"), run
 
     def _stop_playback(self, key: Key) -> KeyResult:
-        assert self.player is not None
-        self.player.stop()        # returns at once; the arm holds where it is
+        player = self._active_player or self.player
+        assert player is not None
+        player.stop()        # returns at once; the arm holds where it is
         self._state = TeachState.IDLE
         self._phase = None
         self._playback_id += 1     # events still coming from the old run are ignored
