@@ -55,13 +55,15 @@ def _select_only(w, qtbot, name: str) -> None:
 
 
 def _place_cube(w, qtbot, shift_m: np.ndarray, on_platform: bool = True) -> np.ndarray:
-    """The cube (and its platform with it) moved by shift_m in the window's simulator; the cube's centre."""
+    """The cube (and its platform with it) moved by shift_m in the window's simulator, as they were
+    placed by the scene turned; the cube's centre."""
     scene = load_scene("seed_b")
     device = w.device_worker.device
     if on_platform:
-        device.reset_object("platform", np.asarray(scene.get("platform").position_m) + shift_m, 0.0)
-    cube_m = np.asarray(scene.get("cube").position_m) + shift_m
-    device.reset_object("cube", cube_m, 0.0)
+        platform = scene.get("platform")
+        device.reset_object("platform", np.asarray(platform.position_m) + shift_m, platform.yaw_rad)
+    cube = scene.get("cube")
+    device.reset_object("cube", np.asarray(cube.position_m) + shift_m, cube.yaw_rad)   # shifted, not turned
     qtbot.wait(500)   # the cube settles
     return np.asarray(device.object_pose("cube")[0], dtype=float)
 
@@ -101,7 +103,7 @@ def test_p_adapts_to_the_moved_cube_and_the_check_box_replays_as_recorded(main_w
                           check_params_cb=lambda points, _how: points is not None):
         _select_only(w, qtbot, "pick")
     qtbot.waitUntil(lambda: w.robot_view.adapted_path_m is not None, timeout=3000)
-    assert "adapted" in w.path_legend.text() and "cube" in w.path_legend.text()
+    assert "adapted" in w.path_legend.text() and "moved 60 mm and turned +0°" in w.path_legend.text()
     adapted_path = w.robot_view.adapted_path_m
     assert np.min(np.linalg.norm(adapted_path[:, :2] - moved_cube_m[:2], axis=1)) < 0.015
     assert w.robot_view.path_points_m is not None, "the recorded path stays drawn"
