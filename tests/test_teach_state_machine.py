@@ -390,3 +390,25 @@ def test_a_stop_before_the_playback_thread_runs_still_stops_it(px100, tmp_path) 
     assert rig.machine.press("P").accepted, "a new P works after the stop"
     rig.machine.press("stop")
     rig.machine.shutdown()
+
+
+def test_p_may_play_another_demonstration_on_another_player_and_stop_stops_that_one(rig: Rig) -> None:
+    """The window's adapted replay: the selection adapted, on a player in the scene as it stands now."""
+    from handteach.teach.demonstration import Demonstration
+
+    rig.record_demo(6)
+    m = rig.machine
+    selected = m.selected
+    assert selected is not None
+    adapted = Demonstration(selected.info, [DemoStep(s.t_s, s.q_rad + 0.05, s.gripper_closed) for s in selected.steps])
+    other = Player(rig.device, PlaybackOptions(approach_time_s=3.0, restore_objects=False, preflight=False),
+                   clock=rig.clock)
+    result = m.play(adapted, other, note="adapted (moved)")
+    assert result.accepted and "adapted (moved)" in result.reason
+    assert other.playing and not rig.player.playing and m.played is adapted and m.selected is selected
+    rig.clock.allow(1)
+    rig.wait_until(lambda: len(rig.device.moves) >= 1)
+    assert np.allclose(rig.device.moves[0], adapted.steps[0].q_rad)   # the approach heads for the adapted pose
+    assert m.press("P").accepted and m.state is TeachState.IDLE       # P again stops the replay under way
+    assert m.wait_playback(5.0) and not other.playing
+    assert m.last_result is not None and m.last_result.stopped
