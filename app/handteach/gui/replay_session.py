@@ -142,6 +142,9 @@ class ReplaySession:
             if not answer.accepted:
                 self._message.emit("info", answer.reason)
             return
+        if self.adapt and self.planner is not None and self.planner.poses_known:
+            # the inverse kinematics of every step may take a second or two: say what P is doing
+            self._message.emit("info", "P: adapting the replay to where the objects are now…")
         plan = self._plan(demo)
         self._show(plan)
         if plan.refused is not None:
