@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 
+from handteach.hand.features import palm_center_px
 from handteach.tracking.sources import (
     DemoSource,
     ImageSource,
@@ -108,7 +109,7 @@ def test_demo_source_frames_carry_landmarks_and_a_preview():
             assert looping.read() is not None
 
 
-def test_demo_source_plays_a_given_act_from_its_start_and_cannot_direct_it():
+def test_demo_source_plays_a_given_act_from_its_start_and_directs_it_to_a_place():
     """The Cartesian pick-and-place act of the Panda's default scene, played by the demo source."""
     from handteach.mapping.workspace import WorkspaceTransform
     from handteach.robot.kinematics import RobotModel
@@ -128,11 +129,57 @@ def test_demo_source_plays_a_given_act_from_its_start_and_cannot_direct_it():
         # drawn like the scripted demo hand: the skeleton where its landmarks are
         x, y = np.round(frames[0].observation.image_px[0, :2]).astype(int)
         assert frames[0].image[y, x].max() > 150
-        with pytest.raises(SourceError, match="cannot be sent to a place"):
-            source.direct((320.0, 240.0), 100.0)
+    with DemoSource(paced=False, fps=30.0, act=act) as source:
+        for _ in range(60):
+            source.read()
+        # a calibration prompt sends the hand to a place: it goes there from where it is and holds
+        here = act.image_state_at(60 / 30.0)   # the frame the direction comes at
+        source.direct((320.0, 240.0), 100.0, move_s=0.5)
+        first = source.read().observation
+        np.testing.assert_allclose(palm_center_px(first.image_px), here.center_px, atol=1.0)
+        for _ in range(30):
+            held = source.read().observation
+        np.testing.assert_allclose(palm_center_px(held.image_px), (320.0, 240.0), atol=1e-6)
         source.direct(None)   # back to the act's start
         again = source.read()
         np.testing.assert_allclose(again.observation.image_px, frames[0].observation.image_px)
+
+
+def test_demo_source_switches_acts_from_their_start_and_waits_while_directed():
+    """set_act: the new act (made on the reading thread) begins at the next frame; while a
+    prompt holds the hand at a place it begins when the hand is sent back to its act."""
+    from handteach.tracking.demo_hand import DemoHand, DemoKeyframe
+
+    other = [DemoKeyframe((100.0, 120.0), 90.0, hold_s=1.0), DemoKeyframe((500.0, 300.0), 140.0, hold_s=1.0)]
+    sizes: list[tuple[int, int]] = []
+
+    def make_other(size: tuple[int, int]) -> DemoHand:
+        sizes.append(size)
+        return DemoHand(other, image_size=size)
+
+    with DemoSource(paced=False, fps=30.0, loop=True, render=False) as source:
+        for _ in range(20):
+            source.read()
+        source.set_act(make_other)
+        first = source.read().observation
+        np.testing.assert_allclose(palm_center_px(first.image_px), (100.0, 120.0), atol=1e-6)
+        assert sizes == [(640, 480)]
+        source.direct((320.0, 240.0), 100.0)
+        source.read()
+        source.set_act(None)          # the Seed-B act again, once the prompt lets go
+        for _ in range(40):
+            held = source.read().observation
+        np.testing.assert_allclose(palm_center_px(held.image_px), (320.0, 240.0), atol=1e-6)
+        source.direct(None)
+        seed_b = DemoHand()
+        np.testing.assert_allclose(source.read().observation.image_px, seed_b.landmarks_at(0.0)[0])
+        # an act that cannot be made: the source plays its own and says why
+        def make_nothing(size: tuple[int, int]) -> DemoHand:
+            raise ValueError("no cube")
+
+        source.set_act(make_nothing)
+        np.testing.assert_allclose(source.read().observation.image_px, seed_b.landmarks_at(0.0)[0])
+        assert source.act_error == "no cube"
 
 
 def test_paced_demo_source_runs_at_its_fps():

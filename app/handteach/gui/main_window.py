@@ -25,11 +25,14 @@ from handteach.gui.robot_view import RobotView
 from handteach.gui.settings import GuiSettings, load_settings, save_settings
 from handteach.gui.source_panel import SourcePanel
 from handteach.gui.teach_controls import TeachControls
-from handteach.gui.tracking_worker import TrackedFrame, TrackingWorker
+from handteach.gui.tracking_worker import DemoActMaker, TrackedFrame, TrackingWorker, demo_act_for_arm
 from handteach.hand.features import compute_features
 
 GHOST_HIDE_RAD = 0.08   # closer than this to the commanded target, the arm hides its ghost
 TEACH_LABELS = {"idle": "Idle", "recording": "Recording", "playing": "Playing"}
+HOME_MOVE_S = 2.0       # a newly connected arm goes to its home pose in this time
+# the demo hand's fist before its fingers come up: past the homing, so the act starts from home
+DEMO_LEAD_IN_S = HOME_MOVE_S + 0.5
 
 
 class MainWindow(QtWidgets.QMainWindow):
@@ -65,6 +68,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._banner_source = False    # the banner shows a source error (a working source clears it)
         self._rehearsal_ghost = False  # the ghost shows a rehearsal in simulation, not the live target
         self.rehearsal_ghost_frames = 0   # rehearsal poses drawn (a figure for tests and benchmarks)
+        self._demo_act: DemoActMaker | None = None   # the demo hand's act for the arm (None: Seed B's)
 
         # -- widgets -------------------------------------------------------------------------
         self.mode_indicator = ModeIndicator()
@@ -318,7 +322,7 @@ class MainWindow(QtWidgets.QMainWindow):
                 self._show_banner(None)
             device = self.device_worker.device
             self.control_worker.request_device.emit(device)
-            self.device_worker.request_home.emit(2.0)
+            self.device_worker.request_home.emit(HOME_MOVE_S)
         else:
             if self._device_status != "error":
                 self._device_status = "disconnected"
@@ -364,7 +368,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.camera_view.set_message(f"opening {spec}…")
         view = self.camera_view
         worker = TrackingWorker(spec, sink=self.control_worker.submit_observation, loop_video=self.loop_videos,
-                                fit_size=lambda: view.image_fit_size_px)
+                                fit_size=lambda: view.image_fit_size_px, demo_act=self._demo_act)
         worker.frame_ready.connect(self._on_frame)
         worker.error.connect(self._on_source_error)
         worker.ended.connect(self._on_source_ended)
@@ -476,9 +480,22 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_live_ready(self) -> None:
         # A new arm's live loop waits for the activation pose to be taken afresh, and frames
         # that came while it was set up (seconds, on a slow machine) were never seen: the demo
-        # hand takes the pose afresh by beginning its act again, from its lead-in fist.
+        # hand takes the pose afresh by beginning its act (this arm's) again, from its lead-in
+        # fist. The window homes a new arm: its act starts there.
+        device = self.device_worker.device
+        self._choose_demo_act(self.control_worker.mapping_name, device.profile.home_rad if device is not None else None)
+
+    def _choose_demo_act(self, mapping_name: str, q_start_rad: np.ndarray | None = None) -> None:
+        """The demo hand acts out the pick-and-place of the arm through this mapping, from the arm
+        standing at ``q_start_rad`` (None: where it stands now), beginning with its lead-in."""
+        device = self.device_worker.device
+        q_start = q_start_rad if q_start_rad is not None else self._q_rad
+        if device is not None and (q_start is None or len(q_start) != device.profile.dof):
+            q_start = device.profile.home_rad   # no snapshot of this arm yet
+        self._demo_act = None if device is None or q_start is None else demo_act_for_arm(
+            device, mapping_name, self.control_worker.workspace, q_start, DEMO_LEAD_IN_S)
         if self.tracking_worker is not None:
-            self.tracking_worker.restart_demo_act()
+            self.tracking_worker.set_demo_act(self._demo_act)
 
     @property
     def arm_following(self) -> bool:
@@ -553,6 +570,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.settings.mapping = name
         self._control = ControlStatus(self._control.hand_found, False, name)
         self.control_worker.request_mapping.emit(name)
+        self._choose_demo_act(name)   # the rebuilt loop waits for the pose afresh: the act's lead-in gives it
         self._refresh_indicator()
 
     @QtCore.Slot(str)
@@ -564,6 +582,7 @@ class MainWindow(QtWidgets.QMainWindow):
             self.mapping_combo.setCurrentIndex(index)
             self.mapping_combo.blockSignals(False)
         self.settings.mapping = name
+        self._choose_demo_act(name)
         self._refresh_indicator()
 
     @QtCore.Slot(str, str)
@@ -574,6 +593,8 @@ class MainWindow(QtWidgets.QMainWindow):
         else:
             self.settings.calibration = name
         self.calibration_label.setText(self._calibration_text())
+        if self.device_worker.device is not None:
+            self._choose_demo_act(self.control_worker.mapping_name)   # the act maps through the new transform
 
     @QtCore.Slot()
     def open_calibration(self) -> None:

@@ -46,6 +46,34 @@ class VrStatus:
 VR_STATUS_PERIOD_S = 0.5
 
 ObservationSink = Callable[[HandObservation | None, float], None]
+# makes a demo hand's act for a picture of this size (width, height) [px]
+DemoActMaker = Callable[[tuple[int, int]], Any]
+
+
+def demo_act_for_arm(device: Any, mapping_name: str, workspace: Any, q_start_rad: FloatArray,
+                     lead_in_s: float) -> DemoActMaker | None:
+    """The demo hand's act for this arm: where the Cartesian mapping drives it in a scene with a
+    cube and a target, that arm's pick-and-place through the mapping's workspace transform
+    (``workspace``: the calibration's, None: the mapping's default), from ``q_start_rad``;
+    else None (Seed B's act, a 2D hand driving the joint mapping). The hand watches the arm
+    (its state read on the source's thread). Cheap: the act itself is planned on the source's
+    thread."""
+    from handteach.mapping.workspace import WorkspaceTransform
+    from handteach.tracking.cartesian_demo_hand import PickAndPlaceActPlan, has_pick_and_place
+
+    scene = getattr(device, "scene", None)   # the simulator's; a real arm's table is not known
+    if device is None or mapping_name != "cartesian" or not has_pick_and_place(scene):
+        return None
+    # as the window's Cartesian mapping takes it (its clutch's default when uncalibrated)
+    transform = workspace if isinstance(workspace, WorkspaceTransform) else WorkspaceTransform()
+
+
+    def arm_q_rad() -> FloatArray:
+        return np.asarray(device.state().q_rad, dtype=float)
+
+    plan = PickAndPlaceActPlan(device.profile, scene, np.asarray(q_start_rad, dtype=float).copy(), transform,
+                               lead_in_s=lead_in_s, arm_q_rad=arm_q_rad)
+    return plan.build
 
 
 class TrackingWorker(QtCore.QObject):
@@ -65,7 +93,8 @@ class TrackingWorker(QtCore.QObject):
 
     def __init__(self, spec: str, sink: ObservationSink | None = None, max_hz: float = MAX_SIGNAL_HZ,
                  loop_demo: bool = True, loop_video: bool = False,
-                 fit_size: Callable[[], tuple[int, int] | None] | None = None) -> None:
+                 fit_size: Callable[[], tuple[int, int] | None] | None = None,
+                 demo_act: DemoActMaker | None = None) -> None:
         super().__init__()
         # the camera pane's size in pixels: frames are scaled to it here, not on the GUI thread
         self._fit_size = fit_size
@@ -86,6 +115,8 @@ class TrackingWorker(QtCore.QObject):
         self._direction_lock = threading.Lock()
         self._direction: tuple[tuple[float, float], float] | None = None
         self._direction_set = False
+        # the act the demo hand plays (None: Seed B's), made on the source's thread; same lock
+        self._demo_act = demo_act
 
     def start(self) -> None:
         if self._thread is not None:
@@ -137,6 +168,8 @@ class TrackingWorker(QtCore.QObject):
             return
         with self._direction_lock:
             self._source = source
+            if self._demo_act is not None and hasattr(source, "set_act"):
+                source.set_act(self._demo_act)
             if self._direction_set:
                 self._direct(source, self._direction)
         fps = getattr(source, "fps", None)
@@ -196,6 +229,23 @@ class TrackingWorker(QtCore.QObject):
             if source is None or not hasattr(source, "direct") or self._direction is not None:
                 return False
             source.direct(None)
+        return True
+
+    def set_demo_act(self, make_act: DemoActMaker | None) -> bool:
+        """The act the demo hand plays from now on (None: Seed B's pick-and-place), made by
+        ``make_act(image_size)`` on the source's thread. It begins from its lead-in at once, or
+        when a calibration prompt that directs the hand lets it go; a source not open yet begins
+        with it. False when the source is not the demo hand."""
+        if self.spec not in ("demo", AUTO_SOURCE):
+            return False
+        with self._direction_lock:
+            self._demo_act = make_act
+            source = self._source
+            if source is None:
+                return True
+            if not hasattr(source, "set_act"):
+                return False   # "auto" found a camera
+            source.set_act(make_act)
         return True
 
     @staticmethod

@@ -147,6 +147,11 @@ class DemoHand:
         visible = key.visible if u >= 0.5 else prev.visible
         return DemoHandState(v[:2], float(v[2]), float(v[3]), float(v[4]), visible)
 
+    def image_state_at(self, t_s: float) -> DemoHandState:
+        """The hand in the picture at script time t (every demo hand tells it; this one is
+        scripted in these terms)."""
+        return self.state_at(t_s)
+
     def landmarks_at(self, t_s: float) -> tuple[FloatArray, FloatArray] | None:
         """(image_px (21, 3), world_m (21, 3)), or None where the hand is out of view."""
         s = self.state_at(t_s)

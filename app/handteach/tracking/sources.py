@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -292,7 +292,8 @@ class DemoSource(FrameSource):
     MediaPipe; the drawn image is the preview. Script time advances by 1/fps a frame whether
     the source is paced or not, so a fast run acts out the same motion. ``act``: a ready hand
     played instead of the Seed-B script (e.g. a CartesianDemoHand: anything with
-    ``observation_at``, ``render`` and ``duration_s``); it cannot be directed to a place.
+    ``observation_at``, ``image_state_at``, ``render`` and ``duration_s``); :meth:`set_act`
+    changes it while the source runs.
     """
 
     provides_landmarks = True
@@ -311,10 +312,15 @@ class DemoSource(FrameSource):
         self._hand: Any = None
         self._count = 0
         self._start_s = 0.0
-        # direct(): a place to go to, handed over from another thread; the frame count at
-        # which the present script started (script time runs from there)
+        # direct() and set_act(): a place to go to and an act to play, handed over from another
+        # thread; the frame count at which the present script started (script time runs from there)
         self._direct_lock = threading.Lock()
         self._pending: tuple[tuple[float, float], float] | None | str = _NO_CHANGE
+        self._pending_act_maker: Callable[[tuple[int, int]], Any] | None | str = _NO_CHANGE
+        self._act_maker: Callable[[tuple[int, int]], Any] | None = None
+        self._made_act: Any = None    # what the maker made (once: a restart plays it again)
+        self.act_error = ""           # why the last act could not be made (the own act plays instead)
+        self._directed = False        # the hand holds a place it was sent to
         self._script_start_count = 0
         self._move_s = 1.0
 
@@ -325,6 +331,15 @@ class DemoSource(FrameSource):
     def _new_act(self) -> Any:
         from handteach.tracking.demo_hand import DemoHand
 
+        if self._act_maker is not None and self._made_act is None:
+            try:
+                self._made_act = self._act_maker(self.image_size)
+                self.act_error = ""
+            except Exception as exc:   # an act that cannot be planned must not end the source
+                self.act_error = str(exc)
+                self._act_maker = None
+        if self._made_act is not None:
+            return self._made_act
         return self._act if self._act is not None else DemoHand(self._script, image_size=self.image_size)
 
     def open(self) -> None:
@@ -336,39 +351,59 @@ class DemoSource(FrameSource):
     def direct(self, center_px: tuple[float, float] | None, prof_px: float = 0.0, move_s: float = 1.0) -> None:
         """From any thread: the hand moves to this place and holds still there until told
         otherwise (a calibration prompt); None: back to the source's own act, from its start."""
-        if center_px is not None and self._act is not None:
-            raise SourceError("this demo hand plays a given act: it cannot be sent to a place")
         with self._direct_lock:
             self._pending = None if center_px is None else ((float(center_px[0]), float(center_px[1])),
                                                             float(prof_px))
             self._move_s = float(move_s)
 
-    def _apply_direction(self, t_script: float) -> None:
+    def set_act(self, make_act: Callable[[tuple[int, int]], Any] | None) -> None:
+        """From any thread: the act to play from now on, made by ``make_act(image_size)`` on the
+        reading thread (None: the source's own act). It begins from its start at the next frame,
+        or, while the hand holds a place it was directed to, when it is sent back to its act."""
+        with self._direct_lock:
+            self._pending_act_maker = make_act
+
+    def _apply_pending(self, t_script: float) -> None:
         from handteach.tracking.demo_hand import DemoHand, DemoKeyframe
 
         with self._direct_lock:
             pending, self._pending = self._pending, _NO_CHANGE
+            maker, self._pending_act_maker = self._pending_act_maker, _NO_CHANGE
             move_s = self._move_s
-        if isinstance(pending, str):
-            return
+        restart = False
+        if not isinstance(maker, str):
+            self._act_maker, self._made_act = maker, None
+            restart = not self._directed
         if pending is None:
-            self._hand = self._new_act()
-        else:
-            now = self._hand.state_at(t_script)
+            self._directed = False
+            restart = True
+        elif not isinstance(pending, str):
+            now = self._hand.image_state_at(t_script)
             (cx, cy), prof = pending
             here = DemoKeyframe((float(now.center_px[0]), float(now.center_px[1])), now.prof_px,
                                 now.pinch > 0.5, now.activation > 0.5, True, 0.0, 0.0)
             # a long hold: the hand stays put until the next direction
             there = DemoKeyframe((cx, cy), prof, False, True, True, move_s, _HOLD_FOREVER_S)
             self._hand = DemoHand([here, there], image_size=self.image_size)
-        self._script_start_count = self._count
+            self._directed = True
+            self._script_start_count = self._count
+            return
+        if restart:
+            self._hand = self._new_act()
+            self._script_start_count = self._count
+
+    def _changes_pending(self) -> bool:
+        return not (isinstance(self._pending, str) and isinstance(self._pending_act_maker, str))
 
     def read(self) -> Frame | None:
         hand = self._hand
         if hand is None:
             raise SourceError("demo source is not open")
-        if not isinstance(self._pending, str):
-            self._apply_direction((self._count - self._script_start_count) / self.fps)
+        if self._changes_pending():
+            t_now = (self._count - self._script_start_count) / self.fps
+            if self.loop and hand.duration_s > 0:
+                t_now %= hand.duration_s
+            self._apply_pending(t_now)
             hand = self._hand
         t_script = (self._count - self._script_start_count) / self.fps
         if t_script > hand.duration_s:

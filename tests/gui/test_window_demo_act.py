@@ -1,0 +1,80 @@
+"""The window's demo hand acts out the connected arm's own pick-and-place: for the Panda (the
+Cartesian mapping in its Seed-B scene) a 3D hand whose motion, mapped as the window maps it,
+takes the cube off its platform and carries it, through the grasp modes."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pytestqt")
+
+from gui_helpers import wait_threads_gone  # noqa: E402
+
+from handteach.gui.main_window import MainWindow  # noqa: E402
+from handteach.gui.settings import GuiSettings  # noqa: E402
+from handteach.tracking.cartesian_demo_hand import CartesianDemoHand  # noqa: E402
+
+LIFTED_M = 0.02   # the cube this far above where it stood on its platform: the arm carries it
+
+
+def _open_window(qtbot, robot: str) -> MainWindow:
+    window = MainWindow(robot=robot, backend="sim", source="demo", connect=True, start_source=True,
+                        settings=GuiSettings(source="demo"), remember=False)
+    qtbot.addWidget(window)
+    window.resize(1400, 860)
+    window.show()
+    qtbot.waitExposed(window)
+    return window
+
+
+def test_the_demo_hand_picks_the_pandas_cube_through_the_grasp_modes(qtbot) -> None:
+    window = _open_window(qtbot, "panda")
+    modes: list[str] = []
+    lit: set[str] = set()
+
+    def on_status(status: object) -> None:
+        mode = getattr(status, "grasp_mode", None)
+        if mode is not None and (not modes or modes[-1] != mode):
+            modes.append(mode)
+
+    window.control_worker.status_changed.connect(on_status)
+    show_hand = window.guide.show_hand
+
+    def guide_shows(*args: object, **kwargs: object) -> None:
+        show_hand(*args, **kwargs)  # type: ignore[arg-type]
+        lit.add(window.guide.lit or "")
+
+    window.guide.show_hand = guide_shows  # type: ignore[method-assign]
+    try:
+        qtbot.waitUntil(lambda: window.device_worker.device is not None and window._demo_act is not None,
+                        timeout=60000)
+        device = window.device_worker.device
+        assert window.control_worker.mapping_name == "cartesian"
+        start_m, _ = device.object_pose("cube")
+        act = window._demo_act((640, 480))
+        assert isinstance(act, CartesianDemoHand)
+        # the source plays the Panda's act (built on its own thread)
+        qtbot.waitUntil(lambda: isinstance(getattr(window.tracking_worker._source, "hand", None),
+                                           CartesianDemoHand), timeout=10000)
+        highest = [start_m[2]]
+
+        def lifted() -> bool:
+            highest[0] = max(highest[0], float(device.object_pose("cube")[0][2]))
+            return highest[0] > start_m[2] + LIFTED_M and "transport" in modes
+
+        began_s = time.monotonic()
+        qtbot.waitUntil(lifted, timeout=int(1000 * (act.duration_s + 10.0)))
+        assert time.monotonic() - began_s < act.duration_s + 5.0
+        assert modes[0] == "approach" and "grasp" in modes
+        assert modes.index("grasp") < modes.index("transport")
+        # the cube went up with the gripper, not knocked about on the platform
+        position, _ = device.object_pose("cube")
+        assert np.linalg.norm(position[:2] - start_m[:2]) < 0.25
+        # the first-run guide lit the steps the hand did
+        assert {"pose", "pinch"} <= lit
+    finally:
+        window.close()
+    assert wait_threads_gone() == []
