@@ -4,8 +4,6 @@ takes the cube off its platform and carries it, through the grasp modes."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -59,15 +57,20 @@ def test_the_demo_hand_picks_the_pandas_cube_through_the_grasp_modes(qtbot) -> N
         # the source plays the Panda's act (built on its own thread)
         qtbot.waitUntil(lambda: isinstance(getattr(window.tracking_worker._source, "hand", None),
                                            CartesianDemoHand), timeout=10000)
+        source = window.tracking_worker._source
         highest = [start_m[2]]
 
-        def lifted() -> bool:
-            highest[0] = max(highest[0], float(device.object_pose("cube")[0][2]))
-            return highest[0] > start_m[2] + LIFTED_M and "transport" in modes
+        def act_time_s() -> float:
+            # the act's own clock: a machine too busy to track 30 frames a second plays it slower
+            return (source._count - source._script_start_count) / source.fps
 
-        began_s = time.monotonic()
-        qtbot.waitUntil(lifted, timeout=int(1000 * (act.duration_s + 10.0)))
-        assert time.monotonic() - began_s < act.duration_s + 5.0
+        def lifted_or_over() -> bool:
+            highest[0] = max(highest[0], float(device.object_pose("cube")[0][2]))
+            return (highest[0] > start_m[2] + LIFTED_M and "transport" in modes) or act_time_s() > act.duration_s
+
+        qtbot.waitUntil(lifted_or_over, timeout=int(1000 * 4 * act.duration_s))
+        assert highest[0] > start_m[2] + LIFTED_M and "transport" in modes, \
+            f"after {act_time_s():.1f} s of the act: modes {modes}, cube rose {highest[0] - start_m[2]:.3f} m"
         assert modes[0] == "approach" and "grasp" in modes
         assert modes.index("grasp") < modes.index("transport")
         # the cube went up with the gripper, not knocked about on the platform
