@@ -69,8 +69,12 @@ def test_the_demo_hand_picks_the_pandas_cube_through_the_grasp_modes(qtbot) -> N
             return (highest[0] > start_m[2] + LIFTED_M and "transport" in modes) or act_time_s() > act.duration_s
 
         qtbot.waitUntil(lifted_or_over, timeout=int(1000 * 4 * act.duration_s))
-        assert highest[0] > start_m[2] + LIFTED_M and "transport" in modes, \
-            f"after {act_time_s():.1f} s of the act: modes {modes}, cube rose {highest[0] - start_m[2]:.3f} m"
+        stats = window.control_worker._live.stats
+        # a control step late by 80 ms makes the live loop hold the arm (and re-anchor the clutch):
+        # on a machine that busy the count of holds says so
+        assert highest[0] > start_m[2] + LIFTED_M and "transport" in modes, (
+            f"after {act_time_s():.1f} s of the act: modes {modes}, cube rose {highest[0] - start_m[2]:.3f} m; "
+            f"live loop: {stats.commands} commands, {stats.holds} holds")
         assert modes[0] == "approach" and "grasp" in modes
         assert modes.index("grasp") < modes.index("transport")
         # the cube went up with the gripper, not knocked about on the platform

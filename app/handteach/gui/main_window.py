@@ -31,7 +31,7 @@ from handteach.hand.features import compute_features
 GHOST_HIDE_RAD = 0.08   # closer than this to the commanded target, the arm hides its ghost
 TEACH_LABELS = {"idle": "Idle", "recording": "Recording", "playing": "Playing"}
 HOME_MOVE_S = 2.0       # a newly connected arm goes to its home pose in this time
-# the demo hand's fist before its fingers come up: past the homing, so the act starts from home
+# the demo hand's fist before its fingers come up while a new arm homes: the act starts from home
 DEMO_LEAD_IN_S = HOME_MOVE_S + 0.5
 
 

@@ -51,10 +51,11 @@ DemoActMaker = Callable[[tuple[int, int]], Any]
 
 
 def demo_act_for_arm(device: Any, mapping_name: str, workspace: Any, q_start_rad: FloatArray,
-                     lead_in_s: float) -> DemoActMaker | None:
+                     lead_in_to_start_s: float) -> DemoActMaker | None:
     """The demo hand's act for this arm: where the Cartesian mapping drives it in a scene with a
     cube and a target, that arm's pick-and-place through the mapping's workspace transform
-    (``workspace``: the calibration's, None: the mapping's default), from ``q_start_rad``;
+    (``workspace``: the calibration's, None: the mapping's default), from ``q_start_rad``
+    (its lead-in lasts ``lead_in_to_start_s`` where the arm is not there yet);
     else None (Seed B's act, a 2D hand driving the joint mapping). The hand watches the arm
     (its state read on the source's thread). Cheap: the act itself is planned on the source's
     thread."""
@@ -72,7 +73,7 @@ def demo_act_for_arm(device: Any, mapping_name: str, workspace: Any, q_start_rad
         return np.asarray(device.state().q_rad, dtype=float)
 
     plan = PickAndPlaceActPlan(device.profile, scene, np.asarray(q_start_rad, dtype=float).copy(), transform,
-                               lead_in_s=lead_in_s, arm_q_rad=arm_q_rad)
+                               lead_in_to_start_s=lead_in_to_start_s, arm_q_rad=arm_q_rad)
     return plan.build
 
 

@@ -40,6 +40,9 @@ FloatArray = NDArray[np.float64]
 DEFAULT_WRIST_START_CAM_M = (0.0, -0.04, 0.7)
 # the share of the picture kept free on every side when the act is fitted into view
 VIEW_MARGIN = 0.06
+# The act at 3/4 of the validation's pace: about 15 s like the PX100's Seed-B act (``handteach
+# record`` plays it so too)
+ACT_TIME_SCALE = 0.75
 # watching the arm: the share of the arm's miss made up per second; how far the arm following
 # the hand lags behind it (it is judged against where the act was that long ago); and the most
 # the hand makes up for (a stopped or stuck arm must not send the hand out of the picture: the
@@ -47,6 +50,7 @@ VIEW_MARGIN = 0.06
 WATCH_GAIN_PER_S = 1.5
 ARM_LAG_S = 0.5
 MAX_CORRECTION_M = 0.1
+ARM_AT_START_RAD = 0.01   # an arm this close to the act's start pose need not be waited for
 
 
 def _smoothstep(u: float) -> float:
@@ -268,8 +272,10 @@ class PickAndPlaceActPlan:
     scene: Scene
     q_start_rad: FloatArray               # where the arm stands when the fingers come up
     transform: WorkspaceTransform         # the one the Cartesian mapping maps the hand with
-    time_scale: float = 1.0
+    time_scale: float = ACT_TIME_SCALE
     lead_in_s: float = 1.0                # the fist before the fingers come up [s]
+    # the longer fist while the arm still makes its way to q_start_rad (the window homes a new arm)
+    lead_in_to_start_s: float = 1.0
     # the act runs again and again in a window: each run starts from where the last one ended
     return_to_start: bool = True
     fit_in_view: bool = True
@@ -277,6 +283,16 @@ class PickAndPlaceActPlan:
     arm_q_rad: Callable[[], FloatArray] | None = None
 
     def build(self, image_size: tuple[int, int]) -> CartesianDemoHand:
+        lead_in_s = self.lead_in_s
+        if self.arm_q_rad is not None:
+            try:
+                q_now = np.asarray(self.arm_q_rad(), dtype=float)
+                away = q_now.shape != np.shape(self.q_start_rad) or \
+                    float(np.max(np.abs(q_now - self.q_start_rad))) > ARM_AT_START_RAD
+            except Exception:   # the arm's state cannot be read: allow for its way there
+                away = True
+            if away:
+                lead_in_s = max(lead_in_s, self.lead_in_to_start_s)
         return pick_and_place_act(RobotModel(self.profile), self.scene, self.q_start_rad, self.transform,
-                                  image_size, self.time_scale, self.lead_in_s, self.fit_in_view,
+                                  image_size, self.time_scale, lead_in_s, self.fit_in_view,
                                   self.return_to_start, self.arm_q_rad)
