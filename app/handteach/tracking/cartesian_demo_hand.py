@@ -11,8 +11,10 @@ clutch engaged. The pose estimator's PnP recovers the placed wrist exactly.
 Given where the arm's tool is (``arm_tool_m``), the hand also watches the arm as an operator
 does: the live loop re-anchors the clutch wherever the arm stands after each hold (on a busy
 machine its watchdog holds the arm when a control step runs late), and an act played blind
-would carry every such shift on as an offset. While the act holds still and the arm has come
-to rest, the hand moves to make up for where the arm stands off the planned tool position.
+would carry every such shift on as an offset. The hand compares the arm with where the act
+had the tool a moment ago (the arm follows a hand that lags), and moves to make up for part of
+the difference, within a bound.
+
 ``pick_and_place_act`` builds the act of a scene's pick-and-place for any arm, from where
 the arm stands; a :class:`PickAndPlaceActPlan` holds what it needs, so that one thread can
 choose the act and another (the one that plays it) build it.
@@ -149,8 +151,9 @@ class CartesianDemoHand:
         return image_px, world_m
 
     def watch_arm(self, t_s: float) -> None:
-        """Look at the arm at script time t (once a frame): while the act holds a pose with the
-        fingers up and the arm is at rest, make up part of the arm's miss of that pose."""
+        """Look at the arm at script time t (once a frame): while the fingers are up (past the
+        lead-in, before the closing fist), make up part of where the arm stands off the act's
+        tool position of ``ARM_LAG_S`` ago."""
         if self._arm_tool_m is None:
             return
         last_t = self._watched_t_s
