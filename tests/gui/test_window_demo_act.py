@@ -85,3 +85,32 @@ def test_the_demo_hand_picks_the_pandas_cube_through_the_grasp_modes(qtbot) -> N
     finally:
         window.close()
     assert wait_threads_gone() == []
+
+
+def test_the_arm_decides_the_act() -> None:
+    """The Cartesian act for an arm the Cartesian mapping drives in a scene with a cube and a
+    target, mapped through the calibration's transform or the mapping's default; else Seed B's."""
+    from types import SimpleNamespace
+
+    from handteach.gui.tracking_worker import demo_act_for_arm
+    from handteach.mapping.workspace import WorkspaceTransform
+    from handteach.robot.profile import load_profile
+    from handteach.robot.scene import load_scene
+
+    profile = load_profile("panda")
+    q_home = np.asarray(profile.home_rad, dtype=float)
+    state = SimpleNamespace(q_rad=q_home)
+    arm = SimpleNamespace(profile=profile, scene=load_scene("seed_b_panda"), state=lambda: state)
+    assert demo_act_for_arm(arm, "joint", None, q_home, 2.5) is None
+    assert demo_act_for_arm(None, "cartesian", None, q_home, 2.5) is None
+    assert demo_act_for_arm(SimpleNamespace(profile=profile, scene=load_scene("table")), "cartesian", None,
+                            q_home, 2.5) is None
+    assert demo_act_for_arm(SimpleNamespace(profile=profile), "cartesian", None, q_home, 2.5) is None   # a real arm
+    uncalibrated = demo_act_for_arm(arm, "cartesian", None, q_home, 2.5)
+    calibrated = demo_act_for_arm(arm, "cartesian", WorkspaceTransform(scale=2.5), q_home, 2.5)
+    assert uncalibrated is not None and calibrated is not None
+    act, scaled = uncalibrated((640, 480)), calibrated((640, 480))
+    assert isinstance(act, CartesianDemoHand) and act.transform.scale == 1.0 and scaled.transform.scale == 2.5
+    assert act._keys[0].hold_s == 1.0   # the arm stands at home already: the short lead-in
+    state.q_rad = q_home + 0.2          # still on its way home: the fist lasts until it is there
+    assert uncalibrated((640, 480))._keys[0].hold_s == 2.5
