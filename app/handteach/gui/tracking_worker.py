@@ -59,15 +59,16 @@ def demo_act_for_arm(device: Any, mapping_name: str, workspace: Any, q_start_rad
     else None (Seed B's act, a 2D hand driving the joint mapping). The hand watches the arm
     (its state read on the source's thread). Cheap: the act itself is planned on the source's
     thread."""
+    scene = getattr(device, "scene", None)   # the simulator's; a real arm's table is not known
+    if device is None or mapping_name != "cartesian" or scene is None:
+        return None   # before the imports: the kinematics stay off the GUI thread for Seed B's act
     from handteach.mapping.workspace import WorkspaceTransform
     from handteach.tracking.cartesian_demo_hand import PickAndPlaceActPlan, has_pick_and_place
 
-    scene = getattr(device, "scene", None)   # the simulator's; a real arm's table is not known
-    if device is None or mapping_name != "cartesian" or not has_pick_and_place(scene):
+    if not has_pick_and_place(scene):
         return None
     # as the window's Cartesian mapping takes it (its clutch's default when uncalibrated)
     transform = workspace if isinstance(workspace, WorkspaceTransform) else WorkspaceTransform()
-
 
     def arm_q_rad() -> FloatArray:
         return np.asarray(device.state().q_rad, dtype=float)
