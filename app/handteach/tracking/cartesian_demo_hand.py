@@ -77,7 +77,7 @@ class CartesianDemoHand:
                  wrist_start_cam_m: FloatArray | tuple[float, float, float] = DEFAULT_WRIST_START_CAM_M,
                  image_size: tuple[int, int] = (640, 480), intrinsics: CameraIntrinsics | None = None,
                  lead_in_s: float = 1.0, handedness: str = "Right",
-                 arm_tool_m: Callable[[], FloatArray | None] | None = None) -> None:
+                 arm_tool_m: Callable[[], FloatArray | None] | None = None, fingers_up_hold_s: float = 0.3) -> None:
         if not targets:
             raise ValueError("a Cartesian demo needs at least one target")
         self.transform = transform
@@ -88,7 +88,7 @@ class CartesianDemoHand:
         self.wrist_start_cam_m = np.asarray(wrist_start_cam_m, dtype=float).reshape(3)
         start = self.tool_start_m
         # a fist where the clutch will engage, then the fingers come up: the arm starts still
-        keys = [_Key(start, 0.0, 0.0, 0.0, lead_in_s), _Key(start, 0.0, 1.0, 0.5, 0.3)]
+        keys = [_Key(start, 0.0, 0.0, 0.0, lead_in_s), _Key(start, 0.0, 1.0, 0.5, fingers_up_hold_s)]
         keys += [_Key(np.asarray(t.position_m, dtype=float), float(t.gripper_closed), float(t.active),
                       t.move_s, t.hold_s) for t in targets]
         self._keys = keys
@@ -231,8 +231,8 @@ def wrist_start_in_view(targets: Sequence[CartesianTarget], tool_start_m: FloatA
 def pick_and_place_act(robot: RobotModel, scene: Scene, q_start_rad: FloatArray,
                        transform: WorkspaceTransform, image_size: tuple[int, int] = (640, 480),
                        time_scale: float = 1.0, lead_in_s: float = 1.0, fit_in_view: bool = False,
-                       return_to_start: bool = False,
-                       arm_q_rad: Callable[[], FloatArray] | None = None) -> CartesianDemoHand:
+                       return_to_start: bool = False, arm_q_rad: Callable[[], FloatArray] | None = None,
+                       fingers_up_hold_s: float = 0.3) -> CartesianDemoHand:
     """The hand that acts out the scene's pick-and-place (its cube onto its target) through the
     Cartesian mapping, for an arm that stands at ``q_start_rad`` when the clutch engages.
     ``time_scale`` stretches (> 1) or quickens (< 1) every move and hold of the act.
@@ -240,7 +240,8 @@ def pick_and_place_act(robot: RobotModel, scene: Scene, q_start_rad: FloatArray,
     ``DEFAULT_WRIST_START_CAM_M``). ``return_to_start``: the hand brings the tool back to
     where it started before the closing fist, so a looped act starts each time from where
     the arm is. ``arm_q_rad``: where the arm's joints are now; given, the hand watches the
-    arm (see the module's note).
+    arm (see the module's note). ``fingers_up_hold_s``: how long the hand stays still once its
+    fingers are up, before the first move.
 
     Raises KeyError / ValueError for a scene without a cube or a target."""
     if not time_scale > 0:
@@ -260,7 +261,7 @@ def pick_and_place_act(robot: RobotModel, scene: Scene, q_start_rad: FloatArray,
         def arm_tool_m() -> FloatArray:
             return robot.frame_pose(np.asarray(arm_q_rad(), dtype=float))[:3, 3]
     return CartesianDemoHand(targets, tool_start_m, transform, wrist_start, image_size, intrinsics,
-                             lead_in_s=lead_in_s, arm_tool_m=arm_tool_m)
+                             lead_in_s=lead_in_s, arm_tool_m=arm_tool_m, fingers_up_hold_s=fingers_up_hold_s)
 
 
 @dataclass(frozen=True)
@@ -284,6 +285,9 @@ class PickAndPlaceActPlan:
     fit_in_view: bool = True
     # where the arm's joints are now (read on the playing thread): the hand watches the arm
     arm_q_rad: Callable[[], FloatArray] | None = None
+    # the clutch engages as the fingers come up: in a window the arm sets off at once, so a
+    # recording begun there shows motion from its first second
+    fingers_up_hold_s: float = 0.0
 
     def build(self, image_size: tuple[int, int]) -> CartesianDemoHand:
         lead_in_s = self.lead_in_s
@@ -298,4 +302,4 @@ class PickAndPlaceActPlan:
                 lead_in_s = max(lead_in_s, self.lead_in_to_start_s)
         return pick_and_place_act(RobotModel(self.profile), self.scene, self.q_start_rad, self.transform,
                                   image_size, self.time_scale, lead_in_s, self.fit_in_view,
-                                  self.return_to_start, self.arm_q_rad)
+                                  self.return_to_start, self.arm_q_rad, self.fingers_up_hold_s)
