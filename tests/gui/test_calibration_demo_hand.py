@@ -95,7 +95,11 @@ def test_a_first_run_without_a_camera_from_guide_to_loop(qtbot, robot: str) -> N
         window.teach_controls.record_button.click()
         qtbot.waitUntil(lambda: window._teach_state == "Recording", timeout=5000)
         assert not window.guide.isVisible(), "the guide is gone after the first recording"
-        qtbot.waitUntil(lambda: window._steps >= 20, timeout=15000)
+        # long enough that the arm moved while recording (the Panda's act starts slowly), so its
+        # replay moves the arm too
+        q_at_record = arm_q(window)
+        qtbot.waitUntil(lambda: window._steps >= 20 and float(np.max(np.abs(arm_q(window) - q_at_record))) > 0.2,
+                        timeout=30000)
         window.teach_controls.record_button.click()
         qtbot.waitUntil(lambda: window._teach_state == "Idle" and window._can_play, timeout=10000)
 
@@ -116,7 +120,7 @@ def test_a_first_run_without_a_camera_from_guide_to_loop(qtbot, robot: str) -> N
             moved.append(float(np.max(np.abs(q - q_before))))
             return moved[-1] > 0.05
 
-        qtbot.waitUntil(moving_inside_limits, timeout=15000)
+        qtbot.waitUntil(moving_inside_limits, timeout=20000)
         window.stop()
         qtbot.waitUntil(lambda: window._teach_state == "Idle", timeout=5000)
         assert window.teach_controls.play_button.isEnabled()

@@ -178,7 +178,10 @@ class SimTimeClock:
 
     def sleep(self, seconds: float, stop: threading.Event) -> bool:
         end_s = self.now_s() + seconds
-        while (remaining := end_s - self.now_s()) > 0:
+        # a simulator that stalls or is gone must not hold the replay for ever: at most four times
+        # the time (and a second) on the wall clock
+        wall_deadline_s = time.monotonic() + 4.0 * seconds + 1.0
+        while (remaining := end_s - self.now_s()) > 0 and time.monotonic() < wall_deadline_s:
             if stop.wait(min(remaining, self.poll_s)):
                 return False
         return not stop.is_set()
