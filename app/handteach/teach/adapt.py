@@ -114,7 +114,7 @@ class AdaptedDemonstration:
     def describe(self) -> str:
         o, t = self.object_move, self.target_move
         text = (f"'{self.segments.object_name}' moved {np.linalg.norm(o.shift_m[:2]) * 1000:.0f} mm and turned "
-                f"{np.degrees(self.object_turn_rad):+.0f}°")
+                f"{int(round(np.degrees(self.object_turn_rad))) or 0:+d}°")   # never "-0°"
         if self.target_name is not None:
             text += f", '{self.target_name}' moved {np.linalg.norm(t.shift_m[:2]) * 1000:.0f} mm"
         return text
