@@ -46,3 +46,15 @@ def choose_mapping(requested: str | None, profile: RobotProfile) -> str:
         raise ValueError(f"the Seed-B joint mapping drives a 4-joint arm like the px100, "
                          f"not {profile.display_name}; use --mapping cartesian")
     return name
+
+
+def add_workspace_camera_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--workspace-camera", action="append", default=None, metavar="[NAME=]SPEC",
+                        help="a camera that sees the workspace, recorded beside the joint states: webcam:N, a video "
+                             "file, ros:TOPIC (sensor_msgs/Image or CompressedImage) or sim[:CAMERA] (a scene "
+                             "camera of the simulator); NAME defaults to 'workspace'; repeat for more cameras")
+
+
+def ros_camera_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The ROS connection a ros: workspace camera uses: the arm's, when it has one."""
+    return {"master_uri": getattr(args, "ros_master", None)}

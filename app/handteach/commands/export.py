@@ -23,8 +23,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=int, default=30, help="frame rate the recordings are resampled to (default 30)")
     parser.add_argument("--task", default=None, metavar="TEXT",
                         help="what the demonstrations do, in words (default: pick and place)")
-    parser.add_argument("--camera", default="scene", choices=["scene", "none"],
-                        help="scene: a video of the arm and objects rendered from the recorded states (default)")
+    parser.add_argument("--camera", default="recorded", choices=["recorded", "scene", "none"],
+                        help="recorded (default): the workspace cameras recorded with the demonstrations, or for a "
+                             "set recorded without one a video of the arm and objects rendered from the recorded "
+                             "states; scene: also render a recorded camera's view for recordings that lack it; "
+                             "none: no images")
     parser.add_argument("--camera-size", type=_size, default=(320, 240), metavar="WxH",
                         help="scene camera size in pixels, both even (default 320x240)")
     parser.add_argument("--include-recovered", action="store_true",

@@ -21,7 +21,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from handteach.commands.device_options import add_device_arguments, add_mapping_argument, choose_mapping, device_options
+from handteach.commands.device_options import (
+    add_device_arguments,
+    add_mapping_argument,
+    add_workspace_camera_argument,
+    choose_mapping,
+    device_options,
+    ros_camera_options,
+)
 
 NAME = "handteach record"
 # The Cartesian pick-and-place at 3/4 of the validation's pace: about 15 s like the PX100's
@@ -40,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default="px100", help="arm profile (px100, panda, …; default px100)")
     add_mapping_argument(parser)
     add_device_arguments(parser)
+    add_workspace_camera_argument(parser)
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds (default: when the source ends)")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
@@ -118,6 +126,7 @@ def _live_setup(mapping_name: str, profile: Any, device: Any, demo_source: bool)
 def run(args: argparse.Namespace) -> int:
     from handteach import __version__
     from handteach.devices import make_device
+    from handteach.devices.cameras import CameraError, parse_camera_specs
     from handteach.paths import UnwritableFolderError, check_writable_folder
     from handteach.robot.profile import ProfileError, load_profile
     from handteach.teach.demonstration import DemoInfo
@@ -125,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
     from handteach.teach.machine import TeachMachine
     from handteach.teach.step_probe import device_probe
     from handteach.teach.store import DemoFileError, DemoLibrary, DemoWriter, now_utc_iso
+    from handteach.teach.workspace_cameras import WorkspaceCameras
     from handteach.tracking.mediapipe_tracker import TrackerThread, TrackResult
     from handteach.tracking.sources import SourceError, open_source
 
@@ -132,6 +142,10 @@ def run(args: argparse.Namespace) -> int:
     out: Path | None = args.out
     if args.duration is not None and not args.duration > 0:
         return _refuse(f"--duration must be a positive number of seconds, not {args.duration:g}")
+    try:
+        camera_specs = parse_camera_specs(args.workspace_camera)
+    except ValueError as exc:
+        return _refuse(str(exc))
     if out is not None:
         if out.suffix != ".mcap":
             out = out.with_suffix(out.suffix + ".mcap") if out.suffix else out.with_suffix(".mcap")
@@ -178,6 +192,14 @@ def run(args: argparse.Namespace) -> int:
 
     if not connect_or_release(device, source, "record"):
         return 2
+    try:
+        cameras = WorkspaceCameras.from_specs(camera_specs, device=device, ros_options=ros_camera_options(args))
+        cameras.start()
+    except CameraError as exc:
+        device.disconnect()
+        source.close()
+        return _refuse(str(exc))
+    cameras.feed(teach)
     if live.demo_act_workspace is not None:
         from handteach.tracking.cartesian_demo_hand import pick_and_place_act
 
@@ -209,6 +231,7 @@ def run(args: argparse.Namespace) -> int:
     if not started.accepted:
         # the machine's reason is worded for the window's R key; say it as this command does
         detail = started.reason.split(": ", 1)[-1]
+        cameras.stop()
         device.disconnect()
         source.close()
         return _refuse(f"cannot start the recording: {detail}")
@@ -241,6 +264,7 @@ def run(args: argparse.Namespace) -> int:
         message = teach.snapshot().message
         if teach.state.value == "recording":
             message = teach.press("R").reason
+        cameras.stop()
         device.disconnect()
     path = teach.last_path
     error = None
@@ -252,11 +276,18 @@ def run(args: argparse.Namespace) -> int:
         "commands": controller.stats.commands, "tracker_error": tracker.error, "failed_grasps": live.failed_grasps}
     if controller.stats.observer_errors:
         summary["observer_errors"] = controller.stats.observer_errors   # mode or recorder updates that failed
+    camera_integrity: dict[str, Any] = {}
     if path is not None and path.exists():
         try:
             demo = library.load(path)
             summary.update(steps=len(demo.steps), duration_s=demo.duration_s, recovered=demo.recovered,
                            modes=demo.mode_sequence())
+            if cameras:
+                camera_integrity.update({c.name: c for c in demo.integrity().cameras})
+                summary["cameras"] = {
+                    name: {**figures, "recorded": demo.cameras[name].frames if name in demo.cameras else 0,
+                           **({"integrity": camera_integrity[name].to_json()} if name in camera_integrity else {})}
+                    for name, figures in cameras.summary().items()}
         except DemoFileError as exc:
             error = str(exc)
             summary.update(steps=0, duration_s=0.0, error=error)
@@ -276,4 +307,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"{summary['observer_errors']} grasp-mode or recorder updates failed", file=sys.stderr)
         if path is not None and summary.get("steps"):
             print(f"saved {path} ({summary['steps']} steps, {summary['duration_s']:.1f} s)")
+        for name, figures in (summary.get("cameras") or {}).items():
+            warnings = ", ".join(camera_integrity[name].warnings()) if name in camera_integrity else ""
+            stopped = f"; stopped: {figures['error']}" if figures["error"] else ""
+            print(f"workspace camera {name}: {figures['recorded']} frames recorded"
+                  + (f"; {warnings}" if warnings else "") + stopped)
     return 0 if summary.get("steps") else 1

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from handteach.hand.landmarks import NUM_LANDMARKS, HandObservation
+from handteach.teach.camera_record import CameraTrack, measure_camera
 from handteach.teach.integrity import RecordingIntegrity, measure_integrity, observation_stamp
 
 FloatArray = NDArray[np.float64]
@@ -244,6 +246,9 @@ class Demonstration:
     damage: str | None = None
     # integrity figures as saved with the file (None: not saved, e.g. an interrupted recording)
     saved_integrity: dict[str, Any] | None = None
+    # the workspace cameras recorded with it, by name: frame times only (the reader streams the pixels)
+    cameras: dict[str, CameraTrack] = field(default_factory=dict)
+    source_path: Path | None = None     # the file it was read from (its camera frames are read from there)
 
     @property
     def dof(self) -> int:
@@ -273,9 +278,14 @@ class Demonstration:
                 return RecordingIntegrity.from_json(self.saved_integrity)
             except (KeyError, TypeError, ValueError):
                 pass   # an unreadable figure is measured again
-        return measure_integrity([s.t_s for s in self.steps],
-                                 [observation_stamp(o.t_s, o.observation) for o in self.observations],
-                                 self.info.nominal_rate_hz)
+        integrity = measure_integrity([s.t_s for s in self.steps],
+                                      [observation_stamp(o.t_s, o.observation) for o in self.observations],
+                                      self.info.nominal_rate_hz)
+        if self.cameras:
+            step_times = [s.t_s for s in self.steps]
+            integrity = replace(
+                integrity, cameras=tuple(measure_camera(track, step_times) for track in self.cameras.values()))
+        return integrity
 
     def trimmed(self, trim_s: tuple[float, float] | None) -> Demonstration:
         """The steps (and observations) within [start, end] s since the first step; the same object
@@ -288,8 +298,11 @@ class Demonstration:
         if not steps:
             raise DemonstrationError(f"the trim {trim_s[0]:g}–{trim_s[1]:g} s keeps no step")
         observations = [o for o in self.observations if start <= o.t_s <= end]
+        cameras = {name: replace(track, times_s=[t for t in track.times_s if start <= t <= end])
+                   for name, track in self.cameras.items()}
         # the saved figures describe the whole file: the kept part is measured anew
-        return Demonstration(self.info, steps, observations, self.recovered, self.damage, None)
+        return Demonstration(self.info, steps, observations, self.recovered, self.damage, None, cameras,
+                             self.source_path)
 
     def q_array(self) -> FloatArray:
         return np.array([s.q_rad for s in self.steps], dtype=float).reshape(len(self.steps), self.dof)

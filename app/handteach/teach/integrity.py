@@ -16,6 +16,7 @@ import numpy as np
 
 from handteach.hand.features import activation_pose
 from handteach.hand.landmarks import HandObservation
+from handteach.teach.camera_record import CameraIntegrity
 
 RATE_TOLERANCE = 0.10         # the list flags a measured rate more than 10 % off the nominal one
 CLOCK_JUMP_S = 0.25           # capture clock and step clock disagree by more than this: a jump
@@ -34,6 +35,7 @@ class RecordingIntegrity:
     gap_at_s: float                    # where it starts (since the first step)
     clock_jumps: int                   # capture times that went back or leapt against the step clock
     largest_clock_jump_s: float
+    cameras: tuple[CameraIntegrity, ...] = ()   # the workspace cameras recorded beside the steps
 
     @property
     def rate_error(self) -> float | None:
@@ -60,13 +62,16 @@ class RecordingIntegrity:
                        f"({self.rate_error * 100:+.0f} %)")
         if self.clock_jumps:
             out.append(f"{self.clock_jumps} clock jump(s), largest {self.largest_clock_jump_s:.2f} s")
+        for camera in self.cameras:
+            out.extend(camera.warnings())
         return out
 
     def to_json(self) -> dict[str, Any]:
         return {"nominal_rate_hz": self.nominal_rate_hz, "measured_rate_hz": self.measured_rate_hz,
                 "steps": self.steps, "longest_gap_s": self.longest_gap_s, "gap_at_s": self.gap_at_s,
                 "clock_jumps": self.clock_jumps, "largest_clock_jump_s": self.largest_clock_jump_s,
-                "rate_error": self.rate_error, "rate_off": self.rate_off}
+                "rate_error": self.rate_error, "rate_off": self.rate_off,
+                "cameras": [camera.to_json() for camera in self.cameras]}
 
     @classmethod
     def from_json(cls, raw: dict[str, Any]) -> RecordingIntegrity:
@@ -75,7 +80,8 @@ class RecordingIntegrity:
             return None if value is None else float(value)
 
         return cls(opt("nominal_rate_hz"), opt("measured_rate_hz"), int(raw["steps"]), float(raw["longest_gap_s"]),
-                   float(raw.get("gap_at_s", 0.0)), int(raw["clock_jumps"]), float(raw["largest_clock_jump_s"]))
+                   float(raw.get("gap_at_s", 0.0)), int(raw["clock_jumps"]), float(raw["largest_clock_jump_s"]),
+                   tuple(CameraIntegrity.from_json(camera) for camera in raw.get("cameras") or ()))
 
 
 def measure_integrity(step_times_s: Sequence[float], observation_times: Sequence[tuple[float, float, bool]],

@@ -36,8 +36,10 @@ from typing import Protocol
 
 import numpy as np
 
+from handteach.devices.cameras.base import CameraFrame
 from handteach.hand.landmarks import HandObservation
 from handteach.mapping.base import FloatArray
+from handteach.teach.camera_record import CameraTrack
 from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep, RecordedObservation
 from handteach.teach.latency import StateSeen
 from handteach.teach.playback import PlaybackEvent, PlaybackResult, Player
@@ -307,6 +309,8 @@ class TeachMachine:
             except Exception as exc:  # no file: say so, stay idle, live control goes on
                 return self._ignored(Key.RECORD, f"cannot start a recording file: {exc}")
         self._recording = Demonstration(info)
+        if recorder is not None:
+            self._recording.source_path = recorder.path     # where its camera frames are read back from
         self._recorder = recorder
         self._t0_s = None
         self._step_of_command = {}
@@ -419,6 +423,28 @@ class TeachMachine:
             return self.probe()
         except Exception:  # a device that cannot answer leaves the step with its command only
             return StepContext()
+
+    def on_camera_frame(self, frame: CameraFrame, nominal_rate_hz: float | None = None) -> None:
+        """A workspace camera's frame (its capture thread): kept while recording, from the first step on.
+
+        The frame's time is its capture time on the recording's clock, so an exporter pairs it with
+        the arm's state of that moment; frames before the first step belong to no step and are left out.
+        """
+        with self._lock:
+            demo, recorder, t0 = self._recording, self._recorder, self._t0_s
+            if self._state is not TeachState.RECORDING or demo is None or t0 is None:
+                return
+            t_s = frame.capture_time_s - t0
+            if t_s < 0:
+                return
+            add = getattr(recorder, "add_camera_frame", None)
+            if add is not None and not add(t_s, frame, nominal_rate_hz):
+                return
+            track = demo.cameras.get(frame.camera)
+            if track is None:
+                track = demo.cameras[frame.camera] = CameraTrack(frame.camera, frame.frame_id, frame.width_px,
+                                                                 frame.height_px, nominal_rate_hz)
+            track.times_s.append(t_s)
 
     def on_observation(self, observation: HandObservation) -> None:
         """Live-loop observer: a hand was seen (whether or not control is active)."""

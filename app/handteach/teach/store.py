@@ -25,12 +25,25 @@ import re
 import threading
 import time
 import zlib
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import IO, Any
 
+from handteach.devices.cameras.base import CameraFrame
 from handteach.paths import user_data_path
+from handteach.teach.camera_record import (
+    CAMERA_MESSAGE_ENCODING,
+    CAMERA_SCHEMA_ENCODING,
+    CAMERA_SCHEMA_NAME,
+    CameraTrack,
+    camera_of_topic,
+    camera_topic,
+    compressed_image_schema,
+    decode_compressed_image,
+    encode_compressed_image,
+    measure_camera,
+)
 from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep, RecordedObservation
 from handteach.teach.integrity import RecordingIntegrity, measure_integrity, observation_stamp
 from handteach.teach.review import EpisodeReview, ReviewError, read_review, review_path, write_review
@@ -108,6 +121,7 @@ class DemoWriter:
         flush_interval_s: float = 0.2,
         on_error: Callable[[str], None] | None = None,
         open_file: Callable[[Path], IO[bytes]] | None = None,
+        max_camera_backlog: int = 45,
     ) -> None:
         self.path = Path(path)
         self.info = info
@@ -121,6 +135,14 @@ class DemoWriter:
         self.integrity: RecordingIntegrity | None = None   # measured at close
         self._step_times: list[float] = []
         self._observation_times: list[tuple[float, float, bool]] = []
+        # camera frames waiting for the disk: bounded (1.5 s at 30 Hz); beyond it a frame is dropped
+        # and counted, so a slow disk costs frames, never memory
+        self.max_camera_backlog = int(max_camera_backlog)
+        self._camera_lock = threading.Lock()
+        self._camera_pending = 0
+        self._camera_dropped: dict[str, int] = {}
+        self._camera_tracks: dict[str, CameraTrack] = {}     # the writer thread's
+        self.camera_frames_written = 0
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # "xb": never overwrite an older recording, even under a race
         self._file = open_file(self.path) if open_file else open(self.path, "xb")  # noqa: SIM115
@@ -155,6 +177,26 @@ class DemoWriter:
                 body["unseen"] = str(unseen or "unknown")
             self._queue.put(("step_state", body))
 
+    def add_camera_frame(self, t_s: float, frame: CameraFrame, nominal_rate_hz: float | None = None) -> bool:
+        """Queue a workspace-camera frame taken at ``t_s`` on the recording's clock; never blocks.
+
+        Returns False when it was not kept: after an error or close, or dropped (counted) because
+        the disk is behind by ``max_camera_backlog`` frames.
+        """
+        if self._error is not None or self._closing:
+            return False
+        with self._camera_lock:
+            if self._camera_pending >= self.max_camera_backlog:
+                self._camera_dropped[frame.camera] = self._camera_dropped.get(frame.camera, 0) + 1
+                return False
+            self._camera_pending += 1
+        self._queue.put(("camera", (float(t_s), frame, nominal_rate_hz)))
+        return True
+
+    def camera_dropped(self) -> dict[str, int]:
+        with self._camera_lock:
+            return dict(self._camera_dropped)
+
     def close(self, wait: bool = True, timeout_s: float = 10.0) -> str | None:
         """Finish the file (summary and footer); returns the error, if any."""
         if not self._closing:
@@ -182,6 +224,31 @@ class DemoWriter:
                                                           schema_id=schema_id,
                                                           metadata={"format_version": str(FORMAT_VERSION)})
             seqs = dict.fromkeys(_TOPICS, 0)
+            image_schema_id: int | None = None
+            camera_channels: dict[str, tuple[int, int]] = {}     # name -> (channel id, next sequence)
+
+            def write_camera(t_s: float, frame: CameraFrame, nominal_rate_hz: float | None) -> None:
+                nonlocal image_schema_id
+                if image_schema_id is None:
+                    image_schema_id = writer.register_schema(name=CAMERA_SCHEMA_NAME, encoding=CAMERA_SCHEMA_ENCODING,
+                                                             data=compressed_image_schema())
+                if frame.camera not in camera_channels:
+                    metadata = {"camera": frame.camera, "frame_id": frame.frame_id, "width_px": str(frame.width_px),
+                                "height_px": str(frame.height_px), "epoch_ns": str(self._epoch_ns),
+                                "nominal_rate_hz": "" if nominal_rate_hz is None else f"{nominal_rate_hz:g}"}
+                    channel = writer.register_channel(topic=camera_topic(frame.camera),
+                                                      message_encoding=CAMERA_MESSAGE_ENCODING,
+                                                      schema_id=image_schema_id, metadata=metadata)
+                    camera_channels[frame.camera] = (channel, 0)
+                    self._camera_tracks[frame.camera] = CameraTrack(frame.camera, frame.frame_id, frame.width_px,
+                                                                    frame.height_px, nominal_rate_hz)
+                channel, sequence = camera_channels[frame.camera]
+                log_ns = self._epoch_ns + int(max(t_s, 0.0) * 1e9)
+                writer.add_message(channel, log_time=log_ns, publish_time=log_ns, sequence=sequence,
+                                   data=encode_compressed_image(log_ns, frame.frame_id, frame.jpeg))
+                camera_channels[frame.camera] = (channel, sequence + 1)
+                self._camera_tracks[frame.camera].times_s.append(max(t_s, 0.0))
+                self.camera_frames_written += 1
 
             def write(topic: str, body: dict[str, Any], t_s: float) -> None:
                 log_ns = self._epoch_ns + int(max(t_s, 0.0) * 1e9)
@@ -206,10 +273,20 @@ class DemoWriter:
                 elif kind == "obs":
                     write(TOPIC_OBSERVATION, item.to_json(), item.t_s)
                     self._observation_times.append(observation_stamp(item.t_s, item.observation))
+                elif kind == "camera":
+                    with self._camera_lock:
+                        self._camera_pending -= 1
+                    write_camera(*item)
                 elif kind == "close":
                     if self._step_times:
                         self.integrity = measure_integrity(self._step_times, self._observation_times,
                                                            self.info.nominal_rate_hz)
+                        dropped = self.camera_dropped()
+                        for name, count in dropped.items():
+                            self._camera_tracks.setdefault(name, CameraTrack(name)).dropped = count
+                        if self._camera_tracks:
+                            self.integrity = replace(self.integrity, cameras=tuple(
+                                measure_camera(track, self._step_times) for track in self._camera_tracks.values()))
                         write(TOPIC_INTEGRITY, self.integrity.to_json(), self._step_times[-1])
                     writer.finish()
                     self._file.flush()
@@ -291,6 +368,7 @@ def read_demonstration(path: Path) -> Demonstration:
         demo: Demonstration | None = None
         topics: dict[int, str] = {}
         seqs = dict.fromkeys(_TOPICS, 0)
+        cameras: dict[int, _CameraChannel] = {}
         complete = False
         damage: str | None = None
         header_seen = False
@@ -305,6 +383,15 @@ def read_demonstration(path: Path) -> Demonstration:
                 elif isinstance(record, Channel):
                     if record.topic in _TOPICS:
                         topics[record.id] = record.topic
+                    elif camera_of_topic(record.topic) is not None:
+                        cameras[record.id] = _CameraChannel.of(record)
+                elif isinstance(record, Message) and record.channel_id in cameras:
+                    if demo is None:
+                        raise ValueError("a camera frame before the recording's info")
+                    camera = cameras[record.channel_id]
+                    t_s = camera.frame_time_s(record)
+                    track = demo.cameras.setdefault(camera.track.name, camera.track)
+                    track.times_s.append(t_s)
                 elif isinstance(record, Message):
                     topic = topics.get(record.channel_id)
                     if topic is None:
@@ -348,7 +435,89 @@ def read_demonstration(path: Path) -> Demonstration:
     if not complete:
         demo.recovered = True
         demo.damage = damage or _NO_SUMMARY
+    if demo.saved_integrity:
+        for camera_json in demo.saved_integrity.get("cameras") or ():
+            known = demo.cameras.get(str(camera_json.get("name")))
+            if known is not None:
+                known.dropped = int(camera_json.get("dropped", 0))
+    demo.source_path = path
     return demo
+
+
+class _CameraChannel:
+    """A camera's channel while reading: its track, and the checks on each frame."""
+
+    def __init__(self, track: CameraTrack, epoch_ns: int) -> None:
+        self.track = track
+        self.epoch_ns = epoch_ns
+        self.sequence = 0
+
+    @classmethod
+    def of(cls, channel: Any) -> _CameraChannel:
+        meta = channel.metadata or {}
+        name = camera_of_topic(channel.topic) or "camera"
+        try:
+            rate = float(meta["nominal_rate_hz"]) if meta.get("nominal_rate_hz") else None
+            track = CameraTrack(name, str(meta.get("frame_id", "")), int(meta.get("width_px", 0)),
+                                int(meta.get("height_px", 0)), rate)
+            return cls(track, int(meta["epoch_ns"]))
+        except (KeyError, ValueError):
+            raise ValueError(f"camera channel {channel.topic} without its metadata") from None
+
+    def frame_time_s(self, message: Any) -> float:
+        """The frame's time on the recording's clock; raises ValueError for a missing or damaged frame."""
+        if message.sequence != self.sequence:
+            raise ValueError(f"camera {self.track.name}: frame {self.sequence} is missing")
+        decode_compressed_image(message.data)
+        self.sequence += 1
+        return (message.log_time - self.epoch_ns) / 1e9
+
+
+@dataclass(frozen=True)
+class RecordedCameraFrame:
+    t_s: float           # capture time on the recording's clock [s]
+    frame_id: str
+    jpeg: bytes
+
+
+def read_camera_frames(path: Path, camera: str) -> Iterator[RecordedCameraFrame]:
+    """A camera's frames in the order recorded, read from the file as they are needed.
+
+    Stops at the first damage (as ``read_demonstration`` does) or at the end; a file with no
+    such camera yields nothing.
+    """
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Channel, DataEnd, Footer, Message
+    from mcap.stream_reader import StreamReader
+
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        f = path.open("rb")
+    except OSError as exc:
+        raise DemoFileError(f"{path.name}: cannot open ({exc.strerror or exc})") from None
+    with f:
+        channel: _CameraChannel | None = None
+        channel_id: int | None = None
+        try:
+            for record in StreamReader(f, record_size_limit=max(size, 1)).records:
+                if isinstance(record, Channel) and camera_of_topic(record.topic) == camera:
+                    channel, channel_id = _CameraChannel.of(record), record.id
+                elif isinstance(record, Message) and channel is not None and record.channel_id == channel_id:
+                    if record.sequence != channel.sequence:
+                        return
+                    try:
+                        image = decode_compressed_image(record.data)
+                    except ValueError:
+                        return
+                    channel.sequence += 1
+                    yield RecordedCameraFrame((record.log_time - channel.epoch_ns) / 1e9, image.frame_id, image.data)
+                elif isinstance(record, DataEnd | Footer):
+                    return
+        except EndOfFile:
+            return
+        except Exception:   # damaged bytes: the frames before them were given
+            return
 
 
 def _merge_step_state(demo: Demonstration, body: dict[str, Any]) -> None:

@@ -5,7 +5,12 @@ Layout (what lerobot's reader expects)::
     meta/info.json  meta/stats.json  meta/tasks.parquet
     meta/episodes/chunk-000/file-000.parquet
     data/chunk-000/file-000.parquet
-    videos/observation.images.scene/chunk-000/file-000.mp4   (with the scene camera)
+    videos/observation.images.<camera>/chunk-000/file-000.mp4   (one per camera)
+
+The images are the workspace cameras recorded with the demonstrations (``observation.images.
+<name>``); a set recorded without a camera gets the simulator's view of the recorded states
+(``observation.images.scene``), and ``--camera scene`` fills a recorded camera's view for the
+recordings that lack it from the simulator.
 
 ``observation.*`` columns are what a policy sees at run time (arm state, scene camera);
 ``action`` is the commanded target; the operator's hand is under ``teleop.`` (a policy has
@@ -19,7 +24,7 @@ from __future__ import annotations
 import json
 import shutil
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -30,6 +35,7 @@ from numpy.typing import NDArray
 from handteach.hand.landmarks import NUM_LANDMARKS, Landmark
 from handteach.robot.profile import RobotProfile
 from handteach.teach.demonstration import Demonstration
+from handteach.teach.export.camera_frames import CameraPairing, pair_camera, paired_frames_rgb
 from handteach.teach.export.frames import EpisodeFrames, resample
 
 CODEBASE_VERSION = "v3.0"
@@ -64,8 +70,10 @@ class ExportError(Exception):
 class ExportOptions:
     fps: int = 30
     task: str = DEFAULT_TASK
-    camera: str = "scene"                 # "scene" or "none"
-    camera_size_px: tuple[int, int] = (320, 240)   # width, height of the scene camera
+    # "recorded": the recorded cameras, or the rendered scene view for a set recorded without one;
+    # "scene": also render the recorded cameras' views for recordings that lack them; "none": no images
+    camera: str = "recorded"
+    camera_size_px: tuple[int, int] = (320, 240)   # width, height of the rendered scene camera
     repo_id: str = "handteach/demonstrations"
 
 
@@ -141,7 +149,49 @@ def check_set(demos: Sequence[NamedDemo], allow_recovered: bool = False) -> str:
 
 
 # -- features -----------------------------------------------------------------------------
-def build_features(profile: RobotProfile, camera: bool, size_px: tuple[int, int], fps: int) -> dict[str, Any]:
+@dataclass(frozen=True)
+class VideoPlan:
+    """One video key of the data set, and where each episode's images come from."""
+
+    key: str                              # observation.images.<name>
+    size_px: tuple[int, int]              # width, height
+    recorded: tuple[str | None, ...]      # per episode: the recorded camera's name, or None: rendered
+
+
+CAMERA_CHOICES = ("recorded", "scene", "none")
+
+
+def plan_videos(demos: Sequence[NamedDemo], options: ExportOptions) -> list[VideoPlan]:
+    """The set's video keys; raises ExportError for a set whose episodes carry different cameras."""
+    if options.camera == "none":
+        return []
+    names: list[str] = []
+    for item in demos:
+        for name, track in item.demo.cameras.items():
+            if track.frames and name not in names:
+                names.append(name)
+    if not names:
+        return [VideoPlan(SCENE_KEY, options.camera_size_px, tuple(None for _ in demos))]
+    plans = []
+    for name in names:
+        holders = [item for item in demos if name in item.demo.cameras and item.demo.cameras[name].frames]
+        if len(holders) < len(demos) and options.camera != "scene":
+            lacking = [item.name for item in demos if item not in holders]
+            raise ExportError(f"{', '.join(lacking)}: recorded without the '{name}' camera that {holders[0].name} "
+                              "has; a data set's episodes carry the same cameras (--camera scene renders the missing "
+                              "views from the simulator, or export the two kinds apart)")
+        track = holders[0].demo.cameras[name]
+        size = (track.width_px, track.height_px)
+        if size[0] < 16 or size[1] < 16:
+            raise ExportError(f"{holders[0].name}: camera '{name}' frames of {size[0]}x{size[1]} px")
+        # H.264 yuv420p needs even sides
+        size = (size[0] - size[0] % 2, size[1] - size[1] % 2)
+        plans.append(VideoPlan(f"observation.images.{name}", size,
+                               tuple(name if item in holders else None for item in demos)))
+    return plans
+
+
+def build_features(profile: RobotProfile, videos: Sequence[VideoPlan], fps: int) -> dict[str, Any]:
     names = [*profile.arm_joints, "gripper_width_m"]
     hand_names = [f"{Landmark(i).name.lower()}_{axis}_m" for i in range(NUM_LANDMARKS) for axis in "xyz"]
     features: dict[str, Any] = {
@@ -151,9 +201,9 @@ def build_features(profile: RobotProfile, camera: bool, size_px: tuple[int, int]
         "teleop.hand_seen": {"dtype": "float32", "shape": [1], "names": None},
         "teleop.step_time_s": {"dtype": "float32", "shape": [1], "names": None},
     }
-    if camera:
-        w, h = size_px
-        features[SCENE_KEY] = {
+    for video in videos:
+        w, h = video.size_px
+        features[video.key] = {
             "dtype": "video", "shape": [h, w, 3], "names": ["height", "width", "channels"],
             "info": {"video.height": h, "video.width": w, "video.codec": "h264", "video.pix_fmt": "yuv420p",
                      "video.is_depth_map": False, "video.fps": fps, "video.channels": 3, "has_audio": False},
@@ -182,15 +232,25 @@ IMAGE_STATS_FRAMES = 100     # like lerobot, image statistics are estimated from
 IMAGE_STATS_SIDE_PX = 150    # ... of frames, each thinned to about this many pixels a side
 
 
-def image_stats(frames: NDArray[np.uint8]) -> dict[str, NDArray[Any]]:
+def stats_sample_indices(length: int) -> NDArray[np.int64]:
+    """Which of an episode's frames its image statistics are estimated from."""
+    return np.unique(np.linspace(0, length - 1, min(length, IMAGE_STATS_FRAMES)).round().astype(np.int64))
+
+
+def thin_for_stats(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    stride = max(1, int(np.ceil(max(image.shape[:2]) / IMAGE_STATS_SIDE_PX)))
+    return np.ascontiguousarray(image[::stride, ::stride])
+
+
+def image_stats(frames: NDArray[np.uint8], count: int | None = None) -> dict[str, NDArray[Any]]:
     """Per channel, scaled to 0..1, shaped (3, 1, 1) like lerobot's image statistics; count is
-    the number of frames."""
+    the number of frames (``count``, when ``frames`` is a sample of them)."""
     picks = np.unique(np.linspace(0, len(frames) - 1, min(len(frames), IMAGE_STATS_FRAMES)).round().astype(int))
     stride = max(1, int(np.ceil(max(frames.shape[1:3]) / IMAGE_STATS_SIDE_PX)))
     pixels = frames[picks, ::stride, ::stride].reshape(-1, 3).astype(np.float64) / 255.0
     stats = feature_stats(pixels)
     out = {k: v.reshape(3, 1, 1) for k, v in stats.items() if k != "count"}
-    out["count"] = np.array([frames.shape[0]], dtype=np.int64)
+    out["count"] = np.array([frames.shape[0] if count is None else count], dtype=np.int64)
     return out
 
 
@@ -206,20 +266,16 @@ class LeRobotExporter:
                  make_renderer: Callable[[str], Renderer] | None = None) -> None:
         if options.fps < 1 or options.fps > 1000:
             raise ExportError(f"--fps {options.fps}: give a whole number of frames per second, 1 to 1000")
-        if options.camera not in ("scene", "none"):
-            raise ExportError(f"--camera {options.camera!r}: choose scene or none")
+        if options.camera not in CAMERA_CHOICES:
+            raise ExportError(f"--camera {options.camera!r}: choose {', '.join(CAMERA_CHOICES)}")
         w, h = options.camera_size_px
-        if options.camera == "scene" and (w < 16 or h < 16 or w % 2 or h % 2 or w > 3840 or h > 2160):
+        if options.camera != "none" and (w < 16 or h < 16 or w % 2 or h % 2 or w > 3840 or h > 2160):
             raise ExportError(f"--camera-size {w}x{h}: both even, 16 to 3840x2160 (H.264 yuv420p halves them)")
         if not options.task.strip():
             raise ExportError("--task is empty: describe what the demonstrations do")
         self.profile = profile
         self.options = options
         self._make_renderer = make_renderer
-
-    @property
-    def camera(self) -> bool:
-        return self.options.camera == "scene"
 
     def export(self, demos: Sequence[NamedDemo], out_dir: Path, allow_recovered: bool = False) -> ExportSummary:
         out_dir = Path(out_dir)
@@ -234,10 +290,22 @@ class LeRobotExporter:
                 episodes.append(resample(item.demo, self.profile, self.options.fps))
             except ValueError as exc:
                 raise ExportError(f"{item.name}: {exc}") from None
+        videos = plan_videos(demos, self.options)
+        pairings: dict[tuple[str, int], CameraPairing] = {}
+        for video in videos:
+            for i, (item, episode, camera) in enumerate(zip(demos, episodes, video.recorded, strict=True)):
+                if camera is None:
+                    continue
+                if item.demo.source_path is None:
+                    raise ExportError(f"{item.name}: its camera frames are not on disk (save it first)")
+                try:
+                    pairings[(video.key, i)] = pair_camera(item.demo, camera, episode.length, self.options.fps)
+                except ValueError as exc:
+                    raise ExportError(f"{item.name}: {exc}") from None
         out_dir.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
         try:
-            summary = self._write(staging, demos, episodes)
+            summary = self._write(staging, demos, episodes, videos, pairings)
             if out_dir.exists():
                 out_dir.rmdir()          # empty (checked above)
             staging.rename(out_dir)
@@ -247,13 +315,14 @@ class LeRobotExporter:
         summary.out_dir = out_dir
         return summary
 
-    def _write(self, root: Path, demos: Sequence[NamedDemo], episodes: list[EpisodeFrames]) -> ExportSummary:
+    def _write(self, root: Path, demos: Sequence[NamedDemo], episodes: list[EpisodeFrames],
+               videos: Sequence[VideoPlan], pairings: dict[tuple[str, int], CameraPairing]) -> ExportSummary:
         import pandas as pd
         import pyarrow as pa
         import pyarrow.parquet as pq
 
         fps = self.options.fps
-        features = build_features(self.profile, self.camera, self.options.camera_size_px, fps)
+        features = build_features(self.profile, videos, fps)
         tasks: list[str] = []
         for item in demos:
             task = item.task or self.options.task
@@ -295,14 +364,20 @@ class LeRobotExporter:
 
         video_keys: list[str] = []
         notes: list[str] = []
-        if self.camera:
-            video_keys.append(SCENE_KEY)
-            frames_per_episode = self._write_video(root, demos, episodes)
-            all_frames = np.concatenate(frames_per_episode)
-            stats[SCENE_KEY] = image_stats(all_frames)
-            for i, frames in enumerate(frames_per_episode):
-                episode_stats[i][SCENE_KEY] = image_stats(frames)
+        for video in videos:
+            video_keys.append(video.key)
+            samples = self._write_video(root, video, demos, episodes, pairings)
+            stats[video.key] = image_stats(np.concatenate(samples), count=total)
+            for i, sample in enumerate(samples):
+                episode_stats[i][video.key] = image_stats(sample, count=lengths[i])
         resampling = [resampling_figures(item.name, item.demo, e) for item, e in zip(demos, episodes, strict=True)]
+        for (key, i), pairing in pairings.items():
+            resampling[i].setdefault("cameras", {})[key] = pairing.figures()
+        for video in videos:
+            rendered = [item.name for item, camera in zip(demos, video.recorded, strict=True) if camera is None]
+            if video.key != SCENE_KEY and rendered:
+                notes.append(f"{video.key}: rendered from the simulator for {', '.join(rendered)} "
+                             "(recorded without that camera)")
         for figures in resampling:
             note = resampling_note(figures)
             if note is not None:
@@ -310,7 +385,8 @@ class LeRobotExporter:
         for item, e in zip(demos, episodes, strict=True):
             if not e.state_measured:
                 notes.append(f"{item.name}: no measured arm state recorded; observation.state holds the commands")
-            if self.camera and not e.objects[-1]:
+            drawn = any(video.recorded[demos.index(item)] is None for video in videos)
+            if drawn and not e.objects[-1]:
                 notes.append(f"{item.name}: no object poses recorded; the video shows the objects where the "
                              "scene starts them")
 
@@ -362,19 +438,18 @@ class LeRobotExporter:
         (root / RESAMPLING_FILE).write_text(json.dumps({"fps": int(fps), "episodes": resampling}, indent=2))
         return ExportSummary(root, len(episodes), total, tasks, video_keys, notes, resampling)
 
-    def _write_video(self, root: Path, demos: Sequence[NamedDemo],
-                     episodes: list[EpisodeFrames]) -> list[NDArray[np.uint8]]:
-        """All episodes in one file, back to back; frame k of the file at k / fps exactly."""
+    def _write_video(self, root: Path, video: VideoPlan, demos: Sequence[NamedDemo], episodes: list[EpisodeFrames],
+                     pairings: dict[tuple[str, int], CameraPairing]) -> list[NDArray[np.uint8]]:
+        """All episodes in one file, back to back; frame k of the file at k / fps exactly. Returns
+        each episode's sample of thinned frames for the image statistics."""
         import av
         from av.video.stream import VideoStream
 
-        if self._make_renderer is None:
-            raise ExportError("no scene renderer for --camera scene")
-        w, h = self.options.camera_size_px
-        path = root / VIDEO_PATH.format(video_key=SCENE_KEY, chunk_index=0, file_index=0)
+        w, h = video.size_px
+        path = root / VIDEO_PATH.format(video_key=video.key, chunk_index=0, file_index=0)
         path.parent.mkdir(parents=True)
         renderers: dict[str, Renderer] = {}
-        kept: list[NDArray[np.uint8]] = []
+        samples: list[NDArray[np.uint8]] = []
         with av.open(str(path), mode="w") as container:
             stream = container.add_stream(VIDEO_CODEC, rate=self.options.fps)
             assert isinstance(stream, VideoStream)
@@ -382,31 +457,55 @@ class LeRobotExporter:
             # a key frame every 2 frames and no B-frames: random access for training loaders
             stream.options = {"g": "2", "bf": "0", "crf": "20"}
             pts = 0
-            for item, e in zip(demos, episodes, strict=True):
-                scene = item.demo.info.scene or self.profile.default_scene
-                if scene not in renderers:
-                    try:
-                        renderers[scene] = self._make_renderer(scene)
-                    except (FileNotFoundError, ValueError) as exc:
-                        raise ExportError(f"{item.name}: cannot render its scene: {exc}") from None
-                renderer = renderers[scene]
-                frames = np.empty((e.length, h, w, 3), dtype=np.uint8)
-                for k in range(e.length):
-                    try:
-                        image = renderer.render(e.state[k, :-1], float(e.state[k, -1]), e.objects[k])
-                    except Exception as exc:  # a renderer fault ends the export, named, not half-written
-                        raise ExportError(f"{item.name}: cannot draw frame {k} of the scene camera: {exc}") from None
-                    if image.shape != (h, w, 3):
-                        raise ExportError(f"{item.name}: the scene camera drew {image.shape}, not {(h, w, 3)}")
-                    frames[k] = image
-                    frame = av.VideoFrame.from_ndarray(image, format="rgb24")
-                    frame.pts = pts      # in the codec's time base, 1 / fps
-                    pts += 1
-                    for packet in stream.encode(frame):
-                        container.mux(packet)
-                kept.append(frames)
+            for i, (item, e) in enumerate(zip(demos, episodes, strict=True)):
+                picks = set(stats_sample_indices(e.length).tolist())
+                sample: list[NDArray[np.uint8]] = []
+                pairing = pairings.get((video.key, i))
+                if pairing is not None:
+                    assert item.demo.source_path is not None
+                    images = paired_frames_rgb(item.demo.source_path, pairing, (w, h))
+                else:
+                    images = self._rendered(item, e, (w, h), renderers)
+                try:
+                    for k, image in enumerate(images):
+                        if k in picks:
+                            sample.append(thin_for_stats(image))
+                        frame = av.VideoFrame.from_ndarray(image, format="rgb24")
+                        frame.pts = pts      # in the codec's time base, 1 / fps
+                        pts += 1
+                        for packet in stream.encode(frame):
+                            container.mux(packet)
+                except ValueError as exc:
+                    raise ExportError(f"{item.name}: {video.key}: {exc}") from None
+                samples.append(np.stack(sample))
             for packet in stream.encode(None):
                 container.mux(packet)
         for renderer in renderers.values():
             renderer.close()
-        return kept
+        return samples
+
+    def _rendered(self, item: NamedDemo, e: EpisodeFrames, size_px: tuple[int, int],
+                  renderers: dict[str, Renderer]) -> Iterator[NDArray[np.uint8]]:
+        """The simulator's view of the recorded states, at ``size_px``."""
+        if self._make_renderer is None:
+            raise ExportError("no scene renderer for the simulator's view")
+        scene = item.demo.info.scene or self.profile.default_scene
+        if scene not in renderers:
+            try:
+                renderers[scene] = self._make_renderer(scene)
+            except (FileNotFoundError, ValueError) as exc:
+                raise ExportError(f"{item.name}: cannot render its scene: {exc}") from None
+        renderer = renderers[scene]
+        w, h = size_px
+        for k in range(e.length):
+            try:
+                image = renderer.render(e.state[k, :-1], float(e.state[k, -1]), e.objects[k])
+            except Exception as exc:  # a renderer fault ends the export, named, not half-written
+                raise ExportError(f"{item.name}: cannot draw frame {k} of the scene camera: {exc}") from None
+            if image.shape[:2] != (h, w):
+                import cv2
+
+                image = np.asarray(cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA), dtype=np.uint8)
+            if image.shape != (h, w, 3):
+                raise ExportError(f"{item.name}: the scene camera drew {image.shape}, not {(h, w, 3)}")
+            yield image
