@@ -15,13 +15,19 @@ import time
 from dataclasses import replace
 from typing import Any
 
-from handteach.commands.device_options import add_device_arguments, device_options
+from handteach.commands.device_options import (
+    add_device_arguments,
+    add_workspace_camera_argument,
+    device_options,
+    ros_camera_options,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", help="a demonstration: a library name or an .mcap path")
     parser.add_argument("--robot", default=None, help="arm profile (default: the one it was recorded for)")
     add_device_arguments(parser)
+    add_workspace_camera_argument(parser)
     parser.add_argument("--scene", default=None, help="the scene connected now (default: the arm's default scene)")
     parser.add_argument("--realtime", action="store_true", help="sim: run at wall-clock pace")
     parser.add_argument("--loop", type=int, default=1, metavar="N", help="play N cycles (default 1)")
@@ -64,13 +70,19 @@ def _error(message: str, as_json: bool) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from handteach.devices import DeviceError, make_device
+    from handteach.devices.cameras import CameraError, parse_camera_specs
     from handteach.robot.profile import ProfileError, load_profile
     from handteach.robot.scene import load_scene
     from handteach.teach.demonstration import DemonstrationError
     from handteach.teach.playback import PlaybackOptions, Player, is_real_arm, rehearse, waypoint_indices
     from handteach.teach.preflight import PreflightOptions, preflight
     from handteach.teach.store import DemoFileError, DemoLibrary
+    from handteach.teach.workspace_cameras import WorkspaceCameras
 
+    try:
+        camera_specs = parse_camera_specs(args.workspace_camera)
+    except ValueError as exc:
+        return _error(str(exc), args.json)
     library = DemoLibrary()
     try:
         demo, review = library.load_reviewed(args.file)
@@ -104,6 +116,13 @@ def run(args: argparse.Namespace) -> int:
     except DeviceError as exc:
         _error(f"cannot connect the arm: {exc}", args.json)
         return 1
+    try:
+        # the cameras watch the replay (what they see is reported, not stored: a replay is no recording)
+        cameras = WorkspaceCameras.from_specs(camera_specs, device=device, ros_options=ros_camera_options(args))
+        cameras.start()
+    except CameraError as exc:
+        device.disconnect()
+        return _error(str(exc), args.json)
     try:
         adapted_text = None
         if args.adapt:
@@ -169,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
         elapsed_device_s = device.state().time_s - t0
         final_q = device.state().q_rad
     finally:
+        cameras.stop()
         device.disconnect()
     _log(library, args.file, {"kind": "replay", "robot": profile.name, "device": args.device, "ok": result.ok,
                               "failed": result.failed,
@@ -199,6 +219,8 @@ def run(args: argparse.Namespace) -> int:
         "mode_sequence": demo.mode_sequence(),
         "mode_sequences_played": result.mode_sequences,
     }
+    if cameras:
+        out["cameras"] = cameras.summary()
     if not args.json:
         status = "ok" if result.ok else f"failed: {result.failed}"
         print(f"played {out['steps_played']} of {out['steps']} steps x {result.cycles_done}/{args.loop} cycles "

@@ -153,7 +153,7 @@ class CameraCapture:
                 try:
                     image = self.source.read(self.read_timeout_s)
                 except CameraEnded:
-                    self.stats.ended = True
+                    self.stats.ended = not self._stop.is_set()    # its own end, not our stop
                     break
                 if image is None:
                     continue
