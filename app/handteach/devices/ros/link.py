@@ -21,6 +21,18 @@ from handteach.devices.ros.settings import RosSettings, agent_path
 Event = dict[str, Any]
 
 
+def agent_environment(master_uri: str) -> dict[str, str]:
+    """The agent process's environment: this one's, with the master, and without this project's Python."""
+    env = dict(os.environ, ROS_MASTER_URI=master_uri, PYTHONUNBUFFERED="1")
+    host = master_uri.removeprefix("http://").split(":")[0]
+    if host in ("127.0.0.1", "localhost") and "ROS_HOSTNAME" not in env and "ROS_IP" not in env:
+        env["ROS_HOSTNAME"] = "127.0.0.1"
+    # the project's environment must not leak into the ROS Python
+    for key in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV"):
+        env.pop(key, None)
+    return env
+
+
 class AgentLink:
     def __init__(self, settings: RosSettings, role: str, arm_joints: tuple[str, ...],
                  on_event: Callable[[Event], None]) -> None:
@@ -43,13 +55,7 @@ class AgentLink:
         python = self.settings.python
         if not Path(python).is_file():
             raise DeviceError(f"no ROS Python at {python}: install ROS 1 (python3-rospy) or set HANDTEACH_ROS_PYTHON")
-        env = dict(os.environ, ROS_MASTER_URI=self.settings.master_uri, PYTHONUNBUFFERED="1")
-        host = self.settings.master_uri.removeprefix("http://").split(":")[0]
-        if host in ("127.0.0.1", "localhost") and "ROS_HOSTNAME" not in env and "ROS_IP" not in env:
-            env["ROS_HOSTNAME"] = "127.0.0.1"
-        # the project's environment must not leak into the ROS Python
-        for key in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV"):
-            env.pop(key, None)
+        env = agent_environment(self.settings.master_uri)
         self.error = None
         self._ready.clear()
         self._process = subprocess.Popen(

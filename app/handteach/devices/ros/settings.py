@@ -33,6 +33,19 @@ def default_master_uri() -> str:
     return os.environ.get("ROS_MASTER_URI", "http://127.0.0.1:11311")
 
 
+def resolve_master_uri(master_uri: str | None) -> str:
+    """The master to use: the one given, else $ROS_MASTER_URI, else the local default; checked for form."""
+    uri = master_uri or default_master_uri()
+    if not uri.startswith("http://") or ":" not in uri.removeprefix("http://"):
+        raise ValueError(f"ROS master URI {uri!r} must look like http://HOST:PORT")
+    return uri
+
+
+def resolve_ros_python(python: str | None) -> str:
+    """The Python with rospy: the one given, else $HANDTEACH_ROS_PYTHON, else Debian's."""
+    return python or os.environ.get("HANDTEACH_ROS_PYTHON", DEFAULT_ROS_PYTHON)
+
+
 @dataclass(frozen=True)
 class RosSettings:
     driver: str                       # "interbotix" (xs_sdk) or "trajectory" (ros_control / franka_ros)
@@ -111,9 +124,7 @@ def ros_settings(profile: RobotProfile, master_uri: str | None = None, robot_nam
     missing = [k for k in needed if k not in topics]
     if missing:
         raise ProfileError(f"{profile.name}: [ros] lacks {', '.join(missing)}")
-    uri = master_uri or default_master_uri()
-    if not uri.startswith("http://") or ":" not in uri.removeprefix("http://"):
-        raise ValueError(f"ROS master URI {uri!r} must look like http://HOST:PORT")
+    uri = resolve_master_uri(master_uri)
 
     def texts(table: str) -> dict[str, str]:
         out = {}
@@ -137,7 +148,7 @@ def ros_settings(profile: RobotProfile, master_uri: str | None = None, robot_nam
     return RosSettings(
         driver=driver, master_uri=uri, robot_name=name, topics=topics, messages=texts("messages"),
         actions=texts("actions"), services=texts("services"), options=options,
-        python=python or os.environ.get("HANDTEACH_ROS_PYTHON", DEFAULT_ROS_PYTHON),
+        python=resolve_ros_python(python),
         command_rate_hz=float(raw.get("command_rate_hz", 100.0)),
         object_pose_topics=pose_topics, base_frame=base_frame,
         object_pose_rate_hz=float(raw.get("object_pose_rate_hz", 30.0)),
