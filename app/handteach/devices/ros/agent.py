@@ -5,13 +5,16 @@ It imports only the standard library, rospy, genpy/genmsg and actionlib, so it r
 system's ROS Python (Debian's ``python3-rospy``) while the application runs in its own
 environment, and it can run on the robot's computer over ssh. It speaks JSON lines: the first
 line on stdin is its configuration, every later line an order; every line it prints is an
-event. Two roles:
+event. Three roles:
 
 - ``driver``: a client of a real arm driver (Interbotix xs_sdk, franka_ros, any ros_control
   joint trajectory controller): it reads the JointState topic, publishes the arm's
   trajectories and drives the gripper.
 - ``arm``: the ROS face of a simulated arm (``handteach ros-sim``): it offers the same topics
   and actions as the real driver and forwards what it receives to the simulation.
+- ``camera``: a workspace camera on a ``sensor_msgs/Image`` or ``CompressedImage`` topic. Images
+  are too big for JSON: each ``frame`` event line gives its payload's size, and the image's bytes
+  follow the line as they are (see ``CameraForwarder``).
 
 The driver also forwards the objects' poses when asked (order ``object_poses``): each object's
 newest ``geometry_msgs/PoseStamped`` becomes an ``object_pose`` event, at most ``max_rate_hz`` a
@@ -40,11 +43,31 @@ EXIT_SETUP = 5
 _out_lock = threading.Lock()
 
 
+_private_out = None   # the camera role's own binary channel (see use_private_stdout)
+
+
 def emit(event: str, **fields: object) -> None:
     line = json.dumps({"ev": event, **fields})
     with _out_lock:
+        if _private_out is not None:
+            _private_out.write(line.encode() + b"\n")
+            _private_out.flush()
+            return
         sys.stdout.write(line + "\n")
         sys.stdout.flush()
+
+
+def use_private_stdout() -> None:
+    """Keep stdout for our events and frames alone: anything else printed goes to stderr.
+
+    The camera role puts binary frames on stdout; a stray line from a library in the middle of
+    one would break the stream, so file descriptor 1 is moved to a private descriptor first.
+    """
+    global _private_out
+    sys.stdout.flush()
+    private_fd = os.dup(1)
+    os.dup2(2, 1)
+    _private_out = os.fdopen(private_fd, "wb", buffering=1 << 20)
 
 
 def fail(code: int, message: str) -> None:
@@ -752,6 +775,136 @@ class ArmNode:
             emit("warning", message=f"unknown order {op!r}")
 
 
+# -- camera role: one image topic, its frames as binary records on stdout ----------------------
+IMAGE_TYPE = "sensor_msgs/Image"
+COMPRESSED_IMAGE_TYPE = "sensor_msgs/CompressedImage"
+
+
+def emit_frame(fields: dict, payload: bytes) -> None:
+    """A ``frame`` event line with the payload's size, then the payload's bytes as they are."""
+    line = json.dumps({"ev": "frame", "size": len(payload), **fields}).encode() + b"\n"
+    with _out_lock:
+        out = _private_out if _private_out is not None else sys.stdout.buffer
+        out.write(line)
+        out.write(payload)
+        out.flush()
+
+
+class CameraForwarder:
+    """Subscribes one sensor_msgs/Image or CompressedImage topic and writes its newest frame.
+
+    The topic's type comes from the master: a topic of another type is refused by name, a topic
+    nobody publishes yet is waited for (and said so). rospy's callback only keeps the newest
+    message; a sender thread writes it to stdout. When the application reads slower than the
+    camera publishes, the pipe fills, the sender waits, and the frames replaced meanwhile are
+    counted as dropped (each frame event carries the count).
+    """
+
+    lookup_period_s = 0.5
+    type_check_period_s = 1.0
+
+    def __init__(self, config: dict) -> None:
+        self.uri = config["master_uri"]
+        self.topic = str(config["topic"])
+        self.cond = threading.Condition()
+        self.newest = None            # (msg, time.monotonic() at receipt)
+        self.received = 0
+        self.dropped = 0
+        self.kind: str | None = None
+        self.subscriber = None
+
+    def _lookup(self) -> tuple[list[str], str | None]:
+        """(the topic's publishers, its type as the master has it); ([], None) if unknown."""
+        try:
+            proxy = master_proxy(self.uri, 2.0)
+            code, _, state = proxy.getSystemState("/handteach")
+            code_t, _, types = proxy.getTopicTypes("/handteach")
+        except (TimeoutError, OSError, xmlrpc.client.Error):
+            return [], None   # the master watch reports a lost master
+        if code != 1 or code_t != 1:
+            return [], None
+        publishers = next((nodes for name, nodes in state[0] if name == self.topic), [])
+        return list(publishers), dict(types).get(self.topic)
+
+    def _refuse_other_type(self, kind: str | None) -> None:
+        if kind is not None and kind not in (IMAGE_TYPE, COMPRESSED_IMAGE_TYPE, "*"):
+            fail(EXIT_SETUP, f"topic {self.topic} carries {kind}, a workspace camera takes {IMAGE_TYPE} or "
+                             f"{COMPRESSED_IMAGE_TYPE} (message type mismatch)")
+
+    def start(self) -> None:
+        publishers, kind = self._lookup()
+        self._refuse_other_type(kind)
+        threading.Thread(target=self._send, name="camera-send", daemon=True).start()
+        if publishers and kind in (IMAGE_TYPE, COMPRESSED_IMAGE_TYPE):
+            self._subscribe(kind)
+            emit("ready", topic=self.topic, type=kind)
+        else:
+            emit("ready", topic=self.topic, type=None)
+            emit("waiting", topic=self.topic, message=f"nobody publishes {self.topic} yet (master {self.uri}); "
+                                                      "waiting for a publisher")
+        threading.Thread(target=self._watch_type, name="camera-type", daemon=True).start()
+
+    def _subscribe(self, kind: str) -> None:
+        import rospy
+        from sensor_msgs.msg import CompressedImage, Image
+
+        self.kind = kind
+        cls = Image if kind == IMAGE_TYPE else CompressedImage
+        # a large buff_size: rospy's default (64 KiB) makes queue_size=1 lag behind on big messages
+        self.subscriber = rospy.Subscriber(self.topic, cls, self._on_image, queue_size=1, buff_size=1 << 24,
+                                           tcp_nodelay=True)
+
+    def _watch_type(self) -> None:
+        """Subscribe once a publisher shows up; refuse the topic if its type turns out wrong."""
+        while True:
+            time.sleep(self.lookup_period_s if self.kind is None else self.type_check_period_s)
+            publishers, kind = self._lookup()
+            self._refuse_other_type(kind)
+            if self.kind is None and publishers and kind in (IMAGE_TYPE, COMPRESSED_IMAGE_TYPE):
+                self._subscribe(kind)
+                emit("subscribed", topic=self.topic, type=kind)
+
+    def _on_image(self, msg) -> None:  # type: ignore[no-untyped-def]
+        received_s = time.monotonic()
+        with self.cond:
+            if self.newest is not None:
+                self.dropped += 1
+            self.received += 1
+            self.newest = (msg, received_s)
+            self.cond.notify()
+
+    def _send(self) -> None:
+        while True:
+            with self.cond:
+                while self.newest is None:
+                    self.cond.wait()
+                msg, received_s = self.newest
+                self.newest = None
+                received, dropped = self.received, self.dropped
+            header = msg.header
+            fields = {"stamp": header.stamp.to_sec(), "frame_id": header.frame_id, "seq": int(header.seq),
+                      "received": received, "dropped": dropped}
+            if self.kind == IMAGE_TYPE:
+                fields.update(encoding=msg.encoding, width=int(msg.width), height=int(msg.height),
+                              step=int(msg.step), bigendian=int(msg.is_bigendian))
+            else:
+                fields.update(format=msg.format)
+            data = msg.data if isinstance(msg.data, bytes) else bytes(msg.data)
+            # time.monotonic() is the computer's clock, shared with a local application; the age
+            # since receipt serves an application on another computer
+            fields["received_mono"] = received_s
+            fields["age_s"] = max(time.monotonic() - received_s, 0.0)
+            try:
+                emit_frame(fields, data)
+            except (BrokenPipeError, OSError):
+                os._exit(0)   # the application has gone
+
+
+def run_camera(config: dict) -> None:
+    CameraForwarder(config).start()
+    read_orders(lambda order: None)   # nothing to order: the application only ends it
+
+
 def main() -> None:
     line = sys.stdin.readline()
     try:
@@ -762,10 +915,14 @@ def main() -> None:
         import rospy  # noqa: F401
     except ImportError as exc:
         fail(EXIT_NO_ROS, f"rospy is not importable by {sys.executable} ({exc}); install ROS 1's python3-rospy")
+    if config.get("role") == "camera":
+        use_private_stdout()
     start_node(config)
     try:
         if config["role"] == "driver":
             run_driver(config)
+        elif config["role"] == "camera":
+            run_camera(config)
         else:
             node = ArmNode(config)
             emit("ready")
