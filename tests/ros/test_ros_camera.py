@@ -401,3 +401,15 @@ def test_a_malformed_topic_or_master_is_refused() -> None:
     source = ros_camera_source("/camera/image_raw", master_uri="http://127.0.0.1:1", python="/nonexistent/python3")
     with pytest.raises(CameraError, match="no ROS Python at /nonexistent/python3"):
         source.open()
+
+
+def test_the_factory_takes_the_ros_devices_settings() -> None:
+    from handteach.devices.ros.settings import ros_settings
+    from handteach.robot.profile import load_profile
+
+    settings = ros_settings(load_profile("px100"), master_uri="http://127.0.0.1:11411", python="/opt/ros/python3")
+    source = ros_camera_source("/camera/image_raw", settings=settings)
+    assert (source.master_uri, source.python, source.label) == ("http://127.0.0.1:11411", "/opt/ros/python3",
+                                                                "ros:/camera/image_raw")
+    assert ros_camera_source("/c", master_uri="http://10.0.0.2:11311", settings=settings).master_uri == \
+        "http://10.0.0.2:11311"
