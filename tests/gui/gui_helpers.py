@@ -9,7 +9,7 @@ import numpy as np
 
 # every worker thread the window can start, by name
 WORKER_THREADS = ("sim-physics", "handteach-source", "handteach-capture", "handteach-tracker", "teach-playback",
-                  "device-stop", "demo-writer")
+                  "device-stop", "demo-writer", "camera-")
 
 
 def live_worker_threads() -> list[str]:

@@ -86,7 +86,8 @@ def run_gui(args: argparse.Namespace) -> int:
         window = MainWindow(robot=getattr(args, "robot", None), source=getattr(args, "source", None),
                             backend=getattr(args, "device", None), start_source=True,
                             ros_master=getattr(args, "ros_master", None),
-                            ros_robot_name=getattr(args, "robot_name", None))
+                            ros_robot_name=getattr(args, "robot_name", None),
+                            workspace_cameras=getattr(args, "workspace_camera", None))
     except Exception as exc:  # a bad profile must read as a message, not a traceback
         if not (getattr(args, "screenshot", None) or getattr(args, "quit_after", None) is not None):
             # started from a desktop: say it in a dialogue (a scripted run must never block on one)

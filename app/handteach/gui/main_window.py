@@ -27,6 +27,8 @@ from handteach.gui.settings import GuiSettings, load_settings, save_settings
 from handteach.gui.source_panel import SourcePanel
 from handteach.gui.teach_controls import TeachControls
 from handteach.gui.tracking_worker import DemoActMaker, TrackedFrame, TrackingWorker, demo_act_for_arm
+from handteach.gui.workspace_camera_panel import WorkspaceCameraPanel
+from handteach.gui.workspace_camera_worker import WorkspaceCameraWorker
 from handteach.hand.features import compute_features
 
 
@@ -46,7 +48,8 @@ DEMO_LEAD_IN_S = HOME_MOVE_S + 0.5
 class MainWindow(QtWidgets.QMainWindow):
     def __init__(self, robot: str | None = None, backend: str | None = None, source: str | None = None,
                  connect: bool = True, start_source: bool = False, settings: GuiSettings | None = None,
-                 remember: bool = True, ros_master: str | None = None, ros_robot_name: str | None = None) -> None:
+                 remember: bool = True, ros_master: str | None = None, ros_robot_name: str | None = None,
+                 workspace_cameras: list[str] | None = None) -> None:
         super().__init__()
         self.setWindowTitle("handteach — teach by demonstration")
         self.settings = settings or load_settings()
@@ -96,6 +99,13 @@ class MainWindow(QtWidgets.QMainWindow):
             self.device_panel.ros_master_edit.setText(ros_master)
         if ros_robot_name:
             self.device_panel.robot_name_edit.setText(ros_robot_name)
+        self.workspace_camera_panel = WorkspaceCameraPanel()
+        # cameras asked for at start (--workspace-camera): started once the arm is there (sim: its scene)
+        self._pending_workspace_cameras = list(workspace_cameras or [])
+        if self._pending_workspace_cameras:
+            self.workspace_camera_panel.set_spec(self._pending_workspace_cameras[0])
+        self._workspace_preview_seq = -1
+        self._workspace_rate = (0.0, 0)         # (time, frames) of the last rate reading
         self.demos_panel = DemosPanel()
         self.calibrate_button = QtWidgets.QPushButton("Calibrate camera → workspace…")
         self.calibrate_button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
@@ -141,6 +151,7 @@ class MainWindow(QtWidgets.QMainWindow):
         centre.addWidget(self.teach_controls)
         side = QtWidgets.QVBoxLayout()
         side.addWidget(self.source_panel)
+        side.addWidget(self.workspace_camera_panel)
         side.addWidget(self.device_panel)
         calibration_box = QtWidgets.QGroupBox("Mapping and calibration")
         calibration_layout = QtWidgets.QVBoxLayout(calibration_box)
@@ -187,6 +198,16 @@ class MainWindow(QtWidgets.QMainWindow):
         self.device_worker = DeviceWorker()
         self.control_worker = ControlWorker(robot=self.robot_name, mapping=self.settings.mapping)
         self.tracking_worker: TrackingWorker | None = None
+        self.workspace_camera_worker = WorkspaceCameraWorker(lambda: self.control_worker.live_session.teach)
+        self.workspace_camera_worker.started.connect(self._on_workspace_camera_started)
+        self.workspace_camera_worker.failed.connect(self._on_workspace_camera_failed)
+        self.workspace_camera_worker.stopped.connect(lambda: self.workspace_camera_panel.set_running(False))
+        self.workspace_camera_panel.start_requested.connect(lambda spec: self.start_workspace_cameras([spec]))
+        self.workspace_camera_panel.stop_requested.connect(self.workspace_camera_worker.request_stop)
+        # the preview and rate: a small image a few times a second (the capture makes it, not this thread)
+        self._workspace_timer = QtCore.QTimer(self)
+        self._workspace_timer.setInterval(100)
+        self._workspace_timer.timeout.connect(self._show_workspace_camera)
 
         self.device_worker.robot_ready.connect(self._on_robot_ready)
         self.device_worker.snapshot.connect(self._on_device_snapshot)
@@ -275,8 +296,59 @@ class MainWindow(QtWidgets.QMainWindow):
             self.device_worker.request_connect.emit(backend, robot, scene)
 
     @QtCore.Slot(bool)
-    def _on_connect_finished(self, _connected: bool) -> None:
+    def _on_connect_finished(self, connected: bool) -> None:
         self.device_panel.set_connecting(False)
+        if connected and self._pending_workspace_cameras:
+            specs, self._pending_workspace_cameras = self._pending_workspace_cameras, []
+            self.start_workspace_cameras(specs)
+
+    # -- the workspace camera ----------------------------------------------------------------------
+    def start_workspace_cameras(self, specs: list[str]) -> None:
+        """Start these cameras on their worker (a simulator camera renders the connected sim arm)."""
+        self.workspace_camera_panel.set_running(False, "starting…")
+        master = self.device_panel.ros_master_edit.text().strip() or None
+        self.workspace_camera_worker.request_start.emit(list(specs), self.device_worker.device,
+                                                        {"master_uri": master})
+
+    @QtCore.Slot(object)
+    def _on_workspace_camera_started(self, names: list[str]) -> None:
+        self._workspace_preview_seq = -1
+        self._workspace_rate = (time.monotonic(), 0)
+        self.workspace_camera_panel.set_running(True, f"{', '.join(str(n) for n in names)}: starting…")
+        self._workspace_timer.start()
+
+    @QtCore.Slot(str)
+    def _on_workspace_camera_failed(self, message: str) -> None:
+        self._workspace_timer.stop()
+        self.workspace_camera_panel.set_running(False, message)
+        self._on_control_message("error", message)
+
+    def _show_workspace_camera(self) -> None:
+        cameras = self.workspace_camera_worker.cameras
+        if cameras is None or not cameras.captures:
+            self._workspace_timer.stop()
+            return
+        capture = cameras.captures[0]
+        latest = capture.latest
+        if latest is not None and latest.seq != self._workspace_preview_seq:
+            preview = capture.preview()
+            if preview is not None:
+                self.workspace_camera_panel.show_preview(preview)
+                self._workspace_preview_seq = latest.seq
+        now, frames = time.monotonic(), capture.stats.captured
+        then, before = self._workspace_rate
+        if now - then >= 1.0:
+            rate = (frames - before) / (now - then)
+            self._workspace_rate = (now, frames)
+            size = f"{latest.width_px}×{latest.height_px}, " if latest is not None else ""
+            gaps = len(capture.stats.gaps)
+            text = f"{capture.name} ({capture.source.label}): {size}{rate:.0f} fps" + (
+                f", {gaps} gap(s)" if gaps else "")
+            if capture.stats.error:
+                text = f"{capture.name} stopped: {capture.stats.error}"
+            elif capture.stats.ended:
+                text = f"{capture.name}: the video ended"
+            self.workspace_camera_panel.status_label.setText(text)
 
     @QtCore.Slot(object)
     def _on_scenes_listed(self, catalog: object) -> None:
@@ -719,6 +791,8 @@ class MainWindow(QtWidgets.QMainWindow):
         if self.wizard is not None:
             self.wizard.close()
         self.stop_source()
+        self._workspace_timer.stop()
+        self.workspace_camera_worker.shutdown()
         self.control_worker.shutdown()
         self.device_worker.shutdown()
         for tracker in self._stopping_trackers:
