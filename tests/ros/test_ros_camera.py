@@ -413,3 +413,32 @@ def test_the_factory_takes_the_ros_devices_settings() -> None:
                                                                 "ros:/camera/image_raw")
     assert ros_camera_source("/c", master_uri="http://10.0.0.2:11311", settings=settings).master_uri == \
         "http://10.0.0.2:11311"
+
+
+# -- recorded ---------------------------------------------------------------------------------------
+def test_a_ros_image_topic_is_recorded_with_the_demonstration(ros_master, publishers, tmp_path, monkeypatch,
+                                                             capsys) -> None:  # type: ignore[no-untyped-def]
+    """``record --workspace-camera ros:TOPIC``: the topic's frames, through the agent, in the MCAP."""
+    from handteach.cli import main
+    from handteach.teach.store import read_camera_frames, read_demonstration
+
+    publishers(_image_spec("/workspace/image_raw", rate_hz=30.0))
+    for key, value in ros_master.env.items():
+        if key.startswith("ROS_"):
+            monkeypatch.setenv(key, value)
+    out = tmp_path / "ros_camera.mcap"
+    assert main(["record", "--source", "demo", "--device", "null", "--duration", "4", "--out", str(out),
+                 "--ros-master", ros_master.uri, "--workspace-camera", "ros:/workspace/image_raw", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["cameras"]["workspace"]["error"] is None
+    demo = read_demonstration(out)
+    track = demo.cameras["workspace"]
+    assert (track.width_px, track.height_px) == (640, 480) and track.frame_id == "workspace_optical"
+    # 30 Hz over the recorded steps, nearly every frame
+    assert track.frames >= 0.85 * 30 * demo.duration_s, (track.frames, demo.duration_s)
+    frames = list(read_camera_frames(out, "workspace"))
+    assert len(frames) == track.frames
+    assert all(decode_jpeg(f.jpeg).shape == (480, 640, 3) for f in frames[::10])
+    # in order, at the topic's rate (the pixels' frame numbers do not survive JPEG; the times do)
+    intervals = np.diff([f.t_s for f in frames])
+    assert np.all(intervals > 0) and abs(float(np.median(intervals)) - 1 / 30) < 0.005
