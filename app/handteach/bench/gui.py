@@ -20,6 +20,7 @@ import os
 import resource
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,7 +41,9 @@ def _spin(app: Any, seconds: float) -> None:
     loop.exec()
 
 
-def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
+def _measure(spec: str, seconds: float, warmup_s: float, workspace_camera: str | None = None) -> dict[str, Any]:
+    """The window's stalls with ``spec`` as the hand source; with ``workspace_camera``, that camera
+    runs too and the whole measurement is recorded (R), its frames written beside the steps."""
     from PySide6 import QtCore, QtWidgets
 
     from handteach.gui.main_window import MainWindow
@@ -66,6 +69,13 @@ def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
             break
         _spin(app, 0.1)
     tracking_after_s = time.perf_counter() - started_s
+    camera_frames = 0
+    if workspace_camera is not None:
+        window.start_workspace_cameras([workspace_camera])
+        deadline = time.perf_counter() + 20.0
+        while not window.workspace_camera_panel.running and time.perf_counter() < deadline:
+            _spin(app, 0.1)
+        window.press_key("r")
     _spin(app, warmup_s)
     frames_before = window.camera_view.frames_shown
     robot_before = window.robot_view.renderer.frames_rendered
@@ -83,6 +93,20 @@ def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
     timer.start()
     _spin(app, seconds)
     timer.stop()
+    if workspace_camera is not None:
+        window.press_key("r")       # queued to the control thread: wait for it to have ended the recording
+        deadline = time.perf_counter() + 10.0
+        while window._teach_state != "Idle" and time.perf_counter() < deadline:
+            _spin(app, 0.05)
+        teach = window.control_worker.live_session.teach
+        if teach is not None and teach.wait_recorder_closed(10.0) and teach.last_path is not None:
+            from handteach.teach.store import DemoFileError, read_demonstration
+
+            try:
+                track = read_demonstration(teach.last_path).cameras.get("workspace")
+                camera_frames = track.frames if track is not None else 0
+            except DemoFileError:
+                camera_frames = 0     # discarded: the hand never took the arm (reported as 0 frames)
     frames = window.camera_view.frames_shown - frames_before
     robot_frames = window.robot_view.renderer.frames_rendered - robot_before
     tracked = window.tracking_worker.frames_tracked if window.tracking_worker is not None else 0
@@ -93,7 +117,9 @@ def _measure(spec: str, seconds: float, warmup_s: float) -> dict[str, Any]:
     if lateness.size == 0:
         raise RuntimeError("the GUI timer never fired")
     return {
-        "source": spec if spec == "demo" else os.path.basename(spec),
+        "source": (spec if spec == "demo" else os.path.basename(spec)) + (
+            " + workspace camera recording" if workspace_camera else ""),
+        "workspace_camera_frames": camera_frames,
         "seconds": seconds,
         "stall_ms_p50": round(float(np.percentile(lateness, 50)), 2),
         "stall_ms_p99": round(float(np.percentile(lateness, 99)), 2),
@@ -130,6 +156,22 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         video = shared_data_path() / VIDEO
         if video.is_file():
             runs.append(_measure(str(video), seconds, warmup_s))
+            import tempfile
+
+            from handteach.bench.workspace_camera import make_camera_video
+
+            with tempfile.TemporaryDirectory(prefix="handteach-bench-gui-") as tmp:
+                camera = make_camera_video(Path(tmp) / "workspace.mp4", seconds + warmup_s + 40.0)
+                # the recording goes to a folder of its own, not the operator's library
+                before = os.environ.get("HANDTEACH_DATA_DIR")
+                os.environ["HANDTEACH_DATA_DIR"] = str(Path(tmp) / "data")
+                try:
+                    runs.append(_measure(str(video), seconds, warmup_s, workspace_camera=str(camera)))
+                finally:
+                    if before is None:
+                        os.environ.pop("HANDTEACH_DATA_DIR", None)
+                    else:
+                        os.environ["HANDTEACH_DATA_DIR"] = before
     worst = max(runs, key=lambda r: r["stall_ms_p99"])
     return {
         "stall_ms_p50": worst["stall_ms_p50"],
@@ -151,7 +193,9 @@ def table(result: dict[str, Any]) -> str:
                      f"stall p50 {r['stall_ms_p50']} / p99 {r['stall_ms_p99']} / max {r['stall_ms_max']} ms; "
                      f"camera {r['camera_fps_shown']} fps, 3D {r['robot_view_fps']} fps; "
                      f"arm following {r['arm_following_fraction']:.0%} of the time; "
-                     f"measured from {r['tracking_after_s']} s (tracked, arm following)"))
+                     f"measured from {r['tracking_after_s']} s (tracked, arm following)"
+                     + (f"; {r['workspace_camera_frames']} camera frames recorded"
+                        if r.get("workspace_camera_frames") else "")))
         if r["source_message"]:
             rows.append(("    source", str(r["source_message"])))
     width = max(len(k) for k, _ in rows)

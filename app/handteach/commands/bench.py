@@ -22,6 +22,7 @@ SECTIONS: dict[str, str] = {
     "ros": "handteach.bench.ros",
     "latency": "handteach.bench.latency",
     "adapt": "handteach.bench.adapt",
+    "workspace_camera": "handteach.bench.workspace_camera",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 
