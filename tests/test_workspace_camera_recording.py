@@ -242,3 +242,29 @@ def test_a_slow_disk_drops_camera_frames_and_counts_them(tmp_path: Path) -> None
     demo = read_demonstration(tmp_path / "slow.mcap")
     assert demo.cameras["workspace"].frames == kept < 100
     assert demo.integrity().cameras[0].dropped == 100 - kept
+
+
+def test_a_set_mixing_recordings_with_and_without_a_camera(tmp_path: Path, shared_data: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    with_camera, without = tmp_path / "with.mcap", tmp_path / "without.mcap"
+    assert main(["record", "--source", "demo", "--device", "sim", "--duration", "5", "--out", str(with_camera),
+                 "--workspace-camera", str(shared_data / VIDEO)]) == 0
+    assert main(["record", "--source", "demo", "--device", "sim", "--duration", "5", "--out", str(without)]) == 0
+    capsys.readouterr()
+    assert main(["export", str(with_camera), str(without), "--out", str(tmp_path / "refused")]) == 2
+    refusal = capsys.readouterr().out
+    assert str(without) in refusal and "'workspace' camera" in refusal and "--camera scene" in refusal
+    assert not (tmp_path / "refused").exists()
+    # --camera scene fills the missing view from the simulator, at the recorded camera's size
+    assert main(["export", str(with_camera), str(without), "--out", str(tmp_path / "ds"), "--camera", "scene",
+                 "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["videos"] == ["observation.images.workspace"]
+    assert any("rendered from the simulator" in note and str(without) in note for note in result["notes"])
+    import av
+
+    with av.open(str(next((tmp_path / "ds" / "videos").rglob("*.mp4")))) as container:
+        stream = container.streams.video[0]
+        count = sum(1 for _ in container.decode(video=0))
+        assert (stream.width, stream.height) == tuple(read_demonstration(with_camera).cameras["workspace"].size_px)
+    assert count == result["frames"]

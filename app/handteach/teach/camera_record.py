@@ -116,6 +116,10 @@ class CameraTrack:
     def frames(self) -> int:
         return len(self.times_s)
 
+    @property
+    def size_px(self) -> tuple[int, int]:
+        return self.width_px, self.height_px
+
 
 @dataclass(frozen=True)
 class CameraIntegrity:
