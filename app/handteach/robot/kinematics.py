@@ -103,3 +103,46 @@ class RobotModel:
         )
         self._last_q = None  # computeFrameJacobian recomputes placements from its own q
         return np.asarray(J[:, self._q_index])
+
+
+class LinkKinematics:
+    """T_link_to_base of every URDF link, the fingers' included, from arm joints and a gripper width.
+
+    :class:`RobotModel` locks the fingers (it plans for the arm); a picture of the arm needs
+    them where the gripper is. Joints that are neither arm nor finger joints stay at zero.
+    """
+
+    def __init__(self, profile: RobotProfile) -> None:
+        self.profile = profile
+        self.model = pin.buildModelFromUrdf(str(profile.urdf_path))
+        self.data = self.model.createData()
+        missing = [j for j in (*profile.arm_joints, *profile.gripper.joints) if not self.model.existJointName(j)]
+        if missing:
+            raise ValueError(f"{profile.name}: the URDF has no joints {missing}")
+        self._arm_index = np.array([self.model.joints[self.model.getJointId(j)].idx_q for j in profile.arm_joints],
+                                   dtype=int)
+        self._finger_index = np.array(
+            [self.model.joints[self.model.getJointId(j)].idx_q for j in profile.gripper.joints], dtype=int)
+        self._body_frames = {f.name: i for i, f in enumerate(self.model.frames) if f.type == pin.FrameType.BODY}
+
+    @property
+    def link_names(self) -> list[str]:
+        return list(self._body_frames)
+
+    def _update(self, q_rad: FloatArray, gripper_width_m: float) -> None:
+        q = pin.neutral(self.model)
+        q[self._arm_index] = np.asarray(q_rad, dtype=float).reshape(-1)
+        q[self._finger_index] = self.profile.gripper.joint_value(float(gripper_width_m))
+        pin.framesForwardKinematics(self.model, self.data, q)
+
+    def link_poses(self, q_rad: FloatArray, gripper_width_m: float) -> dict[str, FloatArray]:
+        """T_link_to_base (4x4) of every link."""
+        self._update(q_rad, gripper_width_m)
+        return {name: np.array(self.data.oMf[i].homogeneous) for name, i in self._body_frames.items()}
+
+    def link_pose(self, q_rad: FloatArray, gripper_width_m: float, link: str) -> FloatArray:
+        """T_link_to_base (4x4) of one link."""
+        if link not in self._body_frames:
+            raise KeyError(f"{self.profile.name} has no link '{link}'")
+        self._update(q_rad, gripper_width_m)
+        return np.array(self.data.oMf[self._body_frames[link]].homogeneous)
