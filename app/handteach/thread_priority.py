@@ -22,6 +22,9 @@ TRACKER_IN_WINDOW_NICE = 2
 PHYSICS_NICE = 5
 CAPTURE_NICE = 3
 RENDER_NICE = 4
+# the simulated workspace camera's renderer (a process of its own) yields to all of the above:
+# its image is stamped with the moment its state was sampled, so a frame drawn late is late, not wrong
+SIM_CAMERA_NICE = 6
 
 
 # How long a Python thread may keep the interpreter lock while another waits for it. MediaPipe
