@@ -462,3 +462,17 @@ def test_a_real_arm_has_no_sim_camera(px100) -> None:
 
     with pytest.raises(CameraError, match="needs a simulated arm"):
         sim_camera_source(NullDevice(px100), load_scene("seed_b"))
+
+
+def test_the_bench_section_is_registered_and_prints_its_figures() -> None:
+    from handteach.bench import sim_camera
+    from handteach.commands.bench import SECTIONS
+
+    assert SECTIONS["sim_camera"] == "handteach.bench.sim_camera"
+    figures = {"triangles": 180, "render_fps": 120.0, "render_frame_ms": 8.1, "camera_fps": 30.0,
+               "child_frame_ms": 12.0, "realtime_factor_off": 1.0, "realtime_factor_on": 0.999,
+               "physics_lag_p99_ms_off": 1.2, "physics_lag_p99_ms_on": 1.9, "fast_steps_per_s_off": 5000,
+               "fast_steps_per_s_on": 4500, "fast_slowdown": 0.1, "fast_camera_fps": 12.0,
+               "parent_cpu_ms_jpeg": 0.6, "parent_cpu_ms_shm": 1.6}
+    text = sim_camera.table({"raster_threads": "1", "load_average_after": [1.0], "px100": figures})
+    assert "px100" in text and "5000→4500 (-10%)" in text and "0.6|1.6" in text

@@ -22,6 +22,7 @@ SECTIONS: dict[str, str] = {
     "ros": "handteach.bench.ros",
     "latency": "handteach.bench.latency",
     "adapt": "handteach.bench.adapt",
+    "sim_camera": "handteach.bench.sim_camera",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 
