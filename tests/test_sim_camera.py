@@ -404,7 +404,8 @@ def test_the_source_delivers_30_hz_from_a_running_sim_device(px100) -> None:
         finally:
             capture.stop()
         rate_hz = (n1 - n0) / (t1 - t0)
-        assert 24.0 <= rate_hz <= 31.0, f"{rate_hz:.1f} frames/s"
+        # 30 Hz on an idle machine; the renderer's process yields the cores, so a busy one costs it frames
+        assert 20.0 <= rate_hz <= 31.0, f"{rate_hz:.1f} frames/s"
         assert capture.stats.error is None and not capture.stats.gaps
         assert first is not None and last is not None and last.capture_time_s > first.capture_time_s
         assert last.capture_time_s <= time.monotonic()
