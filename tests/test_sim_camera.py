@@ -14,7 +14,7 @@ import pytest
 
 from handteach.devices.cameras.base import CameraError
 from handteach.devices.cameras.capture import CameraCapture, decode_jpeg
-from handteach.devices.cameras.sim import SimCameraSource, device_state_provider, sim_camera_source
+from handteach.devices.cameras.sim_camera import SimCameraSource, device_state_provider, sim_camera_source
 from handteach.devices.cameras.sim_render import SimSceneRenderer, pose_matrix
 from handteach.devices.sim import SimDevice
 from handteach.robot.kinematics import LinkKinematics

@@ -75,7 +75,7 @@ def _wait_for_frames(capture: Any, count: int, step: Any = None) -> None:
 def _realtime_beside_camera(profile: Any, scene: Any, blocks: int, block_s: float) -> dict[str, Any]:
     """The arm's realtime physics (as the window runs it) with the camera on and off, in turns."""
     from handteach.devices.cameras.capture import CameraCapture
-    from handteach.devices.cameras.sim import sim_camera_source
+    from handteach.devices.cameras.sim_camera import sim_camera_source
     from handteach.devices.sim import SimDevice
 
     device = SimDevice(profile, scene=scene, realtime=True)
@@ -131,7 +131,7 @@ def _realtime_beside_camera(profile: Any, scene: Any, blocks: int, block_s: floa
 def _fast_physics_beside_camera(profile: Any, scene: Any, blocks: int, block_s: float) -> dict[str, Any]:
     """A physics loop on the fast clock (as many steps a second as it gets) with the camera on and off."""
     from handteach.devices.cameras.capture import CameraCapture
-    from handteach.devices.cameras.sim import sim_camera_source
+    from handteach.devices.cameras.sim_camera import sim_camera_source
     from handteach.devices.sim import SimDevice
 
     device = SimDevice(profile, scene=scene, realtime=False)
@@ -164,7 +164,7 @@ def _fast_physics_beside_camera(profile: Any, scene: Any, blocks: int, block_s: 
 
 def _parent_cpu_ms(profile: Any, scene: Any, transport: str, seconds: float) -> float:
     from handteach.devices.cameras.capture import CameraCapture
-    from handteach.devices.cameras.sim import SimCameraSource
+    from handteach.devices.cameras.sim_camera import SimCameraSource
 
     rng = np.random.default_rng(1)
 

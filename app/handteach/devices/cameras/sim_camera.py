@@ -326,9 +326,9 @@ def device_state_provider(device: Any) -> StateProvider:
     return provide
 
 
-def sim_camera_source(device: Any, scene: Scene | None = None, camera_name: str = "",
+def sim_camera_source(device: Any, scene: Scene | None = None, camera_name: str | None = None,
                       **options: Any) -> SimCameraSource:
-    """The workspace camera ``camera_name`` ("" : the scene's first) of a simulated arm's scene
+    """The workspace camera ``camera_name`` ("" or None: the scene's first) of a simulated arm's scene
     (by default the device's own); ``options`` go to :class:`SimCameraSource` (rate_hz,
     transport, jpeg_quality, ...). Raises CameraError for an arm that is not simulated, a scene
     without that camera or a camera on a link the arm does not have."""
@@ -338,4 +338,4 @@ def sim_camera_source(device: Any, scene: Scene | None = None, camera_name: str 
     scene = scene if scene is not None else getattr(device, "scene", None)
     if scene is None:
         raise CameraError("the simulated arm has no scene to take the camera from")
-    return SimCameraSource(device.profile, scene, camera_name, device_state_provider(device), **options)
+    return SimCameraSource(device.profile, scene, camera_name or "", device_state_provider(device), **options)
