@@ -23,6 +23,7 @@ SECTIONS: dict[str, str] = {
     "latency": "handteach.bench.latency",
     "adapt": "handteach.bench.adapt",
     "workspace_camera": "handteach.bench.workspace_camera",
+    "sim_camera": "handteach.bench.sim_camera",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 
