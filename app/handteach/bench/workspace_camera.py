@@ -94,19 +94,18 @@ def _stored_over_first(path: Path, seconds: float) -> dict[str, Any]:
 
 
 def _record(video: Path, folder: Path, seconds: float) -> dict[str, Any]:
-    import contextlib as _c
-    import io
-
-    from handteach.cli import main
+    """``handteach record`` in a process of its own, as an operator runs it."""
+    import subprocess
+    import sys
 
     out = folder / "bench-record.mcap"
-    stdout = io.StringIO()
-    with _c.redirect_stdout(stdout):
-        code = main(["record", "--source", "demo", "--device", "sim", "--duration", f"{seconds:g}", "--out", str(out),
-                     "--workspace-camera", str(video), "--json"])
-    if code != 0:
-        raise RuntimeError(f"record failed ({code}): {stdout.getvalue()[-500:]}")
-    summary = json.loads(stdout.getvalue())
+    done = subprocess.run(
+        [sys.executable, "-m", "handteach.cli", "record", "--source", "demo", "--device", "sim", "--duration",
+         f"{seconds:g}", "--out", str(out), "--workspace-camera", str(video), "--json"],
+        capture_output=True, text=True, timeout=seconds + 120.0)
+    if done.returncode != 0:
+        raise RuntimeError(f"record failed ({done.returncode}): {done.stderr[-800:]}")
+    summary = json.loads(done.stdout)
     return {**_stored_over_first(out, min(COUNT_S, seconds - 2.0)), "capture": summary["cameras"]["workspace"]}
 
 
