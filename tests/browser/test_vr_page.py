@@ -46,6 +46,24 @@ def settle(headset: EmulatedHeadset, run: VrTeleopRun, seconds: float = 1.5) -> 
     return run.q_rad()
 
 
+def settle_on(headset: EmulatedHeadset, run: VrTeleopRun, want: np.ndarray, tolerance_rad: float,
+              seconds: float = 2.0, limit_s: float = 10.0) -> np.ndarray:
+    """The arm's joints once they are within tolerance of ``want`` (or after ``limit_s``): a busy
+    machine slows the page's frames and the physics, never where the arm ends up."""
+    q = settle(headset, run, seconds)
+    deadline = time.monotonic() + limit_s
+    while np.abs(q - want).max() >= tolerance_rad and time.monotonic() < deadline:
+        q = settle(headset, run, 0.5)
+    return q
+
+
+def gripper_settles(run: VrTeleopRun, width_m: float, limit_s: float = 8.0) -> float:
+    deadline = time.monotonic() + limit_s
+    while abs(run.gripper_width_m() - width_m) > 0.004 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return run.gripper_width_m()
+
+
 def expected_q(palm_center, pinch=0.0) -> np.ndarray:
     """What Seed B makes of this hand: the joint targets the arm must reach."""
     obs = hand_observation(hand_joints_m(palm_center, pinch=pinch), "right", 0.0)
@@ -87,8 +105,8 @@ def test_hand_moved_right_turns_the_waist_as_the_camera_path_does_and_a_pinch_cl
     for x in (-0.12, 0.12, float(RNG.uniform(-0.1, 0.1))):
         target = (x, float(RNG.uniform(1.12, 1.28)), float(RNG.uniform(-0.5, -0.4)))
         headset.set_hand("right", target)
-        q = settle(headset, run, 2.0)
         want = expected_q(target)
+        q = settle_on(headset, run, want, 0.08)
         assert np.abs(q - want).max() < 0.08, (target, q, want)
         if x == 0.12:
             q_right = q
@@ -102,10 +120,12 @@ def test_hand_moved_right_turns_the_waist_as_the_camera_path_does_and_a_pinch_cl
     assert run.gripper_width_m() > profile.gripper.closed_width_m + 0.005
     headset.set_hand("right", HOME, pinch=1.0)
     headset.wait(1.5)
-    assert run.gripper_width_m() == pytest.approx(profile.gripper.closed_width_m, abs=0.004)
+    assert gripper_settles(run, profile.gripper.closed_width_m) == pytest.approx(profile.gripper.closed_width_m,
+                                                                                abs=0.004)
     headset.set_hand("right", HOME, pinch=0.0)
     headset.wait(1.5)
-    assert run.gripper_width_m() == pytest.approx(profile.gripper.open_width_m, abs=0.004)
+    assert gripper_settles(run, profile.gripper.open_width_m) == pytest.approx(profile.gripper.open_width_m,
+                                                                              abs=0.004)
 
 
 def test_hostile_messages_are_counted_while_valid_frames_keep_flowing(rig):
