@@ -48,3 +48,26 @@ def test_lerobot_loads_the_export(tmp_path: Path) -> None:
         assert np.allclose(item["state"], data["observation.state"][i], atol=1e-6)
         video = item["observation.images.scene"]
         assert video["shape"] == [3, 72, 96] and 0.0 <= video["min"] < video["max"] <= 1.0
+
+
+def test_lerobot_loads_a_recorded_workspace_camera(tmp_path: Path, shared_data: Path) -> None:
+    """A recording with a workspace camera: lerobot reads its frames as observation.images.workspace."""
+    files = []
+    for i in range(2):
+        out = tmp_path / f"cam{i}.mcap"
+        assert main(["record", "--source", "demo", "--device", "sim", "--duration", "5", "--out", str(out),
+                     "--workspace-camera", str(shared_data / "mediapipe_samples_hand.mp4")]) == 0
+        files.append(out)
+    dataset = tmp_path / "dataset"
+    assert main(["export", *map(str, files), "--out", str(dataset), "--fps", "15"]) == 0
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf"),
+           "HF_LEROBOT_HOME": str(tmp_path / "lerobot")}
+    done = subprocess.run([LEROBOT_PYTHON, str(LOADER), str(dataset)], capture_output=True, text=True, env=env,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    assert result["video_keys"] == ["observation.images.workspace"] and result["episodes"] == 2
+    for item in result["items"]:
+        video = item["observation.images.workspace"]
+        # the sample video is 640x360; the camera frames keep their size
+        assert video["shape"] == [3, 360, 640] and 0.0 <= video["min"] < video["max"] <= 1.0
