@@ -71,6 +71,14 @@ def _finger_points(mcp_xy: tuple[float, float], lengths: Sequence[float], curl: 
     return np.array(points)
 
 
+def finger_chain_m(finger: str, curl: float, spread_scale: float = 1.0) -> FloatArray:
+    """(4, 3) MCP, PIP, DIP, TIP of one of the skeleton's long fingers [m], wrist at the origin
+    (before :func:`hand_skeleton_m` centres the hand). curl 0 straight .. 1 a fist's; the
+    finger's sideways spread times ``spread_scale``. Other poses than the act's are built from it."""
+    _, mcp_xy, lengths = _FINGERS[finger]
+    return _finger_points(mcp_xy, lengths, float(curl), _SPREAD_RAD[finger] * float(spread_scale))
+
+
 def hand_skeleton_m(pinch: float, activation: float) -> FloatArray:
     """(21, 3) landmarks [m], origin at the palm centre. pinch, activation in [0, 1]."""
     pinch = float(np.clip(pinch, 0.0, 1.0))
