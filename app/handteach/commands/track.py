@@ -107,9 +107,46 @@ def _percentiles_ms(values_s: list[float]) -> dict[str, float | None]:
     return {"p50": round(float(np.percentile(ms, 50)), 2), "p99": round(float(np.percentile(ms, 99)), 2)}
 
 
+class GestureCount:
+    """The gestures a tracking run saw: frames per name, and the held gestures' events.
+
+    Time is the frame's capture time, except for a video file read as fast as it decodes
+    (``--fast``), whose frames carry the video's own clock (frame index / fps): a hold is then
+    held in the video, not in the decoder's time. Event times count from the first frame."""
+
+    def __init__(self, video_fps: float | None = None) -> None:
+        from handteach.hand.gesture_hold import GestureTracker
+        from handteach.hand.gestures import GESTURE_NAMES, GestureClassifier
+
+        self.classifier = GestureClassifier()
+        self.holds = GestureTracker()
+        self.frames: dict[str, int] = dict.fromkeys(GESTURE_NAMES, 0)
+        self.fired: list[dict[str, Any]] = []
+        self.video_fps = video_fps
+        self._t0_s: float | None = None
+
+    def add(self, observation: Any, capture_time_s: float, frame_index: int) -> None:
+        t = frame_index / self.video_fps if self.video_fps else capture_time_s
+        if self._t0_s is None:
+            self._t0_s = t
+        result = self.classifier.classify(observation)
+        if result is not None:
+            for name in result.names:
+                self.frames[name] += 1
+        for event in self.holds.update(t, result):
+            self.fired.append({"name": event.name, "time_s": round(event.time_s - self._t0_s, 3),
+                               "frame": frame_index, "confidence": round(event.confidence, 3),
+                               "hand": event.handedness})
+
+    def summary(self) -> str:
+        seen = ", ".join(f"{name} {n}" for name, n in self.frames.items() if n) or "none"
+        fired = ", ".join(f"{e['name']} at {e['time_s']:.2f} s" for e in self.fired) or "none"
+        return f"{seen}; held: {fired}"
+
+
 def run(args: argparse.Namespace) -> int:
     from handteach.tracking.mediapipe_tracker import TrackerThread, TrackResult
-    from handteach.tracking.sources import SourceError, open_source
+    from handteach.tracking.sources import SourceError, VideoSource, open_source
 
     try:
         source = open_source(args.source, paced=not args.fast, size=args.size)
@@ -118,9 +155,12 @@ def run(args: argparse.Namespace) -> int:
         return 2
     announce_vr(source, "track")
     latencies: list[float] = []
+    video_clock = isinstance(source, VideoSource) and not source.paced
+    gestures = GestureCount(getattr(source, "fps", None) if video_clock else None)
 
     def on_result(result: TrackResult) -> None:
         latencies.append(result.tracked_time_s - result.frame.capture_time_s)
+        gestures.add(result.observation, result.frame.capture_time_s, result.frame.index)
 
     thread = TrackerThread(source, on_result=on_result, lossless=args.fast)
     elapsed = run_tracker(thread, args.duration)
@@ -133,6 +173,10 @@ def run(args: argparse.Namespace) -> int:
         "dropped_at_start": stats.dropped_at_start,
         "fps": round(stats.tracked / elapsed, 2),
         "latency_ms": _percentiles_ms(latencies),
+        # frames per gesture name (a frame counts for every name it shows: pointing is fingers_1
+        # too), and the gestures held long enough, with their time from the first frame
+        "gestures": gestures.frames,
+        "gestures_fired": gestures.fired,
     }
     vr = vr_counts(source)
     if vr is not None:
@@ -158,6 +202,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"fps       {result['fps']:.1f}")
         start = "arrival" if vr is not None else "capture"
         print(f"latency   {start}→landmarks p50 {lat['p50']} ms, p99 {lat['p99']} ms")
+        print(f"gestures  {gestures.summary()}")
         if thread.error:
             print(f"error     {thread.error}")
     return 1 if thread.error else 0
