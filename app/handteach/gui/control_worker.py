@@ -46,6 +46,7 @@ class ControlWorker(QtCore.QObject):
     path_ready = QtCore.Signal(object)             # (n, 3) end-effector path [m] or None
     figures_ready = QtCore.Signal(object)          # DemoFigures of the selected demonstration, or None
     status_changed = QtCore.Signal(object)         # ControlStatus
+    gesture_fired = QtCore.Signal(object)          # GestureEvent: a gesture held long enough (hand.gesture_hold)
     message = QtCore.Signal(str, str)              # level, text
     live_ready = QtCore.Signal()                   # a new arm's live loop is set up (and disarmed)
     # requests (queued onto the worker thread)
@@ -91,7 +92,8 @@ class ControlWorker(QtCore.QObject):
         self._device: Device | None = None
         self.live_session = LiveSession(mapping, status_hz, message=self.message, status_changed=self.status_changed,
                                         latency_sample=self.latency_sample, mapping_changed=self.mapping_changed,
-                                        calibration_changed=self.calibration_changed)
+                                        calibration_changed=self.calibration_changed,
+                                        gesture_fired=self.gesture_fired)
         self.views = DemoViews()
         # made on the control thread once it runs (the library's folder is disk work)
         self._teach: TeachMachine | None = None
@@ -321,8 +323,8 @@ class ControlWorker(QtCore.QObject):
         if not has:
             return
         # what submit_observation put: (observation or None, capture time [s])
-        observation = cast("tuple[HandObservation | None, float]", value)[0]
-        self.live_session.on_observation(observation)
+        observation, capture_time_s = cast("tuple[HandObservation | None, float]", value)
+        self.live_session.on_observation(observation, capture_time_s)
 
     @QtCore.Slot(float)
     def _set_source_rate(self, rate_hz: float) -> None:

@@ -14,6 +14,8 @@ from PySide6 import QtCore
 
 from handteach.devices.base import Device
 from handteach.gui.worker_thread import MAX_SIGNAL_HZ
+from handteach.hand.gesture_hold import GestureEvent, GestureTracker
+from handteach.hand.gestures import GestureClassifier, GestureResult
 from handteach.hand.landmarks import HandObservation
 
 if TYPE_CHECKING:
@@ -48,6 +50,9 @@ class ControlStatus:
     grasp_object: str | None = None    # the object the operator goes for, or holds
     grasp_reason: str = ""             # why the mode last changed (a failed grasp says why)
     grasp_feasible: bool = False       # F(q): the open fingers are around that object now
+    gesture: str | None = None         # the hand's gesture in the last frame (GestureResult.best)
+    gesture_confidence: float = 0.0
+    gesture_held: bool = False         # that gesture has been held long enough and fired
 
 
 class LiveSession:
@@ -59,7 +64,8 @@ class LiveSession:
 
     def __init__(self, mapping: str, status_hz: float, *, message: QtCore.SignalInstance,
                  status_changed: QtCore.SignalInstance, latency_sample: QtCore.SignalInstance,
-                 mapping_changed: QtCore.SignalInstance, calibration_changed: QtCore.SignalInstance) -> None:
+                 mapping_changed: QtCore.SignalInstance, calibration_changed: QtCore.SignalInstance,
+                 gesture_fired: QtCore.SignalInstance | None = None) -> None:
         self.mapping_name = mapping
         self._message = message
         self._status_changed = status_changed
@@ -88,6 +94,12 @@ class LiveSession:
         self._ghost_model: RobotModel | None = None
         self._last_ghost: dict[str, FloatArray] | None = None
         self._last_ghost_s = 0.0
+        # gestures, on this thread: each observation classified, held gestures fired as events
+        self._gesture_fired = gesture_fired
+        self.gestures = GestureClassifier()
+        self.gesture_holds = GestureTracker()
+        self.gesture: GestureResult | None = None
+        self._gesture_held: set[str] = set()     # names fired in their current run
 
     # -- the arm ---------------------------------------------------------------------------
     def attach(self, device: Device) -> bool:
@@ -123,13 +135,36 @@ class LiveSession:
         self.live = None
 
     # -- observations ----------------------------------------------------------------------
-    def on_observation(self, observation: HandObservation | None) -> None:
-        """One hand (or none) from the tracking thread's mailbox: to the teach machine, to the arm."""
+    def on_observation(self, observation: HandObservation | None, capture_time_s: float | None = None) -> None:
+        """One hand (or none) from the tracking thread's mailbox: to the teach machine, to the arm.
+        ``capture_time_s``: the frame's capture time (a frame without a hand has no observation
+        to carry it)."""
         self._hand_found = observation is not None and observation.is_valid()
+        self._classify_gesture(observation, capture_time_s)
         teach = self.teach
         if self._hand_found and teach is not None and observation is not None:
             teach.on_observation(observation)
         self.publish_status(self._live_step(observation))
+
+    def _classify_gesture(self, observation: HandObservation | None, capture_time_s: float | None) -> None:
+        """The frame's gesture, and the held gestures it completes (emitted as GestureEvents)."""
+        try:
+            result = self.gestures.classify(observation)
+        except Exception as exc:   # a gesture must never stop the arm's control
+            self._message.emit("error", f"gestures: {exc}")
+            result = None
+        self.gesture = result
+        if observation is not None:
+            t = observation.capture_time_s
+        else:
+            t = capture_time_s if capture_time_s is not None else time.monotonic()
+        events: list[GestureEvent] = self.gesture_holds.update(t, result)
+        holding = self.gesture_holds.holding()
+        self._gesture_held = {name for name in self._gesture_held if name in holding}
+        for event in events:
+            self._gesture_held.add(event.name)
+            if self._gesture_fired is not None:
+                self._gesture_fired.emit(event)
 
     def _live_step(self, observation: HandObservation | None) -> dict[str, FloatArray] | None:
         """Map the hand onto the arm and send the command; the ghost of what was commanded."""
@@ -349,11 +384,15 @@ class LiveSession:
         if recommendation is not None and self._control_active:
             grasp = np.asarray(recommendation.candidate.center_m, dtype=float)
         mode = self.modes.snapshot() if self.modes is not None else None
+        gesture = self.gesture
+        best = gesture.best if gesture is not None else None
         return ControlStatus(self._hand_found, self._control_active, self.mapping_name, ghost, q, grasp,
                              self._latency_ms, self._paused, self._suspended,
                              None if mode is None else mode.mode.value, None if mode is None else mode.grasp_margin,
                              None if mode is None else mode.target_object, "" if mode is None else mode.reason,
-                             mode is not None and mode.feasible)
+                             mode is not None and mode.feasible, best,
+                             gesture.confidence if gesture is not None else 0.0,
+                             best is not None and best in self._gesture_held)
 
     def _ghost_poses(self, q_rad: FloatArray) -> dict[str, FloatArray] | None:
         from handteach.robot.kinematics import RobotModel
@@ -381,8 +420,9 @@ class LiveSession:
         last = self._last_status
         changed = last is None or (
             status.hand_found, status.control_active, status.paused, status.suspended, status.mapping,
-            status.grasp_mode) != (last.hand_found, last.control_active, last.paused, last.suspended,
-                                   last.mapping, last.grasp_mode)
+            status.grasp_mode, status.gesture, status.gesture_held) != (
+            last.hand_found, last.control_active, last.paused, last.suspended, last.mapping, last.grasp_mode,
+            last.gesture, last.gesture_held)
         if changed or now - self._last_status_s >= self._status_interval_s:
             self._last_status_s = now
             self._last_status = status

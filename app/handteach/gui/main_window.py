@@ -669,7 +669,8 @@ class MainWindow(QtWidgets.QMainWindow):
             self._teach_state, control.control_active, control.mapping, tracking_ok, self._device_status,
             control.paused, control.suspended, grasp_mode, None if playing else control.grasp_margin,
             None if playing else control.grasp_object, not playing and control.grasp_feasible,
-            device_hint=self._device_hint))
+            device_hint=self._device_hint, gesture=control.gesture, gesture_confidence=control.gesture_confidence,
+            gesture_held=control.gesture_held))
 
     # -- calibration -----------------------------------------------------------------------
     def _calibration_text(self) -> str:

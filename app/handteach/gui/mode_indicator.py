@@ -1,7 +1,8 @@
 """Big coloured tiles that say what the system is doing, readable from across a bench.
 
 Teach state, control active (activation pose) or not, mapping mode, the grasp mode
-(approach / grasp / transport with its grasp margin / release), tracking, device.
+(approach / grasp / transport with its grasp margin / release), tracking, device, and the hand's
+gesture (with its confidence; green once it has been held long enough to count).
 Colour carries the meaning at a distance; the word confirms it up close.
 """
 
@@ -10,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from PySide6 import QtCore, QtGui, QtWidgets
+
+from handteach.hand.gestures import PROGRAM_GESTURES
 
 GREEN, RED, BLUE, AMBER, GREY, PURPLE = "#2e9e4f", "#d63a3a", "#2f7de0", "#e09a1f", "#6d737d", "#8e5bd6"
 
@@ -32,6 +35,17 @@ class IndicatorState:
     grasp_object: str | None = None  # what the operator goes for, or holds
     grasp_feasible: bool = False     # F(q): the open fingers are around it (a pinch now grasps)
     device_hint: str = ""            # why the arm is in error, in two words ("master lost")
+    gesture: str | None = None       # the hand's gesture now (hand.gestures names), None: none
+    gesture_confidence: float = 0.0
+    gesture_held: bool = False       # held long enough: it has fired
+
+
+def gesture_words(name: str) -> str:
+    """A gesture's name as the tile shows it: "thumbs_up" → "THUMBS UP", "fingers_3" → "3 FINGERS"."""
+    if name.startswith("fingers_"):
+        count = name.removeprefix("fingers_")
+        return f"{count} FINGER{'S' if count != '1' else ''}"
+    return name.replace("_", " ").upper()
 
 
 class _Tile(QtWidgets.QLabel):
@@ -121,7 +135,9 @@ class ModeIndicator(QtWidgets.QWidget):
         self.grasp = _Tile("GRASP")
         self.tracking = _Tile("TRACKING")
         self.device = _Tile("ARM")
-        for tile in (self.teach, self.control, self.mapping, self.grasp, self.tracking, self.device):
+        self.gesture = _Tile("GESTURE")
+        self.gesture.setMinimumWidth(100)   # the smallest tile: the words shrink to fit
+        for tile in (self.teach, self.control, self.mapping, self.grasp, self.tracking, self.device, self.gesture):
             layout.addWidget(tile)
         self._state: IndicatorState | None = None
         self.set_state(IndicatorState())
@@ -162,3 +178,18 @@ class ModeIndicator(QtWidgets.QWidget):
         self.tracking.show_value("OK" if state.tracking_ok else "LOST", GREEN if state.tracking_ok else AMBER)
         self.device.show_value(state.device.upper(), DEVICE_COLORS.get(state.device, GREY),
                                state.device_hint if state.device == "error" else "")
+        self._show_gesture(state)
+
+    def _show_gesture(self, state: IndicatorState) -> None:
+        name = state.gesture if state.tracking_ok else None
+        if name is None:
+            self.gesture.show_value("—", GREY)
+            return
+        hint = f"{state.gesture_confidence:.0%}" + (" · held" if state.gesture_held else "")
+        if name not in PROGRAM_GESTURES:
+            # the live loop's own poses (the open hand steers, the fist lets go): shown, not a command
+            self.gesture.show_value(gesture_words(name), GREY, hint, f"{name}: a teaching pose, not a program gesture")
+        else:
+            self.gesture.show_value(gesture_words(name), GREEN if state.gesture_held else BLUE, hint,
+                                    f"{name}, confidence {state.gesture_confidence:.0%}"
+                                    + (": held long enough to count" if state.gesture_held else ""))
