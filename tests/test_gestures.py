@@ -240,3 +240,21 @@ def test_five_minutes_of_the_cartesian_act_fire_no_program_gesture() -> None:
     fired, _ = _fired_over(act)
     assert not set(fired) & set(PROGRAM_GESTURES), fired
 
+
+
+def test_bench_section_reports_accuracy_confusion_and_cost(capsys, shared_data) -> None:
+    """``handteach bench --only gestures --quick --json``: the labelled sets' figures, the photo, the
+    act's program gestures and the classifier's cost per frame."""
+    import json
+
+    from handteach.cli import main
+
+    assert main(["bench", "--only", "gestures", "--quick", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)["gestures"]
+    for name in ("demo", "vr", "demo_image_only", "vr_image_only"):
+        s = result["sets"][name]
+        assert s["hands"] == result["per_label"] * len(CLASSES)
+        assert s["accuracy"] >= 0.95 and s["confusion"] <= 0.01
+    assert result["real"]["photo"]["best"] == "thumbs_up"
+    assert result["act"]["program_fired"] == 0
+    assert 0 < result["cost"]["classify_us_median"] < 5000

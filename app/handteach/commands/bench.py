@@ -23,6 +23,7 @@ SECTIONS: dict[str, str] = {
     "latency": "handteach.bench.latency",
     "adapt": "handteach.bench.adapt",
     "workspace_camera": "handteach.bench.workspace_camera",
+    "gestures": "handteach.bench.gestures",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 
