@@ -56,9 +56,9 @@ class _Tile(QtWidgets.QLabel):
         super().__init__()
         self.caption = caption
         self.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
-        # room for a hint line (a tile that shows one does not jump); narrow enough that six tiles,
+        # room for a hint line (a tile that shows one does not jump); narrow enough that seven tiles,
         # the strip chart and the panel fit a 1600 px screen: the word and hint shrink to fit
-        self.setMinimumSize(118, 82)
+        self.setMinimumSize(104, 82)
         self.setSizePolicy(QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed)
         self.value = ""
         self.color = ""
@@ -136,7 +136,7 @@ class ModeIndicator(QtWidgets.QWidget):
         self.tracking = _Tile("TRACKING")
         self.device = _Tile("ARM")
         self.gesture = _Tile("GESTURE")
-        self.gesture.setMinimumWidth(100)   # the smallest tile: the words shrink to fit
+        self.gesture.setMinimumWidth(92)   # the smallest tile: the words shrink to fit
         for tile in (self.teach, self.control, self.mapping, self.grasp, self.tracking, self.device, self.gesture):
             layout.addWidget(tile)
         self._state: IndicatorState | None = None

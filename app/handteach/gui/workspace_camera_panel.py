@@ -52,6 +52,7 @@ class WorkspaceCameraPanel(QtWidgets.QGroupBox):
         self.start_button.clicked.connect(self._start)
         self.stop_button.clicked.connect(self.stop_requested)
         self.running = False
+        self.preview.setVisible(False)
         self._update()
 
     def spec(self) -> str:
@@ -84,6 +85,7 @@ class WorkspaceCameraPanel(QtWidgets.QGroupBox):
         if not running:
             self.preview.clear()
             self.preview.setText("no workspace camera")
+        self.preview.setVisible(running)      # the side column is short: no empty picture
         self.status_label.setText(text)
         self._update()
 
