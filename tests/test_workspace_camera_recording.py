@@ -268,3 +268,28 @@ def test_a_set_mixing_recordings_with_and_without_a_camera(tmp_path: Path, share
         count = sum(1 for _ in container.decode(video=0))
         assert (stream.width, stream.height) == tuple(read_demonstration(with_camera).cameras["workspace"].size_px)
     assert count == result["frames"]
+
+
+def test_a_trimmed_recording_exports_the_camera_frames_of_its_kept_part(shared_data: Path, tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    import av
+
+    assert main(["record", "--source", "demo", "--device", "null", "--duration", "6", "--json",
+                 "--workspace-camera", str(shared_data / VIDEO)]) == 0
+    path = Path(json.loads(capsys.readouterr().out)["file"])
+    name = path.stem
+    assert main(["demos", "trim", name, "--start", "1.5", "--end", "4"]) == 0
+    capsys.readouterr()
+    assert main(["export", name, "--out", str(tmp_path / "ds"), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    demo = read_demonstration(path)
+    recorded = [decode_jpeg(f.jpeg) for f in read_camera_frames(path, "workspace")]
+    times = np.asarray(demo.cameras["workspace"].times_s)
+    t_start = demo.steps[0].t_s + 1.5
+    kept_first = min(s.t_s for s in demo.steps if s.t_s >= t_start - 1e-9)
+    with av.open(str(next((tmp_path / "ds" / "videos").rglob("*.mp4")))) as container:
+        decoded = [frame.to_ndarray(format="bgr24") for frame in container.decode(video=0)]
+    assert len(decoded) == result["frames"] and 60 <= len(decoded) <= 80
+    for k in (0, len(decoded) // 2, len(decoded) - 1):
+        nearest = int(np.argmin(np.abs(times - (kept_first + k / 30))))
+        assert _psnr(decoded[k], recorded[nearest]) > 28.0, k

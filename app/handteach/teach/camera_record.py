@@ -111,6 +111,7 @@ class CameraTrack:
     nominal_rate_hz: float | None = None
     times_s: list[float] = field(default_factory=list)    # capture times, recording clock [s]
     dropped: int = 0                                      # frames the writer could not keep up with
+    first_index: int = 0      # the file's index of times_s[0] (a trimmed demonstration starts later)
 
     @property
     def frames(self) -> int:

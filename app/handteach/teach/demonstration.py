@@ -298,8 +298,11 @@ class Demonstration:
         if not steps:
             raise DemonstrationError(f"the trim {trim_s[0]:g}–{trim_s[1]:g} s keeps no step")
         observations = [o for o in self.observations if start <= o.t_s <= end]
-        cameras = {name: replace(track, times_s=[t for t in track.times_s if start <= t <= end])
-                   for name, track in self.cameras.items()}
+        cameras = {}
+        for name, track in self.cameras.items():
+            skipped = sum(1 for t in track.times_s if t < start)
+            cameras[name] = replace(track, times_s=[t for t in track.times_s if start <= t <= end],
+                                    first_index=track.first_index + skipped)
         # the saved figures describe the whole file: the kept part is measured anew
         return Demonstration(self.info, steps, observations, self.recovered, self.damage, None, cameras,
                              self.source_path)

@@ -28,7 +28,7 @@ class CameraPairing:
     """Which recorded camera frame each dataset frame of one episode shows."""
 
     camera: str
-    frame_of: NDArray[np.int64]       # per dataset frame: the camera frame's index in the recording
+    frame_of: NDArray[np.int64]       # per dataset frame: the camera frame's index in the file
     distance_s: NDArray[np.float64]   # |camera capture time − dataset frame time|
 
     @property
@@ -56,7 +56,7 @@ def pair_camera(demo: Demonstration, camera: str, length: int, fps: int) -> Came
     if distance[k] > MAX_CAMERA_PAIRING_S:
         raise ValueError(f"camera '{camera}' has no frame within {distance[k]:.2f} s of {grid[k] - grid[0]:.2f} s "
                          f"(a gap in the camera; the export does not invent frames); trim it out")
-    return CameraPairing(camera, nearest.astype(np.int64), distance)
+    return CameraPairing(camera, nearest.astype(np.int64) + track.first_index, distance)
 
 
 def paired_frames_rgb(path: Path, pairing: CameraPairing, size_px: tuple[int, int]) -> Iterator[NDArray[np.uint8]]:
