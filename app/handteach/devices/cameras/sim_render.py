@@ -214,6 +214,7 @@ class SimSceneRenderer:
         self._T_table[:2, 3] = table.center_m
         self._table_decals = [(self._decal_drawable(d), d.T_decal_to_parent) for d in table.textures]
         self._framebuffers: dict[tuple[int, int], Any] = {}
+        self._planes: dict[str, _Drawable] = {}
 
     # -- building ---------------------------------------------------------------------------------
     def _vao(self, rows: NDArray[np.float32]) -> Any:
@@ -227,16 +228,32 @@ class SimSceneRenderer:
         return _Drawable(self._vao(_shaded_vertices(box_mesh(obj.size_m))), rgba)
 
     def _decal_drawable(self, decal: Decal) -> _Drawable:
+        return self._textured_quad(decal.image_rgba(), decal.width_m, decal.height_m)
+
+    def _textured_quad(self, image: NDArray[np.uint8], width_m: float, height_m: float) -> _Drawable:
         import moderngl
 
-        image = decal.image_rgba()
+        if image.ndim == 2:
+            image = np.dstack([image, image, image, np.full_like(image, 255)])
+        elif image.shape[2] == 3:
+            image = np.dstack([image, np.full(image.shape[:2], 255, dtype=np.uint8)])
         texture = self.ctx.texture((image.shape[1], image.shape[0]), 4, np.ascontiguousarray(image).tobytes())
         texture.build_mipmaps()
         texture.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
         texture.anisotropy = 8.0
         texture.repeat_x = texture.repeat_y = False
-        return _Drawable(self._vao(_quad_vertices(decal.width_m, decal.height_m)), (1.0, 1.0, 1.0, 1.0),
+        return _Drawable(self._vao(_quad_vertices(width_m, height_m)), (1.0, 1.0, 1.0, 1.0),
                          texture=texture, offset=(-1.0, -1.0))
+
+    def add_plane(self, name: str, image: NDArray[np.uint8], width_m: float, height_m: float) -> None:
+        """A flat picture that is no part of the scene (a calibration board in someone's hands,
+        lying on the table): ``image`` (grey, RGB or RGBA, rows from the top) covers exactly
+        ``width_m`` x ``height_m`` centred on its frame (x right, y up, z out of the picture, as
+        a texture's). Drawn only where ``render`` is given its pose (``plane_poses``)."""
+        if name in self._planes:
+            self._planes[name].vao.release()
+            self._planes[name].texture.release()
+        self._planes[name] = self._textured_quad(np.ascontiguousarray(image, dtype=np.uint8), width_m, height_m)
 
     def _framebuffer(self, width_px: int, height_px: int) -> Any:
         key = (width_px, height_px)
@@ -262,10 +279,12 @@ class SimSceneRenderer:
         return self.kinematics.link_pose(q_rad, gripper_width_m, camera.link) @ camera.T_camera_to_parent
 
     def render(self, camera: SceneCamera | str, q_rad: FloatArray, gripper_width_m: float,
-               object_poses: ObjectPoses | None = None, out: NDArray[np.uint8] | None = None) -> BGRImage:
+               object_poses: ObjectPoses | None = None, out: NDArray[np.uint8] | None = None,
+               plane_poses: dict[str, FloatArray] | None = None) -> BGRImage:
         """The camera's (h, w, 3) BGR image of the arm at ``q_rad`` with the gripper at
         ``gripper_width_m`` and the objects at ``object_poses`` (missing ones where the scene
-        file puts them); ``out`` is filled if given (any writable buffer of h·w·3 bytes)."""
+        file puts them); ``out`` is filled if given (any writable buffer of h·w·3 bytes);
+        ``plane_poses``: T_plane_to_base of pictures added with :meth:`add_plane`."""
         import moderngl
 
         if isinstance(camera, str):
@@ -295,6 +314,8 @@ class SimSceneRenderer:
             self._draw(body, T_object)
             for decal, T_decal in decals:
                 self._draw(decal, T_object @ T_decal)
+        for name, T_plane in (plane_poses or {}).items():
+            self._draw(self._planes[name], np.asarray(T_plane, dtype=float))
         ctx.polygon_offset = (0.0, 0.0)
         shape = (camera.height_px, camera.width_px, 3)
         if out is None:

@@ -1,0 +1,173 @@
+"""A calibration board in front of the simulated workspace camera: where an operator would hold
+it, and the pictures the camera takes of it (what the calibration tests and bench feed the
+same code a real camera's frames go through).
+
+The board is drawn as a flat picture at an exact size (:meth:`SimSceneRenderer.add_plane`),
+so its corners are where the pinhole model puts them and the calibrations can be checked
+against the scene camera's K and pose.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handteach.devices.cameras.sim_render import SimSceneRenderer
+from handteach.robot.scene_camera import SceneCamera
+from handteach.vision.charuco import BoardSpec
+
+FloatArray = NDArray[np.float64]
+BOARD_PLANE = "calibration_board"
+
+
+def axis_angle(axis: FloatArray, angle_rad: float) -> FloatArray:
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + math.sin(angle_rad) * K + (1.0 - math.cos(angle_rad)) * K @ K
+
+
+@dataclass(frozen=True)
+class HeldBoard:
+    """One pose of the board: the sheet's frame in the base frame, and its tilt to the camera."""
+
+    T_sheet_to_base: FloatArray
+    tilt_deg: float
+
+
+def held_board_poses(camera: SceneCamera, spec: BoardSpec, count: int, rng: np.random.Generator,
+                     distance_m: tuple[float, float] | None = None, max_tilt_deg: float = 50.0,
+                     min_tilt_deg: float = 0.0, tilt_axis_deg: float | None = None,
+                     T_camera_to_base: FloatArray | None = None) -> list[HeldBoard]:
+    """``count`` poses an operator might hold the board at in front of a fixed camera: its centre
+    somewhere over the image, ``distance_m`` away (default: where the sheet spans 40–75 % of
+    the image's width), tilted up to ``max_tilt_deg`` about a random
+    axis in the image plane (or ``tilt_axis_deg``: all about one axis), turned in its plane; the
+    whole sheet in view and above the table."""
+    T_cam = camera.T_camera_to_base() if T_camera_to_base is None else np.asarray(T_camera_to_base, dtype=float)
+    K = camera.K()
+    w, h = spec.image_extent_m()
+    if distance_m is None:
+        span = w / camera.width_px * float(K[0, 0])       # the distance at which the sheet fills the width
+        distance_m = (span / 0.75, span / 0.4)
+    sheet_corners = np.array([[-w / 2, -h / 2, 0.0], [w / 2, -h / 2, 0.0], [w / 2, h / 2, 0.0], [-w / 2, h / 2, 0.0]])
+    poses: list[HeldBoard] = []
+    for _ in range(200 * count):
+        if len(poses) == count:
+            break
+        d = rng.uniform(*distance_m)
+        u = rng.uniform(0.15, 0.85) * camera.width_px
+        v = rng.uniform(0.15, 0.85) * camera.height_px
+        centre = d * np.linalg.solve(K, np.array([u, v, 1.0]))
+        tilt = rng.uniform(min_tilt_deg, max_tilt_deg)
+        axis_deg = rng.uniform(0.0, 180.0) if tilt_axis_deg is None else tilt_axis_deg
+        axis = np.array([math.cos(math.radians(axis_deg)), math.sin(math.radians(axis_deg)), 0.0])
+        # facing the camera: the sheet's z (out of the paper) towards it, its x along the image's x
+        R = axis_angle(axis, math.radians(tilt)) @ np.diag([1.0, -1.0, -1.0]) \
+            @ axis_angle(np.array([0.0, 0.0, 1.0]), rng.uniform(-0.4, 0.4))
+        T_sheet_cam = np.eye(4)
+        T_sheet_cam[:3, :3], T_sheet_cam[:3, 3] = R, centre
+        corners_cam = sheet_corners @ R.T + centre
+        if np.any(corners_cam[:, 2] < 0.15):
+            continue
+        uv = corners_cam @ K.T
+        uv = uv[:, :2] / uv[:, 2:3]
+        if np.any(uv < 4) or np.any(uv[:, 0] > camera.width_px - 5) or np.any(uv[:, 1] > camera.height_px - 5):
+            continue
+        T = T_cam @ T_sheet_cam
+        if np.any((sheet_corners @ T[:3, :3].T + T[:3, 3])[:, 2] < 0.01):
+            continue       # it would go through the table
+        poses.append(HeldBoard(T, tilt))
+    if len(poses) < count:
+        raise ValueError(f"camera {camera.name}: found only {len(poses)} of {count} board poses in view")
+    return poses
+
+
+def board_on_table(spec: BoardSpec, center_xy_m: tuple[float, float], yaw_rad: float) -> tuple[FloatArray, FloatArray]:
+    """A board lying face up on the table: (T_sheet_to_base, T_board_to_base)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    T_sheet = np.eye(4)
+    T_sheet[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T_sheet[:2, 3] = center_xy_m
+    return T_sheet, T_sheet @ spec.T_board_to_sheet()
+
+
+class SimBoardCamera:
+    """The scene's renderer with the board added: pictures of the board at given poses, the arm at
+    its home pose and the objects where the scene puts them (or where given)."""
+
+    def __init__(self, renderer: SimSceneRenderer, spec: BoardSpec) -> None:
+        self.renderer = renderer
+        self.spec = spec
+        renderer.add_plane(BOARD_PLANE, spec.image(), *spec.image_extent_m())
+
+    def image(self, camera: SceneCamera, T_sheet_to_base: FloatArray | None, q_rad: FloatArray | None = None,
+              gripper_width_m: float | None = None, object_poses: dict | None = None) -> NDArray[np.uint8]:
+        profile = self.renderer.profile
+        q = profile.home_rad if q_rad is None else q_rad
+        width = profile.gripper.open_width_m if gripper_width_m is None else gripper_width_m
+        planes = {} if T_sheet_to_base is None else {BOARD_PLANE: T_sheet_to_base}
+        return self.renderer.render(camera, q, width, object_poses, plane_poses=planes)
+
+    def images(self, camera: SceneCamera, poses: list[HeldBoard]) -> Iterator[NDArray[np.uint8]]:
+        for pose in poses:
+            yield self.image(camera, pose.T_sheet_to_base)
+
+
+# -- the whole calibration on the simulator -------------------------------------------------------
+@dataclass(frozen=True)
+class TableBoardLayout:
+    """Where a simulated check lays the board on the table for an arm's default scene: clear of
+    the objects, in the camera's view. The Panda's camera is ~1.1 m from the table and sees it
+    at a grazing angle: an A3 board of 60 mm squares; the PincherX-100's is ~0.6 m: A4."""
+
+    board: str
+    placements: tuple[tuple[tuple[float, float], float], ...]     # ((x, y) [m], yaw [rad]) each
+
+
+TABLE_BOARDS = {
+    "px100": TableBoardLayout("7x5:35:26:DICT_5X5_100", (((0.30, 0.0), 0.0), ((0.35, -0.02), 0.3))),
+    "panda": TableBoardLayout("6x4:60:45:DICT_5X5_100", (((0.65, 0.0), -0.51), ((0.62, 0.02), -0.3))),
+}
+INTRINSICS_BOARD = "7x5:35:26:DICT_5X5_100"
+
+
+@dataclass(frozen=True)
+class SimCalibration:
+    intrinsics: Any
+    extrinsics: Any
+    views_offered: int
+    views_kept: int
+
+
+def calibrate_in_sim(renderer: SimSceneRenderer, camera: SceneCamera, rng: np.random.Generator, views: int = 24,
+                     layout: TableBoardLayout | None = None) -> SimCalibration:
+    """Intrinsics from ``views`` held boards, then extrinsics from the board on the table, through
+    the same detection and fits as a real camera's frames."""
+    from handteach.vision.charuco import BoardDetector, parse_board_spec
+    from handteach.vision.extrinsics import extrinsics_from_board
+    from handteach.vision.intrinsics import ViewCollection, calibrate_intrinsics
+
+    spec = parse_board_spec(INTRINSICS_BOARD)
+    detector = BoardDetector(spec)
+    board_camera = SimBoardCamera(renderer, spec)
+    collection = ViewCollection(spec, (camera.width_px, camera.height_px))
+    poses = held_board_poses(camera, spec, views, rng)
+    for image in board_camera.images(camera, poses):
+        collection.offer(detector.detect(image))
+    intrinsics = calibrate_intrinsics(collection)
+    layout = layout or TABLE_BOARDS[renderer.profile.name]
+    table_spec = parse_board_spec(layout.board)
+    table_detector = BoardDetector(table_spec)
+    table_camera = SimBoardCamera(renderer, table_spec)
+    table_views = []
+    for center, yaw in layout.placements:
+        T_sheet, T_board = board_on_table(table_spec, center, yaw)
+        table_views.append((table_detector.detect(table_camera.image(camera, T_sheet)), T_board))
+    extrinsics = extrinsics_from_board(intrinsics, table_spec, table_views)
+    return SimCalibration(intrinsics, extrinsics, len(poses), len(collection.views))
