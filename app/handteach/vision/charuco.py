@@ -12,7 +12,7 @@ the board frame in the sheet's (centre, x right, y up, z out of the paper: a tex
 see :mod:`handteach.robot.textures`).
 
 A spec on the command line: ``COLSxROWS:SQUARE_MM:MARKER_MM[:DICTIONARY]``, e.g.
-``7x5:35:26:DICT_5X5_100`` (the default).
+``7x5:33:25:DICT_5X5_100`` (the default: A4).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 GrayImage = NDArray[np.uint8]
 
-DEFAULT_BOARD_TEXT = "7x5:35:26:DICT_5X5_100"
+DEFAULT_BOARD_TEXT = "7x5:33:25:DICT_5X5_100"
 PX_PER_SQUARE = 120            # texels a square gets in the printable image (≈ 87 dpi at 35 mm: sharp on paper)
 MM_PER_INCH = 25.4
 PT_PER_M = 72.0 / 0.0254       # PDF points per metre
@@ -45,10 +45,10 @@ class BoardError(ValueError):
 class BoardSpec:
     squares_x: int = 7             # squares along the board's x (columns)
     squares_y: int = 5             # ... and y (rows)
-    square_m: float = 0.035        # a chessboard square's side
-    marker_m: float = 0.026        # an ArUco marker's side inside a white square (black border included)
+    square_m: float = 0.033        # a chessboard square's side
+    marker_m: float = 0.025        # an ArUco marker's side inside a white square (black border included)
     dictionary: str = "DICT_5X5_100"   # not the objects' DICT_4X4_50: a board's markers are never taken for an object's
-    margin_m: float = 0.01         # the white border printed around the squares
+    margin_m: float = 0.01         # the white border around the squares (narrower: the outer corners are found worse)
 
     @property
     def text(self) -> str:
@@ -155,8 +155,8 @@ def board_pdf_bytes(spec: BoardSpec, paper: str = "a4", px_per_square: int = PX_
     image = spec.image(px_per_square)
     width_m, height_m = spec.image_extent_m(px_per_square)
     page_w, page_h = PAPER_M[paper]
-    # the long side along the paper's long side; 1 cm all round and a caption's room
-    if max(width_m, height_m) > page_h - 0.02 or min(width_m, height_m) > page_w - 0.04:
+    # the long side along the paper's long side; 1 cm all round and 1.5 cm more for the caption
+    if max(width_m, height_m) > page_h - 0.02 or min(width_m, height_m) > page_w - 0.025:
         raise BoardError(f"board {spec.text} ({width_m * 1000:.0f} x {height_m * 1000:.0f} mm) does not fit on "
                          f"{paper} with room for a caption: choose a larger paper or smaller squares")
     if width_m > height_m:        # landscape

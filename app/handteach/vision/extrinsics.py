@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,7 +54,7 @@ class Extrinsics:
     T_marker_to_gripper: FloatArray | None = None   # hand-eye: where the marker sat on the gripper
 
 
-def _matrix(rvec: FloatArray, tvec: FloatArray) -> FloatArray:
+def _matrix(rvec: Any, tvec: Any) -> FloatArray:
     import cv2
 
     T = np.eye(4)
@@ -62,8 +63,9 @@ def _matrix(rvec: FloatArray, tvec: FloatArray) -> FloatArray:
     return T
 
 
-def _transform(T: FloatArray, points: FloatArray) -> FloatArray:
-    return points @ T[:3, :3].T + T[:3, 3]
+def _transform(T: Any, points: Any) -> FloatArray:
+    T = np.asarray(T, dtype=float)
+    return np.asarray(points, dtype=float) @ T[:3, :3].T + T[:3, 3]
 
 
 def _pnp(object_points: FloatArray, image_points: FloatArray, intr: Intrinsics, planar_T: FloatArray | None = None
@@ -153,7 +155,7 @@ def extrinsics_from_board(intr: Intrinsics, spec: BoardSpec, views: list[tuple[B
     T_base_to_camera = _pnp(all_points, all_pixels, intr, planar)
     errors = _reprojection_px(T_base_to_camera, all_points, all_pixels, intr)
     rms = float(np.sqrt(np.mean(errors ** 2)))
-    T_camera_to_base = np.linalg.inv(T_base_to_camera)
+    T_camera_to_base = np.asarray(np.linalg.inv(T_base_to_camera), dtype=float)
     residual_mm, residual_deg = [], []
     for p, px, T_board in per_view_points:
         e = _reprojection_px(T_base_to_camera, p, px, intr)

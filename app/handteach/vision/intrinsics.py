@@ -94,7 +94,7 @@ def _view_pose(spec: BoardSpec, view: BoardView, K: FloatArray, dist: FloatArray
                                   flags=cv2.SOLVEPNP_IPPE)
     if not ok:
         return None
-    return cv2.Rodrigues(rvec)[0], tvec.reshape(3)
+    return np.asarray(cv2.Rodrigues(rvec)[0], dtype=float), np.asarray(tvec, dtype=float).reshape(3)
 
 
 @dataclass
@@ -198,7 +198,7 @@ def calibrate_intrinsics(collection: ViewCollection, max_rms_px: float = MAX_RMS
     w, h = collection.image_size
     flags = cv2.CALIB_FIX_K3 | (cv2.CALIB_ZERO_TANGENT_DIST if zero_tangent else 0)
     rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(object_points, image_points, (w, h), None, None, flags=flags)
-    tilts = [tilt_of(cv2.Rodrigues(r)[0]) for r in rvecs]
+    tilts = [tilt_of(np.asarray(cv2.Rodrigues(r)[0], dtype=float)) for r in rvecs]
     tilted = [d for t, d in tilts if t >= MIN_TILT_DEG]
     if len(tilted) < MIN_TILTED_VIEWS or _axis_spread(tilted) < MIN_TILT_AXIS_SPREAD_DEG:
         raise IntrinsicsError(

@@ -131,10 +131,10 @@ class TableBoardLayout:
 
 
 TABLE_BOARDS = {
-    "px100": TableBoardLayout("7x5:35:26:DICT_5X5_100", (((0.30, 0.0), 0.0), ((0.35, -0.02), 0.3))),
+    "px100": TableBoardLayout("7x5:33:25:DICT_5X5_100", (((0.30, 0.0), 0.0), ((0.35, -0.02), 0.3))),
     "panda": TableBoardLayout("6x4:60:45:DICT_5X5_100", (((0.65, 0.0), -0.51), ((0.62, 0.02), -0.3))),
 }
-INTRINSICS_BOARD = "7x5:35:26:DICT_5X5_100"
+INTRINSICS_BOARD = "7x5:33:25:DICT_5X5_100"
 
 
 @dataclass(frozen=True)
