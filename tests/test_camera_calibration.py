@@ -234,7 +234,8 @@ def _profile() -> CameraProfile:
     T[:3, 3] = (0.6, 0.4, 0.4)
     K = np.array([[579.4, 0.0, 319.5], [0.0, 579.3, 239.5], [0.0, 0.0, 1.0]])
     return CameraProfile("bench cam", "sim:workspace", INTRINSICS_BOARD,
-                         Intrinsics(640, 480, K, np.array([0.01, -0.02, 0.0, 0.0, 0.0]), 0.08, (0.07, 0.09), (25.0, 30.0)),
+                         Intrinsics(640, 480, K, np.array([0.01, -0.02, 0.0, 0.0, 0.0]), 0.08, (0.07, 0.09),
+                                    (25.0, 30.0)),
                          Extrinsics(T, "board", 0.2, (0.3,), (0.0,), 1.2, 0.1), "px100")
 
 
