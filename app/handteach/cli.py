@@ -29,6 +29,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "ros-sim": ("handteach.commands.ros_sim", "the simulated arm as a ROS arm (rehearsals, tests)"),
     "parity": ("handteach.commands.parity", "replay one demonstration on the sim and over ROS; compare"),
     "calibrate": ("handteach.commands.calibrate", "calibrate camera → workspace from prompted hand places"),
+    "calibrate-camera": ("handteach.commands.calibrate_camera",
+                         "a workspace camera's intrinsics and pose in the base frame from a ChArUco board"),
 }
 
 

@@ -1,8 +1,8 @@
 """A workspace camera's calibration profile: its intrinsics and its pose in the arm's base frame.
 
-Saved as JSON beside the hand calibrations (``<name>.camera.json``) with a SHA-256 of its
-content: a file edited by hand, cut short or otherwise damaged is refused by name, never
-half-used. Every field is checked on loading (shapes, finite numbers, a rotation that is one).
+Saved as JSON (``<name>.camera.json``, in a folder of their own beside the hand calibrations)
+with a SHA-256 of its content: a file edited by hand, cut short or otherwise damaged is
+refused by name, never half-used. Every field is checked on loading (shapes, finite numbers, a rotation that is one).
 """
 
 from __future__ import annotations

@@ -106,6 +106,18 @@ class BoardSpec:
         return T
 
 
+def board_on_table(spec: BoardSpec, center_xy_m: tuple[float, float], yaw_rad: float
+                   ) -> tuple[FloatArray, FloatArray]:
+    """A board lying face up on the table (z = 0), the sheet's centre at ``center_xy_m`` in the
+    base frame, turned by ``yaw_rad`` about z (0: its columns along +x): (T_sheet_to_base,
+    T_board_to_base)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    T_sheet = np.eye(4)
+    T_sheet[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T_sheet[:2, 3] = center_xy_m
+    return T_sheet, T_sheet @ spec.T_board_to_sheet()
+
+
 def parse_board_spec(text: str) -> BoardSpec:
     """``COLSxROWS:SQUARE_MM:MARKER_MM[:DICTIONARY]``; BoardError says what is wrong."""
     import cv2

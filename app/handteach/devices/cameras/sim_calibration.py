@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from handteach.devices.cameras.sim_render import SimSceneRenderer
 from handteach.robot.scene_camera import SceneCamera
-from handteach.vision.charuco import BoardSpec
+from handteach.vision.charuco import BoardSpec, board_on_table
 
 FloatArray = NDArray[np.float64]
 BOARD_PLANE = "calibration_board"
@@ -86,15 +86,6 @@ def held_board_poses(camera: SceneCamera, spec: BoardSpec, count: int, rng: np.r
     if len(poses) < count:
         raise ValueError(f"camera {camera.name}: found only {len(poses)} of {count} board poses in view")
     return poses
-
-
-def board_on_table(spec: BoardSpec, center_xy_m: tuple[float, float], yaw_rad: float) -> tuple[FloatArray, FloatArray]:
-    """A board lying face up on the table: (T_sheet_to_base, T_board_to_base)."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    T_sheet = np.eye(4)
-    T_sheet[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-    T_sheet[:2, 3] = center_xy_m
-    return T_sheet, T_sheet @ spec.T_board_to_sheet()
 
 
 class SimBoardCamera:
