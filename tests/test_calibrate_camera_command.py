@@ -95,6 +95,8 @@ def test_the_board_is_written_to_print(tmp_path, capsys) -> None:
     (["--camera", "bogus"], "not one of"),
     (["--table-view", "table.png"], "IMAGE@X,Y,YAW_DEG"),
     (["--views", "3"], "at least 10"),
+    (["--timeout", "-1"], "--timeout -1"),
+    (["--robot", "no-such-arm"], "no-such-arm"),
     (["--save", "../x"], "not a usable name"),
     (["--write-board", "board.pdf", "--board", "9x7:40:30"], "does not fit"),
 ])

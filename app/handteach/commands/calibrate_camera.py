@@ -83,6 +83,14 @@ def run(args: argparse.Namespace) -> int:
         return _fail(str(exc))
     if args.views < 10:
         return _fail(f"--views {args.views}: at least 10 are needed for a calibration")
+    if not args.timeout > 0:
+        return _fail(f"--timeout {args.timeout:g}: must be positive (seconds)")
+    from handteach.robot.profile import ProfileError, load_profile
+
+    try:
+        load_profile(args.robot)
+    except ProfileError as exc:
+        return _fail(str(exc))
     from handteach.mapping.calibration import calibrations_dir
     from handteach.paths import UnwritableFolderError, check_writable_folder
     from handteach.vision.camera_profile import CameraProfileError, check_camera_profile_name
