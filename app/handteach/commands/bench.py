@@ -24,6 +24,7 @@ SECTIONS: dict[str, str] = {
     "adapt": "handteach.bench.adapt",
     "workspace_camera": "handteach.bench.workspace_camera",
     "sim_camera": "handteach.bench.sim_camera",
+    "calibration": "handteach.bench.calibration",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 

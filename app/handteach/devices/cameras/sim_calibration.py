@@ -162,3 +162,40 @@ def calibrate_in_sim(renderer: SimSceneRenderer, camera: SceneCamera, rng: np.ra
         table_views.append((table_detector.detect(table_camera.image(camera, T_sheet)), T_board))
     extrinsics = extrinsics_from_board(intrinsics, table_spec, table_views)
     return SimCalibration(intrinsics, extrinsics, len(poses), len(collection.views))
+
+
+# the table around each arm's pick-and-place where a check puts the cube (clear of the arm's base)
+PLACEMENT_REGIONS = {"px100": ((0.10, -0.25), (0.30, 0.25)), "panda": ((0.35, -0.25), (0.65, 0.30))}
+
+
+@dataclass(frozen=True)
+class PlacementErrors:
+    placements: int
+    found: int
+    position_mm: tuple[float, ...]      # per sighting
+    yaw_deg: tuple[float, ...]
+    problems: tuple[str, ...]           # what the frames reported (duplicates, covered markers, ...)
+
+
+def locate_cube_in_sim(renderer: SimSceneRenderer, camera: SceneCamera, source: Any, rng: np.random.Generator,
+                       placements: int, object_name: str = "cube") -> PlacementErrors:
+    """Put the object at random places (on the table in the arm's region, every fourth back on its
+    start), one frame each through ``source`` (a MarkerObjectPoses), against where it was put."""
+    profile = renderer.profile
+    start = np.array(renderer.scene.get(object_name).position_m)
+    half_height = 0.5 * renderer.scene.get(object_name).size_m[2]
+    low, high = PLACEMENT_REGIONS.get(profile.name, ((0.1, -0.25), (0.3, 0.25)))
+    errors, yaws, problems = [], [], []
+    for i in range(placements):
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        position = start if i % 4 == 0 else np.array([*rng.uniform(low, high), half_height])
+        image = renderer.render(camera, profile.home_rad, profile.gripper.open_width_m,
+                                {object_name: (tuple(position), (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))})
+        report = source.feed(image, stamp_s=float(i))
+        problems.extend(report.problems)
+        reading = source.poses().get(object_name)
+        if reading is None:
+            continue
+        errors.append(1000.0 * float(np.linalg.norm(reading.position_m - position)))
+        yaws.append(math.degrees(abs((reading.yaw_rad - yaw + math.pi) % (2 * math.pi) - math.pi)))
+    return PlacementErrors(placements, len(errors), tuple(errors), tuple(yaws), tuple(problems))

@@ -1,0 +1,77 @@
+"""Benchmark ``calibration``: the workspace camera calibrated on the simulator, and the objects
+located through it, against the simulator's ground truth; both arms' default scenes.
+
+Per arm: intrinsics from board views held at operator-like poses (``intrinsics_fx_err_pct``:
+the focal length against the scene camera's), extrinsics from the board on the table
+(``extrinsics_err_mm``, ``extrinsics_err_deg``: the camera's pose against the scene's), then
+the cube put at random places and found by its markers through that calibration
+(``object_pos_err_mm_p50``/``_max``, ``object_yaw_err_deg_max``; ``objects_found`` of
+``placements``: a marker not seen, covered or too small gives no pose). The hand-space fit
+(``hand_fit_err_mm``, ``hand_fit_err_deg``, ``hand_fit_scale_err_pct``) is not measured yet
+(None).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+ARMS = (("px100", "seed_b"), ("panda", "seed_b_panda"))
+
+
+def run(options: argparse.Namespace) -> dict[str, Any]:
+    from handteach.devices.cameras.sim_calibration import calibrate_in_sim, locate_cube_in_sim
+    from handteach.devices.cameras.sim_render import SimSceneRenderer
+    from handteach.robot.profile import load_profile
+    from handteach.robot.scene import load_scene
+    from handteach.vision.intrinsics import rotation_angle_deg
+    from handteach.vision.markers import MarkerObjectPoses
+
+    quick = getattr(options, "quick", False)
+    views, placements = (16, 12) if quick else (24, 40)
+    rows = []
+    for robot, scene_name in ARMS:
+        profile, scene = load_profile(robot), load_scene(scene_name)
+        camera = scene.camera("workspace")
+        started = time.perf_counter()
+        with SimSceneRenderer(profile, scene) as renderer:
+            calibration = calibrate_in_sim(renderer, camera, np.random.default_rng(0), views=views)
+            intr, ext = calibration.intrinsics, calibration.extrinsics
+            source = MarkerObjectPoses.for_scene(scene, intr.K, intr.dist, ext.T_camera_to_base, smoothing=1.0)
+            located = locate_cube_in_sim(renderer, camera, source, np.random.default_rng(1), placements)
+        T_true = camera.T_camera_to_base()
+        rows.append({
+            "robot": robot, "views": calibration.views_kept, "placements": placements,
+            "intrinsics_fx_err_pct": 100.0 * (intr.fx / camera.K()[0, 0] - 1.0),
+            "intrinsics_rms_px": intr.rms_px,
+            "extrinsics_err_mm": 1000.0 * float(np.linalg.norm(ext.T_camera_to_base[:3, 3] - T_true[:3, 3])),
+            "extrinsics_err_deg": rotation_angle_deg(ext.T_camera_to_base[:3, :3].T @ T_true[:3, :3]),
+            "objects_found": located.found,
+            "object_pos_err_mm_p50": statistics.median(located.position_mm) if located.found else None,
+            "object_pos_err_mm_max": max(located.position_mm) if located.found else None,
+            "object_yaw_err_deg_max": max(located.yaw_deg) if located.found else None,
+            "hand_fit_err_mm": None, "hand_fit_err_deg": None, "hand_fit_scale_err_pct": None,
+            "seconds": time.perf_counter() - started,
+        })
+    return {"rows": rows}
+
+
+def table(result: dict[str, Any]) -> str:
+    def f(value: Any, digits: int = 2) -> str:
+        return "-" if value is None else f"{value:.{digits}f}"
+
+    lines = ["workspace camera calibrated on the simulator (board views → intrinsics → board on the table → "
+             "extrinsics), then the cube found by its markers at random places",
+             f"  {'arm':<6} {'fx err %':>8} {'ext mm':>7} {'ext °':>6} {'found':>7} {'pos p50':>8} {'pos max':>8} "
+             f"{'yaw max':>8} {'s':>5}"]
+    for r in result["rows"]:
+        lines.append(f"  {r['robot']:<6} {r['intrinsics_fx_err_pct']:>+8.3f} {r['extrinsics_err_mm']:>7.2f} "
+                     f"{r['extrinsics_err_deg']:>6.3f} {r['objects_found']:>3}/{r['placements']:<3} "
+                     f"{f(r['object_pos_err_mm_p50']):>8} {f(r['object_pos_err_mm_max']):>8} "
+                     f"{f(r['object_yaw_err_deg_max']):>8} {r['seconds']:>5.1f}")
+    lines.append("  (mm and degrees against the simulator; hand-space fit: not measured yet)")
+    return "\n".join(lines)
