@@ -25,6 +25,7 @@ SECTIONS: dict[str, str] = {
     "workspace_camera": "handteach.bench.workspace_camera",
     "sim_camera": "handteach.bench.sim_camera",
     "gestures": "handteach.bench.gestures",
+    "calibration": "handteach.bench.calibration",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 
