@@ -18,6 +18,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "robots": ("handteach.commands.robots", "list the arms handteach knows and their limits"),
     "bench": ("handteach.commands.bench", "run the benchmarks and print their tables"),
     "demos": ("handteach.commands.demos", "list, show, rename or delete recorded demonstrations"),
+    "program": ("handteach.commands.program", "check or run a program: demonstrations chosen by gestures"),
     "record": ("handteach.commands.record", "record a demonstration without a window"),
     "play": ("handteach.commands.play", "replay a demonstration on an arm"),
     "export": ("handteach.commands.export", "export demonstrations as a LeRobot v3.0 data set"),
