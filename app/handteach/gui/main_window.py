@@ -22,6 +22,8 @@ from handteach.gui.first_run_guide import FirstRunGuide
 from handteach.gui.help_menu import HelpMenu
 from handteach.gui.latency_chart import LatencyChart
 from handteach.gui.mode_indicator import IndicatorState, ModeIndicator
+from handteach.gui.program_panel import ProgramPanel
+from handteach.gui.program_worker import ProgramWorker
 from handteach.gui.robot_view import ADAPTED_PATH_RGBA, PATH_RGBA, RobotView
 from handteach.gui.settings import GuiSettings, load_settings, save_settings
 from handteach.gui.source_panel import SourcePanel
@@ -107,6 +109,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self._workspace_preview_seq = -1
         self._workspace_rate = (0.0, 0)         # (time, frames) of the last rate reading
         self.demos_panel = DemosPanel()
+        self.program_panel = ProgramPanel()
+        # the demo hand's gestures for programs, one each time a program starts waiting (tests, demos)
+        self.demo_gestures: list[str] = []
         self.calibrate_button = QtWidgets.QPushButton("Calibrate camera → workspace…")
         self.calibrate_button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
         self.calibration_label = QtWidgets.QLabel(self._calibration_text())
@@ -163,6 +168,7 @@ class MainWindow(QtWidgets.QMainWindow):
         calibration_layout.addWidget(self.calibrate_button)
         side.addWidget(calibration_box)
         side.addWidget(self.demos_panel, 1)
+        side.addWidget(self.program_panel, 1)
         side_widget = QtWidgets.QWidget()
         side_widget.setLayout(side)
         side_widget.setFixedWidth(360)   # the panels wrap and elide inside this; they never widen it
@@ -197,6 +203,7 @@ class MainWindow(QtWidgets.QMainWindow):
         # -- workers -------------------------------------------------------------------------
         self.device_worker = DeviceWorker()
         self.control_worker = ControlWorker(robot=self.robot_name, mapping=self.settings.mapping)
+        self.program_worker = ProgramWorker()
         self.tracking_worker: TrackingWorker | None = None
         self.workspace_camera_worker = WorkspaceCameraWorker(lambda: self.control_worker.live_session.teach)
         self.workspace_camera_worker.started.connect(self._on_workspace_camera_started)
@@ -218,6 +225,15 @@ class MainWindow(QtWidgets.QMainWindow):
         self.device_worker.request_scenes.emit()
         self.control_worker.teach_changed.connect(self._on_teach)
         self.control_worker.demos_listed.connect(self.demos_panel.set_entries)
+        self.control_worker.demos_listed.connect(
+            lambda entries, _select: self.program_panel.set_demo_names([e.name for e in entries if not e.error]))
+        # held gestures go from the control thread straight to a running program (thread-safe)
+        self.control_worker.gesture_fired.connect(self.program_worker.post_gesture,
+                                                  QtCore.Qt.ConnectionType.DirectConnection)
+        self.program_worker.event.connect(self._on_program_event)
+        self.program_worker.finished.connect(self._on_program_finished)
+        self.program_panel.run_requested.connect(self.run_program)
+        self.program_panel.stop_requested.connect(self.stop)
         self.control_worker.path_ready.connect(self.robot_view.set_path)
         self.control_worker.figures_ready.connect(self.demos_panel.set_figures)
         self.control_worker.status_changed.connect(self._on_control_status)
@@ -544,8 +560,48 @@ class MainWindow(QtWidgets.QMainWindow):
     def stop(self) -> None:
         """STOP: the arm holds now, whatever the control thread is doing."""
         self._stopped_at = time.monotonic()
+        self.program_worker.stop()        # a program ends at once (its replay, its wait)
         self.device_worker.stop_now()
         self.control_worker.request_key.emit("stop")
+
+    # -- programs --------------------------------------------------------------------------------
+    @QtCore.Slot(str)
+    def run_program(self, text: str) -> bool:
+        """Check the program against the library and run it on the connected arm, live control off
+        until it ends. False (and the reason in the panel) when it cannot start."""
+        from handteach.teach.program import ProgramProblem, parse_program
+        from handteach.teach.store import DemoLibrary
+
+        device = self.device_worker.device
+        if self.program_worker.running:
+            return False
+        if device is None or not device.connected:
+            self.program_panel.show_problems([ProgramProblem(0, "no arm is connected")])
+            return False
+        library = DemoLibrary(self.control_worker._library_dir)
+        path = self.program_panel.path
+        program, problems = parse_program(text, library.names(), name=path.stem if path else "program", path=path)
+        if program is None:
+            self.program_panel.show_problems(problems)
+            return False
+        self.control_worker.request_live_enabled.emit(False)   # the hand's gestures steer no arm now
+        self.program_panel.set_running(True)
+        self.program_worker.request_run.emit(program, device, library)
+        return True
+
+    @QtCore.Slot(object)
+    def _on_program_event(self, event: object) -> None:
+        self.program_panel.on_event(event)  # type: ignore[arg-type]
+        if getattr(event, "kind", "") == "waiting" and self.demo_gestures and self.tracking_worker is not None:
+            from handteach.tracking.gesture_act import show_gesture_act
+
+            label = self.demo_gestures.pop(0)
+            self.tracking_worker.set_demo_act(lambda size: show_gesture_act(label, size))
+
+    @QtCore.Slot(object)
+    def _on_program_finished(self, record: object) -> None:
+        self.program_panel.on_finished(record)  # type: ignore[arg-type]
+        self.control_worker.request_live_enabled.emit(True)    # armed once the hand re-takes the pose
 
     @QtCore.Slot(object)
     def _on_teach(self, snapshot: object) -> None:
@@ -794,6 +850,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.stop_source()
         self._workspace_timer.stop()
         self.workspace_camera_worker.shutdown()
+        self.program_worker.shutdown()
         self.control_worker.shutdown()
         self.device_worker.shutdown()
         for tracker in self._stopping_trackers:

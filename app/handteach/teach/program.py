@@ -220,6 +220,20 @@ class Program:
         return lines
 
 
+def outline(steps: Sequence[Step], depth: int = 0) -> list[tuple[int, int, str]]:
+    """(line, depth, text) of every step and branch, in the file's order: what a display lists."""
+    rows: list[tuple[int, int, str]] = []
+    for step in steps:
+        rows.append((step.line, depth, step.text()))
+        if isinstance(step, Repeat):
+            rows.extend(outline(step.steps, depth + 1))
+        elif isinstance(step, Choose):
+            for branch in (*step.branches, *((step.on_timeout,) if step.on_timeout else ())):
+                rows.append((branch.line, depth + 1, f"on {branch.gesture}"))
+                rows.extend(outline(branch.steps, depth + 2))
+    return rows
+
+
 def walk(steps: Iterable[Step]) -> Iterable[Step]:
     """Every step, depth first, in the file's order."""
     for step in steps:
@@ -1080,4 +1094,4 @@ def read_run_log(path: Path) -> list[dict[str, Any]]:
 
 __all__ = ["Branch", "Choose", "Gripper", "Home", "Pause", "Play", "Program", "ProgramError", "ProgramEvent",
            "ProgramProblem", "ProgramRun", "ProgramRunner", "Repeat", "RunnerOptions", "Step", "WaitGesture",
-           "check_program", "load_program", "parse_program", "read_run_log", "run_log_path", "walk"]
+           "check_program", "load_program", "outline", "parse_program", "read_run_log", "run_log_path", "walk"]
