@@ -63,10 +63,14 @@ class ProgramPanel(QtWidgets.QGroupBox):
         self.check_button = QtWidgets.QPushButton("Check")
         self.run_button = QtWidgets.QPushButton("Run")
         self.stop_button = QtWidgets.QPushButton("Stop")
-        for button in (self.open_button, self.save_button, self.check_button, self.run_button, self.stop_button):
-            button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)   # Space stays STOP
-            buttons.addWidget(button)
-        layout.addLayout(buttons)
+        # two rows: five buttons side by side do not fit the side panel's width
+        run_row = QtWidgets.QHBoxLayout()
+        for row, row_buttons in ((buttons, (self.open_button, self.save_button, self.check_button)),
+                                 (run_row, (self.run_button, self.stop_button))):
+            for button in row_buttons:
+                button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)   # Space stays STOP
+                row.addWidget(button)
+            layout.addLayout(row)
         self.steps_list = QtWidgets.QListWidget()
         self.steps_list.setMinimumHeight(90)
         layout.addWidget(self.steps_list, 1)
