@@ -285,9 +285,13 @@ def test_stop_while_playing_holds_the_arm_at_once(taught) -> None:
     runner, arm = _sim_runner(folder, program_text("play to_A", "home"), events)
     try:
         def stop_mid_replay() -> None:
+            # six seconds of sim time into the replay (it lasts about 19 s): on the fast clock the
+            # wall time it takes depends on the machine's load
             while not any(e.kind == "replay" for e in events):
-                time.sleep(0.01)
-            time.sleep(0.8)       # the fast clock: well into the replay
+                time.sleep(0.005)
+            t0 = arm.sim_time_s
+            while arm.sim_time_s < t0 + 6.0:
+                time.sleep(0.005)
             runner.stop()
 
         threading.Thread(target=stop_mid_replay, daemon=True).start()
@@ -312,8 +316,10 @@ def test_gestures_made_during_a_replay_are_ignored(taught) -> None:
 
     def gesture_during_replay() -> None:
         while not any(e.kind == "replay" for e in events):
-            time.sleep(0.01)
-        time.sleep(0.3)
+            time.sleep(0.005)
+        t0 = arm.sim_time_s
+        while arm.sim_time_s < t0 + 3.0:      # well into the replay, whatever the machine's load
+            time.sleep(0.005)
         now = time.monotonic()
         runner.post_gesture(GestureEvent("thumbs_up", now, now - 0.5, 0.9, "Right"))
         posted.append(now)
