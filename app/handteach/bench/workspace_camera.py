@@ -1,8 +1,9 @@
 """Benchmark ``workspace_camera``: what recording a 640x480 workspace camera at 30 Hz costs.
 
-1. Frames stored: ``handteach record`` with the demo hand for 62 s and a 640x480, 30 fps video
-   file as the workspace camera (decoded at its rate, compressed, written to the MCAP); the
-   frames stored over the recording's first 60 s are counted (goal ≥ 1790).
+1. Frames stored: a 62 s recording (steps at 30 Hz) with a 640x480, 30 fps video file as the
+   workspace camera (decoded at its rate, compressed, written to the MCAP) while the live pipeline
+   tracks the reference hand video at its 30 fps; the frames stored over the first 60 s are
+   counted (goal ≥ 1790).
 2. Hand tracking with and without the camera, interleaved: the tracking section's pieces of the
    reference clip, each run by MediaPipe alone, by the whole pipeline, and by the pipeline while
    the camera records to a file beside it (the order rotates from piece to piece). Each
@@ -14,9 +15,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import os
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -57,8 +58,9 @@ def make_camera_video(out: Path, seconds: float) -> Path:
 
 
 @contextlib.contextmanager
-def recording_camera(video: Path, folder: Path) -> Iterator[dict[str, Any]]:
-    """The camera capturing from ``video`` into a demonstration file, as while recording."""
+def recording_camera(video: Path, folder: Path, step_every_s: float | None = None) -> Iterator[dict[str, Any]]:
+    """The camera capturing from ``video`` into a demonstration file, as while recording
+    (``step_every_s``: steps written beside it at that period, as the live loop writes them)."""
     from handteach.devices.cameras.capture import CameraCapture
     from handteach.devices.cameras.opencv_camera import VideoFileCamera
     from handteach.teach.demonstration import DemoInfo, DemoStep
@@ -71,10 +73,23 @@ def recording_camera(video: Path, folder: Path) -> Iterator[dict[str, Any]]:
     writer.add_step(DemoStep(0.0, np.zeros(4), False))
     capture.add_sink(lambda frame: writer.add_camera_frame(frame.capture_time_s - t0, frame, float(CAMERA_FPS)))
     capture.start()
-    figures: dict[str, Any] = {}
+    figures: dict[str, Any] = {"path": writer.path}
+    stepping = threading.Event()
+
+    def steps() -> None:
+        assert step_every_s is not None
+        while not stepping.wait(step_every_s):
+            writer.add_step(DemoStep(time.monotonic() - t0, np.zeros(4), False))
+
+    stepper = threading.Thread(target=steps, name="bench-steps", daemon=True)
+    if step_every_s is not None:
+        stepper.start()
     try:
         yield figures
     finally:
+        stepping.set()
+        if stepper.is_alive():
+            stepper.join()
         capture.stop()
         writer.add_step(DemoStep(max(time.monotonic() - t0, 0.001), np.zeros(4), False))
         writer.close()
@@ -94,19 +109,20 @@ def _stored_over_first(path: Path, seconds: float) -> dict[str, Any]:
 
 
 def _record(video: Path, folder: Path, seconds: float) -> dict[str, Any]:
-    """``handteach record`` in a process of its own, as an operator runs it."""
-    import subprocess
-    import sys
+    """A recording of ``seconds``: the camera into a demonstration file while the live pipeline
+    tracks the reference hand video at its 30 fps (again and again until the time is up)."""
+    from handteach.bench.tracking import _pipeline, _video_path
 
-    out = folder / "bench-record.mcap"
-    done = subprocess.run(
-        [sys.executable, "-m", "handteach.cli", "record", "--source", "demo", "--device", "sim", "--duration",
-         f"{seconds:g}", "--out", str(out), "--workspace-camera", str(video), "--json"],
-        capture_output=True, text=True, timeout=seconds + 120.0)
-    if done.returncode != 0:
-        raise RuntimeError(f"record failed ({done.returncode}): {done.stderr[-800:]}")
-    summary = json.loads(done.stdout)
-    return {**_stored_over_first(out, min(COUNT_S, seconds - 2.0)), "capture": summary["cameras"]["workspace"]}
+    hand = _video_path()
+    started = time.monotonic()
+    passes = 0
+    with recording_camera(video, folder, step_every_s=1 / 30) as figures:
+        while time.monotonic() - started < seconds:
+            _pipeline(hand, 0, None, paced=True)
+            passes += 1
+    stored = _stored_over_first(figures["path"], min(COUNT_S, seconds - 2.0))
+    return {**stored, "capture": {"frames": figures["frames"], "dropped": figures["dropped"]},
+            "hand_video_passes": passes}
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
