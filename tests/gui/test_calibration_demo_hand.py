@@ -39,9 +39,12 @@ def _run_to_the_end(wiz: CalibrationWizard, qtbot, name: str) -> object:
     # the residuals shown are the fit's: small for a hand that held still where it was asked
     # (in real time a busy machine delivers frames unevenly: a little of each move can be in
     # the held second; the headless run on script time is held to a few px)
-    px = [float(table.item(r, 1).text()) for r in range(table.rowCount())]
+    joint_rows = [r for r in range(table.rowCount()) if table.item(r, 1).text() != "–"]
+    assert len(joint_rows) == 7       # then the 7 hand-space rows: their Cartesian residual only
+    px = [float(table.item(r, 1).text()) for r in joint_rows]
     mm = [float(table.item(r, 2).text()) for r in range(table.rowCount())]
     assert max(px) < 8.0 and max(mm) < 60.0, (px, mm)
+    assert "Cartesian (hand space, 7 points)" in wiz.fit_page.cartesian_label.text()
     names = [table.horizontalHeaderItem(c).text() for c in range(3, 6)]
     assert all(n.endswith("[rad]") for n in names)
     assert "worst" in wiz.fit_page.overall_label.text()
@@ -84,7 +87,9 @@ def test_a_first_run_without_a_camera_from_guide_to_loop(qtbot, robot: str) -> N
         assert isinstance(wiz, CalibrationWizard)
         saved = _run_to_the_end(wiz, qtbot, f"demo {robot}")
         raw = json.loads((calibrations_dir() / f"demo {robot}.json").read_text())
-        assert raw["robot"] == robot and len(raw["points"]) == 7
+        # 7 joint prompts and 7 hand-space prompts; the demo hand's hand space gives a Cartesian fit
+        assert raw["robot"] == robot and len(raw["points"]) == 14
+        assert raw["workspace"] is not None and raw["cartesian_rms_m"] < 0.005
         assert load_profile_named(f"demo {robot}").seed_b == saved.seed_b
         # the window takes the new calibration into use, and the demo hand acts again
         qtbot.waitUntil(lambda: f"demo {robot}" in window.calibration_label.text(), timeout=5000)
@@ -143,7 +148,7 @@ def test_demo_hand_calibrates_the_panda_chosen_in_the_wizard(qtbot) -> None:
         saved = _run_to_the_end(wiz, qtbot, "demo panda")
         assert saved.robot == "panda"
         profile = load_profile_named("demo panda")
-        assert profile.robot == "panda" and len(profile.points) == 7
+        assert profile.robot == "panda" and len(profile.points) == 14 and profile.workspace is not None
     finally:
         worker.join()
         wiz.close()

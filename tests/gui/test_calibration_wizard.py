@@ -114,7 +114,7 @@ def test_wizard_refuses_a_hand_that_only_moves_sideways(wizard, qtbot) -> None:
     wiz, feed = wizard
     for i, _prompt in enumerate(wiz.shared.prompts):
         # the hand moves left to right from point to point; height and distance never change
-        feed.show_hand((100.0 + 70.0 * i, 240.0), 110.0)
+        feed.show_hand((100.0 + 70.0 * (i % 7), 240.0), 110.0)
     assert wiz.capture_page.isComplete()
     wiz.next()
     qtbot.waitUntil(lambda: not wiz.fit_page.fitting, timeout=10000)

@@ -10,6 +10,8 @@ import pytest
 from gui_helpers import arm_q, wait_threads_gone
 from PySide6 import QtCore
 
+from handteach.mapping.calibration import CalibrationPrompt
+
 pytest.importorskip("pytestqt")
 
 
@@ -331,7 +333,8 @@ def test_an_arm_connected_while_the_demo_hand_holds_the_pose_follows_it_within_s
         qtbot.wait(1500)
         assert np.abs(arm_q(window) - q_start).max() > 0.02        # the arm moves with the hand
         # a prompt's hand is not restarted by the worker
-        assert window.tracking_worker.direct_demo_hand(np.zeros(4), window.device_worker.device.profile)
+        prompt = CalibrationPrompt(np.zeros(4), "at zero")
+        assert window.tracking_worker.direct_demo_hand(prompt, window.device_worker.device.profile)
         assert not window.tracking_worker.restart_demo_act()
     finally:
         window.close()

@@ -6,9 +6,11 @@ the focal length against the scene camera's), extrinsics from the board on the t
 (``extrinsics_err_mm``, ``extrinsics_err_deg``: the camera's pose against the scene's), then
 the cube put at random places and found by its markers through that calibration
 (``object_pos_err_mm_p50``/``_max``, ``object_yaw_err_deg_max``; ``objects_found`` of
-``placements``: a marker not seen, covered or too small gives no pose). The hand-space fit
-(``hand_fit_err_mm``, ``hand_fit_err_deg``, ``hand_fit_scale_err_pct``) is not measured yet
-(None).
+``placements``: a marker not seen, covered or too small gives no pose). The hand-space fit:
+the demo hand calibrated with every prompt, its wrist following the gripper through a known
+similarity at the hand-space prompts; ``hand_fit_err_mm`` (worst over those wrist places),
+``hand_fit_err_deg`` and ``hand_fit_scale_err_pct`` are the Cartesian fit against it (None:
+the fit was refused).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ def run(options: argparse.Namespace) -> dict[str, Any]:
     from handteach.devices.cameras.sim_render import SimSceneRenderer
     from handteach.robot.profile import load_profile
     from handteach.robot.scene import load_scene
+    from handteach.tracking.demo_calibration import demo_hand_space_error
     from handteach.vision.intrinsics import rotation_angle_deg
     from handteach.vision.markers import MarkerObjectPoses
 
@@ -44,6 +47,7 @@ def run(options: argparse.Namespace) -> dict[str, Any]:
             source = MarkerObjectPoses.for_scene(scene, intr.K, intr.dist, ext.T_camera_to_base, smoothing=1.0)
             located = locate_cube_in_sim(renderer, camera, source, np.random.default_rng(1), placements)
         T_true = camera.T_camera_to_base()
+        hand = demo_hand_space_error(profile)
         rows.append({
             "robot": robot, "views": calibration.views_kept, "placements": placements,
             "intrinsics_fx_err_pct": 100.0 * (intr.fx / camera.K()[0, 0] - 1.0),
@@ -54,7 +58,9 @@ def run(options: argparse.Namespace) -> dict[str, Any]:
             "object_pos_err_mm_p50": statistics.median(located.position_mm) if located.found else None,
             "object_pos_err_mm_max": max(located.position_mm) if located.found else None,
             "object_yaw_err_deg_max": max(located.yaw_deg) if located.found else None,
-            "hand_fit_err_mm": None, "hand_fit_err_deg": None, "hand_fit_scale_err_pct": None,
+            "hand_fit_err_mm": None if hand is None else hand.position_mm,
+            "hand_fit_err_deg": None if hand is None else hand.rotation_deg,
+            "hand_fit_scale_err_pct": None if hand is None else hand.scale_pct,
             "seconds": time.perf_counter() - started,
         })
     return {"rows": rows}
@@ -67,11 +73,13 @@ def table(result: dict[str, Any]) -> str:
     lines = ["workspace camera calibrated on the simulator (board views → intrinsics → board on the table → "
              "extrinsics), then the cube found by its markers at random places",
              f"  {'arm':<6} {'fx err %':>8} {'ext mm':>7} {'ext °':>6} {'found':>7} {'pos p50':>8} {'pos max':>8} "
-             f"{'yaw max':>8} {'s':>5}"]
+             f"{'yaw max':>8} {'hand mm':>8} {'hand °':>7} {'hand %':>7} {'s':>5}"]
     for r in result["rows"]:
         lines.append(f"  {r['robot']:<6} {r['intrinsics_fx_err_pct']:>+8.3f} {r['extrinsics_err_mm']:>7.2f} "
                      f"{r['extrinsics_err_deg']:>6.3f} {r['objects_found']:>3}/{r['placements']:<3} "
                      f"{f(r['object_pos_err_mm_p50']):>8} {f(r['object_pos_err_mm_max']):>8} "
-                     f"{f(r['object_yaw_err_deg_max']):>8} {r['seconds']:>5.1f}")
-    lines.append("  (mm and degrees against the simulator; hand-space fit: not measured yet)")
+                     f"{f(r['object_yaw_err_deg_max']):>8} {f(r['hand_fit_err_mm']):>8} "
+                     f"{f(r['hand_fit_err_deg'], 3):>7} {f(r['hand_fit_scale_err_pct'], 3):>7} {r['seconds']:>5.1f}")
+    lines.append("  (mm and degrees against the simulator; hand: the demo hand's calibrated hand space against "
+                 "its known transform)")
     return "\n".join(lines)

@@ -95,10 +95,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"point {sequence.index + 1} of {len(sequence.prompts)}: hold the hand {prompt.text}",
               file=progress, flush=True)
         if isinstance(source, DemoSource):
-            from handteach.tracking.demo_hand import calibration_place
+            from handteach.tracking.demo_hand import demo_place
 
-            center, prof = calibration_place(prompt.q_rad, profile, source.image_size)
-            source.direct(center, prof)
+            center, prof, flat = demo_place(prompt, profile, source.image_size)
+            source.direct(center, prof, flat=flat)
 
     def on_result(result: Any) -> None:
         frame = result.frame
@@ -108,6 +108,8 @@ def run(args: argparse.Namespace) -> int:
         with lock:
             if done.is_set():
                 return
+            if isinstance(source, DemoSource) and frame.index < source.directed_from_index:
+                return    # a frame from before the hand was sent to this prompt, still on its way
             event = sequence.feed(result.observation, time_s)
             if event.refused:
                 print(f"  {event.refused}", file=progress, flush=True)
@@ -170,6 +172,12 @@ def _print_report(report: dict[str, Any]) -> None:
         print(f"  {joint:<14} {r['hand_feature']:<9} {r['hand_px'][0]:7.1f} … {r['hand_px'][1]:7.1f} px → "
               f"{r['joint_rad'][0]:+.3f} … {r['joint_rad'][1]:+.3f} rad")
     cart = report["camera_to_workspace"]
+    space = report["hand_space_points"]
+    if space:
+        print("hand space (the wrist held where the gripper is):")
+        for p in space:
+            residual = "-" if p["residual_mm"] is None else f"{p['residual_mm']:.1f} mm"
+            print(f"{p['index']:>5}  {residual:>11}  {p['prompt']}")
     if cart is None:
         print(f"camera → workspace: {report['camera_to_workspace_note']}")
     else:

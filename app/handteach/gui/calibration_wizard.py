@@ -95,7 +95,10 @@ class SetupPage(QtWidgets.QWizardPage):
         self.robot_combo.setCurrentIndex(max(self.robot_combo.findData(shared.profile.name), 0))
         form.addRow("Camera", self.source_combo)
         form.addRow("Robot", self.robot_combo)
-        hint = QtWidgets.QLabel(f"You will hold your hand still at {len(shared.prompts)} places. Each is "
+        joint_count = sum(not p.hand_space for p in shared.prompts)
+        hint = QtWidgets.QLabel(f"You will hold your hand still at {len(shared.prompts)} places: {joint_count} "
+                                "for the joint mapping, then the rest with the wrist where the gripper is, for "
+                                "the Cartesian mapping. Each is "
                                 "captured automatically after about a second; a countdown shows how long. "
                                 "With no camera, choose demo: the demo hand goes to each place by itself.")
         hint.setWordWrap(True)
@@ -299,13 +302,20 @@ class FitPage(QtWidgets.QWizardPage):
         figures: list[PointResidual] = list(point_figures)  # type: ignore[call-overload]
         self.shared.residuals = figures
         residuals = result.joint.residuals_rad
-        self.table.setRowCount(len(residuals))
-        for row, (r, fig) in enumerate(zip(residuals, figures, strict=True)):
-            values = [f"{row + 1}", f"{fig.residual_px:.1f}", f"{fig.residual_mm:.1f}", *(f"{v:.3f}" for v in r),
-                      f"{fig.residual_rad:.3f}"]
+        space = [p for p in self.shared.points if p.prompt.hand_space]
+        space_mm = ([f"{float(r) * 1000:.1f}" for r in result.cartesian.residuals_m]
+                    if result.cartesian is not None and space else ["–"] * len(space))
+        self.table.setRowCount(len(residuals) + len(space))
+        rows: list[tuple[list[str], str]] = [
+            ([f"{fig.index}", f"{fig.residual_px:.1f}", f"{fig.residual_mm:.1f}", *(f"{v:.3f}" for v in r),
+              f"{fig.residual_rad:.3f}"], fig.prompt) for r, fig in zip(residuals, figures, strict=True)]
+        # hand-space points: the Cartesian fit's residual (the wrist mapped vs the gripper)
+        rows += [([f"{len(residuals) + k}", "–", mm, "–", "–", "–", "–"], point.prompt.text)
+                 for k, (point, mm) in enumerate(zip(space, space_mm, strict=True), start=1)]
+        for row, (values, tip) in enumerate(rows):
             for col, value in enumerate(values):
                 item = QtWidgets.QTableWidgetItem(value)
-                item.setToolTip(fig.prompt)
+                item.setToolTip(tip)
                 self.table.setItem(row, col, item)
         worst_px = max(f.residual_px for f in figures)
         worst_mm = max(f.residual_mm for f in figures)
@@ -314,7 +324,8 @@ class FitPage(QtWidgets.QWizardPage):
         if result.cartesian is not None:
             c = result.cartesian
             self.cartesian_label.setText(
-                f"Cartesian: {c.rms_m * 1000:.1f} mm RMS, scale {c.transform.scale:.2f} (robot m per hand m)")
+                f"Cartesian (hand space, {len(c.residuals_m)} points): {c.rms_m * 1000:.1f} mm RMS, worst "
+                f"{float(np.max(c.residuals_m)) * 1000:.1f} mm, scale {c.transform.scale:.2f} (robot m per hand m)")
         else:
             self.cartesian_label.setText(result.cartesian_note)
         self.completeChanged.emit()
@@ -463,7 +474,7 @@ class CalibrationWizard(QtWidgets.QWizard):
         self.shared.director = None
         if direct is not None:
             def director(prompt: CalibrationPrompt | None, profile: RobotProfile) -> None:
-                direct(None if prompt is None else prompt.q_rad, profile)
+                direct(prompt, profile)
 
             self.shared.director = director
             if self.currentPage() is self.capture_page:

@@ -15,6 +15,7 @@ from PySide6 import QtCore
 
 from handteach.gui.worker_thread import MAX_SIGNAL_HZ
 from handteach.hand.landmarks import HandObservation
+from handteach.mapping.calibration import CalibrationPrompt
 
 FloatArray = NDArray[np.float64]
 AUTO_SOURCE = "auto"        # the default: the first webcam, or the demo hand where there is none
@@ -115,7 +116,7 @@ class TrackingWorker(QtCore.QObject):
         # the demo hand's latest direction (a calibration place, or None: its own act), kept
         # for a source still opening; guarded by the lock (GUI thread writes, source opens)
         self._direction_lock = threading.Lock()
-        self._direction: tuple[tuple[float, float], float] | None = None
+        self._direction: tuple[tuple[float, float], float, bool] | None = None
         self._direction_set = False
         # the act the demo hand plays (None: Seed B's), made on the source's thread; same lock
         self._demo_act = demo_act
@@ -196,10 +197,10 @@ class TrackingWorker(QtCore.QObject):
         finally:
             tracker.stop()
 
-    def direct_demo_hand(self, q_rad: FloatArray | None, profile: Any) -> bool:
+    def direct_demo_hand(self, prompt: CalibrationPrompt | None, profile: Any) -> bool:
         """The demo hand goes to where a calibration prompt wants it and holds still there
         (None: back to its own act). False when the source is not the demo hand."""
-        from handteach.tracking.demo_hand import calibration_place
+        from handteach.tracking.demo_hand import demo_place
 
         if self.spec not in ("demo", AUTO_SOURCE):
             return False
@@ -210,7 +211,7 @@ class TrackingWorker(QtCore.QObject):
                 return False   # "auto" found a camera
             if source is not None:
                 size = source.image_size
-            self._direction = None if q_rad is None else calibration_place(q_rad, profile, size)
+            self._direction = None if prompt is None else demo_place(prompt, profile, size)
             self._direction_set = True
             if source is not None:
                 self._direct(source, self._direction)
@@ -251,12 +252,12 @@ class TrackingWorker(QtCore.QObject):
         return True
 
     @staticmethod
-    def _direct(source: Any, direction: tuple[tuple[float, float], float] | None) -> None:
+    def _direct(source: Any, direction: tuple[tuple[float, float], float, bool] | None) -> None:
         if hasattr(source, "direct"):
             if direction is None:
                 source.direct(None)
             else:
-                source.direct(direction[0], direction[1])
+                source.direct(direction[0], direction[1], flat=direction[2])
 
     def _report_vr(self, server: Any, first: bool) -> None:
         from handteach.tracking.vr_source import url_qr_png

@@ -8,8 +8,11 @@ From the pairs come:
 - the Seed-B joint ranges: one straight line per joint (centre x → waist, prof → shoulder,
   centre y → elbow), written as a :class:`SeedBConfig` whose hand ranges end where the line
   reaches the joint limits (so the mapping clips exactly at the limits);
-- the Cartesian transform and scale of the retargeting mode, by
-  :func:`handteach.mapping.workspace.fit_similarity`.
+- the Cartesian transform and scale of the retargeting mode (the operator's hand space), by
+  :func:`handteach.mapping.workspace.fit_similarity`, from the wrist's 3D place at the
+  hand-space prompts (:func:`hand_space_prompts`): an open hand held with its wrist where the
+  gripper is, at poses spread in 3D around home. The joint prompts are corners of a joint
+  box, whose gripper places are no similarity's image of a comfortable hand volume.
 
 Degenerate input is refused with a :class:`CalibrationError` whose message says what to do.
 No Qt here: the wizard, the tests and a console tool share it.
@@ -36,7 +39,8 @@ from handteach.robot.profile import RobotProfile
 FloatArray = NDArray[np.float64]
 
 __all__ = ["CalibrationError", "CalibrationPoint", "CalibrationPrompt", "CalibrationProfile", "JointFit",
-           "SteadyCapture", "default_prompts", "fit_seed_b", "fit_calibration", "seed_b_joint_indices"]
+           "SteadyCapture", "calibration_prompts", "default_prompts", "fit_seed_b", "fit_calibration",
+           "hand_space_prompts", "seed_b_joint_indices"]
 
 # the joints the Seed-B mapping drives, and the hand feature that drives each
 SEED_B_AXES = (("waist", "center_x"), ("shoulder", "prof"), ("elbow", "center_y"))
@@ -44,6 +48,8 @@ MAX_JOINT_RMS_RAD = 0.2        # a worse straight-line fit means the operator di
 MAX_CARTESIAN_RMS_M = 0.03
 MIN_SPREAD = {"center_x": 60.0, "center_y": 45.0, "prof": 12.0}   # [px] per feature, over all points
 MIN_SEPARATION_PX = 25.0       # two captures closer than this (in centre and prof) are the same place
+MIN_SEPARATION_M = 0.02        # two hand-space captures whose wrists are closer are the same place
+HAND_SPACE_SPREAD = 0.2        # the hand-space poses reach this fraction of each joint's range from home
 
 
 @dataclass(frozen=True)
@@ -52,6 +58,7 @@ class CalibrationPrompt:
 
     q_rad: FloatArray
     text: str
+    hand_space: bool = False          # for the Cartesian fit: the wrist is held where the gripper is
 
 
 @dataclass(frozen=True)
@@ -101,6 +108,34 @@ def default_prompts(profile: RobotProfile, spread: float = 0.45) -> list[Calibra
     return prompts
 
 
+def hand_space_prompts(profile: RobotProfile, spread: float = HAND_SPACE_SPREAD) -> list[CalibrationPrompt]:
+    """Seven poses whose grippers spread in 3D around home's, for the Cartesian fit: the
+    operator holds an open hand with the wrist where the gripper is (a smaller box than the
+    joint prompts': the hand must stay in the camera's view at every one)."""
+    if profile.dof < 3:
+        raise CalibrationError(f"{profile.display_name} has too few joints for the Cartesian calibration")
+    home, lo, hi = profile.home_rad, profile.lower_rad, profile.upper_rad
+    indices = seed_b_joint_indices(profile)
+    # home, then corners of the (waist, shoulder, elbow) box that are not on one plane
+    signs = [(0, 0, 0), (+1, +1, -1), (-1, +1, +1), (+1, -1, +1), (-1, -1, -1), (+1, 0, +1), (-1, 0, -1)]
+    prompts = []
+    for k, sign in enumerate(signs, start=1):
+        q = home.copy()
+        for axis, (j, s) in enumerate(zip(indices, sign, strict=True)):
+            span = (hi[j] - home[j]) if s > 0 else (home[j] - lo[j])
+            span = min(span, math.pi / 2) if axis == 0 else span
+            q[j] = home[j] + s * spread * span
+        prompts.append(CalibrationPrompt(q, f"open and flat to the camera, the wrist where the gripper is "
+                                            f"(3D point {k} of {len(signs)})", hand_space=True))
+    return prompts
+
+
+def calibration_prompts(profile: RobotProfile) -> list[CalibrationPrompt]:
+    """Every prompt of a calibration: the joint prompts (Seed B's ranges), then the hand-space
+    prompts (the Cartesian mapping)."""
+    return default_prompts(profile) + hand_space_prompts(profile)
+
+
 class SteadyCapture:
     """Auto-capture: the hand must stay within ``tolerance_px`` for ``hold_s`` seconds.
 
@@ -136,8 +171,18 @@ class SteadyCapture:
 
 
 def check_new_point(points: list[CalibrationPoint], candidate: CalibrationPoint) -> None:
-    """Refuse a capture at (nearly) the same place as an earlier one."""
+    """Refuse a capture at (nearly) the same place as an earlier one of its kind (joint
+    prompts in the picture; hand-space prompts by the wrist in 3D, where it was seen)."""
     for i, p in enumerate(points, start=1):
+        if p.prompt.hand_space != candidate.prompt.hand_space:
+            continue
+        if candidate.prompt.hand_space and candidate.wrist_cam_m is not None and p.wrist_cam_m is not None:
+            d_m = float(np.linalg.norm(candidate.wrist_cam_m - p.wrist_cam_m))
+            if d_m < MIN_SEPARATION_M:
+                raise CalibrationError(
+                    f"this is where point {i} was captured ({d_m * 100:.1f} cm away): move your hand to the "
+                    "new place the prompt shows, then hold it still")
+            continue
         d = math.hypot(*(candidate.center_px - p.center_px))
         if d < MIN_SEPARATION_PX and abs(candidate.prof_px - p.prof_px) < MIN_SEPARATION_PX / 2:
             raise CalibrationError(
@@ -227,12 +272,25 @@ class CalibrationResult:
     cartesian_note: str = ""          # why there is no Cartesian fit, if there is none
 
 
+def joint_points(points: list[CalibrationPoint]) -> list[CalibrationPoint]:
+    return [p for p in points if not p.prompt.hand_space]
+
+
+def hand_space_points(points: list[CalibrationPoint]) -> list[CalibrationPoint]:
+    """The points of the Cartesian fit: those of the hand-space prompts, or, in a calibration
+    made without them, every point."""
+    space = [p for p in points if p.prompt.hand_space]
+    return space or list(points)
+
+
 def fit_calibration(points: list[CalibrationPoint], profile: RobotProfile) -> CalibrationResult:
-    """Both fits. The joint fit must succeed; the Cartesian one is skipped (with a note) when
-    the wrist could not be located in 3D, or refused when its residuals are large."""
-    joint = fit_seed_b(points, profile)
-    wrists = [p.wrist_cam_m for p in points]
-    ees = [p.ee_base_m for p in points]
+    """Both fits. The joint fit (from the joint prompts' points) must succeed; the Cartesian
+    one (from the hand-space prompts' points) is skipped (with a note) when the wrist could
+    not be located in 3D, or refused when its residuals are large."""
+    joint = fit_seed_b(joint_points(points), profile)
+    space = hand_space_points(points)
+    wrists = [p.wrist_cam_m for p in space]
+    ees = [p.ee_base_m for p in space]
     if any(w is None for w in wrists) or any(e is None for e in ees):
         return CalibrationResult(joint, None, "no 3D wrist estimate at every point: Cartesian mode keeps "
                                               "its present transform")
@@ -310,12 +368,19 @@ class CalibrationProfile:
     def from_result(name: str, robot: str, source: str, result: CalibrationResult,
                     points: list[CalibrationPoint]) -> CalibrationProfile:
         cart = result.cartesian
+        space = [p for p in points if p.prompt.hand_space]
+        space_residuals: list[float | None] = (
+            [float(r) for r in cart.residuals_m] if cart is not None and space else [None] * len(space))
         return CalibrationProfile(
             name=name, robot=robot, source=source, seed_b=result.joint.config,
             workspace=cart.transform if cart is not None else None, joint_rms_rad=result.joint.rms_rad,
             cartesian_rms_m=cart.rms_m if cart is not None else None,
             points=[{"q_rad": p.prompt.q_rad.tolist(), "center_px": p.center_px.tolist(), "prof_px": p.prof_px,
-                     "residual_rad": float(r)} for p, r in zip(points, result.joint.per_point_rad, strict=True)],
+                     "residual_rad": float(r)}
+                    for p, r in zip(joint_points(points), result.joint.per_point_rad, strict=True)]
+            + [{"q_rad": p.prompt.q_rad.tolist(), "hand_space": True, "center_px": p.center_px.tolist(),
+                "prof_px": p.prof_px, "wrist_cam_m": None if p.wrist_cam_m is None else p.wrist_cam_m.tolist(),
+                "residual_m": r} for p, r in zip(space, space_residuals, strict=True)],
         )
 
 

@@ -24,8 +24,9 @@ from handteach.mapping.calibration import (
     CalibrationPrompt,
     CalibrationResult,
     SteadyCapture,
+    calibration_prompts,
     check_new_point,
-    default_prompts,
+    joint_points,
     seed_b_joint_indices,
 )
 from handteach.mapping.seed_b import SeedBMapping
@@ -53,7 +54,7 @@ class CaptureSequence:
     def __init__(self, profile: RobotProfile, hold_s: float = 1.0, model: RobotModel | None = None) -> None:
         self.profile = profile
         self.model = model or RobotModel(profile)
-        self.prompts: list[CalibrationPrompt] = default_prompts(profile)
+        self.prompts: list[CalibrationPrompt] = calibration_prompts(profile)
         self.points: list[CalibrationPoint] = []
         self.steady = SteadyCapture(hold_s=hold_s)
 
@@ -128,6 +129,7 @@ class PointResidual:
 def point_residuals(points: list[CalibrationPoint], result: CalibrationResult, profile: RobotProfile,
                     model: RobotModel | None = None) -> list[PointResidual]:
     model = model or RobotModel(profile)
+    points = joint_points(points)
     mapping = SeedBMapping(result.joint.config)
     config = result.joint.config
     indices = seed_b_joint_indices(profile)
@@ -186,6 +188,10 @@ def fit_report(points: list[CalibrationPoint], result: CalibrationResult, profil
                                                "hand_px": [float(hand[0]), float(hand[1])],
                                                "joint_rad": [float(joint[0]), float(joint[1])]}
     cart = result.cartesian
+    space = [p for p in points if p.prompt.hand_space]
+    space_residuals_mm = ([float(r) * 1000.0 for r in cart.residuals_m] if cart is not None and space
+                          else [None] * len(space))
+    first_space_index = len(joint_points(points)) + 1
     return {
         "robot": profile.name,
         "points": [{"index": r.index, "prompt": r.prompt, "residual_px": r.residual_px,
@@ -199,4 +205,9 @@ def fit_report(points: list[CalibrationPoint], result: CalibrationResult, profil
             **cart.transform.to_dict(), "rms_mm": cart.rms_m * 1000.0,
             "residuals_mm": [float(v) * 1000.0 for v in cart.residuals_m]},
         "camera_to_workspace_note": result.cartesian_note,
+        # the Cartesian fit's points: where the wrist was seen, and how far the fit maps it from the gripper
+        "hand_space_points": [
+            {"index": i, "prompt": p.prompt.text, "residual_mm": r,
+             "wrist_cam_m": None if p.wrist_cam_m is None else [float(v) for v in p.wrist_cam_m]}
+            for i, (p, r) in enumerate(zip(space, space_residuals_mm, strict=True), start=first_space_index)],
     }

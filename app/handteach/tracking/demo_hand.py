@@ -14,6 +14,7 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,8 +22,12 @@ from numpy.typing import NDArray
 from handteach.hand.features import palm_center_px
 from handteach.hand.landmarks import HAND_CONNECTIONS, NUM_LANDMARKS, HandObservation, Landmark
 from handteach.mapping.seed_b import SeedBConfig, SeedBMapping
+from handteach.mapping.workspace import WorkspaceTransform
 from handteach.robot.pick_place import JointTarget, seed_b_pick_and_place_targets
 from handteach.robot.profile import RobotProfile
+
+if TYPE_CHECKING:
+    from handteach.mapping.calibration import CalibrationPrompt
 
 FloatArray = NDArray[np.float64]
 BGRImage = NDArray[np.uint8]
@@ -37,6 +42,7 @@ class DemoKeyframe:
     visible: bool = True             # False: the hand leaves the view (tests of hand loss)
     move_s: float = 1.0              # time to get here from the previous keyframe
     hold_s: float = 0.5              # time to stay here
+    flat: bool = False               # a flat hand (no finger depth): its drawing is an exact pinhole view
 
 
 # -- the hand skeleton ----------------------------------------------------------------------
@@ -118,6 +124,7 @@ class DemoHandState:
     pinch: float          # 0 open .. 1 closed
     activation: float     # 0 fist .. 1 fingers up
     visible: bool
+    flat: bool = False
 
 
 class DemoHand:
@@ -153,7 +160,8 @@ class DemoHand:
         b = np.array([*key.center_px, key.prof_px, float(key.pinch_closed), float(key.active)])
         v = (1.0 - u) * a + u * b
         visible = key.visible if u >= 0.5 else prev.visible
-        return DemoHandState(v[:2], float(v[2]), float(v[3]), float(v[4]), visible)
+        flat = key.flat if u >= 0.5 else prev.flat
+        return DemoHandState(v[:2], float(v[2]), float(v[3]), float(v[4]), visible, flat)
 
     def image_state_at(self, t_s: float) -> DemoHandState:
         """The hand in the picture at script time t (every demo hand tells it; this one is
@@ -166,6 +174,10 @@ class DemoHand:
         if not s.visible:
             return None
         world_m = hand_skeleton_m(s.pinch, s.activation)
+        if s.flat:
+            # a plane facing the camera: the scaled drawing below is exactly what a pinhole
+            # camera sees, so a pose estimate finds the wrist where the hand was placed
+            world_m[:, 2] = 0.0
         scale_px_per_m = s.prof_px / _prof_m(world_m)
         image_px = world_m * scale_px_per_m
         image_px[:, :2] += s.center_px
@@ -276,3 +288,60 @@ def calibration_place(q_rad: FloatArray, profile: RobotProfile,
     center, prof = SeedBMapping(calibration_act_config(profile, image_size)).features_for_joints(
         np.append(seed_q, 0.0), image_size)
     return (float(center[0]), float(center[1])), float(prof)
+
+
+# -- the hand-space act: the wrist in 3D where the gripper is, through a known similarity ----------
+DEMO_HAND_MID_CAM_M = (0.0, 0.04, 0.55)   # where the wrist is when the gripper is mid-workspace
+DEMO_HAND_SPREAD_M = 0.2                  # the hand moves over at most this much at the hand-space prompts
+DEMO_HAND_YAW_DEG = 15.0                  # not axis-aligned: a fit must find the rotation, not assume it
+
+
+def demo_hand_space(profile: RobotProfile) -> WorkspaceTransform:
+    """The camera → workspace similarity the demo hand follows at the hand-space prompts: a
+    camera behind the hand looking along the arm's x (turned by ``DEMO_HAND_YAW_DEG``), a
+    scale that keeps the hand within ``DEMO_HAND_SPREAD_M``, the middle of the prompts' grippers
+    at ``DEMO_HAND_MID_CAM_M``. Fixed per arm: a calibration with the demo hand must recover it."""
+    from handteach.mapping.calibration import hand_space_prompts
+    from handteach.robot.kinematics import RobotModel
+
+    model = RobotModel(profile)
+    ee_m = np.array([model.frame_position(p.q_rad) for p in hand_space_prompts(profile)])
+    extent_m = float(np.max(ee_m.max(axis=0) - ee_m.min(axis=0)))
+    scale = max(extent_m / DEMO_HAND_SPREAD_M, 0.1)
+    optical_to_base = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    yaw = math.radians(DEMO_HAND_YAW_DEG)
+    Rz = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
+    R = Rz @ optical_to_base
+    t = ee_m.mean(axis=0) - scale * R @ np.asarray(DEMO_HAND_MID_CAM_M)
+    return WorkspaceTransform(R, t, scale)
+
+
+def hand_space_place(q_rad: FloatArray, profile: RobotProfile, image_size: tuple[int, int] = (640, 480),
+                     space: WorkspaceTransform | None = None) -> tuple[tuple[float, float], float]:
+    """Where the (flat) demo hand holds still for a hand-space prompt: (centre [px], prof [px])
+    such that a 60° pinhole camera sees its wrist at ``space``'s preimage of the prompted
+    gripper. The pose estimator's default camera is that camera."""
+    from handteach.hand.pose import CameraIntrinsics
+    from handteach.robot.kinematics import RobotModel
+
+    space = space or demo_hand_space(profile)
+    ee_m = RobotModel(profile).frame_position(np.asarray(q_rad, dtype=float))
+    wrist_cam_m = space.R_cam_to_base.T @ (ee_m - space.t_base_m) / space.scale
+    if wrist_cam_m[2] <= 0.05:
+        raise ValueError(f"the hand-space place of this pose is behind the camera ({wrist_cam_m[2]:.2f} m)")
+    camera = CameraIntrinsics.from_fov(image_size)
+    skeleton_m = hand_skeleton_m(0.0, 1.0)
+    px_per_m = camera.fx_px / float(wrist_cam_m[2])
+    wrist_px = camera.project(wrist_cam_m[None, :])[0]
+    center = wrist_px - px_per_m * skeleton_m[Landmark.WRIST, :2]
+    return (float(center[0]), float(center[1])), px_per_m * _prof_m(skeleton_m)
+
+
+def demo_place(prompt: CalibrationPrompt, profile: RobotProfile,
+               image_size: tuple[int, int] = (640, 480)) -> tuple[tuple[float, float], float, bool]:
+    """Where the demo hand holds still for any calibration prompt: (centre, prof, flat)."""
+    if prompt.hand_space:
+        center, prof = hand_space_place(prompt.q_rad, profile, image_size)
+        return center, prof, True
+    center, prof = calibration_place(prompt.q_rad, profile, image_size)
+    return center, prof, False

@@ -24,6 +24,7 @@ BGRImage = NDArray[np.uint8]
 
 _NO_CHANGE = "no change"       # DemoSource.direct: nothing new to apply
 _HOLD_FOREVER_S = 24 * 3600.0  # a directed demo hand holds its place this long
+_NOT_YET_SHOWN = 1 << 62       # DemoSource.directed_from_index while a direction waits for its first frame
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff"}
 
@@ -315,12 +316,15 @@ class DemoSource(FrameSource):
         # direct() and set_act(): a place to go to and an act to play, handed over from another
         # thread; the frame count at which the present script started (script time runs from there)
         self._direct_lock = threading.Lock()
-        self._pending: tuple[tuple[float, float], float] | None | str = _NO_CHANGE
+        self._pending: tuple[tuple[float, float], float, bool] | None | str = _NO_CHANGE
         self._pending_act_maker: Callable[[tuple[int, int]], Any] | None | str = _NO_CHANGE
         self._act_maker: Callable[[tuple[int, int]], Any] | None = None
         self._made_act: Any = None    # what the maker made (once: a restart plays it again)
         self.act_error = ""           # why the last act could not be made (the own act plays instead)
         self._directed = False        # the hand holds a place it was sent to
+        # the first frame index that shows the latest direction: frames before it, still on their
+        # way through a tracker, show where the hand was
+        self.directed_from_index = 0
         self._script_start_count = 0
         self._move_s = 1.0
 
@@ -348,13 +352,16 @@ class DemoSource(FrameSource):
         self._script_start_count = 0
         self._start_s = time.monotonic()
 
-    def direct(self, center_px: tuple[float, float] | None, prof_px: float = 0.0, move_s: float = 1.0) -> None:
+    def direct(self, center_px: tuple[float, float] | None, prof_px: float = 0.0, move_s: float = 1.0,
+               flat: bool = False) -> None:
         """From any thread: the hand moves to this place and holds still there until told
-        otherwise (a calibration prompt); None: back to the source's own act, from its start."""
+        otherwise (a calibration prompt; ``flat``: an open hand pressed flat, seen exactly as a
+        pinhole camera would); None: back to the source's own act, from its start."""
         with self._direct_lock:
             self._pending = None if center_px is None else ((float(center_px[0]), float(center_px[1])),
-                                                            float(prof_px))
+                                                            float(prof_px), bool(flat))
             self._move_s = float(move_s)
+            self.directed_from_index = _NOT_YET_SHOWN   # until a frame shows the new direction
 
     def set_act(self, make_act: Callable[[tuple[int, int]], Any] | None) -> None:
         """From any thread: the act to play from now on, made by ``make_act(image_size)`` on the
@@ -370,6 +377,8 @@ class DemoSource(FrameSource):
             pending, self._pending = self._pending, _NO_CHANGE
             maker, self._pending_act_maker = self._pending_act_maker, _NO_CHANGE
             move_s = self._move_s
+            if not isinstance(pending, str):
+                self.directed_from_index = self._count   # this frame is the first to show it
         restart = False
         if not isinstance(maker, str):
             self._act_maker, self._made_act = maker, None
@@ -379,11 +388,11 @@ class DemoSource(FrameSource):
             restart = True
         elif not isinstance(pending, str):
             now = self._hand.image_state_at(t_script)
-            (cx, cy), prof = pending
+            (cx, cy), prof, flat = pending
             here = DemoKeyframe((float(now.center_px[0]), float(now.center_px[1])), now.prof_px,
-                                now.pinch > 0.5, now.activation > 0.5, True, 0.0, 0.0)
+                                now.pinch > 0.5, now.activation > 0.5, True, 0.0, 0.0, now.flat)
             # a long hold: the hand stays put until the next direction
-            there = DemoKeyframe((cx, cy), prof, False, True, True, move_s, _HOLD_FOREVER_S)
+            there = DemoKeyframe((cx, cy), prof, False, True, True, move_s, _HOLD_FOREVER_S, flat)
             self._hand = DemoHand([here, there], image_size=self.image_size)
             self._directed = True
             self._script_start_count = self._count
