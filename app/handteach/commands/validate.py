@@ -20,6 +20,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="shift the destination by up to --placement-noise as well")
     parser.add_argument("--adapt", action="store_true",
                         help="replay adapted to where the cube and the destination are (default: as recorded)")
+    parser.add_argument("--object-poses", choices=("sim", "camera"), default="sim",
+                        help="--adapt: where the objects' poses come from: sim (default: the simulator's bodies) "
+                             "or camera (the scene's workspace camera, calibrated from board views, finding the "
+                             "objects by their markers; a cube it cannot see is a refused cycle)")
     parser.add_argument("--timing", choices=("fixed", "recorded"), default="fixed",
                         help="fixed (default): Seed B's --step-time per waypoint; recorded: the recorded pace")
     parser.add_argument("--step-time", type=float, default=0.6, metavar="S", help="replay moving time per step")
@@ -61,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
             return 2
     config = ValidationConfig(robot=args.robot, cycles=args.cycles, seed=args.seed,
                               placement_noise_m=args.placement_noise, playback=options, demo_dir=args.keep_demo,
-                              yaw_noise_deg=args.yaw_noise, move_target=args.move_target, adapt=args.adapt)
+                              yaw_noise_deg=args.yaw_noise, move_target=args.move_target, adapt=args.adapt,
+                              object_poses=args.object_poses)
     try:
         result = run_validation(config)
     except (ValueError, ProfileError) as exc:

@@ -72,6 +72,9 @@ class ValidationConfig:
     yaw_noise_deg: float = 0.0          # the cube (and its support) turned by up to ± this before each cycle
     move_target: bool = False           # the destination is shifted by up to placement_noise_m as well
     adapt: bool = False                 # replay adapted to where the objects are (teach.adapt), not as recorded
+    # where --adapt learns the objects' poses: "sim" (the simulator's bodies) or "camera" (the scene's
+    # workspace camera, calibrated from board views, finding the objects by their markers)
+    object_poses: str = "sim"
 
 
 @dataclass(frozen=True)
@@ -115,6 +118,7 @@ class ValidationResult:
     mapping: str = "joint"
     demo_modes: tuple[str, ...] = ()     # the grasp mode sequence of the recording
     record_failed_grasps: tuple[str, ...] = ()   # reasons of failed grasps while teaching
+    camera_calibration: Any = None       # object_poses "camera": its calibration against the scene camera
 
     @property
     def modes_reproduced(self) -> int:
@@ -147,6 +151,12 @@ class ValidationResult:
             "cycles": total,
             "successes": self.successes,
             "adapt": self.config.adapt,
+            "object_poses": self.config.object_poses if self.config.adapt else None,
+            "camera_calibration": None if self.camera_calibration is None else {
+                "views": self.camera_calibration.views_kept,
+                "fx_err_pct": self.camera_calibration.fx_err_pct,
+                "extrinsics_err_mm": self.camera_calibration.extrinsics_err_mm,
+                "extrinsics_err_deg": self.camera_calibration.extrinsics_err_deg},
             "yaw_noise_deg": self.config.yaw_noise_deg,
             "move_target": self.config.move_target,
             "placement_error_mm_mean": float(placed.mean()) if placed.size else None,
@@ -175,6 +185,15 @@ class ValidationResult:
             "cycle_results": [c.to_json() for c in self.cycles],
         }
 
+    def _replay_words(self) -> str:
+        if not self.config.adapt:
+            return "as recorded"
+        c = self.camera_calibration
+        if self.config.object_poses != "camera" or c is None:
+            return "adapted to the objects (the simulator's poses)"
+        return (f"adapted to the objects as the workspace camera finds them by their markers (calibrated: "
+                f"fx {c.fx_err_pct:+.2f} %, pose {c.extrinsics_err_mm:.1f} mm / {c.extrinsics_err_deg:.2f}°)")
+
     def table(self) -> str:
         j = self.to_json()
         fail = ", ".join(f"{k} {v}" for k, v in j["failures"].items())
@@ -184,7 +203,7 @@ class ValidationResult:
             f"Table 2 — pick-and-place validation (simulated {self.config.robot}, scene {self.scene}, {how})",
             f"  placement noise        {self.config.placement_noise_m * 1000:.1f} mm, "
             f"±{self.config.yaw_noise_deg:.0f}°{', destination moved' if self.config.move_target else ''}",
-            f"  replay                 {'adapted to the objects' if self.config.adapt else 'as recorded'}",
+            f"  replay                 {self._replay_words()}",
             f"  total trials           {j['total']}",
             f"  successful trials      {j['successes']}",
             f"  failures               {j['total'] - j['successes']} ({fail})",
@@ -538,7 +557,8 @@ def place_scene(arm: SimDevice, scene: Scene, placement: Placement, settle_s: fl
 def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, cycles: int,
                      options: PlaybackOptions, placement_noise_m: float = 0.0, seed: int = 0,
                      settle_s: float = 0.5, yaw_noise_deg: float = 0.0, move_target: bool = False,
-                     adapt: bool = False) -> tuple[list[CycleResult], float]:
+                     adapt: bool = False, object_poses: str = "sim", on_camera: Any = None
+                     ) -> tuple[list[CycleResult], float]:
     """Play the demonstration once per cycle on a fresh Seed-B sim, the scene placed anew before
     each cycle; returns (cycles, sim seconds).
 
@@ -547,6 +567,8 @@ def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, c
     reason, nothing having moved. A cycle the replay does not finish is judged "stopped" with the
     player's reason; the arm is then put back where the sim started it. A plain replay refused
     before its first cycle moved raises RuntimeError: every cycle would be refused alike.
+    object_poses "camera": the adaptation reads the objects from the scene's workspace camera
+    (calibrated once, then one image per cycle); ``on_camera`` is given its calibration check.
     """
     from handteach.devices.sim import SimDevice
     from handteach.devices.sim_object_poses import SimObjectPoses
@@ -560,10 +582,19 @@ def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, c
     arm = SimDevice(profile, scene=scene)
     arm.connect()
     model = RobotModel(profile)
+    pose_source: Any = None
     # the scene is placed here, not restored to the recording's
     options = replace(options, restore_objects=False)
     try:
         start_q_rad = arm.state().q_rad.copy()
+        if adapt and object_poses == "camera":
+            from handteach.devices.cameras.sim_marker_poses import SimMarkerPoses
+
+            pose_source = SimMarkerPoses(arm, scene, seed=seed)
+            if on_camera is not None:
+                on_camera(pose_source.calibration)
+        else:
+            pose_source = SimObjectPoses(arm)
         judge = _CycleJudge(arm, scene, judge_modes=bool(demo.mode_sequence()))
         for cycle, placement in enumerate(placements):
             target_m = place_scene(arm, scene, placement)
@@ -572,7 +603,7 @@ def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, c
             to_play, scene_now = demo, scene
             if adapt:
                 try:
-                    adapted, scene_now = adapt_to_source(demo, profile, scene, SimObjectPoses(arm), model=model)
+                    adapted, scene_now = adapt_to_source(demo, profile, scene, pose_source, model=model)
                 except (AdaptError, ObjectPoseError) as exc:
                     results.append(judge.refused(cycle, str(exc)))
                     continue
@@ -601,6 +632,8 @@ def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, c
             _reset_arm(arm, start_q_rad)
         sim_s = arm.sim_time_s
     finally:
+        if pose_source is not None and hasattr(pose_source, "close"):
+            pose_source.close()
         arm.disconnect()
     return results, sim_s
 
@@ -613,6 +646,31 @@ def _reset_arm(arm: SimDevice, start_q_rad: FloatArray) -> None:
     arm.advance(0.1)
 
 
+OBJECT_POSE_SOURCES = ("sim", "camera")
+
+
+def check_object_poses(config: ValidationConfig, scene: Scene) -> None:
+    """ValueError when ``config.object_poses`` cannot serve this validation: an unknown source, a
+    camera without --adapt (nothing would read it), a scene without a workspace camera or
+    markers, or a destination moved that carries no marker (the camera cannot see where)."""
+    if config.object_poses not in OBJECT_POSE_SOURCES:
+        raise ValueError(f"object poses from {config.object_poses!r}: choose one of {', '.join(OBJECT_POSE_SOURCES)}")
+    if config.object_poses != "camera":
+        return
+    from handteach.vision.markers import scene_object_markers
+
+    if not config.adapt:
+        raise ValueError("object poses from the camera are read by the adapted replay: add --adapt")
+    if not any(c.name == "workspace" for c in scene.cameras):
+        raise ValueError(f"scene {scene.name} has no workspace camera to find the objects with")
+    marked = {m.object_name for m in scene_object_markers(scene)}
+    if not marked:
+        raise ValueError(f"scene {scene.name}: no object carries a marker for the camera to find")
+    if config.move_target and scene.target is not None and scene.target.name not in marked:
+        raise ValueError(f"--move-target: the destination '{scene.target.name}' carries no marker, so the camera "
+                         "cannot see where it was moved")
+
+
 def run_validation(config: ValidationConfig) -> ValidationResult:
     wall_start = time.perf_counter()
     profile = load_profile(config.robot)
@@ -622,6 +680,7 @@ def run_validation(config: ValidationConfig) -> ValidationResult:
         raise ValueError(f"the validation needs a 4-joint arm like the px100 or a 6+ joint arm like the panda, "
                          f"not {profile.display_name} ({profile.dof} joints)")
     scene = load_scene(config.scene or (CARTESIAN_SCENE if cartesian else "seed_b"))
+    check_object_poses(config, scene)
     failed_grasps: list[str] = []
     with tempfile.TemporaryDirectory(prefix="handteach-validate-") as tmp:
         folder = config.demo_dir if config.demo_dir is not None else Path(tmp)
@@ -630,12 +689,14 @@ def run_validation(config: ValidationConfig) -> ValidationResult:
         else:
             path, record_sim_s = record_demonstration(profile, scene, folder, config.fps)
         demo = read_demonstration(path)
+        checks: list[Any] = []
         cycles, replay_sim_s = replay_and_judge(demo, profile, scene, config.cycles, config.playback,
                                                 config.placement_noise_m, config.seed, config.settle_s,
-                                                config.yaw_noise_deg, config.move_target, config.adapt)
+                                                config.yaw_noise_deg, config.move_target, config.adapt,
+                                                config.object_poses, checks.append)
     wall_s = time.perf_counter() - wall_start
     return ValidationResult(config, cycles, path, len(demo.steps),
                             len(waypoint_indices(demo, config.playback.waypoint_spacing_rad)),
                             record_sim_s, record_sim_s + replay_sim_s, wall_s, scene.name,
                             "cartesian" if cartesian else "joint", tuple(demo.mode_sequence()),
-                            tuple(failed_grasps))
+                            tuple(failed_grasps), checks[0] if checks else None)
