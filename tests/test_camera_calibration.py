@@ -18,6 +18,7 @@ from handteach.devices.cameras.sim_calibration import (
     axis_angle,
     board_on_table,
     calibrate_in_sim,
+    hand_eye_in_sim,
     held_board_poses,
 )
 from handteach.devices.cameras.sim_render import SimSceneRenderer
@@ -223,6 +224,27 @@ def test_hand_eye_recovers_the_camera_and_the_marker_on_the_gripper() -> None:
     moved[4][:3, 3] += (0.02, 0.0, 0.0)            # the marker slipped on the gripper at one pose
     with pytest.raises(ExtrinsicsError, match="disagree"):
         extrinsics_hand_eye(grippers, moved)
+
+
+def test_hand_eye_from_a_board_on_the_simulated_gripper(arm) -> None:
+    """The camera's pose from a board plate on the gripper at random arm poses, through the same
+    detection and hand-eye fit as a real camera's pictures: against the scene camera. A set whose
+    poses disagree beyond the limits is refused, never a pose."""
+    renderer, camera = arm
+    intrinsics = calibrate_in_sim(renderer, camera, np.random.default_rng(11), views=16).intrinsics
+    try:
+        run = hand_eye_in_sim(renderer, camera, intrinsics, np.random.default_rng(4))
+    except ExtrinsicsError as exc:
+        # the Panda's camera stands ~1 m off: its board poses are noisier (see the bench)
+        assert renderer.profile.name == "panda" and "disagree" in str(exc)
+        return
+    assert run.poses_seen >= 5 and run.extrinsics.method == "hand-eye"
+    mm, deg = pose_error(run.extrinsics.T_camera_to_base, camera.T_camera_to_base())
+    assert mm < 5.0 and deg < 0.5, f"camera pose {mm:.1f} mm, {deg:.2f}° off"
+    board_mm, _ = pose_error(run.extrinsics.T_marker_to_gripper, run.T_board_to_gripper_true)
+    assert board_mm < 10.0
+    if renderer.profile.name == "px100":
+        assert mm < 3.0 and run.poses_seen >= 16
 
 
 # -- the saved profile ----------------------------------------------------------------------------------

@@ -130,6 +130,24 @@ def _pose_sigma(T_base_to_camera: FloatArray, points_base: FloatArray, rms_px: f
     return sigma_mm, sigma_deg
 
 
+def board_pose_in_camera(view: BoardView, spec: BoardSpec, intr: Intrinsics,
+                         min_corners: int = MIN_BOARD_CORNERS) -> FloatArray | None:
+    """T_board_to_camera of a board seen in one image (a board on the gripper, for hand-eye), or
+    None with fewer than ``min_corners`` corners or corners on one line (no trustworthy pose)."""
+    if view.count < min_corners:
+        return None
+    points_px = np.asarray(view.corners_px, dtype=float)
+    centred = points_px - points_px.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    if sv[1] < 0.1 * sv[0]:
+        return None
+    object_points = spec.corners_m()[view.corner_ids]
+    try:
+        return _pnp(object_points, points_px, intr, planar_T=np.eye(4))
+    except ExtrinsicsError:
+        return None
+
+
 def extrinsics_from_board(intr: Intrinsics, spec: BoardSpec, views: list[tuple[BoardView, FloatArray]],
                           max_rms_px: float = MAX_BOARD_RMS_PX, max_sigma_mm: float = MAX_SIGMA_MM,
                           max_sigma_deg: float = MAX_SIGMA_DEG) -> Extrinsics:

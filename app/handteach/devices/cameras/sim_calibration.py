@@ -199,3 +199,78 @@ def locate_cube_in_sim(renderer: SimSceneRenderer, camera: SceneCamera, source: 
         errors.append(1000.0 * float(np.linalg.norm(reading.position_m - position)))
         yaws.append(math.degrees(abs((reading.yaw_rad - yaw + math.pi) % (2 * math.pi) - math.pi)))
     return PlacementErrors(placements, len(errors), tuple(errors), tuple(yaws), tuple(problems))
+
+
+# -- hand-eye: a small board on the gripper, seen at several arm poses --------------------------------
+# a plate bolted to the flange: 12.5 x 10 cm of squares on the PX100, 20 x 16 cm on the Panda (its
+# camera stands farther off); another dictionary than the parts' markers
+GRIPPER_BOARDS = {"px100": "5x4:25:18:DICT_5X5_100", "panda": "5x4:40:30:DICT_5X5_100"}
+GRIPPER_BOARD_PLANE = "gripper_board"
+GRIPPER_BOARD_MIN_CORNERS = 8       # of its 12: a finger may hide a few
+GRIPPER_BOARD_OFFSETS_M = (0.06, 0.09, 0.12, 0.15, 0.18)   # how far off the tool centre the plate may stand
+
+
+@dataclass(frozen=True)
+class HandEyeRun:
+    extrinsics: Any                     # vision.extrinsics.Extrinsics (method "hand-eye")
+    poses_offered: int
+    poses_seen: int                     # the board found (enough corners) in the picture
+    T_board_to_gripper_true: FloatArray
+
+
+def gripper_board_mount(renderer: SimSceneRenderer, camera: SceneCamera, spec: BoardSpec) -> FloatArray:
+    """T_sheet_to_gripper of a board plate fixed on the gripper: at home it faces the camera, as
+    near the tool centre (towards the camera) as it is seen there, clear of the fingers."""
+    from handteach.vision.charuco import BoardDetector
+
+    profile = renderer.profile
+    width = profile.gripper.open_width_m
+    T_g = renderer.kinematics.link_pose(profile.home_rad, width, profile.ee_frame)
+    to_camera = camera.T_camera_to_base()[:3, 3] - T_g[:3, 3]
+    z = T_g[:3, :3].T @ (to_camera / np.linalg.norm(to_camera))       # the plate's normal, in the gripper
+    x = np.cross(T_g[:3, :3].T @ np.array([0.0, 0.0, 1.0]), z)        # level at home
+    x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-6 else np.array([1.0, 0.0, 0.0])
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    detector = BoardDetector(spec)
+    for offset_m in GRIPPER_BOARD_OFFSETS_M:
+        T[:3, 3] = offset_m * z
+        image = renderer.render(camera, profile.home_rad, width, plane_poses={GRIPPER_BOARD_PLANE: T_g @ T})
+        if detector.detect(image).count >= spec.corner_count * 3 // 4:
+            return T.copy()
+    raise ValueError(f"{profile.name}: the camera does not see a board on the gripper at home")
+
+
+def hand_eye_arm_poses(profile: Any, rng: np.random.Generator, count: int, spread: float = 0.25) -> list[FloatArray]:
+    """Arm poses around home for a hand-eye calibration: every joint within ``spread`` of its
+    half range, so the wrist turns about several axes (the fit needs two at least)."""
+    span = spread * (profile.upper_rad - profile.lower_rad) / 2.0
+    return [profile.clip(profile.home_rad + rng.uniform(-span, span)) for _ in range(count)]
+
+
+def hand_eye_in_sim(renderer: SimSceneRenderer, camera: SceneCamera, intrinsics: Any, rng: np.random.Generator,
+                    poses: int = 24) -> HandEyeRun:
+    """The camera's pose from a board on the gripper: the arm at ``poses`` random poses, the
+    board found in each picture (where enough of it is seen), then ``cv2.calibrateHandEye``
+    through :func:`handteach.vision.extrinsics.extrinsics_hand_eye`, with the gripper's poses
+    from the arm's kinematics and the board's from its corners through ``intrinsics``."""
+    from handteach.vision.charuco import BoardDetector, parse_board_spec
+    from handteach.vision.extrinsics import board_pose_in_camera, extrinsics_hand_eye
+
+    profile = renderer.profile
+    spec = parse_board_spec(GRIPPER_BOARDS.get(profile.name, GRIPPER_BOARDS["panda"]))
+    w_m, h_m = spec.image_extent_m()
+    renderer.add_plane(GRIPPER_BOARD_PLANE, spec.image(), w_m, h_m)
+    T_sheet_to_gripper = gripper_board_mount(renderer, camera, spec)   # needs the plate added
+    detector = BoardDetector(spec)
+    width = profile.gripper.open_width_m
+    grippers, boards = [], []
+    for q in hand_eye_arm_poses(profile, rng, poses):
+        T_gripper = renderer.kinematics.link_pose(q, width, profile.ee_frame)
+        image = renderer.render(camera, q, width, plane_poses={GRIPPER_BOARD_PLANE: T_gripper @ T_sheet_to_gripper})
+        T_board = board_pose_in_camera(detector.detect(image), spec, intrinsics, min_corners=GRIPPER_BOARD_MIN_CORNERS)
+        if T_board is not None:
+            grippers.append(T_gripper)
+            boards.append(T_board)
+    extrinsics = extrinsics_hand_eye(grippers, boards)
+    return HandEyeRun(extrinsics, poses, len(grippers), T_sheet_to_gripper @ spec.T_board_to_sheet())
