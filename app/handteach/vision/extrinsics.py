@@ -6,7 +6,7 @@ Two ways:
   it (against the arm's base plate, on marks); its corners are then points known in the base
   frame, and one perspective-n-point fit over all the views' corners gives the camera's pose.
   Several placements of the board fit together and show how well they agree.
-- **hand-eye**: a marker fixed on the gripper, seen at several prompted arm poses
+- **hand-eye**: a marker or a small board fixed on the gripper, seen at several prompted arm poses
   (``cv2.calibrateHandEye``, eye-to-hand: the camera does not move): the marker's pose on the
   gripper need not be known, it comes out of the fit too.
 
@@ -208,7 +208,7 @@ def extrinsics_hand_eye(T_gripper_to_base: list[FloatArray], T_marker_to_camera:
                         max_mm: float = MAX_HAND_EYE_MM, max_deg: float = MAX_HAND_EYE_DEG) -> Extrinsics:
     """T_camera_to_base of a fixed camera from a marker on the gripper: at each arm pose the
     gripper's pose (from the arm's kinematics) and the marker's pose in the camera (from its
-    corners, :func:`marker_pose`). ExtrinsicsError when the poses are too few, too alike, or do
+    corners, :func:`board_pose_in_camera`). ExtrinsicsError when the poses are too few, too alike, or do
     not agree."""
     import cv2
 

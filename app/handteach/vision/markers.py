@@ -214,37 +214,6 @@ def refine_marker_corners(gray: NDArray[np.uint8], corners_px: FloatArray, modul
     return c
 
 
-def marker_pose_in_camera(image: NDArray[np.uint8], dictionary: str, marker_id: int, size_m: float, K: FloatArray,
-                          dist: FloatArray | None = None) -> FloatArray | None:
-    """T_marker_to_camera of one marker seen in an image (the marker's frame: x right, y up, z out
-    of the print, origin at its centre), or None where it is not seen, seen twice (two prints
-    with one id: which is which is unknown) or cut by the image's border."""
-    import cv2
-
-    gray = np.asarray(image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
-    parameters = cv2.aruco.DetectorParameters()
-    parameters.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX   # a pose is only as good as its corners
-    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)), parameters)
-    corners, ids, _ = detector.detectMarkers(gray)
-    if ids is None:
-        return None
-    found = [c.reshape(4, 2) for c, i in zip(corners, ids.reshape(-1), strict=True) if int(i) == marker_id]
-    if len(found) != 1:
-        return None
-    c = found[0].astype(np.float64)
-    h, w = gray.shape[:2]
-    if np.any(c < 2) or np.any(c[:, 0] > w - 3) or np.any(c[:, 1] > h - 3):
-        return None
-    half = size_m / 2.0
-    object_points = np.array([[-half, half, 0.0], [half, half, 0.0], [half, -half, 0.0], [-half, -half, 0.0]])
-    ok, rvec, tvec = cv2.solvePnP(object_points, c, np.asarray(K, dtype=float),
-                                  np.zeros(5) if dist is None else np.asarray(dist, dtype=float),
-                                  flags=cv2.SOLVEPNP_IPPE_SQUARE)
-    if not ok:
-        return None
-    return _matrix(rvec, tvec)
-
-
 class MarkerObjectPoses:
     """An ObjectPoseSource: the objects' poses from their markers in a fixed camera's frames."""
 
