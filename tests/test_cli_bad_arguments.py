@@ -59,6 +59,11 @@ class Places:
     def under_file(self) -> Path:
         return self.regular_file / "inside"
 
+    @property
+    def good_program(self) -> Path:
+        """A program that checks (one step: home), so that program run's options are what is refused."""
+        return self.root / "home.toml"
+
 
 def _option_cases(command: str, option: str, p: Places) -> list[tuple[list[str], str]]:
     """(arguments, the bad value the message must name) for an option, by its name."""
@@ -115,6 +120,8 @@ def _positional_cases(command: list[str], p: Places) -> list[tuple[list[str], st
         ("demos", "tag"): [(["no-such-demo", "success"], "no-such-demo"), (["some-demo", "maybe"], "maybe")],
         ("demos", "trim"): [(["no-such-demo", "--start", "1"], "no-such-demo")],
         ("demos", "note"): [(["no-such-demo", "a note"], "no-such-demo")],
+        ("program", "check"): [([text], "not TOML"), ([f"{missing}/cell.toml"], f"{missing}/cell.toml")],
+        ("program", "run"): [([text], "not TOML"), ([f"{missing}/cell.toml"], f"{missing}/cell.toml")],
     }
     return by_command.get(tuple(command), [])
 
@@ -128,7 +135,9 @@ def _needs_positionals(command: list[str], p: Places) -> list[str]:
             ("track",): ["demo"], ("demos", "show"): ["some-demo"],
             ("demos", "delete"): ["some-demo"], ("demos", "rename"): ["some-demo", "new-name"],
             ("demos", "tag"): ["some-demo", "success"], ("demos", "trim"): ["some-demo"],
-            ("demos", "note"): ["some-demo", "a note"]}.get(tuple(command), [])
+            ("demos", "note"): ["some-demo", "a note"],
+            ("program", "check"): [str(p.good_program)], ("program", "run"): [str(p.good_program)]
+            }.get(tuple(command), [])
 
 
 def _all_cases(p: Places, unknown_commands: list[str]) -> dict[str, list[tuple[list[str], str]]]:
@@ -188,6 +197,7 @@ def test_every_subcommand_refuses_bad_arguments_at_once(tmp_path: Path) -> None:
     regular.write_text("a file where a folder was expected\n")
     good = write_demonstration(root / "good.mcap", _small_demo())
     places = Places(root, text, regular, good)
+    places.good_program.write_text('steps = [\n    "home",\n]\n')
     data_dir = Path(os.environ["HANDTEACH_DATA_DIR"])
     # the user already has a demonstration library: a refusal must not touch it either
     before = _files_under(root, data_dir)

@@ -73,10 +73,25 @@ def _read(path: Path, as_json: bool) -> str | None:
         return None
 
 
+def _library_folder_ok(args: argparse.Namespace) -> bool:
+    """A library folder the user named must be there (the default one is made by the first
+    recording): a program's demonstrations cannot be looked up in a folder that is not."""
+    if args.dir is None or args.dir.is_dir():
+        return True
+    message = f"library folder {args.dir} {'is not a folder' if args.dir.exists() else 'does not exist'}"
+    if args.json:
+        print(json.dumps({"file": str(args.file), "ok": False, "error": message}))
+    else:
+        print(f"handteach program: {message}", file=sys.stderr)
+    return False
+
+
 def _check(args: argparse.Namespace) -> int:
     from handteach.teach.program import parse_program, walk
     from handteach.teach.store import DemoLibrary
 
+    if not _library_folder_ok(args):
+        return 2
     text = _read(args.file, args.json)
     if text is None:
         return 2
@@ -101,6 +116,8 @@ def _run(args: argparse.Namespace) -> int:
     from handteach.tracking.gesture_act import DemoGestureDirector, GestureFeed, parse_gesture_list
     from handteach.tracking.sources import SourceError, open_source
 
+    if not _library_folder_ok(args):
+        return 2
     text = _read(args.file, args.json)
     if text is None:
         return 2
