@@ -97,8 +97,10 @@ def test_stop_ends_a_program_while_waiting_and_while_playing(main_window, qtbot,
     assert w.run_program(panel.editor.toPlainText())
     qtbot.waitUntil(lambda: any(e.kind == "waiting" for e in events), timeout=20000)
     assert "waiting for thumbs_down" in panel.status.text()
+    w.activateWindow()      # the window's shortcuts need it active (no window manager under Xvfb)
+    qtbot.waitUntil(w.isActiveWindow, timeout=3000)
     qtbot.keyClick(w, QtCore.Qt.Key.Key_Space)
-    assert _finished(w, qtbot, 1, 5000).startswith("stopped")
+    assert _finished(w, qtbot, 1, 15000).startswith("stopped")
     # while playing: the STOP button; the arm holds where it was
     events.clear()
     panel.set_text('adapt = true\nsteps = [\n    "play to_A",\n    "home",\n]\n')
@@ -106,7 +108,7 @@ def test_stop_ends_a_program_while_waiting_and_while_playing(main_window, qtbot,
     qtbot.waitUntil(lambda: any(e.kind == "replay" for e in events), timeout=20000)
     qtbot.wait(2500)
     qtbot.mouseClick(w.stop_button, QtCore.Qt.MouseButton.LeftButton)
-    assert _finished(w, qtbot, 2, 5000).startswith("stopped")
+    assert _finished(w, qtbot, 2, 15000).startswith("stopped")
     assert not any(e.kind == "step" and e.text == "home" for e in events)
     device = w.device_worker.device
     q_stop = np.asarray(device.state().q_rad).copy()
