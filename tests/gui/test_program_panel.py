@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import shutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,40 @@ def _events(window) -> list[ProgramEvent]:
     return events
 
 
+@dataclass
+class WaitSeen:
+    """What the window showed when a wait began, taken right after the window's own slot handled
+    the event (on a loaded machine the demo hand's gesture and the rest of the run can come before
+    a test looks at the window)."""
+
+    status: str
+    lit: str
+    running: bool
+    owned: bool
+    live_allowed: bool
+
+
+class _WaitWatcher(QtCore.QObject):
+    """Lives on the GUI thread: its slot is queued after the window's (connected earlier) for
+    each event, so it sees the panel as that event left it."""
+
+    def __init__(self, window) -> None:
+        super().__init__()
+        self.window = window
+        self.seen: list[WaitSeen] = []
+        window.program_worker.event.connect(self.on_event)
+
+    @QtCore.Slot(object)
+    def on_event(self, event: ProgramEvent) -> None:
+        if event.kind != "waiting":
+            return
+        panel, device = self.window.program_panel, self.window.device_worker.device
+        with device.arm_control.commanding("live") as allowed:
+            live_allowed = bool(allowed)
+        self.seen.append(WaitSeen(panel.status.text(), panel.lit_text(), panel.running,
+                                  device.arm_control.owner is not None, live_allowed))
+
+
 def _finished(window, qtbot, runs: int, timeout_ms: int) -> str:
     qtbot.waitUntil(lambda: window.program_panel.log_list.count() >= runs and not window.program_worker.running,
                     timeout=timeout_ms)
@@ -64,17 +99,19 @@ def test_a_program_run_by_the_demo_hand_takes_both_branches(main_window, qtbot, 
     device = w.device_worker.device
     cube_home = device.object_pose("cube")[0].copy()
     events = _events(w)
+    watcher = _WaitWatcher(w)
+    waits = watcher.seen
     for runs, (gesture, demo) in enumerate((("thumbs_up", "to_A"), ("victory", "to_B")), 1):
         events.clear()
+        waits.clear()
         w.demo_gestures = [gesture]
         assert w.run_program(panel.editor.toPlainText())
-        qtbot.waitUntil(lambda: any(e.kind == "waiting" for e in events), timeout=20000)
-        # the wait says what it waits for; the choose is lit; live control is off (the program holds the arm)
-        assert "waiting for thumbs_up or victory (at most 30 s)" in panel.status.text()
-        assert panel.lit_text().strip().endswith("choose 30") and panel.running
-        assert device.arm_control.owner is not None
-        with device.arm_control.commanding("live") as allowed:
-            assert not allowed
+        qtbot.waitUntil(lambda: bool(waits), timeout=20000)
+        # the wait said what it waits for; the choose was lit; live control was off (the program held the arm)
+        wait = waits[0]
+        assert "waiting for thumbs_up or victory (at most 30 s)" in wait.status, wait
+        assert wait.lit.strip().endswith("choose 30") and wait.running, wait
+        assert wait.owned and not wait.live_allowed, wait
         text = _finished(w, qtbot, runs, 120000)
         assert text.startswith(f"done: line 5 → {gesture}"), text
         assert any(e.kind == "step" and e.text == f"play {demo}" for e in events)
