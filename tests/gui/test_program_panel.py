@@ -133,7 +133,9 @@ def test_stop_ends_a_program_while_waiting_and_while_playing(main_window, qtbot,
     panel.set_text('steps = [\n    "wait gesture thumbs_down",\n]\n')
     assert w.run_program(panel.editor.toPlainText())
     qtbot.waitUntil(lambda: any(e.kind == "waiting" for e in events), timeout=20000)
-    assert "waiting for thumbs_down" in panel.status.text()
+    # the event list fills on the worker's thread; the panel shows the event once the window's
+    # queued slot has run
+    qtbot.waitUntil(lambda: "waiting for thumbs_down" in panel.status.text(), timeout=5000)
     w.activateWindow()      # the window's shortcuts need it active (no window manager under Xvfb)
     qtbot.waitUntil(w.isActiveWindow, timeout=3000)
     qtbot.keyClick(w, QtCore.Qt.Key.Key_Space)

@@ -103,7 +103,7 @@ def test_p_shows_the_rehearsal_as_a_moving_ghost_before_the_arm_moves(ros_master
         assert result.rehearsal is not None and result.rehearsal.ok
         # the last command's move may still be under way when the replay reports its end (on a busy
         # machine the arm was 0.086 rad short at that moment): it must arrive there
-        qtbot.waitUntil(lambda: np.max(np.abs(device.state().q_rad - demo.steps[-1].q_rad)) < 0.03, timeout=5000)
+        qtbot.waitUntil(lambda: np.max(np.abs(device.state().q_rad - demo.steps[-1].q_rad)) < 0.03, timeout=15000)
         assert not w.robot_view.ghost_shown
     finally:
         w.close()
