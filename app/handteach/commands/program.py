@@ -86,17 +86,29 @@ def _library_folder_ok(args: argparse.Namespace) -> bool:
     return False
 
 
-def _check(args: argparse.Namespace) -> int:
-    from handteach.teach.program import parse_program, walk
+def _parse(args: argparse.Namespace) -> tuple[Any, list[Any], Any] | None:
+    """(program or None, problems, library) of FILE against its library; None (said why) when the
+    library folder or the file cannot be read."""
+    from handteach.teach.program import parse_program
     from handteach.teach.store import DemoLibrary
 
     if not _library_folder_ok(args):
-        return 2
+        return None
     text = _read(args.file, args.json)
     if text is None:
-        return 2
+        return None
     library = DemoLibrary(args.dir)
     program, problems = parse_program(text, library.names(), name=args.file.stem, path=args.file)
+    return program, list(problems), library
+
+
+def _check(args: argparse.Namespace) -> int:
+    from handteach.teach.program import walk
+
+    parsed = _parse(args)
+    if parsed is None:
+        return 2
+    program, problems, library = parsed
     _problems_out(args.file, problems, args.json)
     if program is not None and not args.json:
         plays = program.plays()
@@ -111,18 +123,14 @@ def _run(args: argparse.Namespace) -> int:
     from handteach.robot.profile import ProfileError, load_profile
     from handteach.robot.scene import load_scene
     from handteach.teach.playback import PlaybackOptions
-    from handteach.teach.program import ProgramEvent, ProgramRunner, RunnerOptions, parse_program
-    from handteach.teach.store import DemoLibrary
+    from handteach.teach.program import ProgramEvent, ProgramRunner, RunnerOptions
     from handteach.tracking.gesture_act import DemoGestureDirector, GestureFeed, parse_gesture_list
     from handteach.tracking.sources import SourceError, open_source
 
-    if not _library_folder_ok(args):
+    parsed = _parse(args)
+    if parsed is None:
         return 2
-    text = _read(args.file, args.json)
-    if text is None:
-        return 2
-    library = DemoLibrary(args.dir)
-    program, problems = parse_program(text, library.names(), name=args.file.stem, path=args.file)
+    program, problems, library = parsed
     if program is None:
         _problems_out(args.file, problems, args.json)
         return 1
