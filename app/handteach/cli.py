@@ -24,6 +24,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "export": ("handteach.commands.export", "export demonstrations as a LeRobot v3.0 data set"),
     "report": ("handteach.commands.report", "an HTML report with figures and plots of demonstrations"),
     "validate": ("handteach.commands.validate", "Seed B's pick-and-place validation in simulation"),
+    "generate": ("handteach.commands.generate", "many demonstrations from a few, in the physics simulator"),
     "grasp-bench": ("handteach.commands.grasp_bench", "carry objects with the grasp-wrench constraint off and on"),
     "track": ("handteach.commands.track", "track a hand in a camera, video, image or the demo hand"),
     "teleop": ("handteach.commands.teleop", "move the arm live with a tracked hand, no window"),

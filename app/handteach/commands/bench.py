@@ -26,6 +26,7 @@ SECTIONS: dict[str, str] = {
     "sim_camera": "handteach.bench.sim_camera",
     "gestures": "handteach.bench.gestures",
     "calibration": "handteach.bench.calibration",
+    "generate": "handteach.bench.generate",
 }
 GUI_SECTION = ("gui", "handteach.bench.gui")
 

@@ -16,7 +16,8 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("demos", nargs="+", metavar="NAME|FILE", help="library names or .mcap files")
+    parser.add_argument("demos", nargs="+", metavar="NAME|FILE|DIR",
+                        help="library names, .mcap files, or folders of them (a generation's --out)")
     parser.add_argument("--format", default="lerobot", choices=["lerobot"],
                         help="data set format: lerobot (LeRobotDataset v3.0)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="new folder for the data set")
@@ -52,8 +53,18 @@ def run(args: argparse.Namespace) -> int:
     library = DemoLibrary(args.dir)
     demos = []
     left_out: list[str] = []
+    names: list[str] = []
+    for given in args.demos:
+        if Path(given).is_dir():      # a folder of recordings (a generation's): each of them, by name
+            found = sorted(str(p) for p in Path(given).glob("*.mcap"))
+            if not found:
+                print(f"error: {given} holds no recordings (.mcap); nothing was written")
+                return 2
+            names.extend(found)
+        else:
+            names.append(given)
     try:
-        for name in args.demos:
+        for name in names:
             # the review decides: failures stay out unless asked, trims apply (the files stay whole)
             demo, review = library.load_reviewed(name)
             if args.untrimmed:

@@ -10,8 +10,9 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("demos", nargs="*", metavar="NAME|FILE",
-                        help="library names or .mcap files (default: the whole library)")
+    parser.add_argument("demos", nargs="*", metavar="NAME|FILE|DIR",
+                        help="library names or .mcap files (default: the whole library), or a generation's folder "
+                             "(handteach generate --out DIR): its placements on the table, success and failures")
     parser.add_argument("--out", type=Path, required=True, metavar="FILE", help="the HTML file to write")
     parser.add_argument("--force", action="store_true", help="replace an existing report file")
     parser.add_argument("--replay", type=int, default=0, metavar="N",
@@ -46,6 +47,8 @@ def run(args: argparse.Namespace) -> int:
     except UnwritableFolderError as exc:
         print(f"error: cannot write {out}: {exc}")
         return 2
+    if len(args.demos) == 1 and Path(args.demos[0]).is_dir():
+        return _generation_report(Path(args.demos[0]), out, args.json)
     library = DemoLibrary(args.dir)
     names = list(args.demos) or library.names()
     if not names:
@@ -75,6 +78,15 @@ def run(args: argparse.Namespace) -> int:
         print("error: none of the demonstrations could be read; no report written")
         return 2
     page = build_report(figures, unreadable)
+    if not _write_page(out, page):
+        return 2
+    if args.json:
+        print(json.dumps([f.to_json() for f in figures], indent=2))
+    print(f"wrote {out}: {len(figures)} demonstration(s)" + (f", {len(unreadable)} left out" if unreadable else ""))
+    return 0
+
+
+def _write_page(out: Path, page: str) -> bool:
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         # written beside the target and moved over it: a failed write leaves the old file whole
@@ -85,10 +97,25 @@ def run(args: argparse.Namespace) -> int:
         os.replace(tmp, out)
     except OSError as exc:
         print(f"error: cannot write {out}: {exc.strerror or exc}")
+        return False
+    return True
+
+
+def _generation_report(folder: Path, out: Path, as_json: bool) -> int:
+    """A generation folder (handteach generate --out DIR): its placements, success and failures."""
+    from handteach.runs.generation.plan import GenerationError
+    from handteach.runs.generation.report import build_generation_report
+
+    try:
+        page, figures = build_generation_report(folder)
+    except GenerationError as exc:
+        print(f"error: {exc}")
         return 2
-    if args.json:
-        print(json.dumps([f.to_json() for f in figures], indent=2))
-    print(f"wrote {out}: {len(figures)} demonstration(s)" + (f", {len(unreadable)} left out" if unreadable else ""))
+    if not _write_page(out, page):
+        return 2
+    if as_json:
+        print(json.dumps(figures, indent=2))
+    print(f"wrote {out}: the generation in {folder} ({figures['kept']} kept of {figures['attempts']} attempts)")
     return 0
 
 

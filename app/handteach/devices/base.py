@@ -148,6 +148,11 @@ class Device(ABC):
         they are because the arm stands in their way now; a backend without objects does nothing."""
         return []
 
+    def set_out_fixed_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]]) -> None:
+        """Set the scene's fixed objects (a platform, the destination) at these poses, as a recording's
+        layout had them (a simulator only; movable ones are left to restore_objects). Others: nothing."""
+        return None
+
     def go_home(self, moving_time_s: float = 2.0, blocking: bool = True) -> CommandReport:
         return self.move_to(self.profile.home_rad, moving_time_s, blocking)
 

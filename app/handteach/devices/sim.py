@@ -858,6 +858,17 @@ class SimDevice(Device):
                 c.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])
         return deferred
 
+    def set_out_fixed_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]]) -> None:
+        fixed = {obj.name for obj in self.scene.objects if obj.mass_kg <= 0}
+        with self._lock:
+            for name, (position_m, quaternion_xyzw) in poses.items():
+                body = self.object_ids.get(name)
+                if body is None or name not in fixed:
+                    continue
+                self.client.resetBasePositionAndOrientation(body, [float(v) for v in position_m],
+                                                            [float(v) for v in quaternion_xyzw])
+                self._placed[name] = (np.array(position_m, dtype=float), np.array(quaternion_xyzw, dtype=float))
+
     def finger_contacts(self, object_name: str) -> int:
         """How many finger links touch a scene object."""
         with self._lock:

@@ -41,7 +41,8 @@ _log = logging.getLogger(__name__)
 _CALLS = frozenset({
     "state", "move_to", "set_gripper", "stop", "object_pose", "movable_object_poses", "finger_contacts",
     "link_poses", "reset_object", "set_joint_positions_now", "show_state", "motion_over", "motion_settled",
-    "sim_time_s", "arm_contacts", "restore_objects", "last_command_target", "placed_object_poses",
+    "sim_time_s", "arm_contacts", "restore_objects", "set_out_fixed_objects", "last_command_target",
+    "placed_object_poses",
 })
 
 
@@ -284,6 +285,9 @@ class SimProcessDevice(Device):
     def restore_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]]) -> list[str]:
         deferred: list[str] = self._call("restore_objects", poses)
         return deferred
+
+    def set_out_fixed_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]]) -> None:
+        self._call("set_out_fixed_objects", poses)
 
     def last_command_target(self) -> FloatArray | None:
         target: FloatArray | None = self._call("last_command_target")

@@ -32,8 +32,9 @@ class SceneRenderer:
         self._sim = SimDevice(profile, scene, realtime=False, config=SimConfig(start_pose="home"))
         self._sim.connect()
         self._view, self._projection = self._camera()
-        # objects a recording says nothing about stay where the scene starts them
-        self._start_poses = self._sim.movable_object_poses()
+        # objects a recording says nothing about stay where the scene starts them (fixed ones too:
+        # a generated episode's layout moved them for its own frames only)
+        self._start_poses = self._sim.placed_object_poses()
 
     @property
     def scene(self) -> Scene:

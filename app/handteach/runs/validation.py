@@ -371,7 +371,7 @@ def record_cartesian_demonstration(profile: RobotProfile, scene: Scene, folder: 
 
 
 # -- (b, c) replay and judge ---------------------------------------------------------------------
-class _CycleJudge:
+class CycleJudge:
     """Follows one cycle through the playback events and the cube's pose."""
 
     def __init__(self, device: Any, scene: Scene, judge_modes: bool = False) -> None:
@@ -500,20 +500,22 @@ def draw_placements(cycles: int, seed: int, placement_noise_m: float, yaw_noise_
     """Every cycle's placement, drawn up front (so a cycle's scene does not depend on earlier ones):
     shifts uniform in a disc of placement_noise_m, turns uniform in ±yaw_noise_deg."""
     rng = np.random.default_rng(seed)
+    return [draw_placement(rng, placement_noise_m, yaw_noise_deg, move_target) for _ in range(cycles)]
 
+
+def draw_placement(rng: np.random.Generator, placement_noise_m: float, yaw_noise_deg: float,
+                   move_target: bool) -> Placement:
+    """One placement from rng: the cube's shift, its turn, then the destination's shift."""
     def shift() -> tuple[float, float]:
         if placement_noise_m <= 0:
             return (0.0, 0.0)
         r, phi = placement_noise_m * np.sqrt(rng.uniform()), rng.uniform(0.0, 2.0 * np.pi)
         return (float(r * np.cos(phi)), float(r * np.sin(phi)))
 
-    placements = []
-    for _ in range(cycles):
-        cube = shift()
-        turn = float(np.radians(rng.uniform(-yaw_noise_deg, yaw_noise_deg))) if yaw_noise_deg > 0 else 0.0
-        target = shift() if move_target else (0.0, 0.0)
-        placements.append(Placement(cube, turn, target))
-    return placements
+    cube = shift()
+    turn = float(np.radians(rng.uniform(-yaw_noise_deg, yaw_noise_deg))) if yaw_noise_deg > 0 else 0.0
+    target = shift() if move_target else (0.0, 0.0)
+    return Placement(cube, turn, target)
 
 
 def _yaw_matrix(yaw_rad: float) -> FloatArray:
@@ -595,7 +597,7 @@ def replay_and_judge(demo: Demonstration, profile: RobotProfile, scene: Scene, c
                 on_camera(pose_source.calibration)
         else:
             pose_source = SimObjectPoses(arm)
-        judge = _CycleJudge(arm, scene, judge_modes=bool(demo.mode_sequence()))
+        judge = CycleJudge(arm, scene, judge_modes=bool(demo.mode_sequence()))
         for cycle, placement in enumerate(placements):
             target_m = place_scene(arm, scene, placement)
             judge.reset(arm.object_pose("cube")[0], cycle)

@@ -196,6 +196,11 @@ class DemoInfo:
     # derived from source when not given (and for files written before it existed)
     modality: str = ""
     nominal_rate_hz: float | None = None      # the source's promised rate (camera fps): integrity compares
+    # where the scene's objects were set out, by name (x y z qx qy qz qw, base frame), where that was
+    # not the scene file's layout (a generated episode's scene); a simulator replay sets them out so
+    layout: dict[str, ObjectPose] = field(default_factory=dict)
+    # how a generated episode came about (its source demonstration, seed, placement); {} when taught
+    provenance: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.modality:
@@ -212,6 +217,10 @@ class DemoInfo:
             out["scene"] = self.scene
         if self.nominal_rate_hz is not None:
             out["nominal_rate_hz"] = float(self.nominal_rate_hz)
+        if self.layout:
+            out["layout"] = {name: pose.to_json() for name, pose in self.layout.items()}
+        if self.provenance:
+            out["provenance"] = self.provenance
         return out
 
     @classmethod
@@ -226,11 +235,16 @@ class DemoInfo:
         rate = raw.get("nominal_rate_hz")
         if rate is not None and not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
             raise DemonstrationError(f"nominal_rate_hz must be a positive number, not {rate}")
+        layout = raw.get("layout", {})
+        provenance = raw.get("provenance", {})
+        if not isinstance(layout, dict) or not isinstance(provenance, dict):
+            raise DemonstrationError("layout and provenance must be objects")
         return cls(
             robot=str(raw["robot"]), joint_names=tuple(names), app_version=str(raw["app_version"]),
             created_utc=str(raw["created_utc"]), source=str(raw.get("source", "")),
             mapping=mapping, calibration=calibration, scene=str(raw.get("scene", "")),
             modality=str(raw.get("modality", "")), nominal_rate_hz=None if rate is None else float(rate),
+            layout={str(name): ObjectPose.from_json(pose) for name, pose in layout.items()}, provenance=provenance,
         )
 
 

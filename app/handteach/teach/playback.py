@@ -39,7 +39,7 @@ import numpy as np
 from handteach.devices.base import Device, FloatArray
 from handteach.robot.scene import Scene
 from handteach.robot.trajectory import MotionPlan, plan_within_limits
-from handteach.teach.demonstration import Demonstration
+from handteach.teach.demonstration import Demonstration, ObjectPose
 from handteach.teach.drift import DriftCause, judge_drift
 from handteach.teach.preflight import ClearanceModel, PreflightOptions, PreflightReport, preflight
 
@@ -290,7 +290,8 @@ class Player:
         # (t, measured, planned) over the last ~0.3 s: what the drift judgement looks back on
         self._history: deque[tuple[float, FloatArray, FloatArray]] = deque(
             maxlen=max(2, int(round(DRIFT_WINDOW_S / self.options.watch_interval_s))))
-        self._clearance: ClearanceModel | None = None      # built once per player (coal geometry)
+        self._clearance: ClearanceModel | None = None      # built once per scene (coal geometry)
+        self._clearance_scene: Scene | None = None
         self._rehearsed: set[tuple[str, int, float]] = set()  # demonstrations this arm has rehearsed
         self.last_rehearsal: Rehearsal | None = None         # its ghost trace, for the 3D view
         # called with each pose of the simulated twin while a rehearsal runs (on the playback
@@ -548,6 +549,11 @@ class Player:
                 scene = load_scene(profile.default_scene)
             except (FileNotFoundError, ValueError):
                 scene = None
+        if scene is not None and demo.info.layout and self._sets_out_layout():
+            scene = laid_out(scene, demo.info.layout)     # checked against the scene it will be set out as
+        if scene != self._clearance_scene:
+            self._clearance = None                       # built for other obstacles
+            self._clearance_scene = scene
         checks = PreflightOptions(clearance_m=self.options.clearance_m, approach_time_s=self.options.approach_time_s,
                                   approach_speed_rad_s=self.options.approach_speed_rad_s)
         if self._clearance is None:
@@ -637,6 +643,10 @@ class Player:
         step's poses): a replay right after recording finds the cube where it was picked, not where
         it was put down. Objects the arm stands in the way of now are left for after the approach
         (the first pose stood beside them when it was recorded); returns their names."""
+        if only is None and demo.info.layout and self._sets_out_layout():
+            # a generated episode's scene: its fixed parts (a moved platform, destination) where it had them
+            self.device.set_out_fixed_objects({name: (pose.position_m, pose.quaternion_xyzw)
+                                               for name, pose in demo.info.layout.items()})
         if not (self.options.restore_objects and self.device.simulated) or not demo.steps[0].objects:
             return []
         poses = {name: (pose.position_m, pose.quaternion_xyzw) for name, pose in demo.steps[0].objects.items()
@@ -647,6 +657,10 @@ class Player:
             emit(PlaybackEvent("scene", cycle, -1, self.clock.now_s(),
                                message="put back where the demonstration found them: " + ", ".join(placed)))
         return deferred if only is None else []
+
+    def _sets_out_layout(self) -> bool:
+        """Whether this replay sets out a recording's layout (a simulator that restores its scene)."""
+        return bool(self.options.restore_objects and self.device.simulated)
 
     def _approach(self, demo: Demonstration, cycle: int, emit: Callable[[PlaybackEvent], None],
                   first: bool) -> None:
@@ -728,6 +742,15 @@ class Player:
 
 class _PlaybackFailedError(Exception):
     pass
+
+
+def laid_out(scene: Scene, layout: dict[str, ObjectPose]) -> Scene:
+    """The scene with its objects where a recording's layout set them out (the others as in the file)."""
+    from handteach.robot.object_pose import ObjectPoseReading
+    from handteach.teach.adapt import scene_at
+
+    return scene_at(scene, {name: ObjectPoseReading(pose.position_m, pose.quaternion_xyzw, 0.0, source="recording")
+                            for name, pose in layout.items()})
 
 
 # -- rehearsal --------------------------------------------------------------------------------

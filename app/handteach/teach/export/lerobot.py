@@ -191,7 +191,39 @@ def plan_videos(demos: Sequence[NamedDemo], options: ExportOptions) -> list[Vide
     return plans
 
 
-def build_features(profile: RobotProfile, videos: Sequence[VideoPlan], fps: int) -> dict[str, Any]:
+ENVIRONMENT_KEY = "observation.environment_state"
+POSE_AXES = ("x_m", "y_m", "z_m", "qx", "qy", "qz", "qw")
+
+
+def environment_objects(demos: Sequence[NamedDemo], episodes: Sequence[EpisodeFrames]) -> list[str]:
+    """The scene objects whose poses every episode knows at every frame: the parts the recordings
+    followed, then the fixed ones their layouts set out (a generated set's destination). [] : none."""
+    if any(not e.objects or not e.objects[0] for e in episodes):
+        return []
+    moving = sorted(set.intersection(*(set(e.objects[0]) for e in episodes)))
+    fixed = sorted(set.intersection(*(set(item.demo.info.layout) for item in demos)) - set(moving))
+    return [*moving, *fixed]
+
+
+def environment_state(item: NamedDemo, episode: EpisodeFrames, names: Sequence[str]) -> FloatArray:
+    """(frames, 7 × objects): each object's position [m] and quaternion (x y z w), base frame."""
+    rows = np.zeros((episode.length, 7 * len(names)))
+    for j, name in enumerate(names):
+        fixed = item.demo.info.layout.get(name)
+        for i, poses in enumerate(episode.objects):
+            if name in poses:
+                position, quaternion = poses[name]
+            elif fixed is not None:
+                position, quaternion = fixed.position_m, fixed.quaternion_xyzw
+            else:
+                position, quaternion = episode.objects[0][name]
+            rows[i, 7 * j:7 * j + 3] = position
+            rows[i, 7 * j + 3:7 * j + 7] = quaternion
+    return rows
+
+
+def build_features(profile: RobotProfile, videos: Sequence[VideoPlan], fps: int,
+                   environment: Sequence[str] = ()) -> dict[str, Any]:
     names = [*profile.arm_joints, "gripper_width_m"]
     hand_names = [f"{Landmark(i).name.lower()}_{axis}_m" for i in range(NUM_LANDMARKS) for axis in "xyz"]
     features: dict[str, Any] = {
@@ -201,6 +233,9 @@ def build_features(profile: RobotProfile, videos: Sequence[VideoPlan], fps: int)
         "teleop.hand_seen": {"dtype": "float32", "shape": [1], "names": None},
         "teleop.step_time_s": {"dtype": "float32", "shape": [1], "names": None},
     }
+    if environment:
+        env_names = [f"{name}.{axis}" for name in environment for axis in POSE_AXES]
+        features[ENVIRONMENT_KEY] = {"dtype": "float32", "shape": [len(env_names)], "names": env_names}
     for video in videos:
         w, h = video.size_px
         features[video.key] = {
@@ -322,7 +357,8 @@ class LeRobotExporter:
         import pyarrow.parquet as pq
 
         fps = self.options.fps
-        features = build_features(self.profile, videos, fps)
+        environment = environment_objects(demos, episodes)
+        features = build_features(self.profile, videos, fps, environment)
         tasks: list[str] = []
         for item in demos:
             task = item.task or self.options.task
@@ -338,6 +374,9 @@ class LeRobotExporter:
             "teleop.hand_world_m": np.concatenate([e.hand_world_m for e in episodes]).astype(np.float32),
             "teleop.hand_seen": np.concatenate([e.hand_seen for e in episodes]).astype(np.float32),
             "teleop.step_time_s": np.concatenate([e.step_time_s for e in episodes]).astype(np.float32),
+            **({ENVIRONMENT_KEY: np.concatenate([environment_state(item, e, environment)
+                                                 for item, e in zip(demos, episodes, strict=True)]).astype(np.float32)}
+               if environment else {}),
             "timestamp": np.concatenate([e.timestamp_s for e in episodes]).astype(np.float32),
             "frame_index": np.concatenate([np.arange(n) for n in lengths]).astype(np.int64),
             "episode_index": np.concatenate([np.full(n, i) for i, n in enumerate(lengths)]).astype(np.int64),
@@ -497,9 +536,11 @@ class LeRobotExporter:
                 raise ExportError(f"{item.name}: cannot render its scene: {exc}") from None
         renderer = renderers[scene]
         w, h = size_px
+        # a generated episode's scene: its fixed parts where its layout set them out
+        laid_out = {name: (pose.position_m, pose.quaternion_xyzw) for name, pose in item.demo.info.layout.items()}
         for k in range(e.length):
             try:
-                image = renderer.render(e.state[k, :-1], float(e.state[k, -1]), e.objects[k])
+                image = renderer.render(e.state[k, :-1], float(e.state[k, -1]), {**laid_out, **e.objects[k]})
             except Exception as exc:  # a renderer fault ends the export, named, not half-written
                 raise ExportError(f"{item.name}: cannot draw frame {k} of the scene camera: {exc}") from None
             if image.shape[:2] != (h, w):
