@@ -159,3 +159,71 @@ def test_the_command_refuses_bad_arguments_before_any_work(argv: list[str], word
                              "--out", str(tmp_path / "out"), *argv], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and words in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_pincherx_demonstrations_generate_onto_the_panda(sources: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "onto-panda"
+    config = GenerateConfig(count=2, out=out, placement_noise_m=0.05, yaw_noise_deg=30.0, move_target=True,
+                            seed=21, robot="panda", workers=2)
+    summary = run_generation(config, [sources["px100"]])
+    j = summary.to_json()
+    assert j["kept"] == 2 and j["robot"] == "panda"
+    assert [s["source_robot"] for s in j["sources"]] == ["px100"]
+    for path in _kept(out):
+        demo = read_demonstration(path)
+        assert demo.info.robot == "panda" and demo.info.provenance["source_robot"] == "px100"
+        assert len(demo.steps[0].q_rad) == 7
+        outcome, reason, _ = replay_episode(path)
+        assert outcome == "success", f"{path.name}: {reason}"
+    # the report says which arm the episodes' demonstrations were made on
+    from handteach.runs.generation.report import build_generation_report
+
+    page, figures = build_generation_report(out)
+    assert figures["source_arms"] == {"px100": 2} and "px100 2" in page and page.count("data:image/png;base64,") == 2
+
+
+def test_ray_gives_the_same_episodes_as_the_process_pool(sources: dict[str, Path], tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    kept = {}
+    for backend, ray_address in (("processes", None), ("ray", "auto")):
+        config = GenerateConfig(count=2, out=tmp_path / backend, placement_noise_m=0.05, yaw_noise_deg=30.0,
+                                move_target=True, seed=31, workers=2)
+        summary = run_generation(config, [sources["px100"]], ray_address=ray_address)
+        assert summary.backend == backend and summary.progress.kept == 2
+        kept[backend] = {p.name: read_demonstration(p) for p in _kept(tmp_path / backend)}
+    assert kept["processes"].keys() == kept["ray"].keys()
+    for name, demo in kept["processes"].items():
+        other = kept["ray"][name]
+        assert len(demo.steps) == len(other.steps)
+        assert np.array_equal(np.array([s.measured_q_rad for s in demo.steps]),
+                              np.array([s.measured_q_rad for s in other.steps]))
+        assert demo.info.provenance["placement"] == other.info.provenance["placement"]
+
+
+def test_a_generated_set_exports_with_the_scene_state(sources: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "generated"
+    run_generation(GenerateConfig(count=2, out=out, placement_noise_m=0.05, move_target=True, seed=41, workers=1),
+                   [sources["px100"]])
+    dataset = tmp_path / "dataset"
+    result = subprocess.run([sys.executable, "-m", "handteach.cli", "export", str(out), "--format", "lerobot",
+                             "--camera", "none", "--out", str(dataset), "--json"],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert json.loads(result.stdout)["episodes"] == 2
+    info = json.loads((dataset / "meta" / "info.json").read_text())
+    names = info["features"]["observation.environment_state"]["names"]
+    assert names[:3] == ["cube.x_m", "cube.y_m", "cube.z_m"] and "destination.x_m" in names
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(dataset / "data" / "chunk-000" / "file-000.parquet")
+    state = np.array(table.column("observation.environment_state").to_pylist())
+    episode = np.array(table.column("episode_index").to_pylist())
+    for index, path in enumerate(_kept(out)):
+        demo = read_demonstration(path)
+        rows = state[episode == index]
+        # the first frame holds the cube where the episode's scene set it out, the destination its layout's
+        assert np.allclose(rows[0, :3], demo.steps[0].objects["cube"].position_m, atol=1e-5)
+        d = names.index("destination.x_m")
+        assert np.allclose(rows[0, d:d + 3], demo.info.layout["destination"].position_m, atol=1e-5)
+        # and the last one the cube set down on it
+        assert np.linalg.norm(rows[-1, :2] - rows[-1, d:d + 2]) <= 0.01

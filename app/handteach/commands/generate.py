@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--choose", choices=("nearest", "random"), default="nearest",
                         help="which source each episode adapts: nearest in part pose (default), or random")
     parser.add_argument("--resume", action="store_true", help="finish an interrupted generation in --out")
+    parser.add_argument("--ray", default=None, metavar="ADDRESS",
+                        help="run the attempts on a Ray cluster at ADDRESS (auto: a local one); --out and the "
+                             "demonstrations must be on a folder every machine of it shares (needs handteach[ray])")
     parser.add_argument("--dir", type=Path, default=None,
                         help="library folder for NAME (default: the user's data folder)")
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
@@ -69,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
             print(_bar(progress), end="", file=sys.stderr, flush=True)
 
     try:
-        summary = run_generation(config, paths, resume=args.resume, on_progress=on_progress)
+        summary = run_generation(config, paths, resume=args.resume, on_progress=on_progress, ray_address=args.ray)
     except GenerationError as exc:
         print(f"handteach generate: {exc}", file=sys.stderr)
         return 2

@@ -240,6 +240,7 @@ def record_demonstration(profile: RobotProfile, scene: Scene, folder: Path, fps:
     from handteach.mapping.seed_b import SeedBMapping
     from handteach.teach.live import LiveController
     from handteach.teach.machine import TeachMachine, TeachState
+    from handteach.teach.step_probe import device_probe
     from handteach.teach.store import now_utc_iso
     from handteach.tracking.demo_hand import DemoHand, demo_script_from_joint_targets
 
@@ -249,10 +250,14 @@ def record_demonstration(profile: RobotProfile, scene: Scene, folder: Path, fps:
 
     def make_info() -> DemoInfo:
         return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source="demo",
-                        mapping={"name": mapping.name, **mapping.config.to_json()}, nominal_rate_hz=fps)
+                        mapping={"name": mapping.name, **mapping.config.to_json()}, scene=scene.name,
+                        nominal_rate_hz=fps)
 
-    teach = TeachMachine(make_info, lambda info, on_error: library.create_writer(info, stem, on_error=on_error))
     live_arm = SimDevice(profile, scene=scene)
+    # the measured state and the parts' poses beside each step: where the cube stood when it was
+    # grasped is the recording's own, wherever the scene was set out
+    teach = TeachMachine(make_info, lambda info, on_error: library.create_writer(info, stem, on_error=on_error),
+                         probe=device_probe(live_arm))
     live_arm.connect()
     try:
         controller = LiveController(live_arm, mapping, clock=lambda: live_arm.sim_time_s)
@@ -304,6 +309,7 @@ def record_cartesian_demonstration(profile: RobotProfile, scene: Scene, folder: 
     from handteach.teach.live import CommandEvent, LiveControlConfig, LiveController
     from handteach.teach.machine import TeachMachine, TeachState
     from handteach.teach.modes import Mode, ModeMachine, ModeTransition
+    from handteach.teach.step_probe import device_probe
     from handteach.teach.store import now_utc_iso
     from handteach.tracking.cartesian_demo_hand import CartesianDemoHand
 
@@ -318,7 +324,7 @@ def record_cartesian_demonstration(profile: RobotProfile, scene: Scene, folder: 
     def make_info() -> DemoInfo:
         return DemoInfo(profile.name, profile.arm_joints, __version__, now_utc_iso(), source="demo",
                         mapping={"name": mapping.name, "scene": scene.name, "motion_scale": transform.scale},
-                        calibration=transform.to_dict(), nominal_rate_hz=fps)
+                        calibration=transform.to_dict(), scene=scene.name, nominal_rate_hz=fps)
 
     live_arm = SimDevice(profile, scene=scene)
     live_arm.connect()
@@ -334,7 +340,7 @@ def record_cartesian_demonstration(profile: RobotProfile, scene: Scene, folder: 
             return snap.mode.value, snap.grasp_margin
 
         teach = TeachMachine(make_info, lambda info, on_error: library.create_writer(info, stem, on_error=on_error),
-                             mode_source=mode_now)
+                             mode_source=mode_now, probe=device_probe(live_arm))
         # the demo hand has no tracking noise to smooth; the filter's lag while the fingers come up
         # would anchor the clutch on a wrist estimate some mm off (2.5x that at the tool)
         controller = LiveController(live_arm, mapping, LiveControlConfig(filter_landmarks=False),

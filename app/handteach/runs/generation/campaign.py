@@ -26,6 +26,7 @@ from handteach.runs.generation.episode import FAILURE_REASONS, AttemptJob, Attem
 from handteach.runs.generation.plan import GenerateConfig, GenerationError, SourceDemo, load_sources, plan_attempt
 
 LEDGER = "generation.jsonl"
+CARRIED_FOLDER = "carried-sources"     # other arms' demonstrations carried onto this one
 PART_SUFFIX = ".part"
 EPISODE_PREFIX = "gen-"
 
@@ -105,6 +106,47 @@ class ProcessRunner:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
+class RayRunner:
+    """Attempts on a Ray cluster: each task an attempt in a simulator of its own, writing its episode
+    to the output folder (shared by the cluster's machines). ``address`` "auto" starts a local one."""
+
+    backend = "ray"
+
+    def __init__(self, workers: int, address: str = "auto") -> None:
+        try:
+            import ray
+        except ImportError:
+            raise GenerationError("--ray needs Ray: install handteach with its ray extra (handteach[ray])") from None
+        self._ray = ray
+        self._owned = not ray.is_initialized()
+        if self._owned:
+            try:
+                if address == "auto":
+                    ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                             configure_logging=False)
+                else:
+                    ray.init(address=address, log_to_driver=False, configure_logging=False)
+            except Exception as exc:   # an unreachable head, a cluster that will not start
+                raise GenerationError(f"--ray {address}: cannot start or reach the cluster ({exc})") from None
+        self.workers = workers
+        self._attempt = ray.remote(num_cpus=1)(run_attempt)
+
+    def submit(self, job: AttemptJob) -> Future[AttemptResult]:
+        future: Future[AttemptResult] = self._attempt.remote(job).future()
+        return future
+
+    def close(self) -> None:
+        if self._owned:
+            self._ray.shutdown()
+
+
+def runner_for(ray_address: str | None) -> Callable[[int], AttemptRunner]:
+    """This machine's processes, or a Ray cluster."""
+    if ray_address is None:
+        return ProcessRunner
+    return lambda workers: RayRunner(workers, ray_address)
+
+
 def default_workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
@@ -131,21 +173,27 @@ def _settings_of(config: GenerateConfig, robot: str, scene: str, sources: list[S
             "sources": [s.to_json() for s in sources]}
 
 
-def prepare_folder(config: GenerateConfig, header: dict[str, Any], resume: bool) -> list[AttemptResult]:
-    """Check the output folder; returns the attempts already settled there (resume). A new run needs a
-    folder without a generation; a resumed one the same settings."""
-    out = config.out
+def check_folder(out: Path, resume: bool) -> None:
+    """Before anything is written: the folder takes files, and holds no generation (or one to resume)."""
     try:
         check_writable_folder(out, create=True)
     except UnwritableFolderError as exc:
         raise GenerationError(f"--out: {exc}") from None
     ledger = out / LEDGER
-    if not resume:
-        if ledger.exists() or (out.is_dir() and any(out.glob(f"{EPISODE_PREFIX}*.mcap"))):
-            raise GenerationError(f"{out} already holds a generation: --resume to finish it, or choose a new folder")
-        return []
-    if not ledger.exists():
+    if not resume and (ledger.exists() or (out.is_dir() and any(out.glob(f"{EPISODE_PREFIX}*.mcap")))):
+        raise GenerationError(f"{out} already holds a generation: --resume to finish it, or choose a new folder")
+    if resume and not ledger.exists():
         raise GenerationError(f"{out} holds no generation to resume (no {LEDGER})")
+
+
+def prepare_folder(config: GenerateConfig, header: dict[str, Any], resume: bool) -> list[AttemptResult]:
+    """Check the output folder; returns the attempts already settled there (resume). A new run needs a
+    folder without a generation; a resumed one the same settings."""
+    out = config.out
+    check_folder(out, resume)
+    if not resume:
+        return []
+    ledger = out / LEDGER
     lines = list(_ledger_lines(out))
     if not lines or "settings" not in lines[0]:
         raise GenerationError(f"{ledger}: no settings on its first line")
@@ -192,10 +240,12 @@ def _append(ledger: Path, record: dict[str, Any]) -> None:
 def run_generation(config: GenerateConfig, demos: list[Path], resume: bool = False,
                    on_progress: Callable[[Progress], None] | None = None,
                    stop: threading.Event | None = None,
-                   runner_factory: Callable[[int], AttemptRunner] | None = None) -> GenerationSummary:
+                   runner_factory: Callable[[int], AttemptRunner] | None = None,
+                   ray_address: str | None = None) -> GenerationSummary:
     """Generate until config.count episodes are kept (or too many attempts failed, or stop is set)."""
     config.check()
-    robot, scene, sources = load_sources(demos, config.robot)
+    check_folder(config.out, resume)
+    robot, scene, sources = load_sources(demos, config.robot, carried_dir=config.out / CARRIED_FOLDER)
     header = _settings_of(config, robot, scene, sources)
     settled = prepare_folder(config, header, resume)
     out = config.out
@@ -222,7 +272,7 @@ def run_generation(config: GenerateConfig, demos: list[Path], resume: bool = Fal
         return Progress(config.count, kept, len(settled), {k: v for k, v in failures.items() if v},
                         time.perf_counter() - started, workers)
 
-    runner = (runner_factory or ProcessRunner)(workers)
+    runner = (runner_factory or runner_for(ray_address))(workers)
     pending: dict[Future[AttemptResult], int] = {}
     done: dict[int, AttemptResult] = {}
     complete = kept >= config.count
@@ -281,5 +331,5 @@ def read_generation(folder: Path) -> tuple[dict[str, Any], list[AttemptResult]]:
     return lines[0], [AttemptResult.from_json(raw) for raw in lines[1:]]
 
 
-__all__ = ["AttemptRunner", "GenerationSummary", "LEDGER", "ProcessRunner", "Progress", "default_workers",
+__all__ = ["AttemptRunner", "GenerationSummary", "LEDGER", "ProcessRunner", "Progress", "RayRunner", "default_workers",
            "episode_name", "read_generation", "run_generation"]

@@ -89,31 +89,47 @@ class AttemptResult:
 
 
 class EpisodeRecorder:
-    """The executed episode, from the replay's events: at each command the arm's measured joints,
-    its gripper and the movable parts where the physics has them."""
+    """The executed episode at a steady rate (the source's, 30 Hz by default): at each sample the
+    command the replay last sent, the arm's measured joints, its gripper and the movable parts
+    where the physics has them; from the first pose to the part at rest after the release."""
 
-    def __init__(self, arm: SimDevice, plan: Demonstration) -> None:
+    def __init__(self, arm: SimDevice, plan: Demonstration, rate_hz: float = 30.0) -> None:
         self.arm = arm
         self.plan = plan
+        self.period_s = 1.0 / rate_hz
         self.steps: list[DemoStep] = []
         self._t0_s: float | None = None
+        self._index = 0                       # the plan step the replay last sent
+        self._detach: Any = None
         self.limit_excess_rad = 0.0          # the furthest a measured joint went past its limit
 
     def on_event(self, event: PlaybackEvent) -> None:
-        if event.kind == "cycle_start":
-            self._t0_s = event.time_s
-            self._add(0, event.time_s)
-        elif event.kind == "step" and self._t0_s is not None:
-            self._add(event.step, event.time_s)
+        if event.kind == "cycle_start" and self._t0_s is None:
+            self._t0_s = float(self.arm.sim_time_s)
+            self._index = 0
+            self._sample(self._t0_s)
+            self._detach = self.arm.add_step_listener(self._on_physics_step)
+        elif event.kind == "step":
+            self._index = event.step
 
     def finish(self) -> None:
-        """The last command held, with the part where it came to rest."""
+        """The last sample, with the part where it came to rest; no more after it."""
+        if self._detach is not None:
+            self._detach()
+            self._detach = None
         if self._t0_s is not None:
-            self._add(len(self.plan.steps) - 1, float(self.arm.state().time_s))
+            self._index = len(self.plan.steps) - 1
+            self._sample(float(self.arm.sim_time_s))
 
-    def _add(self, index: int, time_s: float) -> None:
+    def _on_physics_step(self) -> None:
         assert self._t0_s is not None
-        planned = self.plan.steps[index]
+        now_s = float(self.arm.sim_time_s)
+        if now_s - self._t0_s >= len(self.steps) * self.period_s - 1e-9:
+            self._sample(now_s)
+
+    def _sample(self, time_s: float) -> None:
+        assert self._t0_s is not None
+        planned = self.plan.steps[self._index]
         state = self.arm.state()
         profile = self.arm.profile
         self.limit_excess_rad = max(self.limit_excess_rad,
@@ -166,7 +182,7 @@ def run_attempt(job: AttemptJob) -> AttemptResult:
             adapted, scene_now = adapt_to_source(demo, profile, scene, SimObjectPoses(arm), model=RobotModel(profile))
         except (AdaptError, ObjectPoseError) as exc:
             return result("refused", str(exc))
-        recorder = EpisodeRecorder(arm, adapted.demo)
+        recorder = EpisodeRecorder(arm, adapted.demo, demo.info.nominal_rate_hz or 30.0)
         judged: list[Any] = []
 
         def on_event(event: PlaybackEvent) -> None:
@@ -234,7 +250,7 @@ def _episode_info(source: DemoInfo, profile: RobotProfile, scene: str, layout: d
     provenance = {
         "generated_by": f"handteach {__version__} generate",
         "source": plan.source.name,
-        "source_robot": source.robot,
+        "source_robot": plan.source.source_robot,
         "source_created_utc": source.created_utc,
         "seed": job.seed,
         "attempt": plan.index,

@@ -16,11 +16,13 @@ from typing import Any
 import numpy as np
 
 from handteach.robot.kinematics import RobotModel
-from handteach.robot.profile import load_profile
+from handteach.robot.profile import ProfileError, RobotProfile, load_profile
 from handteach.robot.scene import load_scene
 from handteach.runs.validation import MAX_PLACEMENT_NOISE_M, Placement, draw_placement
 from handteach.teach.adapt import AdaptError, AdaptOptions, find_segments, poses_then, smallest_turn
-from handteach.teach.store import DemoFileError, read_demonstration
+from handteach.teach.cross_arm import carry_onto_arm
+from handteach.teach.demonstration import Demonstration
+from handteach.teach.store import DemoFileError, read_demonstration, write_demonstration
 
 SOURCE_CHOICES = ("nearest", "random")
 # nearest source: a quarter turn of the part weighs as much as this shift [m per rad]
@@ -76,17 +78,25 @@ class SourceDemo:
     object_name: str
     object_xy_m: tuple[float, float]
     object_yaw_rad: float
+    made_on: str = ""                  # the arm it was taught on, where it was carried onto this one
+
+    @property
+    def source_robot(self) -> str:
+        return self.made_on or self.robot
 
     def to_json(self) -> dict[str, Any]:
-        return {"name": self.name, "path": str(self.path), "robot": self.robot, "scene": self.scene,
+        return {"name": self.name, "path": str(self.path), "robot": self.robot, "source_robot": self.source_robot,
+                "scene": self.scene,
                 "object": self.object_name, "object_xy_m": [round(v, 5) for v in self.object_xy_m],
                 "object_yaw_deg": round(float(np.degrees(self.object_yaw_rad)), 2)}
 
 
-def load_sources(paths: list[Path], robot: str | None) -> tuple[str, str, list[SourceDemo]]:
+def load_sources(paths: list[Path], robot: str | None,
+                 carried_dir: Path | None = None) -> tuple[str, str, list[SourceDemo]]:
     """The source demonstrations checked: each readable, undamaged and with a grasp, all of one arm
     (or --robot) and one scene. Returns (arm, scene, sources); GenerationError names the first
-    that cannot serve."""
+    that cannot serve. With --robot, another arm's demonstrations are carried onto it (written to
+    carried_dir, in the arm's default scene)."""
     if not paths:
         raise GenerationError("no demonstration to generate from")
     read = []
@@ -107,15 +117,20 @@ def load_sources(paths: list[Path], robot: str | None) -> tuple[str, str, list[S
         listed = "; ".join(f"{arm}: {', '.join(names)}" for arm, names in sorted(arms.items()))
         raise GenerationError(f"the demonstrations are of more than one arm ({listed}): choose the arm with --robot")
     arm = robot or next(iter(arms))
-    foreign = [path.stem for path, demo in read if demo.info.robot != arm]
-    if foreign:
-        raise GenerationError(f"{', '.join(foreign)}: recorded on another arm than {arm}; generating onto another "
-                              "arm is not built yet")
-    profile = load_profile(arm)
+    try:
+        profile = load_profile(arm)
+    except (ProfileError, FileNotFoundError) as exc:
+        raise GenerationError(f"--robot {arm}: {exc}") from None
     model = RobotModel(profile)
     sources = []
     scenes: dict[str, list[str]] = {}
     for path, demo in read:
+        made_on = ""
+        if demo.info.robot != arm:
+            if carried_dir is None:
+                raise GenerationError(f"{path.name}: recorded on {demo.info.robot}, not {arm}")
+            path, demo = _carried(path, demo, profile, carried_dir)
+            made_on = demo.info.provenance.get("carried_from_robot", "")
         scene_name = demo.info.scene or profile.default_scene
         scenes.setdefault(scene_name, []).append(path.stem)
         try:
@@ -132,11 +147,27 @@ def load_sources(paths: list[Path], robot: str | None) -> tuple[str, str, list[S
             raise GenerationError(f"{path.name}: the gripper never lets the part go; there is no placing to generate")
         then = poses_then(demo, segments, scene)[segments.object_name]
         sources.append(SourceDemo(path.stem, path, arm, scene_name, demo.info.modality, segments.object_name,
-                                  (float(then.position_m[0]), float(then.position_m[1])), float(then.yaw_rad)))
+                                  (float(then.position_m[0]), float(then.position_m[1])), float(then.yaw_rad),
+                                  made_on))
     if len(scenes) > 1:
         listed = "; ".join(f"{name}: {', '.join(names)}" for name, names in sorted(scenes.items()))
         raise GenerationError(f"the demonstrations were made in more than one scene ({listed}): generate each apart")
     return arm, next(iter(scenes)), sources
+
+
+def _carried(path: Path, demo: Demonstration, profile: RobotProfile, folder: Path) -> tuple[Path, Demonstration]:
+    """Another arm's demonstration carried onto this arm's default scene, saved in folder."""
+    try:
+        source_profile = load_profile(demo.info.robot)
+        source_scene = load_scene(demo.info.scene or source_profile.default_scene)
+        carried = carry_onto_arm(demo, source_profile, source_scene, profile, load_scene(profile.default_scene))
+    except (AdaptError, ProfileError, FileNotFoundError, ValueError) as exc:
+        raise GenerationError(f"{path.name}: cannot be carried onto {profile.name}: {exc}") from None
+    folder.mkdir(parents=True, exist_ok=True)
+    out = folder / f"{path.stem}-on-{profile.name}.mcap"
+    out.unlink(missing_ok=True)          # made again alike on a resume
+    write_demonstration(out, carried)
+    return out, read_demonstration(out)
 
 
 @dataclass(frozen=True)

@@ -105,7 +105,7 @@ def build_generation_report(folder: Path) -> tuple[str, dict[str, Any]]:
     sources = {str(raw.get("name")): raw for raw in header.get("sources", [])}
     sources_xy = [raw["object_xy_m"] for raw in sources.values() if "object_xy_m" in raw]
     # which arm each kept episode's source demonstration was made on
-    source_arms = Counter(str(sources.get(a.source, {}).get("robot", settings.get("robot"))) for a in kept)
+    source_arms = Counter(str(sources.get(a.source, {}).get("source_robot", settings.get("robot"))) for a in kept)
     figures = {
         "requested": header.get("requested"), "kept": len(kept), "attempts": len(attempts),
         "success_rate": round(len(kept) / len(attempts), 4) if attempts else 0.0,

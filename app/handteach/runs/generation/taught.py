@@ -12,7 +12,7 @@ from handteach.robot.scene import Scene, load_scene
 from handteach.runs.validation import record_cartesian_demonstration, record_demonstration
 
 # where the part stands for each taught demonstration, from the scene file's place [m]
-TEACHING_SHIFTS_M = ((0.0, 0.0), (0.02, -0.02), (-0.02, 0.025))
+TEACHING_SHIFTS_M = ((0.0, 0.0), (0.02, -0.02), (-0.01, 0.02))   # each within the PX100's fixed-wrist reach
 DEFAULT_SCENES = {"px100": "seed_b", "panda": "seed_b_panda"}
 
 
