@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import html
 import time
+from pathlib import Path
 
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
@@ -19,6 +20,7 @@ from handteach.gui.demos_panel import DemosPanel
 from handteach.gui.device_panel import DevicePanel, make_stop_button
 from handteach.gui.device_worker import DeviceSnapshot, DeviceWorker
 from handteach.gui.first_run_guide import FirstRunGuide
+from handteach.gui.generation_panel import GenerationPanel
 from handteach.gui.help_menu import HelpMenu
 from handteach.gui.latency_chart import LatencyChart
 from handteach.gui.mode_indicator import IndicatorState, ModeIndicator
@@ -110,6 +112,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._workspace_rate = (0.0, 0)         # (time, frames) of the last rate reading
         self.demos_panel = DemosPanel()
         self.program_panel = ProgramPanel()
+        self.generation_panel = GenerationPanel(self._library_folder)
         # the demo hand's gestures for programs, one each time a program starts waiting (tests, demos)
         self.demo_gestures: list[str] = []
         self.calibrate_button = QtWidgets.QPushButton("Calibrate camera → workspace…")
@@ -169,6 +172,7 @@ class MainWindow(QtWidgets.QMainWindow):
         side.addWidget(calibration_box)
         side.addWidget(self.demos_panel, 1)
         side.addWidget(self.program_panel, 1)
+        side.addWidget(self.generation_panel)
         side_widget = QtWidgets.QWidget()
         side_widget.setLayout(side)
         side_widget.setFixedWidth(360)   # the panels wrap and elide inside this; they never widen it
@@ -260,6 +264,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_panel.start_requested.connect(self.start_source)
         self.source_panel.stop_requested.connect(self.stop_source)
         self.demos_panel.selected.connect(self.control_worker.request_select)
+        self.demos_panel.selected.connect(self.generation_panel.set_source)
         self.demos_panel.rename_requested.connect(self.control_worker.request_rename)
         self.demos_panel.delete_requested.connect(self.control_worker.request_delete)
         self.demos_panel.refresh_requested.connect(self.control_worker.request_refresh)
@@ -829,6 +834,11 @@ class MainWindow(QtWidgets.QMainWindow):
         painter.end()
         return image
 
+    def _library_folder(self) -> Path:
+        from handteach.teach.store import DemoLibrary
+
+        return DemoLibrary(self.control_worker._library_dir).folder
+
     def shutdown(self) -> None:
         """End every worker thread (idempotent)."""
         if self._closed:
@@ -850,6 +860,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.stop_source()
         self._workspace_timer.stop()
         self.workspace_camera_worker.shutdown()
+        self.generation_panel.job.shutdown()
         self.program_worker.shutdown()
         self.control_worker.shutdown()
         self.device_worker.shutdown()
