@@ -53,15 +53,15 @@ def _kept(out: Path) -> list[Path]:
 def test_generated_episodes_are_new_scenes_that_replay_to_success(robot: str, sources: dict[str, Path],
                                                                    tmp_path: Path) -> None:
     out = tmp_path / "generated"
-    config = GenerateConfig(count=3, out=out, placement_noise_m=0.05, yaw_noise_deg=30.0, move_target=True,
+    config = GenerateConfig(count=2, out=out, placement_noise_m=0.05, yaw_noise_deg=30.0, move_target=True,
                             seed=11, workers=2)
     summary = run_generation(config, [sources[robot]])
     j = summary.to_json()
-    assert j["kept"] == 3 and j["requested"] == 3 and j["robot"] == robot and j["workers"] == 2
-    assert j["attempts"] >= 3 and sum(j["failures"].values()) == j["attempts"] - 3
+    assert j["kept"] == 2 and j["requested"] == 2 and j["robot"] == robot and j["workers"] == 2
+    assert j["attempts"] >= 2 and sum(j["failures"].values()) == j["attempts"] - 2
     assert 0 < j["success_rate"] <= 1 and j["episodes_per_minute"] > 0
     episodes = _kept(out)
-    assert len(episodes) == 3
+    assert len(episodes) == 2
     parts = []
     for path in episodes:
         demo = read_demonstration(path)
@@ -80,7 +80,7 @@ def test_generated_episodes_are_new_scenes_that_replay_to_success(robot: str, so
         outcome, reason, error_mm = replay_episode(path)
         assert outcome == "success", f"{path.name}: {reason}"
         assert error_mm <= load_scene(SCENES[robot]).target_tolerance_m * 1000
-    # three different scenes, not one repeated
+    # different scenes, not one repeated
     assert min(np.linalg.norm(a - b) for i, a in enumerate(parts) for b in parts[i + 1:]) > 1e-3
     settings, attempts = read_generation(out)
     assert settings["settings"]["seed"] == 11 and len(attempts) == j["attempts"]

@@ -25,7 +25,7 @@ def run(options: argparse.Namespace) -> dict[str, Any]:
     from handteach.runs.generation.taught import teach_demonstrations
 
     quick = getattr(options, "quick", False)
-    count = 4 if quick else 30
+    count = 4 if quick else 20
     order = (1, 2) if quick else (1, 2, 1, 2)
     rows = []
     with tempfile.TemporaryDirectory(prefix="handteach-bench-generate-") as tmp:

@@ -104,6 +104,10 @@ class GenerationPanel(QtWidgets.QGroupBox):
         layout.addLayout(buttons)
         self.progress_bar = QtWidgets.QProgressBar()
         self.progress_bar.setFormat("%v/%m kept")
+        self.progress_bar.setRange(0, self.count_spin.value())
+        self.progress_bar.setValue(0)
+        self.count_spin.valueChanged.connect(
+            lambda n: None if self.job.running else self.progress_bar.setRange(0, n))
         layout.addWidget(self.progress_bar)
         self.status_label = QtWidgets.QLabel("")
         self.status_label.setWordWrap(True)

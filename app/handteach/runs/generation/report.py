@@ -133,10 +133,11 @@ def build_generation_report(folder: Path) -> tuple[str, dict[str, Any]]:
                      f"{_png(distance_figure(attempts))}'>")
     parts.append("<h2>Why attempts failed</h2>")
     if reasons:
-        parts.append("<div class='table-box'><table><tr><th>reason</th><th>attempts</th><th>first words</th></tr>")
+        parts.append("<div class='table-box'><table><tr><th>reason</th><th>attempts</th>"
+                     "<th style='text-align:left'>one of them, in words</th></tr>")
         for reason, n in reasons.most_common():
             example = next((a.reason or "" for a in attempts if a.outcome == reason), "")
-            parts.append(f"<tr><td>{html.escape(reason)}</td><td>{n}</td>"
+            parts.append(f"<tr><td style='white-space:nowrap'>{html.escape(reason.replace('_', ' '))}</td><td>{n}</td>"
                          f"<td style='text-align:left;white-space:normal'>{html.escape(example[:160])}</td></tr>")
         parts.append("</table></div>")
     else:
