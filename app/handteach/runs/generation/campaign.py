@@ -22,8 +22,10 @@ from typing import Any, Protocol
 
 from handteach.child_process import spawn_context
 from handteach.paths import UnwritableFolderError, check_writable_folder
+from handteach.robot.scene import load_scene
 from handteach.runs.generation.episode import FAILURE_REASONS, AttemptJob, AttemptResult, run_attempt
 from handteach.runs.generation.plan import GenerateConfig, GenerationError, SourceDemo, load_sources, plan_attempt
+from handteach.teach.store import read_demonstration
 
 LEDGER = "generation.jsonl"
 CARRIED_FOLDER = "carried-sources"     # other arms' demonstrations carried onto this one
@@ -211,8 +213,6 @@ def prepare_folder(config: GenerateConfig, header: dict[str, Any], resume: bool)
 def _moved_not_settled(config: GenerateConfig, index: int, scene: str,
                        sources: list[SourceDemo]) -> AttemptResult | None:
     """The attempt's episode when it was moved to its name but the run stopped before the ledger had it."""
-    from handteach.teach.store import read_demonstration
-
     path = config.out / f"{episode_name(index)}.mcap"
     if not path.exists():
         return None
@@ -220,8 +220,6 @@ def _moved_not_settled(config: GenerateConfig, index: int, scene: str,
     if demo.recovered or demo.info.provenance.get("attempt") != index:
         raise GenerationError(f"{path.name} is not attempt {index}'s whole episode: remove it and resume")
     plan = plan_attempt(config, index, scene, sources)
-    from handteach.robot.scene import load_scene
-
     destination = load_scene(scene).target
     target = None if destination is None else demo.info.layout.get(destination.name)
     target_xy = (0.0, 0.0) if target is None else (float(target.position_m[0]), float(target.position_m[1]))
@@ -290,7 +288,11 @@ def run_generation(config: GenerateConfig, demos: list[Path], resume: bool = Fal
             finished, _ = wait(list(pending), timeout=0.5, return_when=FIRST_COMPLETED)
             for future in finished:
                 index = pending.pop(future)
-                done[index] = future.result()
+                try:
+                    done[index] = future.result()
+                except Exception as exc:   # the worker died (killed, out of memory); an attempt itself never raises
+                    raise GenerationError(f"a worker stopped during attempt {index} ({exc}); the kept episodes "
+                                          f"are in {out}, --resume goes on") from None
             # settle in attempt order
             first_open = min([*pending.values(), next_index])
             for index in sorted(i for i in done if i < first_open):

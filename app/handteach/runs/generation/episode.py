@@ -161,7 +161,6 @@ def run_attempt(job: AttemptJob) -> AttemptResult:
     scene = load_scene(job.scene)
     demo = _source(str(plan.source.path))
     arm = SimDevice(profile, scene=scene)
-    arm.connect()
     target_xy = (0.0, 0.0)
 
     def result(outcome: str, reason: str | None, error_mm: float | None = None,
@@ -171,6 +170,7 @@ def run_attempt(job: AttemptJob) -> AttemptResult:
                              error_mm, float(arm.sim_time_s), time.perf_counter() - wall_start, written)
 
     try:
+        arm.connect()
         target_m = place_scene(arm, scene, plan.placement)
         target_xy = (float(target_m[0]), float(target_m[1]))
         layout = {obj.name: ObjectPose(*(np.asarray(v, dtype=float) for v in arm.object_pose(obj.name)))
