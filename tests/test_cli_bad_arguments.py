@@ -101,6 +101,7 @@ def _option_cases(command: str, option: str, p: Places) -> list[tuple[list[str],
     special: dict[tuple[str, str], list[str]] = {
         ("export", "--out"): [f"{under}/dataset"],
         ("report", "--out"): [f"{missing}/report.html", f"{under}/report.html"],
+        ("generate", "--out"): [f"{under}/generated"],     # a new folder, made with its parents
     }
     values = special.get((command, option), table.get(option, []))
     return [([option, value], value) for value in values]
@@ -114,6 +115,7 @@ def _positional_cases(command: list[str], p: Places) -> list[tuple[list[str], st
         ("track",): [([text], text), ([f"{missing}/clip.mp4"], f"{missing}/clip.mp4")],
         ("export",): [([text, "--out", str(p.root / "dataset")], text)],
         ("report",): [([text, "--out", str(p.root / "report.html")], text)],
+        ("generate",): [([text, "--count", "2", "--out", str(p.root / "generated")], text.rsplit("/", 1)[-1])],
         ("demos", "show"): [([text], text), (["no-such-demo"], "no-such-demo")],
         ("demos", "delete"): [(["no-such-demo"], "no-such-demo")],
         ("demos", "rename"): [(["no-such-demo", "new-name"], "no-such-demo"), (["no-such-demo", "../up"], "../up")],
@@ -136,7 +138,8 @@ def _needs_positionals(command: list[str], p: Places) -> list[str]:
             ("demos", "delete"): ["some-demo"], ("demos", "rename"): ["some-demo", "new-name"],
             ("demos", "tag"): ["some-demo", "success"], ("demos", "trim"): ["some-demo"],
             ("demos", "note"): ["some-demo", "a note"],
-            ("program", "check"): [str(p.good_program)], ("program", "run"): [str(p.good_program)]
+            ("program", "check"): [str(p.good_program)], ("program", "run"): [str(p.good_program)],
+            ("generate",): [str(p.good_demo), "--count", "2", "--out", str(p.root / "generated")],
             }.get(tuple(command), [])
 
 

@@ -54,6 +54,9 @@ def run(args: argparse.Namespace) -> int:
     from handteach.runs.generation.plan import GenerateConfig, GenerationError
     from handteach.teach.store import DemoFileError, DemoLibrary
 
+    if args.dir is not None and not args.dir.is_dir():
+        print(f"handteach generate: library folder {args.dir} does not exist", file=sys.stderr)
+        return 2
     library = DemoLibrary(args.dir)
     paths = []
     for name in args.demos:
