@@ -49,14 +49,25 @@ def _kept(out: Path) -> list[Path]:
     return sorted(out.glob("gen-*.mcap"))
 
 
+def _config(out: Path, robot: str | None = None) -> GenerateConfig:
+    return GenerateConfig(count=2, out=out, placement_noise_m=0.05, yaw_noise_deg=30.0, move_target=True,
+                          seed=11, robot=robot, workers=2)
+
+
+@pytest.fixture(scope="module")
+def generated(sources: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, dict]]:
+    """Two episodes per arm from its taught demonstration, on the process pool (read, never changed)."""
+    made = {}
+    for robot in SCENES:
+        out = tmp_path_factory.mktemp(f"generated-{robot}") / "episodes"
+        made[robot] = (out, run_generation(_config(out), [sources[robot]]).to_json())
+    return made
+
+
 @pytest.mark.parametrize("robot", ["px100", "panda"])
-def test_generated_episodes_are_new_scenes_that_replay_to_success(robot: str, sources: dict[str, Path],
-                                                                   tmp_path: Path) -> None:
-    out = tmp_path / "generated"
-    config = GenerateConfig(count=2, out=out, placement_noise_m=0.05, yaw_noise_deg=30.0, move_target=True,
-                            seed=11, workers=2)
-    summary = run_generation(config, [sources[robot]])
-    j = summary.to_json()
+def test_generated_episodes_are_new_scenes_that_replay_to_success(robot: str, generated: dict[str, tuple[Path, dict]]
+                                                                   ) -> None:
+    out, j = generated[robot]
     assert j["kept"] == 2 and j["requested"] == 2 and j["robot"] == robot and j["workers"] == 2
     assert j["attempts"] >= 2 and sum(j["failures"].values()) == j["attempts"] - 2
     assert 0 < j["success_rate"] <= 1 and j["episodes_per_minute"] > 0
@@ -75,7 +86,8 @@ def test_generated_episodes_are_new_scenes_that_replay_to_success(robot: str, so
         target = demo.info.layout["destination"].position_m
         assert np.linalg.norm(target[:2] - np.asarray(load_scene(SCENES[robot]).get("destination").position_m[:2])) > 0
         assert all(s.measured_q_rad is not None for s in demo.steps)
-        assert load_profile(robot).within_limits(np.array([s.measured_q_rad for s in demo.steps]).max(axis=0), 1e-3)
+        profile = load_profile(robot)
+        assert all(profile.within_limits(s.measured_q_rad, 1e-3) for s in demo.steps)
         # replayed on a plain simulator as `handteach play` replays it: the cube is placed
         outcome, reason, error_mm = replay_episode(path)
         assert outcome == "success", f"{path.name}: {reason}"
@@ -182,15 +194,16 @@ def test_pincherx_demonstrations_generate_onto_the_panda(sources: dict[str, Path
     assert figures["source_arms"] == {"px100": 2} and "px100 2" in page and page.count("data:image/png;base64,") == 2
 
 
-def test_ray_gives_the_same_episodes_as_the_process_pool(sources: dict[str, Path], tmp_path: Path) -> None:
+def test_ray_gives_the_same_episodes_as_the_process_pool(sources: dict[str, Path],
+                                                        generated: dict[str, tuple[Path, dict]],
+                                                        tmp_path: Path) -> None:
     pytest.importorskip("ray")
-    kept = {}
-    for backend, ray_address in (("processes", None), ("ray", "auto")):
-        config = GenerateConfig(count=2, out=tmp_path / backend, placement_noise_m=0.05, yaw_noise_deg=30.0,
-                                move_target=True, seed=31, workers=2)
-        summary = run_generation(config, [sources["px100"]], ray_address=ray_address)
-        assert summary.backend == backend and summary.progress.kept == 2
-        kept[backend] = {p.name: read_demonstration(p) for p in _kept(tmp_path / backend)}
+    pool_out, pool = generated["px100"]
+    assert pool["backend"] == "processes"
+    summary = run_generation(_config(tmp_path / "ray"), [sources["px100"]], ray_address="auto")
+    assert summary.backend == "ray" and summary.progress.kept == 2
+    kept = {"processes": {p.name: read_demonstration(p) for p in _kept(pool_out)},
+            "ray": {p.name: read_demonstration(p) for p in _kept(tmp_path / "ray")}}
     assert kept["processes"].keys() == kept["ray"].keys()
     for name, demo in kept["processes"].items():
         other = kept["ray"][name]
@@ -200,10 +213,8 @@ def test_ray_gives_the_same_episodes_as_the_process_pool(sources: dict[str, Path
         assert demo.info.provenance["placement"] == other.info.provenance["placement"]
 
 
-def test_a_generated_set_exports_with_the_scene_state(sources: dict[str, Path], tmp_path: Path) -> None:
-    out = tmp_path / "generated"
-    run_generation(GenerateConfig(count=2, out=out, placement_noise_m=0.05, move_target=True, seed=41, workers=1),
-                   [sources["px100"]])
+def test_a_generated_set_exports_with_the_scene_state(generated: dict[str, tuple[Path, dict]], tmp_path: Path) -> None:
+    out, _ = generated["px100"]
     dataset = tmp_path / "dataset"
     result = subprocess.run([sys.executable, "-m", "handteach.cli", "export", str(out), "--format", "lerobot",
                              "--camera", "none", "--out", str(dataset), "--json"],
