@@ -77,12 +77,14 @@ class ReplayPlanner:
             return ReplayPlan(demo, "as recorded (adaptation off)")
         if not self.poses_known:
             return ReplayPlan(demo, "as recorded (this arm gives no object poses)")
-        from handteach.teach.adapt import AdaptError, adapt_to_source, find_segments
+        from handteach.teach.adapt import AdaptError, NoGraspError, adapt_to_source, find_segments
 
         model, scene, source = self._model, self.scene, self.source
         assert model is not None and scene is not None and source is not None
         try:
             find_segments(demo, model, scene)
+        except NoGraspError as exc:
+            return ReplayPlan(demo, f"as recorded ({exc.short})")
         except AdaptError:
             return ReplayPlan(demo, "as recorded (it never grasps: nothing to adapt to the objects)")
         source = self._source_now(source)

@@ -33,6 +33,15 @@ class AdaptError(ValueError):
     """The demonstration cannot be adapted (no grasp in it, an object unknown, a pose out of reach)."""
 
 
+class NoGraspError(AdaptError):
+    """The recording holds no grasp to adapt: it never grasps, or it starts with the part already held
+    (recorded from the middle of a pick-and-place). ``short`` says which, for a status line."""
+
+    def __init__(self, message: str, short: str) -> None:
+        super().__init__(message)
+        self.short = short
+
+
 @dataclass(frozen=True)
 class AdaptOptions:
     # an adapted pose the arm misses by more than this is out of reach (the replay is refused)
@@ -126,18 +135,25 @@ def find_segments(demo: Demonstration, model: RobotModel, scene: Scene) -> Segme
     grasp = release = None
     modes = [s.mode for s in steps]
     if any(m is not None for m in modes):
-        grasp = next((i for i, m in enumerate(modes) if m == "grasp"), None)
+        # a grasp mode from the first step on is a grasp made before the recording began
+        grasp = next((i for i in range(1, len(modes)) if modes[i] == "grasp" and modes[i - 1] != "grasp"), None)
         if grasp is not None:
             release = next((i for i in range(grasp, len(steps)) if modes[i] == "release"), None)
     if grasp is None:
+        # the gripper closing during the recording (closed from the first step: the part was held already)
         grasp = next((i for i in range(1, len(steps)) if steps[i].gripper_closed and not steps[i - 1].gripper_closed),
-                     0 if steps and steps[0].gripper_closed else None)
+                     None)
         if grasp is not None:
             release = next((i for i in range(grasp + 1, len(steps))
                             if not steps[i].gripper_closed and steps[i - 1].gripper_closed), None)
+    if grasp is None and steps and (steps[0].gripper_closed or modes[0] in ("grasp", "transport")):
+        raise NoGraspError("the recording starts with the part already held (the gripper closed from its first "
+                           "step) and grasps nothing after: there is no grasp in it to adapt to the objects",
+                           "it starts holding the part: no grasp to adapt")
     if grasp is None:
-        raise AdaptError("the demonstration never grasps (no grasp mode, the gripper never closes): "
-                         "there is nothing to adapt to the objects")
+        raise NoGraspError("the demonstration never grasps (no grasp mode, the gripper never closes): "
+                           "there is nothing to adapt to the objects",
+                           "it never grasps: nothing to adapt to the objects")
     return Segments(grasp, release, _object_at_grasp(demo, grasp, model, scene))
 
 
@@ -295,8 +311,8 @@ def _refine_position(model: RobotModel, q: FloatArray, target_m: FloatArray,
     return (q2, error2) if error2 < error_m else (q, error_m)
 
 
-__all__ = ["AdaptError", "AdaptOptions", "AdaptedDemonstration", "PlanarMove", "Segments", "adapt_demonstration",
-           "adapt_to_source", "find_segments", "planar_move", "poses_then", "scene_at", "smallest_turn"]
+__all__ = ["AdaptError", "AdaptOptions", "AdaptedDemonstration", "NoGraspError", "PlanarMove", "Segments",
+           "adapt_demonstration", "adapt_to_source", "find_segments", "planar_move", "poses_then", "scene_at", "smallest_turn"]
 
 
 def scene_at(scene: Scene, readings: dict[str, ObjectPoseReading]) -> Scene:

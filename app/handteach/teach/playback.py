@@ -367,6 +367,7 @@ class Player:
                 self._approach(demo, cycle, emit, first=cycle == 0)
                 if deferred:
                     self._restore_scene(demo, cycle, emit, only=deferred)
+                self._take_held_part(demo, cycle, emit)
                 if before_cycle is not None:
                     before_cycle(cycle)
                 self._cycle(demo, cycle, emit, result)
@@ -673,7 +674,8 @@ class Player:
         self._step_index = -1
         emit(PlaybackEvent("approach", cycle, 0, self.clock.now_s(), step.gripper_closed,
                            f"to the first pose in {moving_time_s:.1f} s"))
-        self._set_gripper(step.gripper_closed)
+        # a recording that starts holding the part: the fingers come open and close on it at the first pose
+        self._set_gripper(False)
         planned = self._move(q0, moving_time_s)
         self._wait(max(planned, self.gripper_travel_s()))
         if not self._settle(q0, self.options.settle_timeout_s):
@@ -681,6 +683,17 @@ class Player:
                 f"the arm did not come within {self.options.start_tolerance_rad:.3f} rad of the first pose "
                 f"(off by {self._error_to(q0):.3f} rad); playback not started")
         emit(PlaybackEvent("approach_done", cycle, 0, self.clock.now_s(), step.gripper_closed))
+
+    def _take_held_part(self, demo: Demonstration, cycle: int, emit: Callable[[PlaybackEvent], None]) -> None:
+        """A recording made from the middle of a carry starts with the gripper closed: having come open
+        to the first pose (the part put back between the fingers on a simulator), it closes there."""
+        step = demo.steps[0]
+        if not step.gripper_closed:
+            return
+        emit(PlaybackEvent("gripper", cycle, 0, self.clock.now_s(), True))
+        self._set_gripper(True)
+        self._wait(self.gripper_travel_s())
+        emit(PlaybackEvent("gripper_done", cycle, 0, self.clock.now_s(), True))
 
     def _cycle(self, demo: Demonstration, cycle: int, emit: Callable[[PlaybackEvent], None],
                result: PlaybackResult) -> None:
