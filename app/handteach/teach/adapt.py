@@ -312,7 +312,8 @@ def _refine_position(model: RobotModel, q: FloatArray, target_m: FloatArray,
 
 
 __all__ = ["AdaptError", "AdaptOptions", "AdaptedDemonstration", "NoGraspError", "PlanarMove", "Segments",
-           "adapt_demonstration", "adapt_to_source", "find_segments", "planar_move", "poses_then", "scene_at", "smallest_turn"]
+           "adapt_demonstration", "adapt_to_source", "find_segments", "planar_move", "poses_then", "scene_at",
+           "smallest_turn"]
 
 
 def scene_at(scene: Scene, readings: dict[str, ObjectPoseReading]) -> Scene:
