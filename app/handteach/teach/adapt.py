@@ -83,7 +83,7 @@ class PlanarMove:
                           + share * self.shift_m)
 
 
-def _Rz(yaw_rad: float) -> FloatArray:
+def rotation_about_z(yaw_rad: float) -> FloatArray:
     c, s = np.cos(yaw_rad), np.sin(yaw_rad)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
@@ -192,7 +192,7 @@ def poses_then(demo: Demonstration, segments: Segments, scene: Scene) -> dict[st
     return then
 
 
-def _share(t_s: float, start_s: float, end_s: float, from_share: float, to_share: float) -> float:
+def segment_share(t_s: float, start_s: float, end_s: float, from_share: float, to_share: float) -> float:
     """0 until from_share of the segment [start_s, end_s], 1 from to_share of it on (smoothstep between)."""
     duration = max(end_s - start_s, 1e-9)
     x = float(np.clip(((t_s - start_s) / duration - from_share) / max(to_share - from_share, 1e-9), 0.0, 1.0))
@@ -244,11 +244,11 @@ def adapt_demonstration(demo: Demonstration, profile: RobotProfile, scene: Scene
         T_then = model.frame_pose(step.q_rad)
         p_then = T_then[:3, 3]
         if k <= g:                         # to the grasp: from the recorded start, onto the object
-            w = _share(step.t_s, t_first, t_grasp, 0.0, options.blend_share)
+            w = segment_share(step.t_s, t_first, t_grasp, 0.0, options.blend_share)
             p_new = (1 - w) * p_then + w * object_move.apply_point(p_then)
             yaw = w * object_move.yaw_rad
         elif r is None or k <= r:          # carried: from the object's move onto the destination's
-            w = _share(step.t_s, t_grasp, t_release, *options.transport_blend)
+            w = segment_share(step.t_s, t_grasp, t_release, *options.transport_blend)
             p_new = (1 - w) * object_move.apply_point(p_then) + w * target_move.apply_point(p_then)
             yaw = (1 - w) * object_move.yaw_rad + w * target_move.yaw_rad
         else:                              # after the release: with the destination
@@ -259,7 +259,7 @@ def adapt_demonstration(demo: Demonstration, profile: RobotProfile, scene: Scene
             radial = np.array([p_new[0], p_new[1], 0.0])
             p_new = p_new - pulled * radial / max(float(np.linalg.norm(radial)), 1e-9)
         T_new = np.eye(4)
-        T_new[:3, :3] = _Rz(yaw) @ T_then[:3, :3]
+        T_new[:3, :3] = rotation_about_z(yaw) @ T_then[:3, :3]
         T_new[:3, 3] = p_new
         # from the recorded joints, the base joint turned by the change of bearing: the nearest
         # solution, so an unmoved step keeps its recorded joints and the path stays continuous

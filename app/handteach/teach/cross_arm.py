@@ -19,11 +19,22 @@ import numpy as np
 
 from handteach.robot.ik import solve_pose_ik
 from handteach.robot.kinematics import RobotModel
+from handteach.robot.object_pose import matrix_from_quaternion
 from handteach.robot.pick_place import solve_wrist_fixed
 from handteach.robot.profile import RobotProfile
 from handteach.robot.scene import Scene
-from handteach.teach.adapt import AdaptError, AdaptOptions, Segments, find_segments, poses_then, smallest_turn
+from handteach.teach.adapt import (
+    AdaptError,
+    AdaptOptions,
+    Segments,
+    find_segments,
+    poses_then,
+    rotation_about_z,
+    segment_share,
+    smallest_turn,
+)
 from handteach.teach.demonstration import Demonstration, DemoStep, FloatArray, ObjectPose
+from handteach.vision.markers import quaternion_xyzw
 
 # a mapped pose the other arm misses by more than this is out of its reach
 MAX_REACH_ERROR_M = 0.004
@@ -57,21 +68,8 @@ class PlaneSimilarity:
         return np.array([xy[0], xy[1], float(p[2])])
 
     def pose(self, pose: ObjectPose) -> ObjectPose:
-        half = self.turn_rad / 2
-        turn = np.array([0.0, 0.0, np.sin(half), np.cos(half)])
-        return ObjectPose(self.point(pose.position_m), _quaternion_product(turn, pose.quaternion_xyzw))
-
-
-def _quaternion_product(a: FloatArray, b: FloatArray) -> FloatArray:
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz])
-
-
-def _Rz(yaw_rad: float) -> FloatArray:
-    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        turned = rotation_about_z(self.turn_rad) @ matrix_from_quaternion(pose.quaternion_xyzw)
+        return ObjectPose(self.point(pose.position_m), quaternion_xyzw(turned))
 
 
 def _carried_part_path(demo: Demonstration, model: RobotModel, segments: Segments,
@@ -95,18 +93,12 @@ def _carried_part_path(demo: Demonstration, model: RobotModel, segments: Segment
     settled_m = np.asarray(steps[-1].objects[name].position_m) - np.asarray(steps[r].objects[name].position_m)
     settled_m[2] = 0.0
     for k in range(g + 1, r + 1):
-        share = (steps[k].t_s - t_grasp) / max(t_release - t_grasp, 1e-9)
-        w = _smoothstep(share / lift_share)
+        w = segment_share(steps[k].t_s, t_grasp, t_release, 0.0, lift_share)
         path[k] = ((1 - w) * tool[k] + w * np.asarray(steps[k].objects[name].position_m)
-                   + _smoothstep((share - 0.2) / 0.5) * settled_m)
+                   + segment_share(steps[k].t_s, t_grasp, t_release, 0.2, 0.7) * settled_m)
     offset = np.asarray(steps[r].objects[name].position_m) - tool[r] + settled_m
     path[r + 1:] = tool[r + 1:] + offset
     return path
-
-
-def _smoothstep(x: float) -> float:
-    x = float(np.clip(x, 0.0, 1.0))
-    return x * x * (3.0 - 2.0 * x)
 
 
 def carry_onto_arm(demo: Demonstration, source_profile: RobotProfile, source_scene: Scene,
@@ -129,7 +121,8 @@ def carry_onto_arm(demo: Demonstration, source_profile: RobotProfile, source_sce
     if turns_gripper:
         R_home = model.frame_pose(profile.home_rad)[:3, :3]
         home_yaw = float(np.arctan2(R_home[1, 0], R_home[0, 0]))
-        grasp_R = _Rz(smallest_turn(part_b_obj.yaw_rad - home_yaw, AdaptOptions().box_symmetry_rad)) @ R_home
+        squared_up = smallest_turn(part_b_obj.yaw_rad - home_yaw, AdaptOptions().box_symmetry_rad)
+        grasp_R = rotation_about_z(squared_up) @ R_home
     else:
         grasp_R = np.eye(3)
     seed = np.asarray(profile.home_rad, dtype=float).copy()

@@ -29,6 +29,7 @@ from handteach.runs.validation import CycleJudge, place_scene
 from handteach.teach.adapt import AdaptError, adapt_to_source
 from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep, ObjectPose
 from handteach.teach.playback import PlaybackEvent, PlaybackOptions, Player
+from handteach.teach.step_probe import device_probe
 from handteach.teach.store import now_utc_iso, read_demonstration, write_demonstration
 
 # the generated episodes replay at the recorded pace; the first move is the shortest Seed B allows
@@ -101,6 +102,7 @@ class EpisodeRecorder:
         self._t0_s: float | None = None
         self._index = 0                       # the plan step the replay last sent
         self._detach: Any = None
+        self._probe = device_probe(arm)
         self.limit_excess_rad = 0.0          # the furthest a measured joint went past its limit
 
     def on_event(self, event: PlaybackEvent) -> None:
@@ -130,16 +132,14 @@ class EpisodeRecorder:
     def _sample(self, time_s: float) -> None:
         assert self._t0_s is not None
         planned = self.plan.steps[self._index]
-        state = self.arm.state()
-        profile = self.arm.profile
-        self.limit_excess_rad = max(self.limit_excess_rad,
-                                    float(np.max(np.abs(state.q_rad - profile.clip(state.q_rad)))))
-        objects = {name: ObjectPose(np.asarray(p, dtype=float), np.asarray(q, dtype=float))
-                   for name, (p, q) in self.arm.movable_object_poses().items()}
+        seen = self._probe()          # what the recorder beside a live session stores with each step
+        if seen.measured_q_rad is not None:
+            q = seen.measured_q_rad
+            self.limit_excess_rad = max(self.limit_excess_rad, float(np.max(np.abs(q - self.arm.profile.clip(q)))))
         t_s = max(time_s - self._t0_s, self.steps[-1].t_s if self.steps else 0.0)
         self.steps.append(DemoStep(t_s, np.asarray(planned.q_rad, dtype=float).copy(), planned.gripper_closed,
-                                   measured_q_rad=state.q_rad.copy(), gripper_width_m=float(state.gripper_width_m),
-                                   objects=objects, mode=planned.mode, grasp_margin=planned.grasp_margin))
+                                   measured_q_rad=seen.measured_q_rad, gripper_width_m=seen.gripper_width_m,
+                                   objects=seen.objects, mode=planned.mode, grasp_margin=planned.grasp_margin))
 
 
 _demo_cache: dict[str, Demonstration] = {}
