@@ -121,3 +121,26 @@ def test_demo_hand_does_the_pick_and_place_through_the_live_pipeline():
         assert controller.stats.commands > 300
     finally:
         sim.disconnect()
+
+
+def test_the_source_counts_each_run_of_its_act_but_not_a_place_it_was_sent_to():
+    """A window sets the simulated parts out afresh whenever the act begins a run: the count goes up
+    at the start, at every loop and at a restart, and stays while the hand holds a directed place."""
+    script = [DemoKeyframe((320.0, 240.0), 100.0, hold_s=0.5), DemoKeyframe((360.0, 240.0), 100.0, move_s=0.5)]
+    source = DemoSource(script, fps=30.0, paced=False, loop=True, render=False)
+    source.open()
+    duration_frames = int(round(DemoHand(script).duration_s * source.fps))
+    counts = []
+    for _ in range(3 * duration_frames + 2):
+        source.read()
+        counts.append(source.acts_begun)
+    assert counts[0] == 1
+    assert counts[-1] == 4, "three loops after the first run"
+    assert sorted(counts) == counts
+    source.direct((100.0, 100.0), 90.0)
+    for _ in range(3 * duration_frames):
+        source.read()
+    assert source.acts_begun == 4, "a directed place is no run of the act"
+    source.direct(None)     # back to its act, from its start
+    source.read()
+    assert source.acts_begun == 5

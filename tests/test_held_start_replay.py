@@ -1,7 +1,7 @@
-"""A recording started while the hand held the cube, just before setting it down (R pressed late
-in the demo hand's act): the gripper is closed from its first step. It has no grasp to adapt, and
-says so; replayed, the fingers come open to the first pose, close on the cube put back between
-them, and set it down on the destination."""
+"""A recording started while the hand held the cube (R pressed in the middle of the demo hand's
+act): the gripper is closed from its first step. It has no grasp to adapt, and says so; replayed,
+the fingers come open to the first pose, close on the cube put back between them (held there, in
+the air, until both fingers touch it), and set it down on the destination."""
 
 from __future__ import annotations
 
@@ -22,19 +22,51 @@ from handteach.teach.playback import Player
 from handteach.teach.store import read_demonstration
 
 
-def test_a_recording_that_starts_holding_the_cube_replays_and_is_not_adapted(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def whole_px100(tmp_path_factory: pytest.TempPathFactory) -> Demonstration:
+    """A whole pick-and-place on the PX100 (its scene: the cube on a platform, the destination on the table)."""
+    folder = tmp_path_factory.mktemp("held-start")
+    return read_demonstration(Path(record_demonstration(load_profile("px100"), load_scene("seed_b"), folder)[0]))
+
+
+def _from_step(whole: Demonstration, start: int) -> Demonstration:
+    t0 = whole.steps[start].t_s
+    return Demonstration(whole.info, [replace(s, t_s=s.t_s - t0) for s in whole.steps[start:]])
+
+
+def test_a_recording_that_starts_holding_the_cube_replays_and_is_not_adapted(whole_px100: Demonstration) -> None:
     profile, scene = load_profile("px100"), load_scene("seed_b")
-    whole = read_demonstration(Path(record_demonstration(profile, scene, tmp_path)[0]))
+    whole = whole_px100
     segments = find_segments(whole, RobotModel(profile), scene)
     assert segments.release_index is not None
     # from the last of the carry on, the cube lowered over the destination: closed from the first step
-    start = segments.release_index - 3
-    t0 = whole.steps[start].t_s
-    carried = Demonstration(whole.info, [replace(s, t_s=s.t_s - t0) for s in whole.steps[start:]])
+    carried = _from_step(whole, segments.release_index - 3)
     assert carried.steps[0].gripper_closed
     with pytest.raises(NoGraspError, match="starts with the part already held") as refused:
         find_segments(carried, RobotModel(profile), scene)
     assert "holding the part" in refused.value.short
+    with SimDevice(profile, scene=scene) as arm:
+        result = Player(arm).play(carried)
+        arm.advance(0.5)
+        cube_m = arm.object_pose("cube")[0]
+    assert result.ok, result.failed
+    target = np.asarray(scene.target.position_m)
+    assert np.linalg.norm(cube_m[:2] - target[:2]) <= scene.target_tolerance_m
+
+
+@pytest.mark.parametrize("share", [0.4, 0.8], ids=["mid-carry", "over-the-destination"])
+def test_a_recording_begun_with_the_cube_in_the_air_carries_it_to_the_destination(
+        whole_px100: Demonstration, share: float) -> None:
+    """Put back at its first pose before the arm got there, the cube fell: the replay closed on
+    nothing and set the empty fingers down on it (the drift watchdog stopped it, blocked by the cube)."""
+    profile, scene = load_profile("px100"), load_scene("seed_b")
+    segments = find_segments(whole_px100, RobotModel(profile), scene)
+    assert segments.release_index is not None
+    start = segments.grasp_index + int(share * (segments.release_index - segments.grasp_index))
+    carried = _from_step(whole_px100, start)
+    assert carried.steps[0].gripper_closed
+    # the cube rests on the table at 0.02 m, on its platform at 0.15 m: it begins in the air
+    assert carried.steps[0].objects["cube"].position_m[2] >= 0.06
     with SimDevice(profile, scene=scene) as arm:
         result = Player(arm).play(carried)
         arm.advance(0.5)

@@ -143,9 +143,11 @@ class Device(ABC):
         backend cannot tell (a real arm): the drift watchdog names what blocks the arm from it."""
         return {}
 
-    def restore_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]]) -> list[str]:
+    def restore_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]],
+                        clearance_m: float | None = 0.005) -> list[str]:
         """Put movable objects back at these poses (a simulator only). Returns the names left where
-        they are because the arm stands in their way now; a backend without objects does nothing."""
+        they are because the arm stands in their way now (closer than clearance_m; None: put them
+        there whatever the arm); a backend without objects does nothing."""
         return []
 
     def set_out_fixed_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]]) -> None:

@@ -838,9 +838,10 @@ class SimDevice(Device):
             return touching
 
     def restore_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]],
-                        clearance_m: float = 0.005) -> list[str]:
+                        clearance_m: float | None = 0.005) -> list[str]:
         """Put movable objects at these poses, at rest. One that would overlap the arm where it stands
-        (closer than clearance_m) stays where it is; the names of those are returned."""
+        (closer than clearance_m) stays where it is; the names of those are returned. None: wherever
+        the arm is (a part put back between the fingers that held it)."""
         deferred: list[str] = []
         movable = {obj.name for obj in self.scene.objects if obj.mass_kg > 0}
         with self._lock:
@@ -852,7 +853,7 @@ class SimDevice(Device):
                 before = c.getBasePositionAndOrientation(body)
                 c.resetBasePositionAndOrientation(body, [float(v) for v in position_m],
                                                   [float(v) for v in quaternion_xyzw])
-                if c.getClosestPoints(self.robot_id, body, clearance_m):
+                if clearance_m is not None and c.getClosestPoints(self.robot_id, body, clearance_m):
                     c.resetBasePositionAndOrientation(body, before[0], before[1])   # the arm is in the way
                     deferred.append(name)
                 c.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])

@@ -282,8 +282,9 @@ class SimProcessDevice(Device):
         contacts: dict[str, int] = self._call("arm_contacts")
         return contacts
 
-    def restore_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]]) -> list[str]:
-        deferred: list[str] = self._call("restore_objects", poses)
+    def restore_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]],
+                        clearance_m: float | None = 0.005) -> list[str]:
+        deferred: list[str] = self._call("restore_objects", poses, clearance_m)
         return deferred
 
     def set_out_fixed_objects(self, poses: dict[str, tuple[FloatArray, FloatArray]]) -> None:

@@ -19,6 +19,7 @@ FloatArray = NDArray[np.float64]
 # The 3D view follows the arm at 30 Hz: smooth for an arm, and half the software-GL cost
 # of 60 Hz on machines without a GPU.
 DEVICE_POLL_HZ = 30.0
+SCENE_RESET = "the scene's reset"   # who sets the simulated parts out again, to the arm's ArmControl
 FIXED_OBJECT_POLL_EVERY = 30   # polls between readings of the scene's fixed parts (about once a second)
 
 
@@ -79,6 +80,7 @@ class DeviceWorker(QtCore.QObject):
     request_home = QtCore.Signal(float)
     request_robot_view = QtCore.Signal(str, object)      # robot, scene: only the 3D content, no device
     request_scenes = QtCore.Signal()                     # answered by scenes_listed
+    request_set_out_parts = QtCore.Signal()              # a simulator: the parts back where they were placed
 
     def __init__(self, poll_hz: float = DEVICE_POLL_HZ) -> None:
         super().__init__()
@@ -102,6 +104,7 @@ class DeviceWorker(QtCore.QObject):
         self.request_home.connect(self._home)
         self.request_robot_view.connect(self._load_robot)
         self.request_scenes.connect(self._list_scenes)
+        self.request_set_out_parts.connect(self._set_out_parts)
         self._meshes: dict[str, list] = {}
         self._thread.start()
 
@@ -257,6 +260,23 @@ class DeviceWorker(QtCore.QObject):
         self._latency_ms = (time.perf_counter() - t0) * 1000.0
         if not report.sent or report.clipped:
             self.message.emit("error" if not report.sent else "info", report.message())
+
+    @QtCore.Slot()
+    def _set_out_parts(self) -> None:
+        """A simulator's movable parts go back where they were placed (the scene, then every placement
+        from the device panel), as a replay puts them back: the demo hand's act picks them from there
+        each run. Never while a replay or a program owns the arm; a part the arm stands in the way of
+        stays where it is."""
+        device = self.device
+        placed = getattr(device, "placed_object_poses", None)
+        if device is None or not device.simulated or not device.connected or not callable(placed):
+            return
+        try:
+            with device.arm_control.commanding(SCENE_RESET) as allowed:
+                if allowed:
+                    device.restore_objects(placed())
+        except Exception as exc:   # a simulator that ended meanwhile: its own error says so
+            self.message.emit("error", f"could not set the parts out again: {exc}")
 
     @QtCore.Slot(float)
     def _home(self, moving_time_s: float) -> None:

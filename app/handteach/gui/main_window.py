@@ -486,6 +486,7 @@ class MainWindow(QtWidgets.QMainWindow):
         worker.resolved.connect(self._on_source_resolved)
         worker.vr_status.connect(self._on_vr_status)
         worker.opened.connect(self._on_source_opened)
+        worker.demo_act_began.connect(self._on_demo_act_began)
         self.control_worker.request_source_name.emit(spec)
         self.tracking_worker = worker
         worker.start()
@@ -542,6 +543,17 @@ class MainWindow(QtWidgets.QMainWindow):
         """The running source's promised frame rate: recordings state it as their nominal rate."""
         if self.sender() is self.tracking_worker:
             self.control_worker.request_source_rate.emit(float(rate_hz) if isinstance(rate_hz, float) else 0.0)
+
+    @QtCore.Slot()
+    def _on_demo_act_began(self) -> None:
+        """The demo hand begins its pick-and-place again: on a simulator the parts go back where they
+        were placed, so that every run (and any recording taken from it) picks the cube where the act
+        reaches for it, not thin air where the last run left it. Never during a replay or a program."""
+        device = self.device_worker.device
+        if self.sender() is not self.tracking_worker or device is None or not device.simulated \
+                or self._teach_state == "Playing" or self.program_worker.running:
+            return
+        self.device_worker.request_set_out_parts.emit()
 
     @QtCore.Slot(object)
     def _on_vr_status(self, status: object) -> None:

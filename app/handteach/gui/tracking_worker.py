@@ -93,6 +93,7 @@ class TrackingWorker(QtCore.QObject):
     ended = QtCore.Signal(str)            # the source ran out (a video's end)
     vr_status = QtCore.Signal(object)     # VrStatus, for a VR headset source
     opened = QtCore.Signal(object)        # the source's nominal frame rate [Hz], or None: it has none
+    demo_act_began = QtCore.Signal()      # the demo hand began a run of its act (a restart, a loop)
 
     def __init__(self, spec: str, sink: ObservationSink | None = None, max_hz: float = MAX_SIGNAL_HZ,
                  loop_demo: bool = True, loop_video: bool = False,
@@ -180,12 +181,17 @@ class TrackingWorker(QtCore.QObject):
         tracker = TrackerThread(source, on_result=self._on_result, tracker_nicer_by=TRACKER_IN_WINDOW_NICE)
         server = getattr(source, "server", None)
         next_status_s = 0.0
+        acts_seen = 0
         try:
             tracker.start()
             while not self._stop.is_set():
                 if server is not None and time.monotonic() >= next_status_s:
                     self._report_vr(server, first=next_status_s == 0.0)
                     next_status_s = time.monotonic() + VR_STATUS_PERIOD_S
+                acts_begun = int(getattr(source, "acts_begun", 0))
+                if acts_begun != acts_seen:
+                    acts_seen = acts_begun
+                    self.demo_act_began.emit()
                 if tracker.finished.wait(0.05):
                     if tracker.error:
                         self.error.emit(tracker.error)

@@ -46,6 +46,7 @@ from handteach.teach.preflight import ClearanceModel, PreflightOptions, Prefligh
 Timing = Literal["fixed", "recorded"]
 PLAYBACK = "a replay"    # who the player is, to the arm's ArmControl
 DRIFT_WINDOW_S = 0.3     # how far back the drift watchdog looks to tell a blocked arm from a slipping one
+HELD_PART_M = 0.03       # a part recorded this close to the gripper, the gripper closed, is held by it
 
 
 @dataclass(frozen=True)
@@ -421,7 +422,7 @@ class Player:
         self._plan = MotionPlan.hold(self.clock.now_s(), state.q_rad)
         self._step_index = -1
         self._history.clear()
-        if self.options.drift_ee_m is not None and self._fk is None:
+        if self._fk is None:   # the drift in Cartesian terms, and the part a first step holds
             try:
                 from handteach.robot.kinematics import RobotModel
 
@@ -643,21 +644,35 @@ class Player:
         """On a simulator, the movable objects go back where the demonstration found them (its first
         step's poses): a replay right after recording finds the cube where it was picked, not where
         it was put down. Objects the arm stands in the way of now are left for after the approach
-        (the first pose stood beside them when it was recorded); returns their names."""
+        (the first pose stood beside them when it was recorded); returns their names. A part the first
+        step holds is left to :meth:`_take_held_part` (put back in the air now, it would fall)."""
         if only is None and demo.info.layout and self._sets_out_layout():
             # a generated episode's scene: its fixed parts (a moved platform, destination) where it had them
             self.device.set_out_fixed_objects({name: (pose.position_m, pose.quaternion_xyzw)
                                                for name, pose in demo.info.layout.items()})
         if not (self.options.restore_objects and self.device.simulated) or not demo.steps[0].objects:
             return []
+        held = self._parts_held_at_start(demo)
         poses = {name: (pose.position_m, pose.quaternion_xyzw) for name, pose in demo.steps[0].objects.items()
-                 if only is None or name in only}
+                 if (only is None or name in only) and name not in held}
         deferred = self.device.restore_objects(poses)
         placed = [name for name in poses if name not in deferred]
         if placed:
             emit(PlaybackEvent("scene", cycle, -1, self.clock.now_s(),
                                message="put back where the demonstration found them: " + ", ".join(placed)))
         return deferred if only is None else []
+
+    def _parts_held_at_start(self, demo: Demonstration) -> list[str]:
+        """The movable parts between the fingers at the first step of a recording begun mid-carry
+        (gripper closed, the part's recorded pose at the gripper), where a simulator puts them back."""
+        step = demo.steps[0]
+        if not (step.gripper_closed and step.objects and self._fk is not None and self._sets_out_layout()):
+            return []
+        scene = self.scene if self.scene is not None else getattr(self.device, "scene", None)
+        movable = {obj.name for obj in scene.objects if obj.mass_kg > 0} if scene is not None else set(step.objects)
+        gripper_m = self._fk(step.q_rad)
+        return [name for name, pose in step.objects.items() if name in movable
+                and float(np.linalg.norm(np.asarray(pose.position_m) - gripper_m)) <= HELD_PART_M]
 
     def _sets_out_layout(self) -> bool:
         """Whether this replay sets out a recording's layout (a simulator that restores its scene)."""
@@ -686,13 +701,26 @@ class Player:
 
     def _take_held_part(self, demo: Demonstration, cycle: int, emit: Callable[[PlaybackEvent], None]) -> None:
         """A recording made from the middle of a carry starts with the gripper closed: having come open
-        to the first pose (the part put back between the fingers on a simulator), it closes there."""
+        to the first pose, it closes there. On a simulator the held part is put back between the open
+        fingers first and kept there until both fingers touch it (in the air it would fall meanwhile)."""
         step = demo.steps[0]
         if not step.gripper_closed:
             return
+        held = self._parts_held_at_start(demo)
+        poses = {name: (step.objects[name].position_m, step.objects[name].quaternion_xyzw) for name in held}
+        if poses:
+            emit(PlaybackEvent("scene", cycle, 0, self.clock.now_s(),
+                               message="put back between the fingers: " + ", ".join(held)))
         emit(PlaybackEvent("gripper", cycle, 0, self.clock.now_s(), True))
         self._set_gripper(True)
-        self._wait(self.gripper_travel_s())
+        travel_s = self.gripper_travel_s()
+        slices = max(1, int(np.ceil(travel_s / self.options.watch_interval_s)))
+        for _ in range(slices):
+            loose = {name: pose for name, pose in poses.items()
+                     if int(getattr(self.device, "finger_contacts", lambda _n: 0)(name)) < 2}
+            if loose:
+                self.device.restore_objects(loose, clearance_m=None)
+            self._wait(travel_s / slices)
         emit(PlaybackEvent("gripper_done", cycle, 0, self.clock.now_s(), True))
 
     def _cycle(self, demo: Demonstration, cycle: int, emit: Callable[[PlaybackEvent], None],

@@ -327,6 +327,10 @@ class DemoSource(FrameSource):
         self.directed_from_index = 0
         self._script_start_count = 0
         self._move_s = 1.0
+        # how many runs of its own act the hand has begun (a restart or a loop begins one; a place it
+        # was directed to does not): a window sets the simulated parts out afresh for each run
+        self.acts_begun = 0
+        self._run_key: tuple[int, int] | None = None
 
     @property
     def hand(self) -> Any:
@@ -415,10 +419,15 @@ class DemoSource(FrameSource):
             self._apply_pending(t_now)
             hand = self._hand
         t_script = (self._count - self._script_start_count) / self.fps
+        run = 0
         if t_script > hand.duration_s:
             if not self.loop or hand.duration_s <= 0:   # a script of no length ends at once
                 return None
+            run = int(t_script // hand.duration_s)
             t_script %= hand.duration_s
+        if not self._directed and self._run_key != (self._script_start_count, run):
+            self._run_key = (self._script_start_count, run)
+            self.acts_begun += 1
         if self._count == 0:
             self._start_s = time.monotonic()
         if self.paced:
