@@ -1,6 +1,8 @@
 """A new operator's first session, as the README tells it: the window with no flags and no settings
 (the default source: webcam 0, else the demo hand), R, about 10 s, R, P — the replay succeeds and
-its outcome is kept in the demonstration's review file."""
+its outcome is kept in the demonstration's review file. A newcomer presses R at any moment of the
+demo hand's act: as soon as the arm follows, and in the middle of a carry of a later run (the
+recording starts holding the cube in the air, and the first run has put the cube down once)."""
 
 from __future__ import annotations
 
@@ -16,8 +18,13 @@ from handteach.gui.main_window import MainWindow  # noqa: E402
 from handteach.teach.machine import TeachState  # noqa: E402
 
 
-@pytest.mark.parametrize("robot", [None, "panda"], ids=["default-arm", "panda"])
-def test_record_then_replay_with_the_default_source(qtbot, robot: str | None) -> None:
+# the act's second run (or a later one), this far into it: the PX100's cube is carried from 6.2 s to 10.3 s
+MID_CARRY_S = 7.5
+
+
+@pytest.mark.parametrize(("robot", "r_mid_carry"), [(None, False), (None, True), ("panda", False)],
+                         ids=["default-arm", "default-arm-R-mid-carry", "panda"])
+def test_record_then_replay_with_the_default_source(qtbot, robot: str | None, r_mid_carry: bool) -> None:
     window = MainWindow(robot=robot, backend=None, source=None, connect=True, start_source=True)
     qtbot.addWidget(window)
     window.resize(1400, 860)
@@ -31,6 +38,14 @@ def test_record_then_replay_with_the_default_source(qtbot, robot: str | None) ->
         # the demo hand takes the activation pose by itself: the arm follows it
         qtbot.waitUntil(lambda: window.arm_following, timeout=60000)
         teach = control.teach
+        if r_mid_carry:
+            source = window.tracking_worker._source
+            first_run = source.acts_begun
+
+            def act_time_s() -> float:
+                return (source._count - source._script_start_count) / source.fps % source.hand.duration_s
+
+            qtbot.waitUntil(lambda: source.acts_begun > first_run and act_time_s() >= MID_CARRY_S, timeout=60000)
         window.press_key("r")
         qtbot.waitUntil(lambda: teach.state is TeachState.RECORDING, timeout=3000)
         qtbot.wait(10000)
@@ -40,7 +55,10 @@ def test_record_then_replay_with_the_default_source(qtbot, robot: str | None) ->
         name = teach.snapshot().selected
         demo = control._library.load(name)
         assert len(demo.steps) > 20, "the arm followed the hand while recording"
-        assert demo.gripper_events >= 1, "the demo hand's act closes the gripper"
+        assert demo.gripper_events >= 1, "the demo hand's act closes (or opens) the gripper"
+        if r_mid_carry:
+            assert demo.steps[0].gripper_closed and demo.steps[0].objects["cube"].position_m[2] > 0.06, \
+                "the recording starts carrying the cube in the air"
         window.press_key("p")
         qtbot.waitUntil(lambda: teach.state is TeachState.PLAYING, timeout=5000)
         qtbot.waitUntil(lambda: teach.state is not TeachState.PLAYING, timeout=120000)

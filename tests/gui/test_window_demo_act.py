@@ -114,3 +114,44 @@ def test_the_arm_decides_the_act() -> None:
     assert act._keys[0].hold_s == 1.0   # the arm stands at home already: the short lead-in
     state.q_rad = q_home + 0.2          # still on its way home: the fist lasts until it is there
     assert uncalibrated((640, 480))._keys[0].hold_s == 2.5
+
+
+def test_each_run_of_the_act_finds_the_cube_where_it_was_placed_but_not_during_a_replay(qtbot) -> None:
+    """The act reaches for the cube where the scene placed it, run after run: when a run begins, a
+    simulator's parts go back there (a second run grasped thin air, the first having put the cube
+    down on the destination). A replay owns the arm and its scene: then nothing is set out."""
+    from handteach.teach.playback import PLAYBACK
+
+    window = _open_window(qtbot, "px100")
+    try:
+        qtbot.waitUntil(lambda: window.device_worker.device is not None and window.tracking_worker is not None
+                        and window.tracking_worker._source is not None, timeout=60000)
+        device = window.device_worker.device
+        placed_m = np.asarray(device.placed_object_poses()["cube"][0])
+        away_m = np.asarray(window.device_worker.device.scene.target.position_m) + np.array([0.0, 0.0, 0.02])
+
+        def put_cube_away() -> None:
+            device.restore_objects({"cube": (away_m, np.array([0.0, 0.0, 0.0, 1.0]))})
+            qtbot.waitUntil(lambda: np.linalg.norm(device.object_pose("cube")[0][:2] - away_m[:2]) < 0.01,
+                            timeout=3000)
+
+        def cube_at_placement() -> bool:
+            return bool(np.linalg.norm(device.object_pose("cube")[0] - placed_m) < 0.01)
+
+        put_cube_away()
+        assert window.tracking_worker.restart_demo_act()
+        qtbot.waitUntil(cube_at_placement, timeout=5000)
+        # a replay holds the arm: the act's next run leaves the parts where the replay has them
+        put_cube_away()
+        device.arm_control.take(PLAYBACK)
+        try:
+            assert window.tracking_worker.restart_demo_act()
+            begun = window.tracking_worker._source.acts_begun
+            qtbot.waitUntil(lambda: window.tracking_worker._source.acts_begun > begun, timeout=5000)
+            qtbot.wait(1000)
+            assert not cube_at_placement()
+        finally:
+            device.arm_control.release(PLAYBACK)
+    finally:
+        window.close()
+    assert wait_threads_gone() == []

@@ -32,16 +32,19 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import TYPE_CHECKING, Literal, Protocol
 
 import numpy as np
 
 from handteach.devices.base import Device, FloatArray
 from handteach.robot.scene import Scene
 from handteach.robot.trajectory import MotionPlan, plan_within_limits
-from handteach.teach.demonstration import Demonstration, ObjectPose
+from handteach.teach.demonstration import Demonstration, DemoStep, ObjectPose
 from handteach.teach.drift import DriftCause, judge_drift
 from handteach.teach.preflight import ClearanceModel, PreflightOptions, PreflightReport, preflight
+
+if TYPE_CHECKING:
+    from handteach.robot.kinematics import RobotModel
 
 Timing = Literal["fixed", "recorded"]
 PLAYBACK = "a replay"    # who the player is, to the arm's ArmControl
@@ -288,6 +291,7 @@ class Player:
         self._gripper_closed = False                     # the replay's gripper state (what it holds)
         self._result: PlaybackResult | None = None
         self._fk: Callable[[FloatArray], FloatArray] | None = None
+        self._model: RobotModel | None = None
         # (t, measured, planned) over the last ~0.3 s: what the drift judgement looks back on
         self._history: deque[tuple[float, FloatArray, FloatArray]] = deque(
             maxlen=max(2, int(round(DRIFT_WINDOW_S / self.options.watch_interval_s))))
@@ -422,14 +426,14 @@ class Player:
         self._plan = MotionPlan.hold(self.clock.now_s(), state.q_rad)
         self._step_index = -1
         self._history.clear()
-        if self._fk is None:   # the drift in Cartesian terms, and the part a first step holds
+        if self._model is None:   # the drift in Cartesian terms, and the part a first step holds
             try:
                 from handteach.robot.kinematics import RobotModel
 
-                model = RobotModel(self.device.profile)
-                self._fk = model.frame_position
+                self._model = RobotModel(self.device.profile)
+                self._fk = self._model.frame_position
             except Exception:
-                self._fk = None   # no kinematic model (a profile without URDF): joints only
+                self._model, self._fk = None, None   # no kinematic model (a profile without URDF): joints only
 
     def _planned(self, t_s: float) -> tuple[FloatArray, FloatArray]:
         assert self._plan is not None
@@ -664,15 +668,34 @@ class Player:
 
     def _parts_held_at_start(self, demo: Demonstration) -> list[str]:
         """The movable parts between the fingers at the first step of a recording begun mid-carry
-        (gripper closed, the part's recorded pose at the gripper), where a simulator puts them back."""
+        (gripper closed, the part's recorded pose at the gripper as measured), where a simulator
+        puts them back."""
         step = demo.steps[0]
-        if not (step.gripper_closed and step.objects and self._fk is not None and self._sets_out_layout()):
+        if not (step.gripper_closed and step.objects and self._model is not None and self._sets_out_layout()):
             return []
         scene = self.scene if self.scene is not None else getattr(self.device, "scene", None)
         movable = {obj.name for obj in scene.objects if obj.mass_kg > 0} if scene is not None else set(step.objects)
-        gripper_m = self._fk(step.q_rad)
+        gripper_m = self._model.frame_position(_measured_or_commanded(step))
         return [name for name, pose in step.objects.items() if name in movable
                 and float(np.linalg.norm(np.asarray(pose.position_m) - gripper_m)) <= HELD_PART_M]
+
+    def _held_where_the_gripper_is(self, demo: Demonstration, names: list[str]) -> dict[str, tuple[FloatArray,
+                                                                                                  FloatArray]]:
+        """The held parts' poses with the gripper where it stands now: as the first step had them
+        against the gripper then (the recorded command ran ahead of the arm by its moving time)."""
+        from handteach.teach.modes import pose_matrix
+        from handteach.vision.markers import quaternion_xyzw
+
+        assert self._model is not None
+        step = demo.steps[0]
+        gripper_now = self._model.frame_pose(self.device.state().q_rad)
+        gripper_then = self._model.frame_pose(_measured_or_commanded(step))
+        poses: dict[str, tuple[FloatArray, FloatArray]] = {}
+        for name in names:
+            recorded = step.objects[name]
+            T = gripper_now @ np.linalg.inv(gripper_then) @ pose_matrix(recorded.position_m, recorded.quaternion_xyzw)
+            poses[name] = (T[:3, 3].copy(), quaternion_xyzw(T[:3, :3]))
+        return poses
 
     def _sets_out_layout(self) -> bool:
         """Whether this replay sets out a recording's layout (a simulator that restores its scene)."""
@@ -707,7 +730,7 @@ class Player:
         if not step.gripper_closed:
             return
         held = self._parts_held_at_start(demo)
-        poses = {name: (step.objects[name].position_m, step.objects[name].quaternion_xyzw) for name in held}
+        poses = self._held_where_the_gripper_is(demo, held) if held else {}
         if poses:
             emit(PlaybackEvent("scene", cycle, 0, self.clock.now_s(),
                                message="put back between the fingers: " + ", ".join(held)))
@@ -783,6 +806,11 @@ class Player:
 
 class _PlaybackFailedError(Exception):
     pass
+
+
+def _measured_or_commanded(step: DemoStep) -> FloatArray:
+    """Where the arm stood at a step: its measured joints where recorded, else the command."""
+    return step.measured_q_rad if step.measured_q_rad is not None else step.q_rad
 
 
 def laid_out(scene: Scene, layout: dict[str, ObjectPose]) -> Scene:
