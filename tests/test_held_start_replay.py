@@ -18,7 +18,7 @@ from handteach.robot.scene import load_scene
 from handteach.runs.validation import record_demonstration
 from handteach.teach.adapt import NoGraspError, find_segments
 from handteach.teach.demonstration import Demonstration
-from handteach.teach.playback import Player
+from handteach.teach.playback import PlaybackEvent, Player
 from handteach.teach.store import read_demonstration
 
 
@@ -72,5 +72,31 @@ def test_a_recording_begun_with_the_cube_in_the_air_carries_it_to_the_destinatio
         arm.advance(0.5)
         cube_m = arm.object_pose("cube")[0]
     assert result.ok, result.failed
+    target = np.asarray(scene.target.position_m)
+    assert np.linalg.norm(cube_m[:2] - target[:2]) <= scene.target_tolerance_m
+
+
+@pytest.mark.parametrize("offset", [-2, 2], ids=["fingers-open-round-the-cube", "cube-gripped"])
+def test_p_pressed_while_the_arm_stands_at_the_cube_lifts_off_first(whole_px100: Demonstration,
+                                                                  offset: int) -> None:
+    """P right after R, the live hand still at work: the arm stands with its fingers round the cube on
+    the platform, open or closed on it. The approach opens them, lifts them straight off, then goes to
+    the first pose (before, it swept them sideways through the cube, which the grasp then missed)."""
+    profile, scene = load_profile("px100"), load_scene("seed_b")
+    segments = find_segments(whole_px100, RobotModel(profile), scene)
+    at = whole_px100.steps[segments.grasp_index + offset]
+    with SimDevice(profile, scene=scene) as arm:
+        arm.set_joint_positions_now(at.measured_q_rad if at.measured_q_rad is not None else at.q_rad)
+        arm.restore_objects({name: (p.position_m, p.quaternion_xyzw) for name, p in at.objects.items()},
+                            clearance_m=None)
+        if at.gripper_closed:
+            arm.close_gripper(blocking=False)
+        arm.advance(1.0)
+        events: list[PlaybackEvent] = []
+        result = Player(arm).play(whole_px100, on_event=events.append)
+        arm.advance(0.5)
+        cube_m = arm.object_pose("cube")[0]
+    assert result.ok, result.failed
+    assert "lifted off the parts first" in next(e for e in events if e.kind == "approach").message
     target = np.asarray(scene.target.position_m)
     assert np.linalg.norm(cube_m[:2] - target[:2]) <= scene.target_tolerance_m

@@ -41,7 +41,13 @@ from handteach.robot.scene import Scene
 from handteach.robot.trajectory import MotionPlan, plan_within_limits
 from handteach.teach.demonstration import Demonstration, DemoStep, ObjectPose
 from handteach.teach.drift import DriftCause, judge_drift
-from handteach.teach.preflight import ClearanceModel, PreflightOptions, PreflightReport, preflight
+from handteach.teach.preflight import (
+    APPROACH_BLOCKED,
+    ClearanceModel,
+    PreflightOptions,
+    PreflightReport,
+    preflight,
+)
 
 if TYPE_CHECKING:
     from handteach.robot.kinematics import RobotModel
@@ -49,6 +55,13 @@ if TYPE_CHECKING:
 Timing = Literal["fixed", "recorded"]
 PLAYBACK = "a replay"    # who the player is, to the arm's ArmControl
 DRIFT_WINDOW_S = 0.3     # how far back the drift watchdog looks to tell a blocked arm from a slipping one
+GRIPPER_OPEN_SLACK_M = 0.002   # fingers this near their open width are open
+# an arm at P touching something, or with a part this near its gripper, first lifts its gripper this
+# far straight up (within this error) and this fast
+NEAR_PART_M = 0.04
+LIFT_OFF_M = 0.06
+LIFT_OFF_ERROR_M = 0.005
+LIFT_OFF_TIME_S = 1.5
 HELD_PART_M = 0.03       # a part recorded this close to the gripper, the gripper closed, is held by it
 
 
@@ -292,6 +305,8 @@ class Player:
         self._result: PlaybackResult | None = None
         self._fk: Callable[[FloatArray], FloatArray] | None = None
         self._model: RobotModel | None = None
+        self._approach_via: FloatArray | None = None      # the pose the first approach goes by (preflight's)
+        self._approach_lift: FloatArray | None = None     # the lift off the parts it starts with (preflight's)
         # (t, measured, planned) over the last ~0.3 s: what the drift judgement looks back on
         self._history: deque[tuple[float, FloatArray, FloatArray]] = deque(
             maxlen=max(2, int(round(DRIFT_WINDOW_S / self.options.watch_interval_s))))
@@ -426,14 +441,20 @@ class Player:
         self._plan = MotionPlan.hold(self.clock.now_s(), state.q_rad)
         self._step_index = -1
         self._history.clear()
-        if self._model is None:   # the drift in Cartesian terms, and the part a first step holds
+        self._kinematics()
+
+    def _kinematics(self) -> RobotModel | None:
+        """The arm's kinematic model, loaded once: the drift in Cartesian terms, the lift off the
+        parts, the part a first step holds. None for a profile without one (joints only)."""
+        if self._model is None:
             try:
                 from handteach.robot.kinematics import RobotModel
 
                 self._model = RobotModel(self.device.profile)
                 self._fk = self._model.frame_position
             except Exception:
-                self._model, self._fk = None, None   # no kinematic model (a profile without URDF): joints only
+                self._model, self._fk = None, None
+        return self._model
 
     def _planned(self, t_s: float) -> tuple[FloatArray, FloatArray]:
         assert self._plan is not None
@@ -530,7 +551,8 @@ class Player:
             rehearsal = rehearse(demo, self.device, self.scene or getattr(self.device, "scene", None),
                                  replace(self.options, preflight=False),
                                  on_pose=(lambda _t, q: observer(q)) if observer is not None else None,
-                                 stop=self._stop)
+                                 stop=self._stop, approach_via_rad=self._approach_via,
+                                 approach_lift_rad=self._approach_lift)
         finally:
             if observer is not None:
                 observer(None)     # the ghost goes with the rehearsal, whatever its end
@@ -569,7 +591,52 @@ class Player:
                 self._clearance = None      # no collision model for this arm: limits and approach only
                 checks = PreflightOptions(clearance_m=checks.clearance_m, approach_time_s=checks.approach_time_s,
                                           approach_speed_rad_s=checks.approach_speed_rad_s, check_collisions=False)
-        return preflight(demo, profile, scene, self.device.state().q_rad, checks, self._clearance)
+        measured = self.device.state().q_rad
+        self._approach_via = None
+        self._approach_lift = self._lift_off()
+        if self._approach_lift is not None:
+            measured = self._approach_lift      # the approach proper starts above the parts
+        report = preflight(demo, profile, scene, measured, checks, self._clearance)
+        blocked = report.first
+        if blocked is not None and blocked.kind == "approach" and blocked.detail.startswith(APPROACH_BLOCKED):
+            # the arm stands where the straight way runs through the scene (its fingers on the platform
+            # it picked from): it goes by its home pose, if that way is clear
+            home = np.asarray(profile.home_rad, dtype=float)
+            by_home = preflight(demo, profile, scene, measured, checks, self._clearance, via_rad=home)
+            if not (by_home.first is not None and by_home.first.kind == "approach"):
+                self._approach_via = home
+                return by_home
+        return report
+
+    def _lift_off(self) -> FloatArray | None:
+        """Where the arm stands among the parts (touching one, or one between its fingers: P pressed
+        while the live hand was picking), the pose LIFT_OFF_M straight above: the approach starts by
+        lifting the fingers off, as an operator would, rather than sweeping them through the parts.
+        None where it stands clear, or the lift is out of reach. Needs the simulator's contacts and
+        object poses."""
+        from handteach.robot.ik import solve_ik, solve_pose_ik
+        from handteach.robot.kinematics import pitch_of
+
+        model = self._kinematics()
+        if model is None or not self.device.simulated:
+            return None
+        q = np.asarray(self.device.state().q_rad, dtype=float)
+        T = model.frame_pose(q)
+        try:
+            touching = bool(self.device.arm_contacts())
+            near = any(float(np.linalg.norm(np.asarray(position_m) - T[:3, 3])) <= NEAR_PART_M
+                       for position_m, _ in self.device.movable_object_poses().values())
+        except Exception:
+            return None
+        if not (touching or near):
+            return None
+        T_up = T.copy()
+        T_up[2, 3] += LIFT_OFF_M
+        if model.dof >= 6:
+            q_up, error_m, _ = solve_pose_ik(model, T_up, q)
+        else:
+            q_up, error_m = solve_ik(model, T_up[:3, 3], q, pitch_rad=pitch_of(T[:3, :3]))
+        return q_up if error_m <= LIFT_OFF_ERROR_M else None
 
     def _wait(self, seconds: float) -> None:
         if not self._watching():
@@ -705,21 +772,37 @@ class Player:
                   first: bool) -> None:
         step = demo.steps[0]
         q0 = step.q_rad
-        distance = float(np.max(np.abs(self.device.state().q_rad - self.device.profile.clip(q0))))
         # the first approach is the long Seed-B move; loop returns take at least a step's time
         base_s = self.options.approach_time_s if first else self.options.step_time_s / self.options.speed_scale
-        moving_time_s = max(base_s, distance / self.options.approach_speed_rad_s)
+        via = self._approach_via if first else None
+        lift = self._approach_lift if first else None
+        legs = [*([] if lift is None else [lift]), *([] if via is None else [via]), q0]
+        start = self.device.state()
+        moving_times_s, here = [], start.q_rad
+        for target in legs:
+            distance = float(np.max(np.abs(here - self.device.profile.clip(target))))
+            least_s = LIFT_OFF_TIME_S if target is lift else base_s
+            moving_times_s.append(max(least_s, distance / self.options.approach_speed_rad_s))
+            here = self.device.profile.clip(target)
         self._step_index = -1
+        by = ("" if lift is None else ", lifted off the parts first,") + ("" if via is None else " by its home pose")
         emit(PlaybackEvent("approach", cycle, 0, self.clock.now_s(), step.gripper_closed,
-                           f"to the first pose in {moving_time_s:.1f} s"))
-        # a recording that starts holding the part: the fingers come open and close on it at the first pose
+                           f"to the first pose{by} in {sum(moving_times_s):.1f} s"))
+        # a recording that starts holding the part: the fingers come open and close on it at the first
+        # pose; fingers closed now (on a part the live hand held) open before the arm leaves, so they
+        # let it go where it is rather than drag it along
         self._set_gripper(False)
-        planned = self._move(q0, moving_time_s)
-        self._wait(max(planned, self.gripper_travel_s()))
-        if not self._settle(q0, self.options.settle_timeout_s):
-            raise _PlaybackFailedError(
-                f"the arm did not come within {self.options.start_tolerance_rad:.3f} rad of the first pose "
-                f"(off by {self._error_to(q0):.3f} rad); playback not started")
+        if start.gripper_width_m < self.device.profile.gripper.open_width_m - GRIPPER_OPEN_SLACK_M:
+            self._wait(self.gripper_travel_s())
+        for target, moving_time_s in zip(legs, moving_times_s, strict=True):
+            planned = self._move(target, moving_time_s)
+            self._wait(max(planned, self.gripper_travel_s()))
+            if not self._settle(target, self.options.settle_timeout_s):
+                raise _PlaybackFailedError(
+                    f"the arm did not come within {self.options.start_tolerance_rad:.3f} rad of the "
+                    f"{'first pose' if target is q0 else 'lift-off' if target is lift else 'home pose'} "
+                    f"(off by {self._error_to(target):.3f} rad); "
+                    "playback not started")
         emit(PlaybackEvent("approach_done", cycle, 0, self.clock.now_s(), step.gripper_closed))
 
     def _take_held_part(self, demo: Demonstration, cycle: int, emit: Callable[[PlaybackEvent], None]) -> None:
@@ -855,9 +938,12 @@ def is_real_arm(device: Device) -> bool:
 def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
              options: PlaybackOptions | None = None, trace_every_s: float = 0.05,
              on_pose: Callable[[float, FloatArray], None] | None = None,
-             stop: threading.Event | None = None) -> Rehearsal:
+             stop: threading.Event | None = None, approach_via_rad: FloatArray | None = None,
+             approach_lift_rad: FloatArray | None = None) -> Rehearsal:
     """Play demo once in the simulator (fast clock), from the connected arm's measured pose and with
     its profile, before the real arm moves. scene: the connected scene (a Scene or a name).
+    approach_via_rad, approach_lift_rad: the poses the real arm's approach goes by, lifts to (its
+    preflight's choice).
 
     on_pose(sim time, q) gets the twin's pose after every slice of its physics (the ghost in the
     3D view); stop, once set, ends the rehearsal at its next slice."""
@@ -886,6 +972,8 @@ def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
                 player.stop()
 
         player = Player(twin, options, clock=FastSimClock(twin, on_slice=after_slice))
+        player._approach_via = approach_via_rad
+        player._approach_lift = approach_lift_rad
         rehearsal.result = player.play(demo, cycles=1, on_event=lambda _event: trace())
         return rehearsal
     finally:

@@ -11,7 +11,8 @@ motion the whole path is checked:
   link closer than the clearance δ to an obstacle (or below the table top, or into itself);
 - ``approach``: the move from the measured pose to the first step would be faster than
   the joint velocity limits, longer than the longest approach the player makes, or it
-  passes through the scene.
+  passes through the scene. Given a pose to go by (``via_rad``: the arm's home, where the
+  straight way is blocked), the approach is the two moves through it.
 
 Every kind reports its first offending step, in step order, with its time and why. Pure:
 no device is moved and nothing is written.
@@ -38,6 +39,7 @@ APPROACH_DEEPER_M = 0.001
 # Peak |velocity| of a rest-to-rest minimum-jerk move per unit of (distance / time).
 _MIN_JERK_PEAK = 1.875
 MAX_APPROACH_TIME_S = 10.0     # the player's longest first move (Seed B: 2–10 s)
+APPROACH_BLOCKED = "the way from the arm's pose"   # how an approach through the scene is reported
 
 
 @dataclass(frozen=True)
@@ -144,8 +146,10 @@ def preflight(
     measured_q_rad: FloatArray | None,
     options: PreflightOptions | None = None,
     clearance: ClearanceModel | None = None,
+    via_rad: FloatArray | None = None,
 ) -> PreflightReport:
-    """Check demo against the connected arm (profile, measured pose) and scene."""
+    """Check demo against the connected arm (profile, measured pose) and scene; the approach goes
+    by ``via_rad`` where given."""
     options = options or PreflightOptions()
     steps = demo.steps
     if not steps:
@@ -167,25 +171,17 @@ def preflight(
             f"{profile.arm_joints[j]} = {q[i, j]:.4f} rad is outside "
             f"[{profile.lower_rad[j]:.4f}, {profile.upper_rad[j]:.4f}] rad"))
     # -- approach: speed and length ----------------------------------------------------
+    legs: list[tuple[FloatArray, FloatArray]] = []     # (from, to) of each move of the approach
     if measured_q_rad is not None:
         measured = np.asarray(measured_q_rad, dtype=float)
         first = profile.clip(q[0])
-        distance = np.abs(first - measured)
-        moving_time_s = max(options.approach_time_s, float(np.max(distance)) / options.approach_speed_rad_s)
-        peak = _MIN_JERK_PEAK * distance / moving_time_s
-        j = int(np.argmax(distance))
-        if moving_time_s > MAX_APPROACH_TIME_S + 1e-9:
-            problems.append(PreflightProblem(
-                0, 0.0, "approach",
-                f"the first pose is {distance[j]:.2f} rad away on {profile.arm_joints[j]}: at "
-                f"{options.approach_speed_rad_s:.2f} rad/s the approach would take {moving_time_s:.1f} s, more "
-                f"than {MAX_APPROACH_TIME_S:.0f} s; bring the arm nearer the first pose first"))
-        elif np.any(peak > profile.velocity_rad_s):
-            k = int(np.argmax(peak / profile.velocity_rad_s))
-            problems.append(PreflightProblem(
-                0, 0.0, "approach",
-                f"the approach would reach {peak[k]:.2f} rad/s on {profile.arm_joints[k]}, above its limit "
-                f"{profile.velocity_rad_s[k]:.2f} rad/s"))
+        legs = [(measured, first)] if via_rad is None else [(measured, profile.clip(via_rad)),
+                                                            (profile.clip(via_rad), first)]
+        for start, end in legs:
+            problem = _approach_problem(start, end, profile, options)
+            if problem is not None:
+                problems.append(problem)
+                break
     # -- clearance along the approach and the path -------------------------------------
     samples = 0
     min_clearance = float("inf")
@@ -218,14 +214,16 @@ def preflight(
                     return float(d[k]), float(model.required_m[k]), f"{pair.first} – {pair.second}"
             return None
 
-        if measured_q_rad is not None and not any(p.kind == "approach" for p in problems):
-            start = np.asarray(measured_q_rad, dtype=float)
-            hit = first_collision_leaving(start, _interpolated(start, qc[0], options.interpolation_step_rad))
-            if hit is not None:
-                problems.append(PreflightProblem(
-                    0, 0.0, "approach",
-                    f"the way from the arm's pose to the first step passes {hit[2]} at {hit[0] * 1000:.1f} mm "
-                    f"(needs {hit[1] * 1000:.1f} mm)"))
+        if legs and not any(p.kind == "approach" for p in problems):
+            by = "" if via_rad is None else " by its home pose"
+            for start, end in legs:
+                hit = first_collision_leaving(start, _interpolated(start, end, options.interpolation_step_rad))
+                if hit is not None:
+                    problems.append(PreflightProblem(
+                        0, 0.0, "approach",
+                        f"{APPROACH_BLOCKED}{by} to the first step passes {hit[2]} at {hit[0] * 1000:.1f} mm "
+                        f"(needs {hit[1] * 1000:.1f} mm)"))
+                    break
         hit = first_collision([qc[0]])
         if hit is not None:
             problems.append(_collision(0, steps[0].t_s - t0, hit, between=False))
@@ -238,6 +236,28 @@ def preflight(
                     break
     problems.sort(key=lambda p: (p.step, p.kind != "approach"))
     return PreflightReport(tuple(problems), samples, min_clearance)
+
+
+def _approach_problem(start: FloatArray, end: FloatArray, profile: RobotProfile,
+                      options: PreflightOptions) -> PreflightProblem | None:
+    """One move of the approach: too long for the player's longest first move, or too fast."""
+    distance = np.abs(end - start)
+    moving_time_s = max(options.approach_time_s, float(np.max(distance)) / options.approach_speed_rad_s)
+    peak = _MIN_JERK_PEAK * distance / moving_time_s
+    j = int(np.argmax(distance))
+    if moving_time_s > MAX_APPROACH_TIME_S + 1e-9:
+        return PreflightProblem(
+            0, 0.0, "approach",
+            f"the first pose is {distance[j]:.2f} rad away on {profile.arm_joints[j]}: at "
+            f"{options.approach_speed_rad_s:.2f} rad/s the approach would take {moving_time_s:.1f} s, more "
+            f"than {MAX_APPROACH_TIME_S:.0f} s; bring the arm nearer the first pose first")
+    if np.any(peak > profile.velocity_rad_s):
+        k = int(np.argmax(peak / profile.velocity_rad_s))
+        return PreflightProblem(
+            0, 0.0, "approach",
+            f"the approach would reach {peak[k]:.2f} rad/s on {profile.arm_joints[k]}, above its limit "
+            f"{profile.velocity_rad_s[k]:.2f} rad/s")
+    return None
 
 
 def _collision(step: int, t_s: float, hit: tuple[float, float, str], between: bool) -> PreflightProblem:
