@@ -17,7 +17,6 @@ from gui_helpers import wait_threads_gone  # noqa: E402
 from handteach.gui.main_window import MainWindow  # noqa: E402
 from handteach.teach.machine import TeachState  # noqa: E402
 
-
 # the act's second run (or a later one), this far into it: the PX100's cube is carried from 6.2 s to 10.3 s
 MID_CARRY_S = 7.5
 
