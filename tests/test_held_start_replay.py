@@ -100,3 +100,32 @@ def test_p_pressed_while_the_arm_stands_at_the_cube_lifts_off_first(whole_px100:
     assert "lifted off the parts first" in next(e for e in events if e.kind == "approach").message
     target = np.asarray(scene.target.position_m)
     assert np.linalg.norm(cube_m[:2] - target[:2]) <= scene.target_tolerance_m
+
+
+def test_commands_that_pressed_into_the_platform_replay_where_the_arm_was_stopped(whole_px100: Demonstration) -> None:
+    """Live, on a busy machine, the hand's commands pressed the fingers a few millimetres into the
+    platform while the arm stood on its surface: the preflight refused the whole recording. Those
+    steps are replayed at the pose the arm measurably held; a command into the scene that no
+    measured pose explains is still refused."""
+    profile, scene = load_profile("px100"), load_scene("seed_b")
+    segments = find_segments(whole_px100, RobotModel(profile), scene)
+    shoulder = profile.arm_joints.index("shoulder")
+    pressed = list(whole_px100.steps)
+    at_grasp = range(segments.grasp_index - 3, segments.grasp_index + 3)
+    for i in at_grasp:   # the commands lean further down than the arm went
+        q = pressed[i].q_rad.copy()
+        q[shoulder] += 0.25
+        pressed[i] = replace(pressed[i], q_rad=q)
+    demo = Demonstration(whole_px100.info, pressed)
+    with SimDevice(profile, scene=scene) as arm:
+        result = Player(arm).play(demo)
+        arm.advance(0.5)
+        cube_m = arm.object_pose("cube")[0]
+    assert result.ok, result.failed
+    assert result.steps_as_measured >= len(at_grasp)
+    target = np.asarray(scene.target.position_m)
+    assert np.linalg.norm(cube_m[:2] - target[:2]) <= scene.target_tolerance_m
+    unexplained = [replace(s, measured_q_rad=None) if i in at_grasp else s for i, s in enumerate(pressed)]
+    with SimDevice(profile, scene=scene) as arm:
+        refused = Player(arm).play(Demonstration(whole_px100.info, unexplained))
+    assert refused.failed is not None and "preflight refused" in refused.failed and "platform" in refused.failed

@@ -47,6 +47,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def survive_file_size_limit() -> None:
+    """A write past the process's file-size limit (``ulimit -f``) fails with EFBIG, as a full disk
+    fails with ENOSPC, instead of killing the process (SIGXFSZ's default): the recording stops with
+    a message and the window goes on."""
+    import signal
+
+    if hasattr(signal, "SIGXFSZ"):
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+
 def main(argv: list[str] | None = None) -> int:
     import multiprocessing
 
@@ -54,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
 
     multiprocessing.freeze_support()   # the bundled app starts the simulator's process from itself
     install_clean_spawn()              # before any thread imports: children start from a clean path
+    survive_file_size_limit()
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help", "--version"):
         argv = ["gui", *argv]

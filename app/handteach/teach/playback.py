@@ -267,6 +267,8 @@ class PlaybackResult:
     max_ee_drift_m: float = 0.0
     # per cycle: the grasp modes the replay went through (empty for recordings without modes)
     mode_sequences: list[list[str]] = field(default_factory=list)
+    # steps whose recorded command entered the scene, replayed at the arm's measured pose instead
+    steps_as_measured: int = 0
 
     @property
     def ok(self) -> bool:
@@ -374,6 +376,14 @@ class Player:
             if self.options.preflight:
                 result.preflight = self._preflight(demo)
                 first = result.preflight.first
+                mended = self._as_the_arm_moved(demo) if first is not None and first.kind == "collision" else None
+                if mended is not None:
+                    # the recorded commands ran into the scene where the arm itself was stopped by it
+                    # (the fingers pressed on the platform): replayed as the arm moved there
+                    report = self._preflight(mended[0])
+                    if report.first is None:
+                        demo, result.preflight, result.steps_as_measured = mended[0], report, mended[1]
+                        first = None
                 if first is not None:
                     raise _PlaybackFailedError(f"preflight refused: {first.message()}")
             if self.options.rehearse_on_real_arm and is_real_arm(self.device):
@@ -565,6 +575,36 @@ class Player:
                                        "the arm did not move")
         self._rehearsed.add(key)
         emit(PlaybackEvent("rehearsal_done", 0, -1, self.clock.now_s(), message=rehearsal.verdict()))
+
+    def _as_the_arm_moved(self, demo: Demonstration) -> tuple[Demonstration, int] | None:
+        """demo with every step whose command (or the way to it) enters the scene taken at the pose
+        the arm measurably held then, where that pose is clear: a live command pressing the fingers
+        into the platform left the arm on its surface, and the replay goes where the arm went.
+        (demonstration, steps replaced), or None where no step can be so mended."""
+        from dataclasses import replace
+
+        from handteach.teach.preflight import interpolated
+
+        model = self._clearance
+        if model is None:
+            return None
+        profile = self.device.profile
+
+        def clear(q: FloatArray) -> bool:
+            return bool(np.all(model.distances_m(q) >= model.required_m - 1e-9))
+
+        steps = list(demo.steps)
+        q = [profile.clip(step.q_rad) for step in steps]
+        into_scene = {i for i in range(len(steps)) if not clear(q[i])}
+        into_scene |= {j for i in range(1, len(steps)) if i not in into_scene
+                       and not all(clear(pose) for pose in interpolated(q[i - 1], q[i], 0.02)) for j in (i - 1, i)}
+        mended = 0
+        for i in sorted(into_scene):
+            measured = steps[i].measured_q_rad
+            if measured is not None and clear(profile.clip(measured)):
+                steps[i] = replace(steps[i], q_rad=profile.clip(np.asarray(measured, dtype=float)))
+                mended += 1
+        return (Demonstration(demo.info, steps), mended) if mended else None
 
     def _preflight(self, demo: Demonstration) -> PreflightReport:
         """The demonstration against the arm as it is now (limits, measured pose) and its scene."""
@@ -798,11 +838,14 @@ class Player:
             planned = self._move(target, moving_time_s)
             self._wait(max(planned, self.gripper_travel_s()))
             if not self._settle(target, self.options.settle_timeout_s):
+                off = np.abs(self.device.state().q_rad - self.device.profile.clip(target))
+                touching = self._objects_in_the_way()
                 raise _PlaybackFailedError(
                     f"the arm did not come within {self.options.start_tolerance_rad:.3f} rad of the "
                     f"{'first pose' if target is q0 else 'lift-off' if target is lift else 'home pose'} "
-                    f"(off by {self._error_to(target):.3f} rad); "
-                    "playback not started")
+                    f"(off by {float(np.max(off)):.3f} rad on {self.device.profile.arm_joints[int(np.argmax(off))]}"
+                    + (f", touching {', '.join(repr(o) for o in touching)}" if touching else "")
+                    + "); playback not started")
         emit(PlaybackEvent("approach_done", cycle, 0, self.clock.now_s(), step.gripper_closed))
 
     def _take_held_part(self, demo: Demonstration, cycle: int, emit: Callable[[PlaybackEvent], None]) -> None:

@@ -133,7 +133,7 @@ class ClearanceModel:
         return float(d[k]), float(self.required_m[k]), f"{pair.first} – {pair.second}"
 
 
-def _interpolated(q_a: FloatArray, q_b: FloatArray, step_rad: float) -> list[FloatArray]:
+def interpolated(q_a: FloatArray, q_b: FloatArray, step_rad: float) -> list[FloatArray]:
     """Poses strictly between q_a and q_b (and q_b itself), no joint moving more than step_rad."""
     n = max(1, int(np.ceil(float(np.max(np.abs(q_b - q_a))) / step_rad)))
     return [q_a + (q_b - q_a) * (k / n) for k in range(1, n + 1)]
@@ -217,7 +217,7 @@ def preflight(
         if legs and not any(p.kind == "approach" for p in problems):
             by = "" if via_rad is None else " by its home pose"
             for start, end in legs:
-                hit = first_collision_leaving(start, _interpolated(start, end, options.interpolation_step_rad))
+                hit = first_collision_leaving(start, interpolated(start, end, options.interpolation_step_rad))
                 if hit is not None:
                     problems.append(PreflightProblem(
                         0, 0.0, "approach",
@@ -229,7 +229,7 @@ def preflight(
             problems.append(_collision(0, steps[0].t_s - t0, hit, between=False))
         else:
             for i in range(1, len(steps)):
-                hit = first_collision(_interpolated(qc[i - 1], qc[i], options.interpolation_step_rad))
+                hit = first_collision(interpolated(qc[i - 1], qc[i], options.interpolation_step_rad))
                 if hit is not None:
                     problems.append(_collision(i, steps[i].t_s - t0, hit,
                                                between=not np.allclose(qc[i - 1], qc[i])))

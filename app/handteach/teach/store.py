@@ -22,6 +22,7 @@ import json
 import os
 import queue
 import re
+import shutil
 import threading
 import time
 import zlib
@@ -313,8 +314,11 @@ class DemoWriter:
             pass  # not a real file (tests) or a file system without fsync
 
     def _fail(self, exc: BaseException) -> None:
-        if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
-            message = f"disk full while writing {self.path.name}; recording stopped, {self.steps_written} steps kept"
+        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+            what = {errno.ENOSPC: "disk full", errno.EFBIG: "file-size limit reached",
+                    errno.EDQUOT: "disk quota exceeded"}[exc.errno]
+            message = (f"{what} while writing {self.path.name} in {self.path.parent} "
+                       f"({free_space_text(self.path.parent)}); recording stopped, what reached the disk is kept")
         else:
             message = f"cannot write {self.path.name}: {exc}; recording stopped, {self.steps_written} steps kept"
         self._error = message
@@ -323,6 +327,15 @@ class DemoWriter:
                 self._on_error(message)
             except Exception:
                 pass
+
+
+def free_space_text(folder: Path) -> str:
+    """How much room the file system holding folder has left, for a message ("12.3 MB free")."""
+    try:
+        free_b = shutil.disk_usage(folder).free
+    except OSError:
+        return "free space unknown"
+    return f"{free_b / 1e6:.1f} MB free"
 
 
 def write_demonstration(path: Path, demo: Demonstration) -> Path:
