@@ -1,8 +1,8 @@
 """A new operator's first session, as the README tells it: the window with no flags and no settings
 (the default source: webcam 0, else the demo hand), R, about 10 s, R, P — the replay succeeds and
 its outcome is kept in the demonstration's review file. A newcomer presses R at any moment of the
-demo hand's act: as soon as the arm follows, and in the middle of a carry of a later run (the
-recording starts holding the cube in the air, and the first run has put the cube down once)."""
+demo hand's act: as soon as the arm follows, and in the middle of a carry (the recording starts
+holding the cube in the air; tests/gui/test_window_demo_act.py sets the cube out for later runs)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from gui_helpers import wait_threads_gone  # noqa: E402
 from handteach.gui.main_window import MainWindow  # noqa: E402
 from handteach.teach.machine import TeachState  # noqa: E402
 
-# the act's second run (or a later one), this far into it: the PX100's cube is carried from 6.2 s to 10.3 s
+# this far into the act: the PX100's cube is carried from 6.2 s to 10.3 s of it
 MID_CARRY_S = 7.5
 
 
@@ -39,12 +39,11 @@ def test_record_then_replay_with_the_default_source(qtbot, robot: str | None, r_
         teach = control.teach
         if r_mid_carry:
             source = window.tracking_worker._source
-            first_run = source.acts_begun
 
             def act_time_s() -> float:
                 return (source._count - source._script_start_count) / source.fps % source.hand.duration_s
 
-            qtbot.waitUntil(lambda: source.acts_begun > first_run and act_time_s() >= MID_CARRY_S, timeout=60000)
+            qtbot.waitUntil(lambda: MID_CARRY_S <= act_time_s() <= MID_CARRY_S + 1.0, timeout=60000)
         window.press_key("r")
         qtbot.waitUntil(lambda: teach.state is TeachState.RECORDING, timeout=3000)
         qtbot.wait(10000)
