@@ -5,6 +5,7 @@ the air, until both fingers touch it), and set it down on the destination."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -18,7 +19,7 @@ from handteach.robot.scene import load_scene
 from handteach.runs.validation import record_demonstration
 from handteach.teach.adapt import NoGraspError, find_segments
 from handteach.teach.demonstration import Demonstration
-from handteach.teach.playback import PlaybackEvent, Player
+from handteach.teach.playback import PlaybackEvent, PlaybackResult, Player
 from handteach.teach.store import read_demonstration
 
 
@@ -34,6 +35,22 @@ def _from_step(whole: Demonstration, start: int) -> Demonstration:
     return Demonstration(whole.info, [replace(s, t_s=s.t_s - t0) for s in whole.steps[start:]])
 
 
+def _replayed(demo: Demonstration, set_up: Callable[[SimDevice], None] | None = None
+              ) -> tuple[PlaybackResult, list[PlaybackEvent], float]:
+    """demo played on a fresh simulated PX100 in its scene (``set_up(arm)`` first): the result, its
+    events, and how far from the destination the cube came to rest [m]."""
+    scene = load_scene("seed_b")
+    events: list[PlaybackEvent] = []
+    with SimDevice(load_profile("px100"), scene=scene) as arm:
+        if set_up is not None:
+            set_up(arm)
+        result = Player(arm).play(demo, on_event=events.append)
+        arm.advance(0.5)
+        cube_m = arm.object_pose("cube")[0]
+    target = np.asarray(scene.target.position_m)
+    return result, events, float(np.linalg.norm(cube_m[:2] - target[:2]))
+
+
 def test_a_recording_that_starts_holding_the_cube_replays_and_is_not_adapted(whole_px100: Demonstration) -> None:
     profile, scene = load_profile("px100"), load_scene("seed_b")
     whole = whole_px100
@@ -45,13 +62,9 @@ def test_a_recording_that_starts_holding_the_cube_replays_and_is_not_adapted(who
     with pytest.raises(NoGraspError, match="starts with the part already held") as refused:
         find_segments(carried, RobotModel(profile), scene)
     assert "holding the part" in refused.value.short
-    with SimDevice(profile, scene=scene) as arm:
-        result = Player(arm).play(carried)
-        arm.advance(0.5)
-        cube_m = arm.object_pose("cube")[0]
+    result, _, off_m = _replayed(carried)
     assert result.ok, result.failed
-    target = np.asarray(scene.target.position_m)
-    assert np.linalg.norm(cube_m[:2] - target[:2]) <= scene.target_tolerance_m
+    assert off_m <= scene.target_tolerance_m
 
 
 @pytest.mark.parametrize("share", [0.4, 0.8], ids=["mid-carry", "over-the-destination"])
@@ -67,13 +80,9 @@ def test_a_recording_begun_with_the_cube_in_the_air_carries_it_to_the_destinatio
     assert carried.steps[0].gripper_closed
     # the cube rests on the table at 0.02 m, on its platform at 0.15 m: it begins in the air
     assert carried.steps[0].objects["cube"].position_m[2] >= 0.06
-    with SimDevice(profile, scene=scene) as arm:
-        result = Player(arm).play(carried)
-        arm.advance(0.5)
-        cube_m = arm.object_pose("cube")[0]
+    result, _, off_m = _replayed(carried)
     assert result.ok, result.failed
-    target = np.asarray(scene.target.position_m)
-    assert np.linalg.norm(cube_m[:2] - target[:2]) <= scene.target_tolerance_m
+    assert off_m <= scene.target_tolerance_m
 
 
 @pytest.mark.parametrize("offset", [-2, 2], ids=["fingers-open-round-the-cube", "cube-gripped"])
@@ -85,21 +94,19 @@ def test_p_pressed_while_the_arm_stands_at_the_cube_lifts_off_first(whole_px100:
     profile, scene = load_profile("px100"), load_scene("seed_b")
     segments = find_segments(whole_px100, RobotModel(profile), scene)
     at = whole_px100.steps[segments.grasp_index + offset]
-    with SimDevice(profile, scene=scene) as arm:
+
+    def arm_at_the_cube(arm: SimDevice) -> None:
         arm.set_joint_positions_now(at.measured_q_rad if at.measured_q_rad is not None else at.q_rad)
         arm.restore_objects({name: (p.position_m, p.quaternion_xyzw) for name, p in at.objects.items()},
                             clearance_m=None)
         if at.gripper_closed:
             arm.close_gripper(blocking=False)
         arm.advance(1.0)
-        events: list[PlaybackEvent] = []
-        result = Player(arm).play(whole_px100, on_event=events.append)
-        arm.advance(0.5)
-        cube_m = arm.object_pose("cube")[0]
+
+    result, events, off_m = _replayed(whole_px100, arm_at_the_cube)
     assert result.ok, result.failed
     assert "lifted off the parts first" in next(e for e in events if e.kind == "approach").message
-    target = np.asarray(scene.target.position_m)
-    assert np.linalg.norm(cube_m[:2] - target[:2]) <= scene.target_tolerance_m
+    assert off_m <= scene.target_tolerance_m
 
 
 def test_commands_that_pressed_into_the_platform_replay_where_the_arm_was_stopped(whole_px100: Demonstration) -> None:
@@ -116,16 +123,10 @@ def test_commands_that_pressed_into_the_platform_replay_where_the_arm_was_stoppe
         q = pressed[i].q_rad.copy()
         q[shoulder] += 0.25
         pressed[i] = replace(pressed[i], q_rad=q)
-    demo = Demonstration(whole_px100.info, pressed)
-    with SimDevice(profile, scene=scene) as arm:
-        result = Player(arm).play(demo)
-        arm.advance(0.5)
-        cube_m = arm.object_pose("cube")[0]
+    result, _, off_m = _replayed(Demonstration(whole_px100.info, pressed))
     assert result.ok, result.failed
     assert result.steps_as_measured >= len(at_grasp)
-    target = np.asarray(scene.target.position_m)
-    assert np.linalg.norm(cube_m[:2] - target[:2]) <= scene.target_tolerance_m
+    assert off_m <= scene.target_tolerance_m
     unexplained = [replace(s, measured_q_rad=None) if i in at_grasp else s for i, s in enumerate(pressed)]
-    with SimDevice(profile, scene=scene) as arm:
-        refused = Player(arm).play(Demonstration(whole_px100.info, unexplained))
+    refused, _, _ = _replayed(Demonstration(whole_px100.info, unexplained))
     assert refused.failed is not None and "preflight refused" in refused.failed and "platform" in refused.failed
