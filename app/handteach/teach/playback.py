@@ -561,8 +561,7 @@ class Player:
             rehearsal = rehearse(demo, self.device, self.scene or getattr(self.device, "scene", None),
                                  replace(self.options, preflight=False),
                                  on_pose=(lambda _t, q: observer(q)) if observer is not None else None,
-                                 stop=self._stop, approach_via_rad=self._approach_via,
-                                 approach_lift_rad=self._approach_lift)
+                                 stop=self._stop, approach_via_rad=self._approach_via)
         finally:
             if observer is not None:
                 observer(None)     # the ghost goes with the rehearsal, whatever its end
@@ -778,11 +777,12 @@ class Player:
         (gripper closed, the part's recorded pose at the gripper as measured), where a simulator
         puts them back."""
         step = demo.steps[0]
-        if not (step.gripper_closed and step.objects and self._model is not None and self._sets_out_layout()):
+        model = self._kinematics()
+        if not (step.gripper_closed and step.objects and model is not None and self._sets_out_layout()):
             return []
         scene = self.scene if self.scene is not None else getattr(self.device, "scene", None)
         movable = {obj.name for obj in scene.objects if obj.mass_kg > 0} if scene is not None else set(step.objects)
-        gripper_m = self._model.frame_position(_measured_or_commanded(step))
+        gripper_m = model.frame_position(_measured_or_commanded(step))
         return [name for name, pose in step.objects.items() if name in movable
                 and float(np.linalg.norm(np.asarray(pose.position_m) - gripper_m)) <= HELD_PART_M]
 
@@ -981,12 +981,11 @@ def is_real_arm(device: Device) -> bool:
 def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
              options: PlaybackOptions | None = None, trace_every_s: float = 0.05,
              on_pose: Callable[[float, FloatArray], None] | None = None,
-             stop: threading.Event | None = None, approach_via_rad: FloatArray | None = None,
-             approach_lift_rad: FloatArray | None = None) -> Rehearsal:
+             stop: threading.Event | None = None, approach_via_rad: FloatArray | None = None) -> Rehearsal:
     """Play demo once in the simulator (fast clock), from the connected arm's measured pose and with
     its profile, before the real arm moves. scene: the connected scene (a Scene or a name).
-    approach_via_rad, approach_lift_rad: the poses the real arm's approach goes by, lifts to (its
-    preflight's choice).
+    approach_via_rad: the pose the real arm's approach goes by (its preflight's choice; a real arm
+    does not lift off first: that takes the simulator's contacts).
 
     on_pose(sim time, q) gets the twin's pose after every slice of its physics (the ghost in the
     3D view); stop, once set, ends the rehearsal at its next slice."""
@@ -1016,7 +1015,6 @@ def rehearse(demo: Demonstration, device: Device, scene: object | None = None,
 
         player = Player(twin, options, clock=FastSimClock(twin, on_slice=after_slice))
         player._approach_via = approach_via_rad
-        player._approach_lift = approach_lift_rad
         rehearsal.result = player.play(demo, cycles=1, on_event=lambda _event: trace())
         return rehearsal
     finally:
