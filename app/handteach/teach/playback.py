@@ -62,6 +62,7 @@ NEAR_PART_M = 0.04
 LIFT_OFF_M = 0.06
 LIFT_OFF_ERROR_M = 0.005
 LIFT_OFF_TIME_S = 1.5
+HELD_PART_CLEAR_M = (20.0, 20.0, 0.1)   # where a held part waits, far off, while the arm approaches
 HELD_PART_M = 0.03       # a part recorded this close to the gripper, the gripper closed, is held by it
 
 
@@ -763,6 +764,11 @@ class Player:
         if not (self.options.restore_objects and self.device.simulated) or not demo.steps[0].objects:
             return []
         held = self._parts_held_at_start(demo)
+        if held and only is None:
+            # out of the arm's way while it approaches (the cube the live hand left on the platform lay
+            # under the first pose and blocked the fingers); put between them at the first pose
+            self.device.restore_objects({name: (np.array(HELD_PART_CLEAR_M), np.array([0.0, 0.0, 0.0, 1.0]))
+                                         for name in held}, clearance_m=None)
         poses = {name: (pose.position_m, pose.quaternion_xyzw) for name, pose in demo.steps[0].objects.items()
                  if (only is None or name in only) and name not in held}
         deferred = self.device.restore_objects(poses)
