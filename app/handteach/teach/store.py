@@ -314,9 +314,8 @@ class DemoWriter:
             pass  # not a real file (tests) or a file system without fsync
 
     def _fail(self, exc: BaseException) -> None:
-        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
-            what = {errno.ENOSPC: "disk full", errno.EFBIG: "file-size limit reached",
-                    errno.EDQUOT: "disk quota exceeded"}[exc.errno]
+        what = _OUT_OF_ROOM.get(exc.errno) if isinstance(exc, OSError) and exc.errno is not None else None
+        if what is not None:
             message = (f"{what} while writing {self.path.name} in {self.path.parent} "
                        f"({free_space_text(self.path.parent)}); recording stopped, what reached the disk is kept")
         else:
@@ -327,6 +326,10 @@ class DemoWriter:
                 self._on_error(message)
             except Exception:
                 pass
+
+
+# the write errors that mean no more room, as a recording's message names them
+_OUT_OF_ROOM = {errno.ENOSPC: "disk full", errno.EFBIG: "file-size limit reached", errno.EDQUOT: "disk quota exceeded"}
 
 
 def free_space_text(folder: Path) -> str:
