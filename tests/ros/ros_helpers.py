@@ -126,3 +126,19 @@ def wait_until_reached(device, target, tolerance_rad: float = 5e-3, timeout_s: f
         if error < tolerance_rad or time.monotonic() > deadline:
             return error
         time.sleep(0.05)
+
+
+def publisher_pids(master: Master, topic: str) -> list[int]:
+    """The process ids of the nodes publishing topic (the driver's own process, which may be a
+    child of the command that started it)."""
+    proxy = xmlrpc.client.ServerProxy(master.uri)
+    _, _, (publishers, _, _) = proxy.getSystemState("/test")
+    pids = []
+    for name, nodes in publishers:
+        if name != topic:
+            continue
+        for node in nodes:
+            code, _, node_uri = proxy.lookupNode("/test", node)
+            if code == 1:
+                pids.append(int(xmlrpc.client.ServerProxy(node_uri).getPid("/test")[2]))
+    return pids

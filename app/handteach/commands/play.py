@@ -176,9 +176,6 @@ def run(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             player.stop()
             raise
-        except DeviceError as exc:   # the arm went away mid-replay (a lost ROS master, …)
-            print(f"handteach play: {exc}", file=sys.stderr)
-            return 1
         finally:
             watching.set()
         lost = device.state().error

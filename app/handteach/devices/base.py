@@ -31,6 +31,11 @@ class DeviceState:
     moving: bool
     time_s: float                 # the device's clock: sim time, or wall time for real arms
     error: str | None = None
+    # how late the measured joints are now (since they were measured, on this computer's clock):
+    # 0 for a simulator; over ROS the time since the last joint state plus how late it arrived
+    age_s: float = 0.0
+    # how much later than usual the last joint state arrived (a slow link or relay); 0 for a simulator
+    late_s: float = 0.0
 
 
 @dataclass(frozen=True)

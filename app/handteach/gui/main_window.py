@@ -459,9 +459,10 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_device_message(self, level: str, text: str) -> None:
         if level == "error":
             self._device_status = "error"
-            # a lost ROS master is the one loss an operator fixes elsewhere: say it on the ARM tile
+            # losses an operator fixes elsewhere (a master, a driver to start again): said on the ARM tile
             self._device_hint = ("ROS master lost" if "lost the ROS master" in text
-                                 else "no ROS master" if "no ROS master" in text else "")
+                                 else "no ROS master" if "no ROS master" in text
+                                 else "arm driver lost" if "lost the arm's driver" in text else "")
             self.device_panel.show_error(text)
             self._show_banner(text)
         self.statusBar().showMessage(text, 10000)

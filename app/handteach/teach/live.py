@@ -11,6 +11,9 @@ Safety rules it keeps:
 - each command moves every joint at most ``velocity_rad_s * dt`` from the previous one (dt:
   time between the frames), so neither a resumed hand nor a one-frame outlier makes a jump;
   after a hold, the first step starts from where the arm actually is;
+- no command while the device has lost the arm (its driver died or froze) or its joint states
+  arrive late (``max_state_late_s``): the arm holds; a lost arm also disarms, so control comes
+  back only when the arm is back and the hand takes the pose again;
 - after :meth:`disarm` (the operator's STOP, a playback that ended, a new source or mapping)
   the arm stays still even while the hand keeps its activation pose: control comes back only
   once the hand has been seen out of the pose (a fist) and takes it again.
@@ -51,6 +54,9 @@ class LiveControlConfig:
     # A continuous gripper width is re-sent only when it changes by this much, so the
     # pinch's pixel jitter does not flood the gripper with commands.
     gripper_deadband_m: float = 0.002
+    # Joint states arriving this much later than usual (a slow link) are no basis for a command:
+    # at the PX100's 3 rad/s the arm may be 0.1 rad from what they say
+    max_state_late_s: float = 0.04
 
 
 @dataclass(frozen=True)
@@ -76,7 +82,8 @@ class CommandEvent:
 
 @dataclass(frozen=True)
 class StepResult:
-    status: str                         # "sent", "inactive", "lost", "invalid", "refused", "disarmed", "not_owner"
+    # "sent", "inactive", "lost", "invalid", "refused", "disarmed", "not_owner", "arm_lost", "late_state"
+    status: str
     features: HandFeatures | None = None
     command: CommandEvent | None = None
     presence_event: str | None = None   # "found" / "lost" when it changed on this frame
@@ -92,6 +99,8 @@ class LiveStats:
     invalid: int = 0
     refused: int = 0
     not_owner: int = 0                  # frames not sent because a replay owned the arm
+    arm_lost: int = 0                   # frames not sent because the device had lost the arm
+    late_state: int = 0                 # frames not sent because the joint states came late
     rate_limited: int = 0
     observer_errors: int = 0
     states_seen: int = 0                # commands the measured joints showed
@@ -187,12 +196,22 @@ class LiveController:
             self._last_seen_s = now
             filtered = self.filter(observation) if self.config.filter_landmarks else observation
             features = compute_features(filtered)
+            arm = self.device.state()
+            if arm.error or not arm.connected:
+                self.stats.arm_lost += 1
+                self._hold()
+                self._armed = False      # the arm coming back must not be snatched by a hand in the pose
+                return StepResult("arm_lost", features, presence_event=event)
             if not self._armed:
                 if not features.active:
                     self._armed = True   # the pose was let go: taking it again means "control"
                 self.stats.inactive += 1
                 return StepResult("inactive" if self._armed else "disarmed", features, presence_event=event)
-            q_ref = self._last_q if self._last_q is not None else self.device.state().q_rad
+            if arm.late_s > self.config.max_state_late_s:
+                self.stats.late_state += 1
+                self._hold()
+                return StepResult("late_state", features, presence_event=event)
+            q_ref = self._last_q if self._last_q is not None else arm.q_rad
             command = self.mapping.map(filtered, q_ref, features)
             if command is None:
                 self.stats.inactive += 1

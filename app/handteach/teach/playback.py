@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Literal, Protocol
 
 import numpy as np
 
-from handteach.devices.base import Device, FloatArray
+from handteach.devices.base import Device, DeviceError, DeviceState, FloatArray
 from handteach.robot.scene import Scene
 from handteach.robot.trajectory import MotionPlan, plan_within_limits
 from handteach.teach.demonstration import Demonstration, DemoStep, ObjectPose
@@ -259,6 +259,7 @@ class PlaybackResult:
     cycles_done: int = 0
     stopped: bool = False
     failed: str | None = None
+    arm_lost: bool = False               # failed because the device lost the arm (driver, simulator, master)
     max_step_error_rad: float = 0.0      # worst |q - recorded| when each step's time ran out
     step_errors_rad: list[float] = field(default_factory=list)
     drift: DriftReport | None = None     # set when the watchdog stopped the replay
@@ -417,6 +418,10 @@ class Player:
         except _StoppedError:
             result.stopped = True
             emit(PlaybackEvent("stopped", result.cycles_done, -1, self.clock.now_s(), message="stopped"))
+        except DeviceError as exc:   # the arm went away mid-replay: its driver, its simulator, its master
+            result.failed = f"the arm was lost: {exc}"
+            result.arm_lost = True
+            emit(PlaybackEvent("failed", result.cycles_done, -1, self.clock.now_s(), message=result.failed))
         except _PlaybackFailedError as exc:
             result.failed = str(exc)
             try:
@@ -476,6 +481,9 @@ class Player:
         if self._plan is None or not self._watching():
             return
         state = self.device.state()
+        _raise_if_lost(state)
+        if state.age_s > self.options.drift_lag_s:
+            return   # a late or frozen joint state tells nothing of the plan (it is lost past the device's timeout)
         t = self.clock.now_s()
         q = state.q_rad
         # the plan point nearest the measured state within the allowed lag
@@ -938,6 +946,12 @@ class Player:
 
 class _PlaybackFailedError(Exception):
     pass
+
+
+def _raise_if_lost(state: DeviceState) -> None:
+    """A device that says it lost the arm ends the replay with its reason (not as drift)."""
+    if state.error or not state.connected:
+        raise DeviceError(state.error or "it is not connected any more")
 
 
 def _measured_or_commanded(step: DemoStep) -> FloatArray:

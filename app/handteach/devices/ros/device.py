@@ -9,12 +9,21 @@ before it is handed over; a start too far from the measured state is refused.
 
 The same agent forwards the objects' poses from their PoseStamped topics (``object_poses()``),
 so an adapted replay over ROS needs no second process.
+
+The arm's driver can die or freeze while the master stays up: no joint state for
+``state_timeout_s`` and the arm is lost (``connected`` false, ``state().error`` says so, every
+command refused) until joint states come again, from the same driver or one started anew; the
+first move then starts from where the arm is measured, never from the old plan. How late each
+joint state arrives (its stamp against its receipt, less the least seen since connecting, so a
+driver on another computer with its own clock is not "late") is ``state().late_s``; the live loop
+holds on late states rather than command from them.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 
 import numpy as np
 
@@ -25,6 +34,8 @@ from handteach.devices.ros.settings import RosSettings, ros_settings
 from handteach.robot.profile import RobotProfile
 from handteach.robot.scene import Scene
 from handteach.robot.trajectory import MotionPlan, QuinticSegment, plan_within_limits
+
+PLANS_KEPT = 100   # 3 s of live commands at 30 Hz
 
 
 class RosDevice(Device):
@@ -41,7 +52,9 @@ class RosDevice(Device):
         # by ~0.11 rad; an arm blocked or pushed further is refused (a new start there would be no
         # continuation of what the servos were following)
         max_start_error_rad: float = 0.15,
-        state_timeout_s: float = 1.0,         # an older JointState is no basis for a command
+        # no JointState for this long: the driver is lost (its node killed, frozen, unplugged);
+        # the drivers publish at 30-100 Hz, so this is ten or more missed states
+        state_timeout_s: float = 0.6,
         stop_time_s: float = 0.1,             # braking time of stop(), within the acceleration limits
     ) -> None:
         super().__init__(profile)
@@ -56,9 +69,15 @@ class RosDevice(Device):
         self._dq = np.zeros(profile.dof)
         self._stamp_s = 0.0
         self._recv_s = 0.0
+        self._least_transit_s: float | None = None   # least (receipt - stamp) since connecting
+        self._late_s = 0.0                            # how much later than that the last state came
+        self._silent = False                          # the last look found no joint state for too long
         self._width_m = profile.gripper.open_width_m
         self._width_cmd_m: float | None = None
         self._plan: MotionPlan | None = None
+        # the plans of the last few seconds: a joint state is compared with the one in force when it
+        # was measured (a late state would otherwise be held against a newer plan's start)
+        self._plans: deque[MotionPlan] = deque(maxlen=PLANS_KEPT)
         self._error: str | None = None
         self._heartbeat: threading.Thread | None = None
         self._closing = threading.Event()
@@ -77,7 +96,8 @@ class RosDevice(Device):
             return
         self._error = None
         self._q = None
-        self._plan = None
+        self._set_plan(None)
+        self._least_transit_s, self._late_s, self._silent = None, 0.0, False
         link = AgentLink(self.settings, "driver", self.profile.arm_joints, self._on_event)
         link.start()
         self._link = link
@@ -105,7 +125,18 @@ class RosDevice(Device):
 
     @property
     def connected(self) -> bool:
-        return self._link is not None and self._link.alive and self._error is None
+        return self._link is not None and self._link.alive and self._error is None and self._silence() is None
+
+    def _silence(self) -> str | None:
+        """Why the arm is lost while its link is up: no joint state for too long (None: states flow)."""
+        if self._q is None or self._link is None or self._closing.is_set():
+            return None
+        quiet_s = time.time() - self._recv_s
+        if quiet_s <= self.state_timeout_s:
+            return None
+        self._silent = True
+        return (f"lost the arm's driver: no joint state on {self.settings.topics['joint_states']} for "
+                f"{quiet_s:.1f} s (its node ended or froze); nothing is sent until it publishes again")
 
     def _beat(self) -> None:
         """The agent holds the arm when these stop (the application hung or died)."""
@@ -166,10 +197,27 @@ class RosDevice(Device):
         except KeyError:
             return
         dq = np.array([velocities.get(j, 0.0) for j in self.profile.arm_joints], dtype=float)
+        received_s = time.time()
+        stamp_s = float(event["stamp"])
+        resumed = False
         with self._lock:
+            if self._silent:
+                # the driver is back (or a new one): the old plan is no continuation of where it is
+                self._set_plan(None)
+                self._silent, resumed = False, True
             self._q, self._dq = q, dq
-            self._stamp_s = float(event["stamp"])
-            self._recv_s = time.time()
+            self._stamp_s = stamp_s
+            self._recv_s = received_s
+            transit_s = received_s - stamp_s
+            if self._least_transit_s is None or transit_s < self._least_transit_s:
+                self._least_transit_s = transit_s
+            self._late_s = transit_s - self._least_transit_s
+        link = self._link
+        if resumed and link is not None:
+            try:   # a frozen driver that wakes up must not go on with what it was sent before
+                link.send({"op": "hold"})
+            except DeviceError:
+                pass
         self._width_from(positions)
         if self.samples is not None:
             self.samples.append((self._stamp_s, q, self._width_m))
@@ -182,19 +230,22 @@ class RosDevice(Device):
     # -- state -----------------------------------------------------------------------------
     def state(self) -> DeviceState:
         with self._lock:
+            now_s = time.time()
             q = self._q.copy() if self._q is not None else np.zeros(self.profile.dof)
-            moving = self._plan is not None and not self._plan.done(time.time())
+            moving = self._plan is not None and not self._plan.done(now_s)
+            silence = self._silence()
+            age_s = (now_s - self._recv_s) + self._late_s if self._q is not None else 0.0
             return DeviceState(q, self._dq.copy(), self._width_m, self.connected, moving,
-                               self._stamp_s or time.time(), self._error)
+                               self._stamp_s or now_s, self._error or silence, age_s, self._late_s)
 
     def _measured(self) -> FloatArray:
         if self._error is not None:
             raise DeviceError(self._error)
+        silence = self._silence()
+        if silence is not None:
+            raise DeviceError(silence)
         if not self.connected or self._q is None:
             raise DeviceError("the ROS arm is not connected")
-        age_s = time.time() - self._recv_s
-        if age_s > self.state_timeout_s:
-            raise DeviceError(f"no joint state from {self.settings.topics['joint_states']} for {age_s:.1f} s")
         return self._q.copy()
 
     # -- commands --------------------------------------------------------------------------
@@ -218,7 +269,7 @@ class RosDevice(Device):
             problem = self._send_plan(new_plan)
             if problem:
                 return CommandReport(requested, None, moving_time_s, refused_reason=problem)
-            self._plan = new_plan
+            self._set_plan(new_plan)
             self.command_starts_s.append(start_s)
         notes = []
         duration = new_plan.duration_s
@@ -241,13 +292,27 @@ class RosDevice(Device):
         # stamp), not with the setpoint a lead ahead: in a fast move the two are apart by the
         # state's age times the speed, which is no sign of a blocked or pushed arm
         measured_at_s = self._stamp_s if 0.0 < self._stamp_s <= start_s else start_s
-        then, _, _ = self._plan.sample(measured_at_s)
+        then = self._setpoint_at(measured_at_s)
         error = np.abs(then - measured)
         worst = int(np.argmax(error))
         if error[worst] > self.max_start_error_rad:
             return (f"the trajectory would start {error[worst]:.3f} rad from the measured "
                     f"{self.profile.arm_joints[worst]} (allowed {self.max_start_error_rad:.3f}); stop() first")
         return p0, v0, a0
+
+    def _set_plan(self, plan: MotionPlan | None) -> None:
+        self._plan = plan
+        if plan is None:
+            self._plans.clear()
+        else:
+            self._plans.append(plan)
+
+    def _setpoint_at(self, t_s: float) -> FloatArray:
+        """Where the arm was told to be at t_s: by the plan in force then (the oldest kept, before them all)."""
+        for plan in reversed(self._plans):
+            if plan.start_time_s <= t_s:
+                return plan.sample(t_s)[0]
+        return self._plans[0].sample(t_s)[0]
 
     def _send_plan(self, plan: MotionPlan) -> str | None:
         """Sample the plan at the command rate, check every point, hand it to the agent."""
@@ -285,8 +350,9 @@ class RosDevice(Device):
 
     def _sleep_until(self, wall_s: float) -> None:
         while (remaining := wall_s - time.time()) > 0:
-            if self._error is not None:
-                raise DeviceError(self._error)
+            problem = self._error or self._silence()
+            if problem is not None:
+                raise DeviceError(problem)
             time.sleep(min(remaining, 0.05))
 
     def set_gripper(self, width_m: float, blocking: bool = False) -> float:
@@ -294,8 +360,9 @@ class RosDevice(Device):
         if not np.isfinite(width_m):
             raise ValueError("gripper width must be finite")
         width = float(np.clip(width_m, g.closed_width_m, g.open_width_m))
-        if self._error is not None:
-            raise DeviceError(self._error)
+        problem = self._error or self._silence()
+        if problem is not None:
+            raise DeviceError(problem)
         if self._link is None:
             raise DeviceError("the ROS arm is not connected")
         previous = self._width_cmd_m if self._width_cmd_m is not None else self._width_m
@@ -313,6 +380,15 @@ class RosDevice(Device):
         with self._lock:
             if self._link is None or self._q is None or self._error is not None:
                 return
+            if self._silence() is not None:
+                # the last state is no basis for a braking plan: the agent holds where it last heard
+                # the arm, which a frozen driver takes up if it wakes
+                try:
+                    self._link.send({"op": "hold"})
+                except DeviceError:
+                    pass
+                self._set_plan(None)
+                return
             q, dq = self._q.copy(), self._dq.copy()
             start_s = time.time() + self.lead_s
             T = max(self.stop_time_s, float(np.max(1.9 * np.abs(dq) / self.profile.acceleration_rad_s2)))
@@ -320,9 +396,9 @@ class RosDevice(Device):
             plan = MotionPlan((QuinticSegment.plan(start_s, q, dq, np.zeros_like(q), rest, T),))
             try:
                 if self._send_plan(plan) is None:
-                    self._plan = plan
+                    self._set_plan(plan)
                 else:
                     self._link.send({"op": "hold"})
-                    self._plan = None
+                    self._set_plan(None)
             except DeviceError:
                 pass   # a lost link cannot move the arm either
