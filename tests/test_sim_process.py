@@ -144,3 +144,46 @@ def test_a_playback_on_the_child_process_arm_is_not_rehearsed() -> None:
         assert np.max(np.abs(device.state().q_rad - demo.steps[-1].q_rad)) < 0.02
     finally:
         device.disconnect()
+
+
+@pytest.mark.parametrize("robot", ["px100", "panda"])
+def test_a_simulator_killed_mid_replay_is_a_lost_arm(robot: str) -> None:
+    """The simulated arm powers off (its process SIGKILLed) during a replay: the replay ends at
+    once as a lost arm, not as drift or a hang, and a new simulator connects."""
+    from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep
+    from handteach.teach.playback import PlaybackEvent, PlaybackOptions, Player
+
+    profile = load_profile(robot)
+    device = SimProcessDevice(profile, scene="table")
+    device.connect()
+    try:
+        rng = np.random.default_rng(7)
+        start = device.state().q_rad
+        demo = Demonstration(DemoInfo(profile.name, profile.arm_joints, "test", "now"))
+        amplitude = rng.uniform(0.1, 0.3, profile.dof)
+        for k in range(60):
+            q = np.clip(start + amplitude * np.sin(0.15 * k), profile.lower_rad, profile.upper_rad)
+            demo.append(DemoStep(0.1 * k, q, False))
+        killed: list[float] = []
+        ended: list[float] = []
+
+        def on_event(event: PlaybackEvent) -> None:
+            if event.kind == "step" and event.step == 10 and not killed:
+                assert device._process is not None
+                os.kill(device._process.pid, signal.SIGKILL)
+                killed.append(time.monotonic())
+            if event.kind == "failed":
+                ended.append(time.monotonic())
+
+        result = Player(device, PlaybackOptions(timing="recorded", preflight=False)).play(demo, on_event=on_event)
+        assert killed and ended, result
+        assert result.arm_lost and result.drift is None, result.failed
+        assert result.failed is not None and "simulation stopped" in result.failed
+        assert ended[0] - killed[0] < 1.0
+        assert not device.state().connected
+        device.disconnect()
+        device.connect()         # the operator connects again: a new simulator
+        assert device.state().connected
+        assert device.move_to(profile.home_rad, 1.0, blocking=True).sent
+    finally:
+        device.disconnect()

@@ -421,7 +421,11 @@ class Player:
         except DeviceError as exc:   # the arm went away mid-replay: its driver, its simulator, its master
             result.failed = f"the arm was lost: {exc}"
             result.arm_lost = True
-            emit(PlaybackEvent("failed", result.cycles_done, -1, self.clock.now_s(), message=result.failed))
+            try:
+                self.device.stop()      # a driver that answers again holds, rather than go on
+            except Exception:
+                pass
+            emit(PlaybackEvent("failed", result.cycles_done, -1, self._time_now_s(), message=result.failed))
         except _PlaybackFailedError as exc:
             result.failed = str(exc)
             try:
@@ -436,6 +440,13 @@ class Player:
         return result
 
     # -- pieces --------------------------------------------------------------------------
+    def _time_now_s(self) -> float:
+        """The playback clock, or the wall clock where that clock was the lost arm's (a simulator)."""
+        try:
+            return self.clock.now_s()
+        except DeviceError:
+            return time.monotonic()
+
     def _check(self, demo: Demonstration) -> None:
         profile = self.device.profile
         if not demo.steps:
