@@ -133,6 +133,31 @@ def test_killed_generation_keeps_whole_episodes_and_resumes_without_duplicates(s
     assert not list(out.glob("*.part"))
 
 
+def test_a_generation_that_runs_out_of_room_stops_whole_and_resumes(sources: dict[str, Path], tmp_path: Path) -> None:
+    """On a real small file system: the episode that does not fit stops the run with the folder and
+    its free space, no half-written episode stays, and once there is room --resume completes it."""
+    from small_fs import grow, small_filesystem
+
+    with small_filesystem(tmp_path / "small", 64) as disk:
+        out = disk / "generated"
+        command = [sys.executable, "-m", "handteach.cli", "generate", str(sources["px100"]), "--count", "2",
+                   "--out", str(out), "--workers", "1", "--seed", "3", "--placement-noise", "0.03"]
+        full = subprocess.run(command, capture_output=True, text=True, timeout=300)
+        assert full.returncode == 2, full.stdout + full.stderr[-2000:]
+        assert "disk full while writing gen-" in full.stderr and str(out) in full.stderr, full.stderr[-2000:]
+        assert "MB free" in full.stderr and "--resume goes on" in full.stderr and "Traceback" not in full.stderr
+        assert not _kept(out) and not list(out.glob("*.part")), "a half-written episode was left"
+        grow(disk, 64 * 1024)
+        resumed = subprocess.run([*command, "--resume", "--json"], capture_output=True, text=True, timeout=300)
+        assert resumed.returncode == 0, resumed.stderr[-2000:]
+        assert json.loads(resumed.stdout)["kept"] == 2
+        kept = _kept(out)
+        assert len(kept) == 2 and all(not read_demonstration(p).recovered for p in kept)
+        _, attempts = read_generation(out)
+        indices = [a.index for a in attempts]
+        assert indices == sorted(set(indices)), "an attempt was settled twice"
+
+
 def test_a_generation_refuses_bad_input_by_name(sources: dict[str, Path], tmp_path: Path) -> None:
     px100 = sources["px100"]
     # a demonstration that never grasps

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import os
+import shutil
 from pathlib import Path
 
 from platformdirs import user_config_dir, user_data_dir
@@ -85,3 +87,24 @@ def check_writable_folder(folder: Path, create: bool = False) -> Path:
         where = f"into {folder}" if probe_in == folder else f"folder {folder}"
         raise UnwritableFolderError(f"cannot write {where}: {exc.strerror or exc}") from None
     return folder
+
+
+# the write errors that mean no more room, in the words a message uses
+OUT_OF_ROOM = {errno.ENOSPC: "disk full", errno.EFBIG: "file-size limit reached", errno.EDQUOT: "disk quota exceeded"}
+
+
+def out_of_room(exc: BaseException) -> str | None:
+    """"disk full" (or the limit's name) when exc is a write that failed for want of room, else None."""
+    return OUT_OF_ROOM.get(exc.errno) if isinstance(exc, OSError) and exc.errno is not None else None
+
+
+def free_space_text(folder: Path) -> str:
+    """How much room the file system holding folder has left, for a message ("12.3 MB free")."""
+    probe = Path(folder)
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    try:
+        free_b = shutil.disk_usage(probe).free
+    except OSError:
+        return "free space unknown"
+    return f"{free_b / 1e6:.1f} MB free"

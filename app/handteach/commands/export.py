@@ -41,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from handteach.paths import free_space_text, out_of_room
     from handteach.robot.profile import ProfileError, load_profile
     from handteach.teach.demonstration import DemonstrationError
     from handteach.teach.export.lerobot import DEFAULT_TASK, ExportError, ExportOptions, LeRobotExporter, NamedDemo
@@ -107,7 +108,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {exc}; nothing was written")
         return 2
     except OSError as exc:
-        print(f"error: cannot write {args.out}: {exc.strerror or exc}; nothing was left behind")
+        folder = Path(args.out).resolve().parent
+        room = out_of_room(exc)
+        if room is not None:
+            print(f"error: {room} while writing the data set in {folder} ({free_space_text(folder)}); "
+                  "nothing was left behind: make room and export again")
+        else:
+            print(f"error: cannot write {args.out}: {exc.strerror or exc}; nothing was left behind")
         return 2
     result = {"out": str(summary.out_dir), "format": "LeRobotDataset v3.0", "episodes": summary.episodes,
               "frames": summary.frames, "fps": options.fps, "tasks": summary.tasks, "videos": summary.video_keys,

@@ -36,13 +36,20 @@ def _refusal(args: argparse.Namespace) -> str | None:
                 open_source(source, paced=False).close()
             except SourceError as exc:
                 return str(exc)
+    from handteach.paths import UnwritableFolderError, check_writable_folder
+    from handteach.teach.store import default_library_dir
+
+    library = default_library_dir()
+    try:   # every recording goes there: a folder that takes none is said before any teaching
+        check_writable_folder(library, create=True)
+    except UnwritableFolderError as exc:
+        return (f"the demonstrations folder cannot be written ({exc}); make it writable, or set "
+                "HANDTEACH_DATA_DIR to a folder that is")
     quit_after = getattr(args, "quit_after", None)
     if quit_after is not None and not quit_after >= 0:
         return f"--quit-after must be 0 or more seconds, not {quit_after:g}"
     screenshot = getattr(args, "screenshot", None)
     if screenshot:
-        from handteach.paths import UnwritableFolderError, check_writable_folder
-
         path = Path(screenshot)
         if path.suffix.lower() not in (".png", ".jpg", ".jpeg", ".bmp"):
             return f"--screenshot {screenshot}: give a .png (or .jpg, .bmp) file name"

@@ -17,12 +17,10 @@ in the caller.
 from __future__ import annotations
 
 import datetime as dt
-import errno
 import json
 import os
 import queue
 import re
-import shutil
 import threading
 import time
 import zlib
@@ -32,7 +30,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from handteach.devices.cameras.base import CameraFrame
-from handteach.paths import user_data_path
+from handteach.paths import free_space_text, out_of_room, user_data_path
 from handteach.teach.camera_record import (
     CAMERA_MESSAGE_ENCODING,
     CAMERA_SCHEMA_ENCODING,
@@ -130,6 +128,7 @@ class DemoWriter:
         self._on_error = on_error
         self._queue: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self._error: str | None = None
+        self.failure: BaseException | None = None   # what stopped the writes (None: nothing did)
         self._closed = threading.Event()
         self._closing = False
         self.steps_written = 0
@@ -314,13 +313,14 @@ class DemoWriter:
             pass  # not a real file (tests) or a file system without fsync
 
     def _fail(self, exc: BaseException) -> None:
-        what = _OUT_OF_ROOM.get(exc.errno) if isinstance(exc, OSError) and exc.errno is not None else None
+        what = out_of_room(exc)
         if what is not None:
             message = (f"{what} while writing {self.path.name} in {self.path.parent} "
                        f"({free_space_text(self.path.parent)}); recording stopped, what reached the disk is kept")
         else:
             message = f"cannot write {self.path.name}: {exc}; recording stopped, {self.steps_written} steps kept"
         self._error = message
+        self.failure = exc
         if self._on_error is not None:
             try:
                 self._on_error(message)
@@ -328,27 +328,17 @@ class DemoWriter:
                 pass
 
 
-# the write errors that mean no more room, as a recording's message names them
-_OUT_OF_ROOM = {errno.ENOSPC: "disk full", errno.EFBIG: "file-size limit reached", errno.EDQUOT: "disk quota exceeded"}
-
-
-def free_space_text(folder: Path) -> str:
-    """How much room the file system holding folder has left, for a message ("12.3 MB free")."""
-    try:
-        free_b = shutil.disk_usage(folder).free
-    except OSError:
-        return "free space unknown"
-    return f"{free_b / 1e6:.1f} MB free"
-
-
 def write_demonstration(path: Path, demo: Demonstration) -> Path:
-    """Write a whole demonstration at once (tests, conversions); never overwrites."""
+    """Write a whole demonstration at once (conversions, generated episodes); never overwrites.
+    A write the file system refused raises its OSError (ENOSPC, EFBIG: the caller says what to do)."""
     writer = DemoWriter(path, demo.info)
     for record in demo.observations:
         writer.add_observation(record)
     for step in demo.steps:
         writer.add_step(step)
     error = writer.close()
+    if isinstance(writer.failure, OSError):
+        raise writer.failure
     if error:
         raise DemoFileError(error)
     return Path(path)

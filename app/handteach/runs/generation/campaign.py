@@ -21,9 +21,9 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from handteach.child_process import spawn_context
-from handteach.paths import UnwritableFolderError, check_writable_folder
+from handteach.paths import UnwritableFolderError, check_writable_folder, free_space_text, out_of_room
 from handteach.robot.scene import load_scene
-from handteach.runs.generation.episode import FAILURE_REASONS, AttemptJob, AttemptResult, run_attempt
+from handteach.runs.generation.episode import FAILURE_REASONS, NO_ROOM, AttemptJob, AttemptResult, run_attempt
 from handteach.runs.generation.plan import GenerateConfig, GenerationError, SourceDemo, load_sources, plan_attempt
 from handteach.teach.store import read_demonstration
 
@@ -228,10 +228,22 @@ def _moved_not_settled(config: GenerateConfig, index: int, scene: str,
 
 
 def _append(ledger: Path, record: dict[str, Any]) -> None:
-    with ledger.open("a", encoding="utf-8") as handle:
-        handle.write(json.dumps(record) + "\n")
-        handle.flush()
-        os.fsync(handle.fileno())
+    try:
+        with ledger.open("a", encoding="utf-8") as handle:
+            handle.write(json.dumps(record) + "\n")
+            handle.flush()
+            os.fsync(handle.fileno())
+    except OSError as exc:
+        room = out_of_room(exc)
+        if room is None:
+            raise
+        raise GenerationError(_no_room_message(f"{room} while writing {ledger.name} in {ledger.parent} "
+                                               f"({free_space_text(ledger.parent)})", ledger.parent)) from None
+
+
+def _no_room_message(what: str, out: Path) -> str:
+    return (f"{what}: generation stopped; every episode kept in {out} is whole, "
+            "--resume goes on once there is room")
 
 
 # -- the run ---------------------------------------------------------------------------------------------
@@ -307,6 +319,8 @@ def run_generation(config: GenerateConfig, demos: list[Path], resume: bool = Fal
                 elif result.ok:
                     Path(result.written or "").unlink(missing_ok=True)   # beyond the count: not settled
                     continue
+                elif result.outcome == NO_ROOM:   # unsettled: a resume runs this attempt again
+                    raise GenerationError(_no_room_message(result.reason or "no room", out))
                 else:
                     failures[result.outcome] = failures.get(result.outcome, 0) + 1
                 settled.append(result)

@@ -20,6 +20,7 @@ import numpy as np
 from handteach import __version__
 from handteach.devices.sim import SimDevice
 from handteach.devices.sim_object_poses import SimObjectPoses
+from handteach.paths import free_space_text, out_of_room
 from handteach.robot.kinematics import RobotModel
 from handteach.robot.object_pose import ObjectPoseError
 from handteach.robot.profile import RobotProfile, load_profile
@@ -38,6 +39,7 @@ GENERATION_PLAYBACK = PlaybackOptions(approach_time_s=2.0, timing="recorded", re
 SETTLE_S = 0.5                 # after the release, before the part is judged
 LIMIT_TOLERANCE_RAD = 1e-3     # a measured joint past its limit by more than this is a breach
 FAILURE_REASONS = ("refused", "not_picked", "dropped", "outside_target", "stopped", "limit", "error")
+NO_ROOM = "no_room"   # the episode could not be written for want of room: the run's end, not the attempt's failure
 
 
 @dataclass(frozen=True)
@@ -204,7 +206,16 @@ def run_attempt(job: AttemptJob) -> AttemptResult:
         if cycle.outcome != "success":
             return result(cycle.outcome, cycle.reason, cycle.placement_error_mm)
         info = _episode_info(demo.info, profile, scene.name, layout, job, adapted.describe())
-        write_demonstration(Path(job.part_path), Demonstration(info, recorder.steps))
+        part = Path(job.part_path)
+        try:
+            write_demonstration(part, Demonstration(info, recorder.steps))
+        except OSError as exc:
+            room = out_of_room(exc)
+            if room is None:
+                raise
+            part.unlink(missing_ok=True)     # no half-written episode stays behind
+            return result(NO_ROOM, f"{room} while writing {part.with_suffix('').name} in {part.parent} "
+                                   f"({free_space_text(part.parent)})")
         return result("success", None, cycle.placement_error_mm, job.part_path)
     except Exception as exc:   # a physics or file failure is this attempt's, not the run's
         return result("error", f"{type(exc).__name__}: {exc}")
@@ -265,5 +276,5 @@ def _episode_info(source: DemoInfo, profile: RobotProfile, scene: str, layout: d
                    provenance=provenance, modality=source.modality or "demo")
 
 
-__all__ = ["AttemptJob", "AttemptResult", "EpisodeRecorder", "FAILURE_REASONS", "GENERATION_PLAYBACK",
+__all__ = ["AttemptJob", "AttemptResult", "EpisodeRecorder", "FAILURE_REASONS", "GENERATION_PLAYBACK", "NO_ROOM",
            "replay_episode", "run_attempt"]

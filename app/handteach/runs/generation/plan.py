@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from handteach.paths import free_space_text, out_of_room
 from handteach.robot.kinematics import RobotModel
 from handteach.robot.profile import ProfileError, RobotProfile, load_profile
 from handteach.robot.scene import load_scene
@@ -166,7 +167,13 @@ def _carried(path: Path, demo: Demonstration, profile: RobotProfile, folder: Pat
     folder.mkdir(parents=True, exist_ok=True)
     out = folder / f"{path.stem}-on-{profile.name}.mcap"
     out.unlink(missing_ok=True)          # made again alike on a resume
-    write_demonstration(out, carried)
+    try:
+        write_demonstration(out, carried)
+    except OSError as exc:
+        out.unlink(missing_ok=True)
+        room = out_of_room(exc)
+        what = f"{room} ({free_space_text(folder)})" if room else (exc.strerror or str(exc))
+        raise GenerationError(f"cannot write {out.name} in {folder}: {what}; nothing was generated") from None
     return out, read_demonstration(out)
 
 
