@@ -11,11 +11,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from small_fs import grow, small_filesystem
 
 from handteach.robot.profile import load_profile
 from handteach.teach.demonstration import DemoInfo, Demonstration, DemoStep
 from handteach.teach.store import read_demonstration, write_demonstration
+from small_fs import grow, small_filesystem
 
 
 def _handteach(*args: str, home: Path, timeout_s: float = 180, **env: str) -> subprocess.CompletedProcess[str]:
