@@ -17,6 +17,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "gui": ("handteach.commands.gui", "open the operator window (the default)"),
     "robots": ("handteach.commands.robots", "list the arms handteach knows and their limits"),
     "bench": ("handteach.commands.bench", "run the benchmarks and print their tables"),
+    "soak": ("handteach.commands.soak", "the window teaching and replaying for minutes or hours: leaks, stalls"),
     "demos": ("handteach.commands.demos", "list, show, rename or delete recorded demonstrations"),
     "program": ("handteach.commands.program", "check or run a program: demonstrations chosen by gestures"),
     "record": ("handteach.commands.record", "record a demonstration without a window"),

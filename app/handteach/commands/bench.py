@@ -11,7 +11,7 @@ import importlib
 import json
 import sys
 
-# section name -> module; the --gui section runs only when asked for
+# section name -> module
 SECTIONS: dict[str, str] = {
     "tracking": "handteach.bench.tracking",
     "retarget": "handteach.bench.retarget",
@@ -28,14 +28,16 @@ SECTIONS: dict[str, str] = {
     "calibration": "handteach.bench.calibration",
     "generate": "handteach.bench.generate",
 }
-GUI_SECTION = ("gui", "handteach.bench.gui")
+# the window's sections run only with --gui (they need a display)
+GUI_SECTIONS = {"gui": "handteach.bench.gui", "soak": "handteach.bench.soak"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object, a key per section")
     parser.add_argument("--only", action="append", default=[], metavar="SECTION",
                         help="run only this section (repeatable)")
-    parser.add_argument("--gui", action="store_true", help="also measure GUI-thread stalls")
+    parser.add_argument("--gui", action="store_true",
+                        help="also the window's sections: GUI-thread stalls (gui) and a short soak (soak)")
     parser.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
 
 
@@ -60,11 +62,11 @@ def machine() -> dict[str, object]:
 def run(args: argparse.Namespace) -> int:
     sections = dict(SECTIONS)
     if args.gui:
-        sections[GUI_SECTION[0]] = GUI_SECTION[1]
+        sections.update(GUI_SECTIONS)
     if args.only:
         unknown = [name for name in args.only if name not in sections]
         if unknown:
-            known = ", ".join(sections) + ("" if args.gui else " (gui with --gui)")
+            known = ", ".join(sections) + ("" if args.gui else f" ({', '.join(GUI_SECTIONS)} with --gui)")
             print(f"handteach bench: no section {', '.join(repr(u) for u in unknown)} (sections: {known})",
                   file=sys.stderr)
             return 2

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 
+import shiboken6
 from PySide6 import QtCore
 
 MAX_SIGNAL_HZ = 60.0
@@ -17,7 +18,8 @@ MAX_SIGNAL_HZ = 60.0
 
 def end_worker_thread(worker: QtCore.QObject, thread: QtCore.QThread, timeout_ms: int) -> None:
     """Run the worker's ``_shutdown_in_thread`` slot on its own thread, then end that thread."""
-    if not thread.isRunning():
+    # a thread (or worker) whose Qt object is gone already ended with it (a window closed at exit)
+    if not (shiboken6.isValid(thread) and shiboken6.isValid(worker)) or not thread.isRunning():
         return
     QtCore.QMetaObject.invokeMethod(worker, "_shutdown_in_thread", QtCore.Qt.ConnectionType.BlockingQueuedConnection)
     thread.quit()

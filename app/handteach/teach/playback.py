@@ -62,7 +62,7 @@ NEAR_PART_M = 0.04
 LIFT_OFF_M = 0.06
 LIFT_OFF_ERROR_M = 0.005
 LIFT_OFF_TIME_S = 1.5
-HELD_PART_CLEAR_M = (20.0, 20.0, 0.1)   # where a held part waits, far off, while the arm approaches
+PARTS_AWAY_M = (20.0, 20.0, 0.1)   # where the parts wait, far off (a metre apart), while the arm approaches
 HELD_PART_M = 0.03       # a part recorded this close to the gripper, the gripper closed, is held by it
 
 
@@ -773,9 +773,12 @@ class Player:
                        only: list[str] | None = None) -> list[str]:
         """On a simulator, the movable objects go back where the demonstration found them (its first
         step's poses): a replay right after recording finds the cube where it was picked, not where
-        it was put down. Objects the arm stands in the way of now are left for after the approach
-        (the first pose stood beside them when it was recorded); returns their names. A part the first
-        step holds is left to :meth:`_take_held_part` (put back in the air now, it would fall)."""
+        it was put down. They wait far off the arm's way while it approaches and are put back once
+        it stands at the first pose, beside them as when it was recorded (put back first, a loop's
+        return from the destination swept through the cube: the approach's check leaves the parts
+        out, the hand touches them); returns their names, for the call with ``only`` after the
+        approach. A part the first step holds is left to :meth:`_take_held_part` (put back in the
+        air, it would fall)."""
         if only is None and demo.info.layout and self._sets_out_layout():
             # a generated episode's scene: its fixed parts (a moved platform, destination) where it had them
             self.device.set_out_fixed_objects({name: (pose.position_m, pose.quaternion_xyzw)
@@ -783,19 +786,27 @@ class Player:
         if not (self.options.restore_objects and self.device.simulated) or not demo.steps[0].objects:
             return []
         held = self._parts_held_at_start(demo)
-        if held and only is None:
-            # out of the arm's way while it approaches (the cube the live hand left on the platform lay
-            # under the first pose and blocked the fingers); put between them at the first pose
-            self.device.restore_objects({name: (np.array(HELD_PART_CLEAR_M), np.array([0.0, 0.0, 0.0, 1.0]))
-                                         for name in held}, clearance_m=None)
+        if only is None:
+            # every part out of the arm's way while it approaches, each at a place of its own
+            away = [name for name in demo.steps[0].objects if self._movable(name)]
+            self.device.restore_objects({name: (np.array(PARTS_AWAY_M) + [k, 0.0, 0.0],
+                                                np.array([0.0, 0.0, 0.0, 1.0])) for k, name in enumerate(away)},
+                                        clearance_m=None)
+            return [name for name in away if name not in held]
         poses = {name: (pose.position_m, pose.quaternion_xyzw) for name, pose in demo.steps[0].objects.items()
-                 if (only is None or name in only) and name not in held}
-        deferred = self.device.restore_objects(poses)
-        placed = [name for name in poses if name not in deferred]
-        if placed:
+                 if name in only}
+        # the arm stands where the recording had it beside them: nothing to keep clear of
+        self.device.restore_objects(poses, clearance_m=None)
+        if poses:
             emit(PlaybackEvent("scene", cycle, -1, self.clock.now_s(),
-                               message="put back where the demonstration found them: " + ", ".join(placed)))
-        return deferred if only is None else []
+                               message="put back where the demonstration found them: " + ", ".join(poses)))
+        return []
+
+    def _movable(self, name: str) -> bool:
+        scene = self.scene if self.scene is not None else getattr(self.device, "scene", None)
+        if scene is None:
+            return True
+        return any(obj.name == name and obj.mass_kg > 0 for obj in scene.objects)
 
     def _parts_held_at_start(self, demo: Demonstration) -> list[str]:
         """The movable parts between the fingers at the first step of a recording begun mid-carry
