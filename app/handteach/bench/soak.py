@@ -7,10 +7,12 @@ loop until the cycle is nearly over, L lets the loop end at its cycle's end. Eve
 Chromium) streaming a hand that sweeps in the activation pose; the demo hand comes back after.
 
 Measured: the application's resident memory (its own process and its simulator's, not the
-emulated headset's browser) every few seconds, its threads and open files after warm-up and
-after every cycle, the GUI thread's longest stall (a 10 ms precise timer on it, from the end
-of warm-up), every recording read back (whole, its integrity), every replay cycle's outcome,
-and every error the window reported (device, control, source) or a thread raised.
+emulated headset's browser) every few seconds, fitted for its growth after the first quarter
+of the run; its threads and open files after every cycle, against those after the first cycle
+(the warm-up: what a library starts once on first use stays, and is listed); the GUI thread's
+longest stall (a 10 ms precise timer on it, from the arm first following the hand); every
+recording read back (whole, its integrity); every replay cycle's outcome; and every error the
+window reported (device, control, source) or a thread raised.
 
 Without ``--gui`` the window runs offscreen (no display needed; its 3D view is not drawn);
 the recordings go to a folder of their own, never the operator's library.
@@ -36,6 +38,8 @@ RECORD_S = 10.0
 TICK_MS = 10
 SAMPLE_S = 5.0                 # resident memory sampled this often
 STALL_NOTED_MS = 50.0          # stalls longer than this are listed with what the soak was doing
+QT_POOL_THREAD = "Thread (pooled)"
+QT_POOL_EXPIRY_S = 40.0        # Qt's pool threads end after 30 s idle
 SETTLE_S = 3.0                 # after a cycle, before its threads and files are counted
 FOLLOW_LIMIT_S = 60.0          # the hand takes the arm within this (the demo hand's act: ~15 s)
 REPLAY_MARGIN_S = 16.0         # the loop is let go this long before the cycle's end: one more cycle
@@ -95,6 +99,24 @@ def thread_names() -> list[str]:
 
 def open_file_count() -> int:
     return len(os.listdir("/proc/self/fd"))
+
+
+def open_files() -> list[str]:
+    """What each open file descriptor is (a path, a pipe, a socket), for what a count adds."""
+    found = []
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            found.append(os.readlink(f"/proc/self/fd/{fd}"))
+        except OSError:
+            continue
+    return sorted("pipe" if t.startswith("pipe:") else "socket" if t.startswith("socket:") else t for t in found)
+
+
+def _added(now: list[str], before: list[str]) -> list[str]:
+    """What now holds more of than before (a multiset difference)."""
+    from collections import Counter
+
+    return sorted((Counter(now) - Counter(before)).elements())
 
 
 def _free_port() -> int:
@@ -182,11 +204,13 @@ class _Window:
         QtCore.QTimer.singleShot(max(0, int(seconds * 1000)), loop.quit)
         loop.exec()
 
-    def wait_until(self, condition: Callable[[], bool], limit_s: float, what: str) -> bool:
+    def wait_until(self, condition: Callable[[], bool], limit_s: float, what: str | None) -> bool:
+        """Spin until condition(); after limit_s an error (what was waited for), or quietly (None)."""
         deadline = time.monotonic() + limit_s
         while not condition():
             if time.monotonic() > deadline:
-                self.log.error(f"{what}: not within {limit_s:.0f} s")
+                if what is not None:
+                    self.log.error(f"{what}: not within {limit_s:.0f} s")
                 return False
             self.spin(0.05)
         return True
@@ -196,7 +220,8 @@ class _Window:
         return self.window.control_worker.live_session.teach
 
 
-def _cycle(w: _Window, index: int, config: SoakConfig, port: int) -> dict[str, Any]:
+def _cycle(w: _Window, index: int, config: SoakConfig, port: int,
+           count: Callable[[], dict[str, Any]]) -> dict[str, Any]:
     from handteach.teach.machine import TeachState
 
     started = time.monotonic()
@@ -235,7 +260,7 @@ def _cycle(w: _Window, index: int, config: SoakConfig, port: int) -> dict[str, A
         if not w.wait_until(lambda: teach.state is TeachState.PLAYING, 10.0, f"cycle {index}: P starting"):
             return figures
         w.wait_until(lambda: teach.state is not TeachState.PLAYING
-                     or time.monotonic() - started >= config.cycle_s - REPLAY_MARGIN_S, config.cycle_s, "")
+                     or time.monotonic() - started >= config.cycle_s - REPLAY_MARGIN_S, config.cycle_s, None)
         if teach.loop:
             window.press_key("l")          # the loop ends at the end of the cycle it is in
         w.wait_until(lambda: teach.state is not TeachState.PLAYING, 120.0, f"cycle {index}: the replay ending")
@@ -251,13 +276,14 @@ def _cycle(w: _Window, index: int, config: SoakConfig, port: int) -> dict[str, A
     finally:
         if headset is not None:
             log.phase = f"cycle {index}: back to the demo hand"
-            headset.halt.set()
-            headset.join(30.0)
+            headset.halt.set()      # its browser closes on its own thread: the window runs on meanwhile
+            w.wait_until(lambda: not headset.is_alive(), 30.0, f"cycle {index}: the emulated headset closing")
             window.start_source("demo")
         log.phase = f"cycle {index}: the rest of its minute"
         w.spin(max(SETTLE_S, started + config.cycle_s - time.monotonic()))   # a recording a minute
-        figures.update(seconds=round(time.monotonic() - started, 1), threads=thread_count(),
-                       fds=open_file_count(), rss_mb=round(application_rss_mb(), 1), thread_names=thread_names())
+        # Qt's image-scaling pool threads (the VR page's QR code) end 30 s after their last use
+        w.wait_until(lambda: QT_POOL_THREAD not in thread_names(), QT_POOL_EXPIRY_S, None)
+        figures.update(seconds=round(time.monotonic() - started, 1), **count())
     return figures
 
 
@@ -338,33 +364,44 @@ def soak(config: SoakConfig, data_dir: Path | None = None) -> dict[str, Any]:
 
     window.resize(1500, 900)
     window.show()
-    ticks: list[float] = []
+    lateness_ms: list[float] = []
+    last_tick: list[float] = []
     timer = QtCore.QTimer()
     timer.setTimerType(QtCore.Qt.TimerType.PreciseTimer)
     timer.setInterval(TICK_MS)
 
     def tick() -> None:
         now = time.perf_counter()
-        if ticks and (late_ms := (now - ticks[-1]) * 1000.0 - TICK_MS) > STALL_NOTED_MS:
-            log.stalls.append((round(time.monotonic() - log.started_s, 1), round(late_ms, 1), log.phase))
-        ticks.append(now)
+        if last_tick:
+            late_ms = max(0.0, (now - last_tick[0]) * 1000.0 - TICK_MS)
+            lateness_ms.append(late_ms)
+            if late_ms > STALL_NOTED_MS:
+                log.stalls.append((round(time.monotonic() - log.started_s, 1), round(late_ms, 1), log.phase))
+        last_tick[:] = [now]
         hook_source()
 
     timer.timeout.connect(tick)
+
+    def count() -> dict[str, Any]:
+        """Threads, open files and memory now."""
+        return {"threads": thread_count(), "fds": open_file_count(), "rss_mb": round(application_rss_mb(), 1),
+                "thread_names": thread_names(), "files": open_files()}
     sampler = _Sampler(log)
     port = _free_port()
     try:
         hook_source()
         w.wait_until(lambda: window.device_worker.device is not None and w.teach is not None
                      and window.arm_following, 120.0, "warm-up: the arm connected and following the demo hand")
-        w.spin(2.0)
-        start = {"threads": thread_count(), "fds": open_file_count(), "rss_mb": round(application_rss_mb(), 1),
-                 "thread_names": thread_names()}
-        log.started_s = time.monotonic()
-        sampler.start()
+        sampler.start()                  # before the first count: it is one of the threads counted
         timer.start()
+        w.spin(2.0)
+        before = count()
+        log.started_s = time.monotonic()
+        log.rss.clear()
+        log.stalls.clear()
+        lateness_ms.clear()
         for index in range(config.cycles):
-            log.cycles.append(_cycle(w, index, config, port))
+            log.cycles.append(_cycle(w, index, config, port, count))
         timer.stop()
     finally:
         sampler.halt.set()
@@ -379,9 +416,11 @@ def soak(config: SoakConfig, data_dir: Path | None = None) -> dict[str, Any]:
     recordings = _check_recordings(log.recordings)
     if own_dir is not None:
         own_dir.cleanup()
-    lateness = np.clip(np.diff(np.asarray(ticks)) * 1000.0 - TICK_MS, 0.0, None) if len(ticks) > 1 else np.zeros(1)
+    lateness = np.asarray(lateness_ms or [0.0])
+    # the first cycle is the warm-up: what it makes once (a lazily started library thread) stays
+    start = log.cycles[0] if len(log.cycles) > 1 else before
     rss = [mb for _, mb in log.rss] or [start["rss_mb"]]
-    end = log.cycles[-1] if log.cycles else {}
+    end = log.cycles[-1] if log.cycles else before
     return {
         "minutes": round((time.monotonic() - log.started_s) / 60.0, 2),
         "cycles": len(log.cycles),
@@ -403,8 +442,16 @@ def soak(config: SoakConfig, data_dir: Path | None = None) -> dict[str, Any]:
         "errors": len(log.errors),
         "error_messages": log.errors[:50],
         "stalls_over_50_ms": sorted(log.stalls, key=lambda stall: -stall[1])[:20],
-        "threads_added": sorted(set(end.get("thread_names", [])) - set(start["thread_names"])),
-        "threads_gone": sorted(set(start["thread_names"]) - set(end.get("thread_names", []))),
+        "threads_added": _added(end.get("thread_names", []), start["thread_names"]),
+        "threads_gone": _added(start["thread_names"], end.get("thread_names", [])),
+        "files_added": _added(end.get("files", []), start["files"]),
+        "thread_names_start": start["thread_names"],
+        "files_start": start["files"],
+        "threads_before_warmup": before["threads"],
+        "fds_before_warmup": before["fds"],
+        "warmup_threads_added": _added(start["thread_names"], before["thread_names"]),
+        "warmup_files_added": _added(start["files"], before["files"]),
+        "files_gone": _added(start["files"], end.get("files", [])),
         "per_cycle": log.cycles,
         "recording_checks": recordings,
     }
@@ -414,8 +461,8 @@ def goals_met(result: dict[str, Any]) -> dict[str, bool]:
     growth = result["rss_growth_mb_per_h"]
     return {
         "rss_growth": growth is not None and growth <= GOALS["rss_growth_mb_per_h"],
-        "threads_back": all(c.get("threads") == result["threads_start"] for c in result["per_cycle"]),
-        "fds_back": all(c.get("fds") == result["fds_start"] for c in result["per_cycle"]),
+        "threads_back": all(c.get("threads") == result["threads_start"] for c in result["per_cycle"][1:]),
+        "fds_back": all(c.get("fds") == result["fds_start"] for c in result["per_cycle"][1:]),
         "stall": result["stall_ms_max"] <= GOALS["stall_ms_max"],
         "recordings_complete": result["recordings"] == result["recordings_complete"] == result["cycles"],
         "replays_ok": result["replays"] == result["replays_ok"] > 0,
@@ -464,6 +511,8 @@ def table(result: dict[str, Any]) -> str:
         rows.append(("  stall", f"{ms} ms at {at_s} s ({phase})"))
     if result["threads_added"] or result["threads_gone"]:
         rows.append(("  threads added / gone", f"{result['threads_added']} / {result['threads_gone']}"))
+    if result["files_added"] or result["files_gone"]:
+        rows.append(("  files added / gone", f"{result['files_added']} / {result['files_gone']}"))
     for text in result["error_messages"][:10]:
         rows.append(("  error", text))
     width = max(len(k) for k, _ in rows)
