@@ -69,6 +69,7 @@ class RosDevice(Device):
         self._dq = np.zeros(profile.dof)
         self._stamp_s = 0.0
         self._recv_s = 0.0
+        self._recv_monotonic_s = 0.0                  # the same, on a clock no wall-clock jump moves
         self._least_transit_s: float | None = None   # least (receipt - stamp) since connecting
         self._late_s = 0.0                            # how much later than that the last state came
         self._silent = False                          # the last look found no joint state for too long
@@ -131,7 +132,7 @@ class RosDevice(Device):
         """Why the arm is lost while its link is up: no joint state for too long (None: states flow)."""
         if self._q is None or self._link is None or self._closing.is_set():
             return None
-        quiet_s = time.time() - self._recv_s
+        quiet_s = time.monotonic() - self._recv_monotonic_s
         if quiet_s <= self.state_timeout_s:
             return None
         self._silent = True
@@ -208,6 +209,7 @@ class RosDevice(Device):
             self._q, self._dq = q, dq
             self._stamp_s = stamp_s
             self._recv_s = received_s
+            self._recv_monotonic_s = time.monotonic()
             transit_s = received_s - stamp_s
             if self._least_transit_s is None or transit_s < self._least_transit_s:
                 self._least_transit_s = transit_s
