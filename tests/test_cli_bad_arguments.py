@@ -95,6 +95,9 @@ def _option_cases(command: str, option: str, p: Places) -> list[tuple[list[str],
         "--fps": ["0"],
         "--camera-size": ["big"],
         "--replay": ["-1"],
+        "--minutes": ["0"],
+        "--vr-every": ["-1"],
+        "--keep": [f"{under}/soak"],
     }
     # where a command's option means something else: export --out is a new folder (made with
     # its parents), so only a place under a regular file is wrong there
@@ -140,6 +143,7 @@ def _needs_positionals(command: list[str], p: Places) -> list[str]:
             ("demos", "note"): ["some-demo", "a note"],
             ("program", "check"): [str(p.good_program)], ("program", "run"): [str(p.good_program)],
             ("generate",): [str(p.good_demo), "--count", "2", "--out", str(p.root / "generated")],
+            ("soak",): ["--minutes", "1"],
             }.get(tuple(command), [])
 
 
