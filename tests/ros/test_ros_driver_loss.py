@@ -52,6 +52,46 @@ def _recover(master: Master, robot: str, fault: str, pid: int, sims: list[RosSim
         os.kill(pid, signal.SIGCONT)
 
 
+class _Cell:
+    """A ROS arm (ros-sim, empty table) and a RosDevice on it, connected and at home; faults the
+    arm's driver and brings it back; leaves nothing running (a frozen driver is woken first)."""
+
+    def __init__(self, master: Master, robot: str) -> None:
+        self.master, self.robot = master, robot
+        self.profile = load_profile(robot)
+        self.device = RosDevice(self.profile, master_uri=master.uri)
+        self.sims: list[RosSimProcess] = []
+        self.kind: str | None = None
+        self.pid: int | None = None
+
+    def __enter__(self) -> _Cell:
+        self.sims.append(start_ros_sim(self.master, self.robot, "--scene", "table"))
+        try:
+            self.device.connect()
+            assert self.device.move_to(self.profile.home_rad, 2.0, blocking=True).sent
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    def fault(self, kind: str) -> None:
+        self.kind, self.pid = kind, _fault(self.master, self.device, kind)
+
+    def recover(self) -> None:
+        assert self.kind is not None and self.pid is not None
+        _recover(self.master, self.robot, self.kind, self.pid, self.sims)
+
+    def __exit__(self, *exc: object) -> None:
+        if self.pid is not None and self.kind == "frozen":
+            try:
+                os.kill(self.pid, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+        self.device.disconnect()
+        for sim in self.sims:
+            sim.stop()
+
+
 def _wait_for(condition: Callable[[], bool], timeout_s: float) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -77,21 +117,15 @@ def _sweep(profile: RobotProfile, start: np.ndarray, seed: int, steps: int = 80,
 @pytest.mark.parametrize("fault", ["killed", "frozen"])
 @pytest.mark.parametrize("robot", ["px100", "panda"])
 def test_a_lost_driver_stops_the_replay_and_a_new_one_is_picked_up(robot: str, fault: str, ros_master: Master) -> None:
-    profile = load_profile(robot)
-    sims = [start_ros_sim(ros_master, robot, "--scene", "table")]
-    device = RosDevice(profile, master_uri=ros_master.uri)
-    pid = None
-    try:
-        device.connect()
-        assert device.move_to(profile.home_rad, 2.0, blocking=True).sent
+    with _Cell(ros_master, robot) as cell:
+        profile, device = cell.profile, cell.device
         demo = _sweep(profile, device.state().q_rad, seed=len(robot) + len(fault))
         faulted: list[float] = []
         failed_at: list[float] = []
 
         def on_event(event: PlaybackEvent) -> None:
             if event.kind == "step" and event.step == 12 and not faulted:
-                nonlocal pid
-                pid = _fault(ros_master, device, fault)
+                cell.fault(fault)
                 faulted.append(time.monotonic())
             if event.kind == "failed":
                 failed_at.append(time.monotonic())
@@ -110,8 +144,7 @@ def test_a_lost_driver_stops_the_replay_and_a_new_one_is_picked_up(robot: str, f
         with pytest.raises(DeviceError, match="lost the arm's driver"):
             device.move_to(profile.home_rad, 1.0, blocking=False)
         # the driver comes back (started again, or woken): the same device is connected again
-        assert pid is not None
-        _recover(ros_master, robot, fault, pid, sims)
+        cell.recover()
         assert _wait_for(lambda: device.connected, 15.0), device.state().error
         time.sleep(0.5)
         here = device.state().q_rad
@@ -120,15 +153,6 @@ def test_a_lost_driver_stops_the_replay_and_a_new_one_is_picked_up(robot: str, f
         target = np.clip(profile.home_rad + 0.2, profile.lower_rad, profile.upper_rad)
         assert device.move_to(target, 1.5, blocking=True).sent
         assert wait_until_reached(device, target) < 5e-3
-    finally:
-        if pid is not None and fault == "frozen":
-            try:
-                os.kill(pid, signal.SIGCONT)
-            except ProcessLookupError:
-                pass
-        device.disconnect()
-        for sim in sims:
-            sim.stop()
 
 
 def _mapping_for(profile: RobotProfile) -> Mapping:
@@ -172,18 +196,13 @@ class _Hand:
 @pytest.mark.parametrize("fault", ["killed", "frozen"])
 @pytest.mark.parametrize("robot", ["px100", "panda"])
 def test_live_control_holds_while_the_driver_is_lost(robot: str, fault: str, ros_master: Master) -> None:
-    profile = load_profile(robot)
-    sims = [start_ros_sim(ros_master, robot, "--scene", "table")]
-    device = RosDevice(profile, master_uri=ros_master.uri)
-    pid = None
-    try:
-        device.connect()
-        assert device.move_to(profile.home_rad, 2.0, blocking=True).sent
+    with _Cell(ros_master, robot) as cell:
+        profile, device = cell.profile, cell.device
         live = LiveController(device, _mapping_for(profile))
         with _Hand(live) as hand:
             time.sleep(2.0)
             assert "sent" in hand.since(0.0), hand.since(0.0)
-            pid = _fault(ros_master, device, fault)
+            cell.fault(fault)
             faulted_s = time.monotonic()
             assert _wait_for(lambda: "arm_lost" in hand.since(faulted_s), 3.0), hand.since(faulted_s)
             lost_at_s = next(at for at, status in hand.statuses if at >= faulted_s and status == "arm_lost")
@@ -192,7 +211,7 @@ def test_live_control_holds_while_the_driver_is_lost(robot: str, fault: str, ros
             time.sleep(1.0)
             assert set(hand.since(lost_at_s + 0.05)) == {"arm_lost"}, "every frame held while the arm was lost"
             assert len(device.command_starts_s) == sent_before, "a command left while the arm was lost"
-            _recover(ros_master, robot, fault, pid, sims)
+            cell.recover()
             assert _wait_for(lambda: device.connected, 15.0), device.state().error
             # back, but the hand still in the pose does not take the arm: it has to let go and take it again
             back_s = time.monotonic()
@@ -204,15 +223,6 @@ def test_live_control_holds_while_the_driver_is_lost(robot: str, fault: str, ros
             hand.active = True
             retaken_s = time.monotonic()
             assert _wait_for(lambda: hand.since(retaken_s).count("sent") >= 10, 5.0), hand.since(retaken_s)
-    finally:
-        if pid is not None and fault == "frozen":
-            try:
-                os.kill(pid, signal.SIGCONT)
-            except ProcessLookupError:
-                pass
-        device.disconnect()
-        for sim in sims:
-            sim.stop()
 
 
 RELAY = """

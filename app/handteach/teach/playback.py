@@ -803,6 +803,7 @@ class Player:
         return []
 
     def _movable(self, name: str) -> bool:
+        """A part the arm can move (it has a mass in the scene); any recorded part where no scene is known."""
         scene = self.scene if self.scene is not None else getattr(self.device, "scene", None)
         if scene is None:
             return True
@@ -816,10 +817,8 @@ class Player:
         model = self._kinematics()
         if not (step.gripper_closed and step.objects and model is not None and self._sets_out_layout()):
             return []
-        scene = self.scene if self.scene is not None else getattr(self.device, "scene", None)
-        movable = {obj.name for obj in scene.objects if obj.mass_kg > 0} if scene is not None else set(step.objects)
         gripper_m = model.frame_position(_measured_or_commanded(step))
-        return [name for name, pose in step.objects.items() if name in movable
+        return [name for name, pose in step.objects.items() if self._movable(name)
                 and float(np.linalg.norm(np.asarray(pose.position_m) - gripper_m)) <= HELD_PART_M]
 
     def _held_where_the_gripper_is(self, demo: Demonstration, names: list[str]) -> dict[str, tuple[FloatArray,
